@@ -1,0 +1,8 @@
+"""vtolft_ros: dynamics-estimator based robust fault-tolerant control for VTOL UAVs (ROS 2 Jazzy).
+
+Implements Xu, Ahn et al., "Dynamics estimator based robust fault-tolerant control for VTOL UAVs
+trajectory tracking" (Mech. Syst. Signal Process., 2021). The pure control/plant core lives in
+:mod:`vtolft_ros.core` (no ROS imports); ROS 2 nodes, recording and orchestration wrap it.
+"""
+
+__version__ = "0.1.0"

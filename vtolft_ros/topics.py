@@ -1,0 +1,67 @@
+"""Topic names, message types, units and frames of the closed loop (no ROS imports).
+
+All names are relative to the vehicle namespace (default ``/vtol``), so they remap with it.
+Frames: ``world`` is ENU (REP 103/105), ``base_link`` is body FLU. Rotor order follows Remark 1
+of the paper.
+
+The README's topic table is generated from / checked against this list.
+"""
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str        #: relative name (no leading slash) or absolute ("/clock")
+    type: str        #: ROS type, e.g. "nav_msgs/msg/Odometry"
+    publisher: str   #: node that publishes it ("orchestrator/user" for inputs)
+    rate: str        #: nominal rate
+    description: str  #: content, units, frame
+
+
+ODOMETRY = Topic("odometry", "nav_msgs/msg/Odometry", "plant_simulator", "280 Hz (every 120 Hz and 200 Hz tick)",
+                 "pose of base_link in world (m, quaternion); twist in base_link (m/s, rad/s), REP 105")
+CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", "plant_simulator", "with odometry", "sim time")
+ATTITUDE_SETPOINT = Topic("attitude_setpoint", "geometry_msgs/msg/QuaternionStamped", "position_controller", "120 Hz",
+                          "commanded attitude q_c (eq. 17), world <- base_link, zero yaw")
+THRUST_SETPOINT = Topic("thrust_setpoint", "geometry_msgs/msg/Vector3Stamped", "position_controller", "120 Hz",
+                        "collective thrust T0 = m|u0| (eq. 15) as [0, 0, T0] N in base_link; same stamp as attitude_setpoint")
+REFERENCE_USED = Topic("reference", "trajectory_msgs/msg/MultiDOFJointTrajectory", "position_controller", "120 Hz",
+                       "reference used: one point, p0 (m), p0' (m/s), p0'' (m/s^2) in world")
+REFERENCE_IN = Topic("reference_in", "trajectory_msgs/msg/MultiDOFJointTrajectory", "user", "any",
+                     "external reference (first point: transform, velocity, acceleration), overrides the built-in trajectory")
+POSITION_ESTIMATE = Topic("position_controller/estimate", "geometry_msgs/msg/Vector3Stamped", "position_controller", "120 Hz",
+                          "dynamics estimate u_u^ (eq. 12), m/s^2, world")
+ATTITUDE_ESTIMATE = Topic("attitude_controller/estimate", "geometry_msgs/msg/Vector3Stamped", "attitude_controller", "200 Hz",
+                          "dynamics estimate tau_u^ (eq. 25), N m, base_link")
+ROTOR_COMMAND = Topic("rotor_thrust_cmd", "sensor_msgs/msg/JointState", "attitude_controller", "200 Hz",
+                      "per-rotor thrust command after mixer saturation: effort[i] in N, names rotor_1..rotor_4")
+ROTOR_THRUST = Topic("rotor_thrust", "sensor_msgs/msg/JointState", "plant_simulator", "200 Hz",
+                     "actual rotor thrust f_i = (1 - v_i) sat(f_cmd_i): effort[i] in N")
+DISTURBANCE_FORCE = Topic("disturbance/force", "geometry_msgs/msg/Vector3Stamped", "plant_simulator", "200 Hz",
+                          "true lumped force disturbance d_t/m - T_f R e3/m, m/s^2, world")
+DISTURBANCE_TORQUE = Topic("disturbance/torque", "geometry_msgs/msg/Vector3Stamped", "plant_simulator", "200 Hz",
+                           "true lumped torque disturbance d_tau - tau_f, N m, base_link")
+FAULT_IN = Topic("fault", "std_msgs/msg/Float64MultiArray", "orchestrator/user", "any",
+                 "loss of effectiveness v_i in [0, 1) for the 4 rotors; effective at the next plant step")
+WIND_IN = Topic("wind", "geometry_msgs/msg/Vector3Stamped", "orchestrator/user", "any",
+                "mean wind velocity, m/s, world; effective at the next plant step")
+FAULT_ACTIVE = Topic("fault_active", "sensor_msgs/msg/JointState", "plant_simulator", "on change",
+                     "fault vector in force: position[i] = v_i")
+WIND_ACTIVE = Topic("wind_active", "geometry_msgs/msg/Vector3Stamped", "plant_simulator", "120 Hz",
+                    "total wind (mean + turbulence) acting on the vehicle, m/s, world")
+DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "all nodes", "1 Hz sim",
+                    "status, input rejection counters, controller step compute time")
+
+ALL_TOPICS = (ODOMETRY, CLOCK, ATTITUDE_SETPOINT, THRUST_SETPOINT, REFERENCE_USED, REFERENCE_IN, POSITION_ESTIMATE,
+              ATTITUDE_ESTIMATE, ROTOR_COMMAND, ROTOR_THRUST, DISTURBANCE_FORCE, DISTURBANCE_TORQUE, FAULT_IN, WIND_IN,
+              FAULT_ACTIVE, WIND_ACTIVE, DIAGNOSTICS)
+
+DEFAULT_NAMESPACE = "/vtol"
+
+
+def resolve(topic: Topic, namespace: str = DEFAULT_NAMESPACE) -> str:
+    """Absolute name of ``topic`` under ``namespace``."""
+    if topic.name.startswith("/"):
+        return topic.name
+    return namespace.rstrip("/") + "/" + topic.name
