@@ -1,0 +1,85 @@
+"""Second-order command filter on the command quaternion (the paper's ref. [32]).
+
+Each component of q_c passes through x'' = wn^2 (u - x) - 2 zeta wn x', discretised exactly
+(zero-order hold on u). The output quaternion is x/|x| and its derivative the tangential part of
+x'/|x|, which give omega_c = 4 P(q_c)^T q_c' (Section 3.3) without differentiating q_c.
+omega_c' is not computed: it belongs to tau_u, which the estimator absorbs.
+"""
+
+from math import sqrt
+
+from .quaternion import body_rate_from_quat_rate
+
+
+def _expm(a):
+    """Matrix exponential of a small square numpy matrix (scaling and squaring, Taylor)."""
+    import numpy as np
+    norm = max(1.0, float(np.abs(a).sum(axis=1).max()))
+    s = int(np.ceil(np.log2(norm))) + 1
+    x = a / (2.0 ** s)
+    out = np.eye(a.shape[0])
+    term = np.eye(a.shape[0])
+    for k in range(1, 20):
+        term = term @ x / k
+        out = out + term
+    for _ in range(s):
+        out = out @ out
+    return out
+
+
+def discretise_second_order(wn: float, zeta: float, dt: float):
+    """(Phi, Gamma) of the exact ZOH discretisation of [x, x']' = A [x, x'] + B u."""
+    import numpy as np
+    m = np.zeros((3, 3))
+    m[0, 1] = 1.0
+    m[1, 0] = -wn * wn
+    m[1, 1] = -2.0 * zeta * wn
+    m[1, 2] = wn * wn
+    e = _expm(m * dt)
+    return ((float(e[0, 0]), float(e[0, 1])), (float(e[1, 0]), float(e[1, 1]))), (float(e[0, 2]), float(e[1, 2]))
+
+
+class QuaternionCommandFilter:
+    """Filters q_c; returns (q_c filtered, q_c' filtered, omega_c in the command frame)."""
+
+    __slots__ = ("phi", "gam", "x", "xd")
+
+    def __init__(self, wn: float, zeta: float, dt: float):
+        self.phi, self.gam = discretise_second_order(wn, zeta, dt)
+        self.reset()
+
+    def reset(self):
+        self.x = None
+        self.xd = (0.0, 0.0, 0.0, 0.0)
+
+    def output(self):
+        x, xd = self.x, self.xd
+        n = sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+        q = (x[0] / n, x[1] / n, x[2] / n, x[3] / n)
+        d = (xd[0] / n, xd[1] / n, xd[2] / n, xd[3] / n)
+        r = q[0] * d[0] + q[1] * d[1] + q[2] * d[2] + q[3] * d[3]
+        qd = (d[0] - r * q[0], d[1] - r * q[1], d[2] - r * q[2], d[3] - r * q[3])
+        return q, qd, body_rate_from_quat_rate(q, qd)
+
+    def step(self, u):
+        """Take the raw command u (unit quaternion); return the filter output *before* this update.
+
+        The first call initialises the filter at u with zero rate. The output at step k is the
+        state at step k (no direct feed-through), then the state advances with input u.
+        """
+        x = self.x
+        if x is None:
+            self.x = tuple(u)
+            self.xd = (0.0, 0.0, 0.0, 0.0)
+            x = self.x
+        elif u[0] * x[0] + u[1] * x[1] + u[2] * x[2] + u[3] * x[3] < 0.0:
+            u = (-u[0], -u[1], -u[2], -u[3])   # same rotation, nearest hemisphere
+        out = self.output()
+        (p00, p01), (p10, p11) = self.phi
+        g0, g1 = self.gam
+        xd = self.xd
+        self.x = (p00 * x[0] + p01 * xd[0] + g0 * u[0], p00 * x[1] + p01 * xd[1] + g0 * u[1],
+                  p00 * x[2] + p01 * xd[2] + g0 * u[2], p00 * x[3] + p01 * xd[3] + g0 * u[3])
+        self.xd = (p10 * x[0] + p11 * xd[0] + g1 * u[0], p10 * x[1] + p11 * xd[1] + g1 * u[1],
+                   p10 * x[2] + p11 * xd[2] + g1 * u[2], p10 * x[3] + p11 * xd[3] + g1 * u[3])
+        return out

@@ -1,0 +1,462 @@
+"""Typed, validated parameters (one source of truth), loaded from ROS 2 params-format YAML.
+
+Every field carries its unit, a description and an admissible range in its metadata; the ROS nodes
+declare their parameters from these (name ``group.field``, e.g. ``position.k1``), so the ranges
+and descriptions shown by ``ros2 param describe`` are the ones documented here.
+
+Files in ``config/`` use the ROS 2 params-file layout::
+
+    /**:
+      ros__parameters:
+        vehicle: {mass: 1.045, ...}
+        position: {k1: [0.8, 0.8, 0.8], ...}
+
+Beyond per-field ranges, :func:`check_conditions` checks the paper's conditions: Assumption 2
+(u_bar < g - a0_bar), Proposition 1 (kappa_2z < (g - a0_bar - u_bar - delta_u_bar)/2), the Hurwitz
+conditions (43) and (45), and stability of the linearised loops discretised at their actual rates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..errors import ConditionError, ConfigError
+
+
+def _p(default, unit: str, desc: str, lo: float | None = None, hi: float | None = None, *,
+       lo_open: bool = False, choices: tuple | None = None):
+    meta = {"unit": unit, "description": desc, "min": lo, "max": hi, "lo_open": lo_open, "choices": choices}
+    if isinstance(default, (list, tuple)):
+        return field(default_factory=lambda d=tuple(default): d, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Rigid-body and rotor parameters (Section 6 of the paper). SI units."""
+    mass: float = _p(1.045, "kg", "vehicle mass m", 0.0, 1000.0, lo_open=True)
+    inertia: tuple = _p((0.0064, 0.0064, 0.0128), "kg m^2", "diagonal of the inertia matrix J (body FLU)", 0.0, 1000.0,
+                        lo_open=True)
+    arm_length: float = _p(0.225, "m", "distance l from c.g. to each rotor axis (Remark 1)", 0.0, 10.0, lo_open=True)
+    yaw_moment_coeff: float = _p(0.083, "m", "C: yaw reaction moment per newton of rotor thrust (Remark 1; see PAPER_NOTES)",
+                                 0.0, 10.0, lo_open=True)
+    rotor_thrust_max: float = _p(5.4, "N", "maximum thrust of one rotor (Section 6)", 0.0, 1000.0, lo_open=True)
+    gravity: float = _p(9.81, "m/s^2", "gravitational acceleration g", 0.0, 100.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class PositionGains:
+    """Proposed position loop: force command (11), estimator (12)-(14), thrust (15), extraction (17)."""
+    k1: tuple = _p((0.8, 0.8, 0.8), "1/s", "K1 = diag(kappa_1x, kappa_1y, kappa_1z) in z = v~ + K1 p~", 0.0, 1e3,
+                   lo_open=True)
+    k2: tuple = _p((0.8, 0.8, 0.8), "m/s^2", "K2 = diag(kappa_2x, kappa_2y, kappa_2z), bounded feedback gains of (11)", 0.0,
+                   1e3, lo_open=True)
+    alpha_p: float = _p(0.25, "s", "dynamics estimator filter time constant alpha_p (13)-(14)", 0.0, 100.0, lo_open=True)
+    u_bar: float = _p(4.0, "m/s^2", "u_bar: linear range of the smooth saturation of the estimate", 0.0, 100.0, lo_open=True)
+    delta_u_bar: float = _p(0.1, "m/s^2", "delta_u_bar: width of the smooth saturation's soft zone", 0.0, 100.0,
+                            lo_open=True)
+    rate_hz: float = _p(120.0, "Hz", "position loop rate", 1.0, 10000.0)
+    estimator: bool = _p(True, "", "use the dynamics estimator (False = the paper's 'nonsingular' baseline)")
+
+
+@dataclass(frozen=True)
+class AttitudeGains:
+    """Proposed attitude loop: torque command (24), estimator (25)-(27), command filter for omega_c."""
+    k3: float = _p(0.4, "1/s", "kappa_3 in s = omega~ + kappa_3 q~_r", 0.0, 1e4, lo_open=True)
+    k4: float = _p(0.4, "N m s/rad", "kappa_4, the rate damping of (24)", 0.0, 1e4, lo_open=True)
+    alpha_a: float = _p(0.25, "s", "dynamics estimator filter time constant alpha_a (26)-(27)", 0.0, 100.0, lo_open=True)
+    rate_hz: float = _p(200.0, "Hz", "attitude loop rate", 1.0, 10000.0)
+    cmd_filter_wn: float = _p(50.0, "rad/s", "natural frequency of the second-order command filter on q_c", 0.0, 1e4,
+                              lo_open=True)
+    cmd_filter_zeta: float = _p(1.0, "", "damping ratio of the command filter", 0.0, 10.0, lo_open=True)
+    qr_inertia: bool = _p(True, "", "eq. (23): True = kappa3 J (q~r^x + q~0 I) w~ / 2 (derived); False = the paper's literal "
+                          "form without J")
+    shortest_path: bool = _p(True, "", "flip the error quaternion when q~0 < 0 (shortest rotation)")
+    estimator: bool = _p(True, "", "use the dynamics estimator (False = the paper's 'nonsingular' baseline)")
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Simulated plant (eqs. 1-6) and its environment model."""
+    rate_hz: float = _p(600.0, "Hz", "RK4 integration rate; a multiple of 600 so the 120/200 Hz loops fall on plant steps",
+                        600.0, 60000.0)
+    drag_coefficient: float = _p(0.05, "N s^2/m^2", "c_d in d_t = -c_d (v - w)|v - w| (air-relative quadratic drag)",
+                                 0.0, 100.0)
+    motor_time_constant: float = _p(0.0, "s", "first-order rotor thrust lag (0 = none)", 0.0, 1.0)
+    torque_disturbance: tuple = _p((0.0, 0.0, 0.0), "N m", "constant disturbance torque d_tau, body frame", -100.0, 100.0)
+    ground: bool = _p(True, "", "ground contact at z = 0 (the paper's runs start on the ground)")
+    crash_speed: float = _p(2.0, "m/s", "ground impact speed counted as a crash", 0.0, 100.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class ObserverGains:
+    """The paper's 'Observer' baseline (refs. [11, 18, 33]): nonlinear disturbance observer gains."""
+    l_p: float = _p(0.6, "1/s", "position observer gain L_p", 0.0, 1e4, lo_open=True)
+    l_a: float = _p(2.0, "1/s", "attitude observer gain L_a", 0.0, 1e4, lo_open=True)
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """PX4-style cascaded PID baseline (Section 6.2.2). See vtolft_ros.core.pid for the unit conversion."""
+    pos_p: tuple = _p((0.95, 0.95, 1.0), "1/s", "position P -> velocity setpoint (PX4 MPC_XY_P / MPC_Z_P)", 0.0, 1e3)
+    vel_p: tuple = _p((0.09, 0.09, 0.2), "normalised", "velocity P (PX4 MPC_XY_VEL_P_ACC / MPC_Z_VEL_P_ACC, see pid.py)",
+                      0.0, 1e3)
+    vel_i: tuple = _p((0.02, 0.02, 0.05), "normalised", "velocity I", 0.0, 1e3)
+    vel_d: tuple = _p((0.01, 0.01, 0.0), "normalised", "velocity D", 0.0, 1e3)
+    att_p: tuple = _p((7.0, 7.0, 7.0), "1/s", "attitude P -> rate setpoint", 0.0, 1e3)
+    rate_p: tuple = _p((0.15, 0.15, 0.15), "normalised", "rate P", 0.0, 1e3)
+    rate_i: tuple = _p((0.05, 0.05, 0.05), "normalised", "rate I", 0.0, 1e3)
+    rate_d: tuple = _p((0.003, 0.003, 0.003), "normalised", "rate D", 0.0, 1e3)
+    acc_scale: float = _p(9.81, "m/s^2 per unit", "normalised velocity-loop output -> acceleration (m/s^2)", 0.0, 1e3,
+                          lo_open=True)
+    torque_scale: float = _p(1.0, "N m per unit", "normalised rate-loop output -> torque: tau = torque_scale * u; "
+                             "default = max roll torque of the vehicle / 1.0 set at load", 0.0, 1e3, lo_open=True)
+    tilt_max_deg: float = _p(35.0, "deg", "maximum tilt of the attitude setpoint", 1.0, 89.0)
+    vel_max: float = _p(5.0, "m/s", "velocity setpoint limit", 0.0, 100.0, lo_open=True)
+
+
+CONTROLLERS = ("proposed", "nonsingular", "observer", "pid")
+
+
+@dataclass(frozen=True)
+class Params:
+    """The full parameter set of one run: vehicle, controllers, plant."""
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    position: PositionGains = field(default_factory=PositionGains)
+    attitude: AttitudeGains = field(default_factory=AttitudeGains)
+    plant: PlantParams = field(default_factory=PlantParams)
+    observer: ObserverGains = field(default_factory=ObserverGains)
+    pid: PidGains = field(default_factory=PidGains)
+
+
+GROUPS = {f.name: f.type for f in dataclasses.fields(Params)}
+_GROUP_CLASSES = {"vehicle": VehicleParams, "position": PositionGains, "attitude": AttitudeGains, "plant": PlantParams,
+                  "observer": ObserverGains, "pid": PidGains}
+
+
+# ----------------------------------------------------------------------------------------------
+# construction and per-field validation
+
+def _coerce(cls, name: str, value: Any, default: Any, where: str):
+    """Check the type of one value against its default's type and its range; return it coerced."""
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]
+    meta = f.metadata
+    key = f"{where}.{name}" if where else name
+
+    def check_number(v, label):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ConfigError(f"{label}: expected a number ({meta['unit'] or 'unitless'}), got {v!r}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise ConfigError(f"{label}: must be finite, got {v!r}")
+        lo, hi = meta["min"], meta["max"]
+        if lo is not None and (v < lo or (meta["lo_open"] and v == lo)):
+            rel = ">" if meta["lo_open"] else ">="
+            raise ConfigError(f"{label} = {v}: must be {rel} {lo} {meta['unit']} ({meta['description']})")
+        if hi is not None and v > hi:
+            raise ConfigError(f"{label} = {v}: must be <= {hi} {meta['unit']} ({meta['description']})")
+        return v
+
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            value = [value] * len(default)
+        if not isinstance(value, (list, tuple)) or len(value) != len(default):
+            raise ConfigError(f"{key}: expected a list of {len(default)} numbers ({meta['unit']}), got {value!r}")
+        return tuple(check_number(v, f"{key}[{i}]") for i, v in enumerate(value))
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    return check_number(value, key)
+
+
+def make_group(cls, values: dict, where: str):
+    """Build one parameter group from a dict, rejecting unknown keys (typos) and bad values."""
+    if values is None:
+        values = {}
+    if not isinstance(values, dict):
+        raise ConfigError(f"{where}: expected a mapping of parameters, got {values!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown parameter(s) {', '.join(unknown)}; known: {', '.join(fields)}")
+    default = cls()
+    kwargs = {k: _coerce(cls, k, v, getattr(default, k), where) for k, v in values.items()}
+    return cls(**kwargs)
+
+
+def params_from_dict(data: dict, where: str = "params") -> Params:
+    """Params from a nested dict {group: {field: value}}; unknown groups or fields are errors."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a mapping of parameter groups, got {type(data).__name__}")
+    unknown = sorted(set(data) - set(_GROUP_CLASSES))
+    if unknown:
+        raise ConfigError(f"{where}: unknown parameter group(s) {', '.join(unknown)}; known: {', '.join(_GROUP_CLASSES)}")
+    return Params(**{g: make_group(cls, data.get(g), f"{where}: {g}") for g, cls in _GROUP_CLASSES.items()})
+
+
+def unflatten(flat: dict) -> dict:
+    """{'position.k1': v} -> {'position': {'k1': v}} (ROS parameter names to nested groups)."""
+    out: dict = {}
+    for key, value in flat.items():
+        group, _, name = key.partition(".")
+        if not name:
+            raise ConfigError(f"parameter {key!r}: expected 'group.name' (groups: {', '.join(_GROUP_CLASSES)})")
+        out.setdefault(group, {})[name] = value
+    return out
+
+
+def flatten(params: Params) -> dict:
+    """Params -> {'group.field': value} (ROS parameter names); tuples become lists."""
+    out = {}
+    for g in _GROUP_CLASSES:
+        grp = getattr(params, g)
+        for f in dataclasses.fields(grp):
+            v = getattr(grp, f.name)
+            out[f"{g}.{f.name}"] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def describe() -> dict:
+    """{'group.field': metadata dict (unit, description, min, max, default)} for declaring ROS parameters."""
+    out = {}
+    for g, cls in _GROUP_CLASSES.items():
+        default = cls()
+        for f in dataclasses.fields(cls):
+            d = dict(f.metadata)
+            d["default"] = getattr(default, f.name)
+            out[f"{g}.{f.name}"] = d
+    return out
+
+
+def replace(params: Params, **groups) -> Params:
+    """Copy of params with some groups replaced by dicts of overrides, e.g. replace(p, position={'alpha_p': 0.5})."""
+    kwargs = {}
+    for g, over in groups.items():
+        grp = getattr(params, g)
+        merged = {f.name: getattr(grp, f.name) for f in dataclasses.fields(grp)}
+        merged.update(over)
+        kwargs[g] = make_group(_GROUP_CLASSES[g], merged, g)
+    return dataclasses.replace(params, **kwargs)
+
+
+# ----------------------------------------------------------------------------------------------
+# files
+
+def read_yaml(path: Path) -> Any:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror}); check the path") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        loc = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ConfigError(f"{path}: malformed YAML{loc}: {getattr(exc, 'problem', exc)}") from None
+
+
+def ros_parameters_section(data: Any, path: Path, node: str = "/**") -> dict:
+    """The ``ros__parameters`` mapping of ``node`` (or of the ``/**`` wildcard) in a params file."""
+    if not isinstance(data, dict) or not data:
+        raise ConfigError(f"{path}: not a ROS 2 params file (expected '/**:' or '<node>:' with 'ros__parameters:')")
+    merged: dict = {}
+    found = False
+    for key in ("/**", node, node.lstrip("/")):
+        section = data.get(key)
+        if section is None:
+            continue
+        if not isinstance(section, dict) or "ros__parameters" not in section:
+            raise ConfigError(f"{path}: section {key!r} has no 'ros__parameters' mapping")
+        rp = section["ros__parameters"] or {}
+        if not isinstance(rp, dict):
+            raise ConfigError(f"{path}: {key}.ros__parameters must be a mapping")
+        for g, vals in rp.items():
+            if isinstance(vals, dict) and isinstance(merged.get(g), dict):
+                merged[g] = {**merged[g], **vals}
+            else:
+                merged[g] = vals
+        found = True
+    if not found:
+        raise ConfigError(f"{path}: no '/**' or '{node}' section with ros__parameters")
+    return merged
+
+
+def load_params(path: Path) -> Params:
+    """Load a preset/params file (ROS 2 params format). Only parameter groups are accepted."""
+    path = Path(path)
+    section = ros_parameters_section(read_yaml(path), path)
+    # nested groups, or flat dotted names as `ros2 param dump` writes them
+    nested: dict = {}
+    for k, v in section.items():
+        if "." in k:
+            g, _, n = k.partition(".")
+            nested.setdefault(g, {})[n] = v
+        else:
+            nested.setdefault(k, {})
+            if not isinstance(v, dict):
+                raise ConfigError(f"{path}: '{k}' should be a parameter group (a mapping), got {v!r}")
+            nested[k].update(v)
+    return params_from_dict(nested, where=str(path))
+
+
+def dump_params(params: Params, node: str = "/**") -> str:
+    """Params as a ROS 2 params-file YAML text."""
+    nested: dict = {}
+    for k, v in flatten(params).items():
+        g, _, n = k.partition(".")
+        nested.setdefault(g, {})[n] = v
+    return yaml.safe_dump({node: {"ros__parameters": nested}}, sort_keys=False)
+
+
+# ----------------------------------------------------------------------------------------------
+# the paper's conditions
+
+def _quadratic_roots(a: float, b: float, c: float):
+    disc = complex(b * b - 4 * a * c)
+    r = disc ** 0.5
+    return ((-b + r) / (2 * a), (-b - r) / (2 * a))
+
+
+def hurwitz_attitude_roots(params: Params):
+    """Roots of (43), 2 J_i s^2 + (1 + k3 k4) s + (2 k4 + J_i k3) = 0, for i = x, y, z."""
+    a = params.attitude
+    return [_quadratic_roots(2 * j, 1 + a.k3 * a.k4, 2 * a.k4 + j * a.k3) for j in params.vehicle.inertia]
+
+
+def hurwitz_position_roots(params: Params):
+    """Roots of (45), s^2 + 2 k2_i s + k1_i k2_i = 0, for i = x, y, z."""
+    p = params.position
+    return [_quadratic_roots(1.0, 2 * k2, k1 * k2) for k1, k2 in zip(p.k1, p.k2)]
+
+
+def discrete_spectral_radius_position(params: Params, axis: int = 0) -> float:
+    """Spectral radius of the linearised position loop (one axis) discretised at the loop rate.
+
+    State [p~, v~, v_v, v_u]: plant double integrator with zero-order-held command acceleration
+    a = -k1 k2 p~ - 2 k2 v~ - u^ (linearised (11)), estimator (12)-(14) with exact filter updates.
+    Without estimator: a = -k1 k2 p~ - 2 k2 v~. Must be < 1.
+    """
+    import numpy as np
+    p = params.position
+    k1, k2 = p.k1[axis], p.k2[axis]
+    dt = 1.0 / p.rate_hz
+    beta = 1.0 - math.exp(-dt / p.alpha_p)
+    est = 1.0 if p.estimator else 0.0
+    # a = c . x
+    c = np.array([-k1 * k2, -2 * k2 - est / p.alpha_p, est / p.alpha_p, -est])
+    A = np.zeros((4, 4))
+    A[0] = [1, dt, 0, 0] + 0.5 * dt * dt * c
+    A[1] = [0, 1, 0, 0] + dt * c
+    A[2] = [0, beta, 1 - beta, 0]
+    A[3] = [0, 0, 0, 1 - beta] - beta * c  # v_u filters g e3 + p0'' - u0 = -a
+    if not p.estimator:
+        A = A[:2, :2]
+    return float(max(abs(np.linalg.eigvals(A))))
+
+
+def discrete_spectral_radius_attitude(params: Params, axis: int = 0) -> float:
+    """Spectral radius of the linearised attitude loop (one axis) discretised at the loop rate.
+
+    Small-angle model around hover: q~r' = w~/2, J w~' = tau (zero-order hold). Control (24):
+    tau = -q~r - k4 s - Q_r - tau^, s = w~ + k3 q~r, Q_r = k3 J w~/2 (or k3 w~/2 in the literal
+    form), estimator (25)-(27). State [q~r, w~, v_s, v_tau]. Must be < 1.
+    """
+    import numpy as np
+    a = params.attitude
+    J = params.vehicle.inertia[axis]
+    dt = 1.0 / a.rate_hz
+    beta = 1.0 - math.exp(-dt / a.alpha_a)
+    est = 1.0 if a.estimator else 0.0
+    jq = J if a.qr_inertia else 1.0
+    # s = [k3, 1, 0, 0] . x ; Q_r = [0, k3 jq / 2, 0, 0] . x
+    s = np.array([a.k3, 1.0, 0, 0])
+    qr = np.array([0, a.k3 * jq / 2, 0, 0])
+    tau_hat = est * (np.array([0, 0, -1.0 / a.alpha_a, 1.0]) + J * s / a.alpha_a)
+    tau = -np.array([1.0, 0, 0, 0]) - a.k4 * s - qr - tau_hat
+    A = np.zeros((4, 4))
+    A[0] = [1, dt / 2, 0, 0] + dt * dt / (4 * J) * tau
+    A[1] = [0, 1, 0, 0] + dt / J * tau
+    A[2] = beta * J * s + np.array([0, 0, 1 - beta, 0])
+    A[3] = np.array([0, 0, 0, 1 - beta]) + beta * (-qr - tau)
+    if not a.estimator:
+        A = A[:2, :2]
+    return float(max(abs(np.linalg.eigvals(A))))
+
+
+@dataclass
+class ConditionReport:
+    """Result of :func:`check_conditions`: ``violations`` empty means every condition holds."""
+    a0_bar: float
+    prop1_bound: float
+    violations: list
+    details: dict
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+    def raise_if_violated(self, where: str = "parameters"):
+        if self.violations:
+            raise ConditionError(f"{where} violate the paper's conditions:\n  - " + "\n  - ".join(self.violations)
+                                 + "\nFix the named parameters (see config/README or the paper's Sections 3 and 6.1).")
+
+
+def check_conditions(params: Params, a0_bar: float, controller: str = "proposed") -> ConditionReport:
+    """Check the paper's conditions for ``params`` on a trajectory with sup|p0''| = ``a0_bar``.
+
+    Checks Assumption 1 (a0_bar < g), Assumption 2 (u_bar < g - a0_bar), Proposition 1, the
+    Hurwitz conditions (43) and (45), and discrete-time stability at the loop rates. The pid
+    controller only gets the Assumption 1 check (its own gains are not the paper's).
+    """
+    v, p = params.vehicle, params.position
+    g = v.gravity
+    out = []
+    bound = (g - a0_bar - p.u_bar - p.delta_u_bar) / 2
+    details: dict = {"prop1_bound": bound}
+    if a0_bar >= g:
+        out.append(f"Assumption 1: sup|p0''| = {a0_bar:.3f} m/s^2 must be < g = {g}")
+    if controller == "pid":
+        return ConditionReport(a0_bar, bound, out, details)
+    if p.estimator and p.u_bar >= g - a0_bar:
+        out.append(f"Assumption 2: position.u_bar = {p.u_bar} must be < g - a0_bar = {g - a0_bar:.3f} m/s^2")
+    if p.k2[2] >= bound:
+        out.append(f"Proposition 1: position.k2[2] (kappa_2z) = {p.k2[2]} must be < (g - a0_bar - u_bar - delta_u_bar)/2 "
+                   f"= ({g} - {a0_bar:.3f} - {p.u_bar} - {p.delta_u_bar})/2 = {bound:.3f} (non-singular extraction)")
+    for i, roots in enumerate(hurwitz_attitude_roots(params)):
+        if any(r.real >= 0 for r in roots):
+            out.append(f"Hurwitz (43), axis {'xyz'[i]}: roots {roots} not in the open left half-plane "
+                       "(attitude.k3, attitude.k4)")
+    for i, roots in enumerate(hurwitz_position_roots(params)):
+        if any(r.real >= 0 for r in roots):
+            out.append(f"Hurwitz (45), axis {'xyz'[i]}: roots {roots} not in the open left half-plane "
+                       "(position.k1, position.k2)")
+    if controller in ("proposed", "nonsingular", "observer"):
+        for i in range(3):
+            rp = discrete_spectral_radius_position(params, i)
+            details[f"rho_position_{'xyz'[i]}"] = rp
+            if rp >= 1.0:
+                out.append(f"discrete stability, position loop axis {'xyz'[i]} at {p.rate_hz:g} Hz: spectral radius "
+                           f"{rp:.3f} >= 1 (position.k1, position.k2, position.alpha_p)")
+            ra = discrete_spectral_radius_attitude(params, i)
+            details[f"rho_attitude_{'xyz'[i]}"] = ra
+            if ra >= 1.0:
+                J = v.inertia[i]
+                out.append(f"discrete stability, attitude loop axis {'xyz'[i]} at {params.attitude.rate_hz:g} Hz: "
+                           f"spectral radius {ra:.3f} >= 1 (attitude.k4 Ts/J = "
+                           f"{params.attitude.k4 / params.attitude.rate_hz / J:.2f}; keep it well below 2: lower "
+                           "attitude.k4)")
+    return ConditionReport(a0_bar, bound, out, details)

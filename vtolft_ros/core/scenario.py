@@ -1,0 +1,192 @@
+"""Scenarios: trajectory, initial state, fault and wind schedules, preset and overrides.
+
+A scenario file (``config/scenarios/<name>.yaml``, or any path) looks like::
+
+    name: case2
+    description: ...
+    preset: paper-experiment          # config/<preset>.yaml (ROS 2 params format)
+    controller: proposed              # default controller for this scenario
+    duration: 40.0                    # s
+    steady_state_start: 10.0          # s, start of the MD/SD/RMSE window
+    trajectory: {type: circle, radius: 0.5, omega: 0.5, climb_height: 1.0, climb_rate: 0.5}
+    initial: {position: [0.5, 0, 0], euler_deg: [0, 0, 0]}
+    faults:                           # v_i, loss of effectiveness, 0 <= v_i < 1
+      - {t: 10, value: [0, 0, 0.10, 0.15]}
+      - {t: 20, value: [0.30, 0, 0, 0]}
+    wind:
+      schedule: [{t: 0, value: [4, 0, 0]}]          # mean wind, m/s, world
+      turbulence: {sigma: [0.3, 0.3, 0.15], length_scale: [200, 200, 50], airspeed: 4, seed: 1}
+    params: {position: {alpha_p: 0.3}}               # overrides on the preset
+    metrics: {ct_threshold: 0.1, ct_hold: 1.0}       # m, s (convergence time definition)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import ConfigError
+from . import params as P
+from .schedule import Schedule, validate_fault, validate_wind
+from .trajectory import Trajectory, make_trajectory
+from .wind import TurbulenceParams
+
+
+def config_dir() -> Path:
+    """The package's config directory (source tree, or the installed share/vtolft_ros/config)."""
+    try:
+        from ..resources import config_dir as _cd
+        return Path(_cd())
+    except ImportError:  # pragma: no cover - resources module is part of the package
+        return Path(__file__).resolve().parents[2] / "config"
+
+
+def preset_path(name: str) -> Path:
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml") and p.exists():
+        return p
+    cand = config_dir() / f"{name}.yaml"
+    if not cand.exists():
+        raise ConfigError(f"unknown preset {name!r}: no {cand}; available: {', '.join(list_presets())}")
+    return cand
+
+
+def list_presets():
+    return sorted(p.stem for p in config_dir().glob("*.yaml"))
+
+
+def list_scenarios():
+    return sorted(p.stem for p in (config_dir() / "scenarios").glob("*.yaml"))
+
+
+def load_preset(name: str) -> P.Params:
+    return P.load_params(preset_path(name))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    preset: str
+    controller: str
+    duration: float
+    steady_state_start: float
+    trajectory_spec: dict
+    initial_position: tuple
+    initial_euler_deg: tuple
+    fault_schedule: Schedule
+    wind_schedule: Schedule
+    turbulence: TurbulenceParams
+    params: P.Params
+    ct_threshold: float = 0.1
+    ct_hold: float = 1.0
+    source: str = ""
+    overrides: dict = field(default_factory=dict)
+
+    def trajectory(self) -> Trajectory:
+        return make_trajectory(self.trajectory_spec)
+
+    def a0_bar(self) -> float:
+        return self.trajectory().a0_bar(self.duration)
+
+    def fault_events(self):
+        return self.fault_schedule.events()
+
+    def wind_events(self):
+        return self.wind_schedule.events()
+
+    def with_params(self, params: P.Params) -> "Scenario":
+        return dataclasses.replace(self, params=params)
+
+
+_KEYS = {"name", "description", "preset", "controller", "duration", "steady_state_start", "trajectory", "initial",
+         "faults", "wind", "params", "metrics"}
+
+
+def _num(d, key, where, default=None, lo=None, lo_open=False):
+    v = d.get(key, default)
+    if v is None:
+        raise ConfigError(f"{where}: '{key}' is required")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(f"{where}.{key}: expected a number, got {v!r}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ConfigError(f"{where}.{key} = {v}: must be {'>' if lo_open else '>='} {lo}")
+    return float(v)
+
+
+def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a mapping (see config/scenarios/*.yaml)")
+    unknown = sorted(set(data) - _KEYS)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(_KEYS))}")
+    name = str(data.get("name", Path(where).stem))
+    preset = str(data.get("preset", "paper-sim"))
+    controller = str(data.get("controller", "proposed"))
+    if controller not in P.CONTROLLERS:
+        raise ConfigError(f"{where}.controller: {controller!r} is not one of {', '.join(P.CONTROLLERS)}")
+    duration = _num(data, "duration", where, lo=0.0, lo_open=True)
+    ss = _num(data, "steady_state_start", where, default=10.0, lo=0.0)
+    if ss >= duration:
+        raise ConfigError(f"{where}.steady_state_start = {ss} s must be before the end (duration = {duration} s)")
+    traj = data.get("trajectory")
+    make_trajectory(traj, f"{where}.trajectory")  # validate now
+    init = data.get("initial", {}) or {}
+    if not isinstance(init, dict) or set(init) - {"position", "euler_deg"}:
+        raise ConfigError(f"{where}.initial: expected {{position: [x, y, z] m, euler_deg: [roll, pitch, yaw]}}")
+    pos = validate_wind(init.get("position", [0, 0, 0]), f"{where}.initial.position", limit=1e4)
+    eul = validate_wind(init.get("euler_deg", [0, 0, 0]), f"{where}.initial.euler_deg", limit=180.0)
+    faults = Schedule(data.get("faults"), (0, 0, 0, 0), validate_fault, f"{where}.faults")
+    wind = data.get("wind", {}) or {}
+    if not isinstance(wind, dict) or set(wind) - {"schedule", "turbulence"}:
+        raise ConfigError(f"{where}.wind: expected {{schedule: [...], turbulence: {{...}}}}")
+    wind_s = Schedule(wind.get("schedule"), (0, 0, 0), validate_wind, f"{where}.wind.schedule")
+    tb = wind.get("turbulence", {}) or {}
+    tkeys = {f.name for f in dataclasses.fields(TurbulenceParams)}
+    if not isinstance(tb, dict) or set(tb) - tkeys:
+        raise ConfigError(f"{where}.wind.turbulence: unknown key(s); known: {', '.join(sorted(tkeys))}")
+    try:
+        turb = TurbulenceParams(
+            sigma=validate_wind(tb.get("sigma", [0, 0, 0]), f"{where}.wind.turbulence.sigma", limit=20.0),
+            length_scale=validate_wind(tb.get("length_scale", [200, 200, 50]), f"{where}.wind.turbulence.length_scale",
+                                       limit=1e5),
+            airspeed=_num(tb, "airspeed", f"{where}.wind.turbulence", default=4.0, lo=0.0, lo_open=True),
+            seed=int(tb.get("seed", 0)))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}.wind.turbulence: {exc}") from None
+    if any(s < 0 for s in turb.sigma) or any(L <= 0 for L in turb.length_scale):
+        raise ConfigError(f"{where}.wind.turbulence: sigma must be >= 0 and length_scale > 0")
+    base = load_preset(preset)
+    overrides = data.get("params", {}) or {}
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{where}.params: expected a mapping of parameter groups")
+    for g in overrides:
+        if g not in P._GROUP_CLASSES:
+            raise ConfigError(f"{where}.params: unknown parameter group {g!r}; known: {', '.join(P._GROUP_CLASSES)}")
+    params = P.replace(base, **overrides) if overrides else base
+    metrics = data.get("metrics", {}) or {}
+    if not isinstance(metrics, dict) or set(metrics) - {"ct_threshold", "ct_hold"}:
+        raise ConfigError(f"{where}.metrics: known keys are ct_threshold (m) and ct_hold (s)")
+    return Scenario(name=name, description=str(data.get("description", "")), preset=preset, controller=controller,
+                    duration=duration, steady_state_start=ss, trajectory_spec=dict(traj),
+                    initial_position=pos, initial_euler_deg=eul, fault_schedule=faults, wind_schedule=wind_s,
+                    turbulence=turb, params=params,
+                    ct_threshold=_num(metrics, "ct_threshold", f"{where}.metrics", default=0.1, lo=0.0, lo_open=True),
+                    ct_hold=_num(metrics, "ct_hold", f"{where}.metrics", default=1.0, lo=0.0),
+                    source=where, overrides=overrides)
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A bundled scenario by name (``paper-sim``, ``case2``, ...) or a YAML file path."""
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.exists():
+            raise ConfigError(f"scenario file {p} does not exist")
+    else:
+        p = config_dir() / "scenarios" / f"{name_or_path}.yaml"
+        if not p.exists():
+            raise ConfigError(f"unknown scenario {name_or_path!r}; bundled: {', '.join(list_scenarios())} "
+                              "(or give a path to a scenario YAML file)")
+    return scenario_from_dict(P.read_yaml(p), where=str(p))

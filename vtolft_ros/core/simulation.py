@@ -1,0 +1,199 @@
+"""The in-process closed loop: the exact multi-rate schedule of the ROS 2 lockstep loop.
+
+At plant tick k (t = k dt, dt = 1/plant rate): fault and wind events with time <= t take effect;
+if the position loop is due (k divisible by plant_rate/120) it computes on the state at t; then,
+if the attitude loop is due, it computes on the same state with the newest attitude setpoint;
+then the plant advances one RK4 step with the rotor commands held (zero-order hold). The ROS 2
+lockstep loop (vtolft_ros.nodes) reproduces this order, so both runs agree to rounding.
+
+Samples are recorded at every attitude tick (200 Hz).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigError
+from .controllers import make_attitude_controller, make_position_controller
+from .metrics import summary
+from .plant import Plant, initial_state
+from .quaternion import tilt_angle
+from .scenario import Scenario
+from .wind import WindField
+
+DIVERGENCE_M = 50.0
+
+
+def loop_divisors(params):
+    """(plant steps per position tick, per attitude tick); errors if the rates do not divide."""
+    pr, pp, pa = params.plant.rate_hz, params.position.rate_hz, params.attitude.rate_hz
+    out = []
+    for name, r in (("position.rate_hz", pp), ("attitude.rate_hz", pa)):
+        d = pr / r
+        if abs(d - round(d)) > 1e-9 or round(d) < 1:
+            raise ConfigError(f"{name} = {r} Hz must divide plant.rate_hz = {pr} Hz (so loops fall on plant steps)")
+        out.append(int(round(d)))
+    return tuple(out)
+
+
+SERIES = ("t", "p", "v", "q", "w", "p0", "p0d", "q_c", "thrust_cmd", "rotor_cmd", "rotor_thrust", "u_hat", "tau_hat",
+          "dist_force", "dist_torque", "fault", "wind")
+
+
+@dataclass
+class SimResult:
+    scenario: str
+    controller: str
+    duration_s: float
+    series: dict               #: name -> numpy array, sampled at each attitude tick
+    end_reason: str
+    crashed: bool
+    crash_reason: str | None
+    step_time_us: dict          #: {"position": mean, "attitude": mean}
+    wall_time_s: float
+    metrics: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        m = self.metrics
+        return {"scenario": self.scenario, "controller": self.controller, "duration_s": self.duration_s,
+                "md_m": m.get("md_m"), "sd_m": m.get("sd_m"), "rmse_m": m.get("rmse_m"),
+                "max_error_m": m.get("max_error_m"), "ec_n": m.get("ec_n"), "ct_s": m.get("ct_s"),
+                "crashed": self.crashed, "crash_reason": self.crash_reason, "end_reason": self.end_reason,
+                "per_axis": m.get("per_axis"),
+                "mt_position_us": self.step_time_us.get("position"), "mt_attitude_us": self.step_time_us.get("attitude"),
+                "real_time_factor": (self.duration_s / self.wall_time_s) if self.wall_time_s > 0 else None}
+
+
+class ClosedLoop:
+    """One vehicle's closed loop, steppable tick by tick (used by simulate() and the benchmarks)."""
+
+    def __init__(self, scenario: Scenario, controller: str | None = None, params=None):
+        self.scenario = scenario
+        self.controller = controller or scenario.controller
+        self.params = params or scenario.params
+        prm = self.params
+        self.pos_div, self.att_div = loop_divisors(prm)
+        self.dt = 1.0 / prm.plant.rate_hz
+        self.traj = scenario.trajectory()
+        x0 = initial_state(scenario.initial_position, tuple(math.radians(a) for a in scenario.initial_euler_deg))
+        self.plant = Plant(prm.vehicle, prm.plant, x0)
+        self.wind = WindField(scenario.turbulence, self.dt)
+        self.pos = make_position_controller(self.controller, prm)
+        self.att = make_attitude_controller(self.controller, prm)
+        self.fault_events = scenario.fault_events()
+        self.wind_events = scenario.wind_events()
+        self.fault = (0.0, 0.0, 0.0, 0.0)
+        self._fi = self._wi = 0
+        self.k = 0
+        self.q_c = (1.0, 0.0, 0.0, 0.0)
+        self.thrust = 0.0
+        self.rotor_cmd = (0.0, 0.0, 0.0, 0.0)
+        self.u_hat = (0.0, 0.0, 0.0)
+        self.tau_hat = (0.0, 0.0, 0.0)
+        self.q_c_f = (1.0, 0.0, 0.0, 0.0)
+        self.ref = self.traj(0.0)
+        self.t_pos = 0.0
+        self.t_att = 0.0
+        self.n_pos = 0
+        self.n_att = 0
+
+    def apply_events(self, t):
+        fe, we = self.fault_events, self.wind_events
+        while self._fi < len(fe) and fe[self._fi][0] <= t + 1e-9:
+            self.fault = fe[self._fi][1]
+            self._fi += 1
+        while self._wi < len(we) and we[self._wi][0] <= t + 1e-9:
+            self.wind.set_mean(we[self._wi][1])
+            self._wi += 1
+
+    def tick(self):
+        """One plant tick: events, due controllers, one plant step. Returns True on an attitude tick."""
+        k = self.k
+        t = k * self.dt
+        self.apply_events(t)
+        x = self.plant.state
+        att_due = k % self.att_div == 0
+        if k % self.pos_div == 0:
+            ref = self.ref = self.traj(t)
+            c0 = time.perf_counter()
+            out = self.pos.step(x[0:3], x[3:6], ref[0], ref[1], ref[2])
+            self.t_pos += time.perf_counter() - c0
+            self.n_pos += 1
+            self.q_c, self.thrust, self.u_hat = out[0], out[1], out[3]
+        if att_due:
+            c0 = time.perf_counter()
+            out = self.att.step(x[6:10], x[10:13], self.q_c, self.thrust)
+            self.t_att += time.perf_counter() - c0
+            self.n_att += 1
+            self.rotor_cmd, self.tau_hat, self.q_c_f = out[0], out[2], out[3]
+        self.plant.step(self.rotor_cmd, self.fault, self.wind.step())
+        self.k = k + 1
+        return att_due
+
+
+def simulate(scenario: Scenario, controller: str | None = None, params=None, duration: float | None = None,
+             record: bool = True, progress=None) -> SimResult:
+    """Run the scenario in-process and return its time series and metrics."""
+    loop = ClosedLoop(scenario, controller, params)
+    dur = scenario.duration if duration is None else duration
+    n = int(round(dur / loop.dt))
+    rec = {k: [] for k in SERIES}
+    plant = loop.plant
+    end_reason = "completed"
+    wall0 = time.perf_counter()
+    every = max(1, n // 100)
+    for k in range(n):
+        t = k * loop.dt
+        x = plant.state
+        att_due = loop.tick()
+        if att_due and record:
+            # sample at the attitude tick: state at t and the commands computed from it
+            rec["t"].append(t)
+            rec["p"].append(x[0:3])
+            rec["v"].append(x[3:6])
+            rec["q"].append(x[6:10])
+            rec["w"].append(x[10:13])
+            rec["p0"].append(loop.ref[0])
+            rec["p0d"].append(loop.ref[1])
+            rec["q_c"].append(loop.q_c_f)
+            rec["thrust_cmd"].append(loop.thrust)
+            rec["rotor_cmd"].append(loop.rotor_cmd)
+            rec["rotor_thrust"].append(plant.thrust_actual)
+            rec["u_hat"].append(loop.u_hat)
+            rec["tau_hat"].append(loop.tau_hat)
+            rec["dist_force"].append(plant.disturbance_force)
+            rec["dist_torque"].append(plant.disturbance_torque)
+            rec["fault"].append(loop.fault)
+            rec["wind"].append(loop.wind.mean)
+        if progress is not None and k % every == 0:
+            progress(t)
+        if plant.crashed is not None:
+            end_reason = "crashed: " + plant.crashed
+            break
+        if k % 600 == 0:
+            s = plant.state
+            r = loop.ref[0]
+            if math.dist(s[0:3], r) > DIVERGENCE_M:
+                plant.crashed = f"diverged: |p - p0| > {DIVERGENCE_M:g} m"
+                end_reason = "crashed: " + plant.crashed
+                break
+            if plant.airborne and tilt_angle(s[6:10]) > math.pi / 2:
+                plant.crashed = "flipped: tilt > 90 deg"
+                end_reason = "crashed: " + plant.crashed
+                break
+    wall = time.perf_counter() - wall0
+    series = {k: np.asarray(v, float) for k, v in rec.items()}
+    res = SimResult(scenario=scenario.name, controller=loop.controller,
+                    duration_s=round(loop.k * loop.dt, 9), series=series, end_reason=end_reason,
+                    crashed=plant.crashed is not None, crash_reason=plant.crashed,
+                    step_time_us={"position": 1e6 * loop.t_pos / max(loop.n_pos, 1),
+                                  "attitude": 1e6 * loop.t_att / max(loop.n_att, 1)},
+                    wall_time_s=wall)
+    if record and len(series["t"]):
+        res.metrics = summary(series["t"], series["p"], series["p0"], series["rotor_thrust"],
+                              scenario.steady_state_start, scenario.ct_threshold, scenario.ct_hold)
+    return res
