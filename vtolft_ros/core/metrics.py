@@ -52,14 +52,24 @@ def convergence_time(t, err_norm, threshold: float, hold: float):
     return None
 
 
-def energy_consumption(t, thrusts) -> float:
-    """EC = sum_i int f_i dt / T with f zero-order held between samples (N)."""
+def energy_consumption(t, thrusts, end_time=None) -> float:
+    """EC = sum_i int f_i dt / T (N): thrusts zero-order held from each sample to the next.
+
+    The last sample is held for the median sample period (or to ``end_time``), so a run of N
+    uniformly spaced samples of constant thrust F gives exactly F.
+    """
     t = np.asarray(t, float)
-    f = np.asarray(thrusts, float).sum(axis=1)
-    if len(t) < 2:
-        return float(f.mean()) if len(f) else float("nan")
+    f = np.asarray(thrusts, float)
+    if f.ndim == 2:
+        f = f.sum(axis=1)
+    if len(t) == 0:
+        return float("nan")
+    if len(t) == 1:
+        return float(f[0])
     dt = np.diff(t)
-    return float(np.sum(f[:-1] * dt) / (t[-1] - t[0]))
+    last = (end_time - t[-1]) if end_time is not None else float(np.median(dt))
+    w = np.append(dt, last)
+    return float(np.sum(f * w) / np.sum(w))
 
 
 def summary(t, p, p0, thrusts, t_ss, ct_threshold, ct_hold) -> dict:

@@ -59,6 +59,7 @@ class Plant:
         self.airborne = state[2] > 0.05
         self.crashed = None   # reason string once crashed
         self._dist_inputs = None
+        self.last_wind = (0.0, 0.0, 0.0)
 
     def step(self, f_cmd, fault, wind):
         """Advance one step of ``dt`` with inputs held; returns the new state."""
@@ -74,6 +75,7 @@ class Plant:
         self.motor = mot
         fa = (mot[0] * (1.0 - fault[0]), mot[1] * (1.0 - fault[1]), mot[2] * (1.0 - fault[2]), mot[3] * (1.0 - fault[3]))
         self.thrust_actual = fa
+        self.last_wind = wind
         T, tau = wrench_from_thrusts(fa, self.l, self.c)
         tau = (tau[0] + self.dtau[0], tau[1] + self.dtau[1], tau[2] + self.dtau[2])
         x = self.state

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from .controllers import make_attitude_controller, make_position_controller
-from .metrics import summary
+from .metrics import convergence_time, energy_consumption, tracking_metrics
 from .plant import Plant, initial_state
 from .quaternion import tilt_angle
 from .scenario import Scenario
@@ -40,16 +40,27 @@ def loop_divisors(params):
     return tuple(out)
 
 
-SERIES = ("t", "p", "v", "q", "w", "p0", "p0d", "q_c", "thrust_cmd", "rotor_cmd", "rotor_thrust", "u_hat", "tau_hat",
-          "dist_force", "dist_torque", "fault", "wind")
+POS_SERIES = ("t", "p", "v", "p0", "p0d", "p0dd", "q_c_raw", "thrust", "u_hat")
+ATT_SERIES = ("t", "p", "v", "q", "w", "q_c", "rotor_cmd", "rotor_thrust", "tau_hat", "dist_force", "dist_torque", "wind")
 
 
 @dataclass
 class SimResult:
+    """A run's time series and summary.
+
+    ``pos``: samples at each position tick (120 Hz): state p, v and the reference p0, p0', p0''
+    the controller used at that tick, its raw attitude command, thrust and estimate u_u^.
+    ``att``: samples at each attitude tick (200 Hz): state, filtered q_c, rotor commands, actual
+    rotor thrusts over the step that starts there, tau_u^, the true lumped disturbances and the
+    total wind of that step. ``faults``: (t, v) at each change. The metrics use ``pos`` for the
+    tracking error (p and p0 at the same tick) and ``att`` for the energy.
+    """
     scenario: str
     controller: str
     duration_s: float
-    series: dict               #: name -> numpy array, sampled at each attitude tick
+    pos: dict
+    att: dict
+    faults: list
     end_reason: str
     crashed: bool
     crash_reason: str | None
@@ -141,59 +152,90 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     loop = ClosedLoop(scenario, controller, params)
     dur = scenario.duration if duration is None else duration
     n = int(round(dur / loop.dt))
-    rec = {k: [] for k in SERIES}
+    pos = {k: [] for k in POS_SERIES}
+    att = {k: [] for k in ATT_SERIES}
+    faults = []
     plant = loop.plant
     end_reason = "completed"
     wall0 = time.perf_counter()
     every = max(1, n // 100)
+    pos_div, att_div = loop.pos_div, loop.att_div
+    last_fault = None
     for k in range(n):
         t = k * loop.dt
         x = plant.state
-        att_due = loop.tick()
-        if att_due and record:
-            # sample at the attitude tick: state at t and the commands computed from it
-            rec["t"].append(t)
-            rec["p"].append(x[0:3])
-            rec["v"].append(x[3:6])
-            rec["q"].append(x[6:10])
-            rec["w"].append(x[10:13])
-            rec["p0"].append(loop.ref[0])
-            rec["p0d"].append(loop.ref[1])
-            rec["q_c"].append(loop.q_c_f)
-            rec["thrust_cmd"].append(loop.thrust)
-            rec["rotor_cmd"].append(loop.rotor_cmd)
-            rec["rotor_thrust"].append(plant.thrust_actual)
-            rec["u_hat"].append(loop.u_hat)
-            rec["tau_hat"].append(loop.tau_hat)
-            rec["dist_force"].append(plant.disturbance_force)
-            rec["dist_torque"].append(plant.disturbance_torque)
-            rec["fault"].append(loop.fault)
-            rec["wind"].append(loop.wind.mean)
+        loop.tick()
+        if record:
+            if loop.fault is not last_fault:
+                faults.append((t, loop.fault))
+                last_fault = loop.fault
+            if k % pos_div == 0:
+                ref = loop.ref
+                pos["t"].append(t)
+                pos["p"].append(x[0:3])
+                pos["v"].append(x[3:6])
+                pos["p0"].append(ref[0])
+                pos["p0d"].append(ref[1])
+                pos["p0dd"].append(ref[2])
+                pos["q_c_raw"].append(loop.q_c)
+                pos["thrust"].append(loop.thrust)
+                pos["u_hat"].append(loop.u_hat)
+            if k % att_div == 0:
+                att["t"].append(t)
+                att["p"].append(x[0:3])
+                att["v"].append(x[3:6])
+                att["q"].append(x[6:10])
+                att["w"].append(x[10:13])
+                att["q_c"].append(loop.q_c_f)
+                att["rotor_cmd"].append(loop.rotor_cmd)
+                att["rotor_thrust"].append(plant.thrust_actual)
+                att["tau_hat"].append(loop.tau_hat)
+                att["dist_force"].append(plant.disturbance_force)
+                att["dist_torque"].append(plant.disturbance_torque)
+                att["wind"].append(plant.last_wind)
         if progress is not None and k % every == 0:
             progress(t)
         if plant.crashed is not None:
             end_reason = "crashed: " + plant.crashed
             break
         if k % 600 == 0:
-            s = plant.state
-            r = loop.ref[0]
-            if math.dist(s[0:3], r) > DIVERGENCE_M:
-                plant.crashed = f"diverged: |p - p0| > {DIVERGENCE_M:g} m"
-                end_reason = "crashed: " + plant.crashed
-                break
-            if plant.airborne and tilt_angle(s[6:10]) > math.pi / 2:
-                plant.crashed = "flipped: tilt > 90 deg"
-                end_reason = "crashed: " + plant.crashed
+            reason = check_envelope(plant, loop.ref[0])
+            if reason:
+                plant.crashed = reason
+                end_reason = "crashed: " + reason
                 break
     wall = time.perf_counter() - wall0
-    series = {k: np.asarray(v, float) for k, v in rec.items()}
-    res = SimResult(scenario=scenario.name, controller=loop.controller,
-                    duration_s=round(loop.k * loop.dt, 9), series=series, end_reason=end_reason,
+    res = SimResult(scenario=scenario.name, controller=loop.controller, duration_s=round(loop.k * loop.dt, 9),
+                    pos={k: np.asarray(v, float) for k, v in pos.items()},
+                    att={k: np.asarray(v, float) for k, v in att.items()}, faults=faults, end_reason=end_reason,
                     crashed=plant.crashed is not None, crash_reason=plant.crashed,
                     step_time_us={"position": 1e6 * loop.t_pos / max(loop.n_pos, 1),
                                   "attitude": 1e6 * loop.t_att / max(loop.n_att, 1)},
                     wall_time_s=wall)
-    if record and len(series["t"]):
-        res.metrics = summary(series["t"], series["p"], series["p0"], series["rotor_thrust"],
-                              scenario.steady_state_start, scenario.ct_threshold, scenario.ct_hold)
+    if record and len(res.pos["t"]):
+        res.metrics = run_metrics(res.pos, res.att, scenario)
     return res
+
+
+def check_envelope(plant, p0) -> str | None:
+    """Reason to end a run early beyond a crash the plant detected: divergence or flipping."""
+    s = plant.state
+    if math.dist(s[0:3], p0) > DIVERGENCE_M:
+        return f"diverged: |p - p0| > {DIVERGENCE_M:g} m"
+    if plant.airborne and tilt_angle(s[6:10]) > math.pi / 2:
+        return "flipped: tilt > 90 deg"
+    return None
+
+
+def run_metrics(pos: dict, att: dict, scenario: Scenario) -> dict:
+    """The summary metrics from position-tick and attitude-tick series (in-process or from a bag)."""
+    m = tracking_metrics_and_ct(pos["t"], pos["p"], pos["p0"], scenario)
+    m["ec_n"] = energy_consumption(att["t"], att["rotor_thrust"], end_time=None)
+    return m
+
+
+def tracking_metrics_and_ct(t, p, p0, scenario: Scenario) -> dict:
+    m = tracking_metrics(t, p, p0, scenario.steady_state_start)
+    en = np.linalg.norm(np.asarray(p, float) - np.asarray(p0, float), axis=1) if len(t) else np.zeros(0)
+    m["ct_s"] = convergence_time(t, en, scenario.ct_threshold, scenario.ct_hold)
+    return m
