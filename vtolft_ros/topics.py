@@ -34,6 +34,8 @@ POSITION_ESTIMATE = Topic("position_controller/estimate", "geometry_msgs/msg/Vec
                           "dynamics estimate u_u^ (eq. 12), m/s^2, world")
 ATTITUDE_ESTIMATE = Topic("attitude_controller/estimate", "geometry_msgs/msg/Vector3Stamped", "attitude_controller", "200 Hz",
                           "dynamics estimate tau_u^ (eq. 25), N m, base_link")
+Q_C_FILTERED = Topic("attitude_controller/q_c_filtered", "geometry_msgs/msg/QuaternionStamped", "attitude_controller",
+                     "200 Hz", "command filter output q_c used in the attitude error (20), world <- base_link")
 ROTOR_COMMAND = Topic("rotor_thrust_cmd", "sensor_msgs/msg/JointState", "attitude_controller", "200 Hz",
                       "per-rotor thrust command after mixer saturation: effort[i] in N, names rotor_1..rotor_4")
 ROTOR_THRUST = Topic("rotor_thrust", "sensor_msgs/msg/JointState", "plant_simulator", "200 Hz",
@@ -54,7 +56,7 @@ DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "all 
                     "status, input rejection counters, controller step compute time")
 
 ALL_TOPICS = (ODOMETRY, CLOCK, ATTITUDE_SETPOINT, THRUST_SETPOINT, REFERENCE_USED, REFERENCE_IN, POSITION_ESTIMATE,
-              ATTITUDE_ESTIMATE, ROTOR_COMMAND, ROTOR_THRUST, DISTURBANCE_FORCE, DISTURBANCE_TORQUE, FAULT_IN, WIND_IN,
+              ATTITUDE_ESTIMATE, Q_C_FILTERED, ROTOR_COMMAND, ROTOR_THRUST, DISTURBANCE_FORCE, DISTURBANCE_TORQUE, FAULT_IN, WIND_IN,
               FAULT_ACTIVE, WIND_ACTIVE, DIAGNOSTICS)
 
 DEFAULT_NAMESPACE = "/vtol"

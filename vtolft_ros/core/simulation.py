@@ -213,7 +213,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                                   "attitude": 1e6 * loop.t_att / max(loop.n_att, 1)},
                     wall_time_s=wall)
     if record and len(res.pos["t"]):
-        res.metrics = run_metrics(res.pos, res.att, scenario)
+        res.metrics = run_metrics(res.pos, res.att, scenario.steady_state_start, scenario.ct_threshold,
+                                  scenario.ct_hold)
     return res
 
 
@@ -227,15 +228,10 @@ def check_envelope(plant, p0) -> str | None:
     return None
 
 
-def run_metrics(pos: dict, att: dict, scenario: Scenario) -> dict:
+def run_metrics(pos: dict, att: dict, steady_state_start: float, ct_threshold: float, ct_hold: float) -> dict:
     """The summary metrics from position-tick and attitude-tick series (in-process or from a bag)."""
-    m = tracking_metrics_and_ct(pos["t"], pos["p"], pos["p0"], scenario)
-    m["ec_n"] = energy_consumption(att["t"], att["rotor_thrust"], end_time=None)
-    return m
-
-
-def tracking_metrics_and_ct(t, p, p0, scenario: Scenario) -> dict:
-    m = tracking_metrics(t, p, p0, scenario.steady_state_start)
-    en = np.linalg.norm(np.asarray(p, float) - np.asarray(p0, float), axis=1) if len(t) else np.zeros(0)
-    m["ct_s"] = convergence_time(t, en, scenario.ct_threshold, scenario.ct_hold)
+    m = tracking_metrics(pos["t"], pos["p"], pos["p0"], steady_state_start)
+    en = np.linalg.norm(np.asarray(pos["p"], float) - np.asarray(pos["p0"], float), axis=1) if len(pos["t"]) else []
+    m["ct_s"] = convergence_time(pos["t"], en, ct_threshold, ct_hold)
+    m["ec_n"] = energy_consumption(att["t"], att["rotor_thrust"])
     return m

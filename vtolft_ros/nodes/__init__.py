@@ -1,0 +1,1 @@
+"""ROS 2 node wrappers: they convert messages, own time and rate, and publish. No control math here."""

@@ -1,0 +1,257 @@
+"""What every vtolft node shares: parameters from the core's dataclasses, validation, spinning.
+
+Parameters: every field of :class:`vtolft_ros.core.params.Params` is declared as ``group.field``
+with its unit, description and range in the descriptor; the defaults come from the node's
+scenario (its preset plus overrides), and a params file or ``-p`` overrides win. At start the full
+set is validated with the core's rules and the paper's conditions (exit status 2 with the reason
+if they fail); later ``set_parameters`` calls are validated the same way and refused with the
+reason if they would break a rule (the old value stays).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..core import params as P
+from ..core.scenario import load_scenario
+from ..errors import ConfigError, VtolftError
+
+#: QoS of every loop topic: reliable, volatile, keep last 1000 (lockstep must lose nothing).
+LOOP_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                      history=HistoryPolicy.KEEP_LAST, depth=1000)
+
+MODES = ("lockstep", "realtime")
+
+
+class StartupError(VtolftError):
+    """A node cannot start (bad parameters or scenario): printed, exit status 2."""
+
+
+class VtolftNode(Node):
+    """Base node: declares the core parameters and the common ones, validates, rebuilds on change."""
+
+    #: which core parameter groups this node uses (all are declared; these are validated)
+    GROUPS = tuple(P._GROUP_CLASSES)
+
+    def __init__(self, name: str, **kw):
+        super().__init__(name, **kw)
+        self._declare_common()
+        self.scenario = self._load_scenario()
+        self.params = self._declare_core(self.scenario.params)
+        self.controller_name = self.get_parameter("controller").value or self.scenario.controller
+        if self.controller_name not in P.CONTROLLERS:
+            raise StartupError(f"parameter controller: {self.controller_name!r} is not one of {', '.join(P.CONTROLLERS)}")
+        self._check(self.params)
+        self._pending_params = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _declare_common(self):
+        d = self.declare_parameter
+        d("scenario", "paper-sim", ParameterDescriptor(
+            description="bundled scenario name or scenario YAML path: trajectory, initial state, schedules, preset",
+            read_only=True))
+        d("controller", "", ParameterDescriptor(
+            description=f"controller: {', '.join(P.CONTROLLERS)} (empty = the scenario's)", read_only=True))
+        d("mode", "lockstep", ParameterDescriptor(
+            description="lockstep: compute on each stamped state message (deterministic); realtime: own timers",
+            read_only=True))
+        d("allow_violations", False, ParameterDescriptor(
+            description="start even if the parameters violate the paper's conditions (warn instead)", read_only=True))
+        d("recorder_present", False, ParameterDescriptor(
+            description="lockstep: a recorder subscribes to every output; wait for it before taking inputs, so "
+                        "the bag holds every message", read_only=True))
+        mode = self.get_parameter("mode").value
+        if mode not in MODES:
+            raise StartupError(f"parameter mode: {mode!r} is not one of {', '.join(MODES)}")
+        self.mode = mode
+
+    def _load_scenario(self):
+        try:
+            return load_scenario(self.get_parameter("scenario").value)
+        except VtolftError as exc:
+            raise StartupError(f"parameter scenario: {exc}") from None
+
+    def _declare_core(self, base: P.Params) -> P.Params:
+        meta = P.describe()
+        flat = P.flatten(base)
+        values = {}
+        for key, default in flat.items():
+            m = meta[key]
+            desc = f"{m['description']} [{m['unit'] or 'unitless'}]"
+            if m["min"] is not None or m["max"] is not None:
+                lo = "(" if m["lo_open"] else "["
+                desc += f"; range {lo}{m['min']}, {m['max']}]"
+            pd = ParameterDescriptor(description=desc, dynamic_typing=True)
+            if isinstance(default, float) and m["min"] is not None and m["max"] is not None:
+                pd.floating_point_range = [FloatingPointRange(from_value=float(m["min"]), to_value=float(m["max"]),
+                                                              step=0.0)]
+                pd.dynamic_typing = False
+            try:
+                param = self.declare_parameter(key, default, pd)
+            except Exception as exc:  # rclpy raises several types for bad overrides
+                raise StartupError(f"parameter {key}: {exc} (expected {type(default).__name__}, {desc})") from None
+            values[key] = param.value
+        try:
+            return P.params_from_dict(P.unflatten(values), where=f"node {self.get_name()} parameters")
+        except ConfigError as exc:
+            raise StartupError(str(exc)) from None
+
+    def _check(self, params: P.Params):
+        rep = P.check_conditions(params, self.scenario.a0_bar(), self.controller_name)
+        if not rep.ok:
+            msg = "; ".join(rep.violations)
+            if self.get_parameter("allow_violations").value:
+                self.get_logger().warning(f"parameters violate the paper's conditions: {msg}")
+            else:
+                raise StartupError(f"parameters violate the paper's conditions: {msg} "
+                                   "(fix them, or set allow_violations:=true to fly anyway)")
+
+    def _on_set_parameters(self, changes):
+        flat = P.flatten(self.params)
+        for p in changes:
+            if p.name in flat:
+                flat[p.name] = p.value
+            elif p.name in ("scenario", "controller", "mode", "allow_violations"):
+                return SetParametersResult(successful=False, reason=f"{p.name} is read-only; restart the node")
+        try:
+            new = P.params_from_dict(P.unflatten(flat), where="set_parameters")
+            rep = P.check_conditions(new, self.scenario.a0_bar(), self.controller_name)
+            if not rep.ok and not self.get_parameter("allow_violations").value:
+                return SetParametersResult(successful=False, reason="; ".join(rep.violations))
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending_params = new
+        return SetParametersResult(successful=True)
+
+    def when_outputs_matched(self, outputs, start):
+        """Call ``start()`` once every publisher in ``outputs`` [(pub, n_loop_consumers)] is matched.
+
+        In lockstep mode a node must not take inputs before its outputs reach their consumers
+        (and the recorder, if ``recorder_present``), or the first messages would be lost and the
+        loop would deadlock or the bag would miss them. In realtime mode ``start()`` runs at once.
+        """
+        if self.mode != "lockstep":
+            start()
+            return
+        extra = 1 if self.get_parameter("recorder_present").value else 0
+        from rclpy.clock import Clock, ClockType
+        state = {"timer": None}
+
+        def poll():
+            if all(pub.get_subscription_count() >= n + extra for pub, n in outputs):
+                state["timer"].cancel()
+                self.get_logger().info("outputs matched; taking inputs")
+                start()
+        state["timer"] = self.create_timer(0.02, poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def take_pending_params(self):
+        """New validated params accepted by set_parameters since the last call (or None)."""
+        p, self._pending_params = self._pending_params, None
+        if p is not None:
+            self.params = p
+        return p
+
+
+def resolve_namespace(node: Node, name: str) -> str:
+    return node.resolve_topic_name(name)
+
+
+def make_executor():
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    except Exception:  # pragma: no cover - older rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+
+
+class Stopper:
+    """SIGINT/SIGTERM set ``stop``; the spin loop polls it (EventsExecutor.spin ignores SIGINT here)."""
+
+    def __init__(self):
+        self.stop = False
+        self.signal = None
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, self._handler)
+
+    def _handler(self, signum, frame):
+        self.stop = True
+        self.signal = signum
+
+
+def run_node(factory, args=None, *, poll=0.05) -> int:
+    """Init rclpy, build the node with ``factory()``, spin until signalled or ``node.finished``.
+
+    Returns the process exit status: 0 on a clean stop, ``node.exit_code`` if the node set one,
+    2 if it could not start (the reason is printed on stderr, nothing half-started stays).
+    """
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    stopper = Stopper()
+    node = None
+    try:
+        try:
+            node = factory()
+        except (StartupError, VtolftError) as exc:
+            print(f"[vtolft] cannot start: {exc}", file=sys.stderr, flush=True)
+            return 2
+        ex = make_executor()
+        ex.add_node(node)
+        future = rclpy.task.Future()
+        node.finish_future = future
+        while not stopper.stop and not future.done():
+            ex.spin_until_future_complete(future, timeout_sec=poll)
+        code = getattr(node, "exit_code", 0)
+        if hasattr(node, "on_shutdown"):
+            node.on_shutdown()
+        return int(code)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        try:
+            rclpy.shutdown()
+        except Exception:
+            pass
+
+
+class StepTimer:
+    """Compute-time statistics of a control step (us): count, mean, max; and wall period stats."""
+
+    def __init__(self):
+        self.n = 0
+        self.total = 0.0
+        self.max = 0.0
+        self.periods = []
+        self._last_wall = None
+
+    def add(self, dt_s: float):
+        us = dt_s * 1e6
+        self.n += 1
+        self.total += us
+        if us > self.max:
+            self.max = us
+
+    def mark_period(self):
+        now = time.perf_counter()
+        if self._last_wall is not None:
+            self.periods.append(now - self._last_wall)
+        self._last_wall = now
+
+    def values(self) -> dict:
+        out = {"steps": self.n, "compute_time_mean_us": f"{self.total / self.n:.3f}" if self.n else "nan",
+               "compute_time_max_us": f"{self.max:.3f}"}
+        if self.periods:
+            import numpy as np
+            a = np.asarray(self.periods) * 1e3
+            out.update(period_mean_ms=f"{a.mean():.4f}", period_p50_ms=f"{np.percentile(a, 50):.4f}",
+                       period_p99_ms=f"{np.percentile(a, 99):.4f}", period_max_ms=f"{a.max():.4f}",
+                       periods=len(a))
+        return out

@@ -1,0 +1,301 @@
+"""plant_simulator node: the 6-DOF plant (eqs. 1-6) with faults and wind; owns sim time (/clock).
+
+Subscribes: ``rotor_thrust_cmd`` (JointState effort, N), ``fault`` (Float64MultiArray, 4 values
+v_i in [0, 1)), ``wind`` (Vector3Stamped, mean wind m/s, world). Inputs take effect at the next
+plant step.
+Publishes: ``/clock``, ``odometry`` (at every position and attitude tick), ``rotor_thrust`` (actual
+f_i, at attitude ticks), ``disturbance/force`` and ``disturbance/torque`` (the true lumped
+disturbances, attitude ticks), ``fault_active`` (on change), ``wind_active`` (position ticks),
+``/diagnostics``.
+
+lockstep: the plant advances only after the rotor commands stamped with the current attitude
+tick have arrived. Optional input barriers (``input_barriers`` times with cumulative
+``input_barrier_counts``) make it hold at scheduled times until the orchestrator's fault/wind
+messages for that time have arrived, so scheduled inputs act at exactly the scheduled step.
+realtime: paced to the wall clock (``time_scale`` x), holding the latest rotor command.
+
+When the run ends (duration reached, crash, divergence, stall) it prints one line
+``VTOLFT_END {json}`` on stdout and exits (status 0; 4 for a stall).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Vector3Stamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from ..core.plant import Plant, initial_state
+from ..core.schedule import validate_fault, validate_wind
+from ..core.simulation import check_envelope, loop_divisors
+from ..core.wind import WindField
+from ..errors import ConfigError
+from . import convert as C
+from .common import LOOP_QOS, StartupError, VtolftNode, run_node
+
+
+class PlantSimulatorNode(VtolftNode):
+    def __init__(self):
+        super().__init__("plant_simulator")
+        d = self.declare_parameter
+        d("duration", self.scenario.duration, ParameterDescriptor(
+            description="sim time to run (s); 0 = until stopped", read_only=True))
+        d("input_barriers", [-1.0], ParameterDescriptor(
+            description="lockstep: sim times (s) at which to hold until input_barrier_counts inputs have arrived",
+            read_only=True))
+        d("input_barrier_counts", [0], ParameterDescriptor(
+            description="cumulative number of fault/wind messages required at each barrier", read_only=True))
+        d("wait_subscribers", 2, ParameterDescriptor(
+            description="lockstep: start once odometry has this many subscribers", read_only=True))
+        d("start_delay", 0.2, ParameterDescriptor(description="s of wall time to wait after discovery", read_only=True))
+        d("stall_timeout", 10.0, ParameterDescriptor(
+            description="lockstep: end the run with an error if no progress for this many wall seconds",
+            read_only=True))
+        d("time_scale", 1.0, ParameterDescriptor(description="realtime: sim seconds per wall second", read_only=True))
+        gp = self.get_parameter
+        self.duration = float(gp("duration").value)
+        bt, bc = list(gp("input_barriers").value), list(gp("input_barrier_counts").value)
+        if len(bt) != len(bc):
+            raise StartupError("input_barriers and input_barrier_counts must have the same length")
+        self.barriers = [(t, int(c)) for t, c in zip(bt, bc) if t >= 0.0]
+        self.wait_subscribers = int(gp("wait_subscribers").value)
+        self.start_delay = float(gp("start_delay").value)
+        self.stall_timeout = float(gp("stall_timeout").value)
+        self.time_scale = float(gp("time_scale").value)
+        if self.time_scale <= 0:
+            raise StartupError("time_scale must be > 0")
+        prm = self.params
+        try:
+            self.pos_div, self.att_div = loop_divisors(prm)
+        except ConfigError as exc:
+            raise StartupError(str(exc)) from None
+        self.dt = 1.0 / prm.plant.rate_hz
+        sc = self.scenario
+        x0 = initial_state(sc.initial_position, tuple(math.radians(a) for a in sc.initial_euler_deg))
+        self.plant = Plant(prm.vehicle, prm.plant, x0)
+        self.wind = WindField(sc.turbulence, self.dt)
+        self.n_ticks = int(round(self.duration / self.dt)) if self.duration > 0 else None
+        self.k = 0
+        self.phase = "start"
+        self.fault = (0.0, 0.0, 0.0, 0.0)
+        self.pending_fault = None
+        self.pending_wind = None
+        self.inputs_received = 0
+        self.rotor_cmd = (0.0, 0.0, 0.0, 0.0)
+        self.cmd = None            # (stamp_ns, values) latest received
+        self.started = False
+        self.finished = False
+        self.exit_code = 0
+        self.fault_published = None
+        self._last_progress = (time.monotonic(), 0)
+        self._ref_check = None
+        self.pub_clock = self.create_publisher(ClockMsg, "/clock", LOOP_QOS)
+        self.pub_odom = self.create_publisher(Odometry, "odometry", LOOP_QOS)
+        self.pub_thrust = self.create_publisher(JointState, "rotor_thrust", LOOP_QOS)
+        self.pub_df = self.create_publisher(Vector3Stamped, "disturbance/force", LOOP_QOS)
+        self.pub_dt = self.create_publisher(Vector3Stamped, "disturbance/torque", LOOP_QOS)
+        self.pub_fault = self.create_publisher(JointState, "fault_active", LOOP_QOS)
+        self.pub_wind = self.create_publisher(Vector3Stamped, "wind_active", LOOP_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", LOOP_QOS)
+        self.create_subscription(JointState, "rotor_thrust_cmd", self.on_cmd, LOOP_QOS)
+        self.create_subscription(Float64MultiArray, "fault", self.on_fault, LOOP_QOS)
+        self.create_subscription(Vector3Stamped, "wind", self.on_wind, LOOP_QOS)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._start_timer = self.create_timer(0.05, self.try_start, clock=steady)
+        self._stall_timer = self.create_timer(1.0, self.check_stall, clock=steady)
+        self._discovered_at = None
+        self.traj = sc.trajectory()
+        self.get_logger().info(f"plant at {prm.plant.rate_hz:g} Hz, mode {self.mode}, scenario {sc.name}, "
+                               f"duration {self.duration:g} s")
+
+    # -- inputs ---------------------------------------------------------------------------------
+    def on_cmd(self, msg):
+        if len(msg.effort) != 4:
+            self.get_logger().warning(f"rotor_thrust_cmd rejected: expected 4 efforts, got {len(msg.effort)}",
+                                      throttle_duration_sec=1.0)
+            return
+        self.cmd = (C.stamp_ns(msg.header.stamp), tuple(msg.effort))
+        if self.mode == "lockstep" and self.phase == "await_cmd":
+            self.run_ticks()
+
+    def on_fault(self, msg):
+        try:
+            self.pending_fault = validate_fault(list(msg.data), "fault")
+        except ConfigError as exc:
+            self.get_logger().warning(f"/fault rejected: {exc}", throttle_duration_sec=1.0)
+        self.inputs_received += 1
+        if self.mode == "lockstep" and self.phase == "barrier":
+            self.run_ticks()
+
+    def on_wind(self, msg):
+        v = msg.vector
+        try:
+            self.pending_wind = validate_wind([v.x, v.y, v.z], "wind")
+        except ConfigError as exc:
+            self.get_logger().warning(f"/wind rejected: {exc}", throttle_duration_sec=1.0)
+        self.inputs_received += 1
+        if self.mode == "lockstep" and self.phase == "barrier":
+            self.run_ticks()
+
+    # -- start / stall --------------------------------------------------------------------------
+    def try_start(self):
+        if self.started or self.finished:
+            return
+        if self.mode == "lockstep":
+            extra = 1 if self.get_parameter("recorder_present").value else 0
+            ready = (self.pub_odom.get_subscription_count() >= self.wait_subscribers
+                     and self.count_publishers(self.resolve_topic_name("rotor_thrust_cmd")) >= 1
+                     and all(p.get_subscription_count() >= extra for p in (
+                         self.pub_clock, self.pub_thrust, self.pub_df, self.pub_dt, self.pub_fault, self.pub_wind,
+                         self.pub_diag)))
+            if not ready:
+                return
+        if self._discovered_at is None:
+            self._discovered_at = time.monotonic()
+        if time.monotonic() - self._discovered_at < self.start_delay:
+            return
+        self.started = True
+        self._start_timer.cancel()
+        self._last_progress = (time.monotonic(), 0)
+        self.get_logger().info("starting")
+        if self.mode == "lockstep":
+            self.run_ticks()
+        else:
+            threading.Thread(target=self.realtime_loop, daemon=True).start()
+
+    def check_stall(self):
+        if not self.started or self.finished or self.mode != "lockstep":
+            return
+        now = time.monotonic()
+        t_last, k_last = self._last_progress
+        if self.k != k_last:
+            self._last_progress = (now, self.k)
+        elif now - t_last > self.stall_timeout:
+            what = {"await_cmd": "rotor_thrust_cmd for the current attitude tick (is attitude_controller running?)",
+                    "barrier": f"scheduled fault/wind inputs ({self.inputs_received} received)"}.get(self.phase, self.phase)
+            self.end(f"stalled: no progress for {self.stall_timeout:g} s at t = {self.k * self.dt:.4f} s, "
+                     f"waiting for {what}", code=4)
+
+    # -- the tick machine -----------------------------------------------------------------------
+    def run_ticks(self):
+        """Advance ticks until the plant must wait (lockstep) or the run ends."""
+        plant = self.plant
+        while not self.finished:
+            k = self.k
+            t_ns = int(round(k * 1e9 * self.dt))
+            if self.phase in ("start", "barrier"):
+                if self.n_ticks is not None and k >= self.n_ticks:
+                    self.end("completed")
+                    return
+                if self.barriers and k * self.dt >= self.barriers[0][0] - 1e-9:
+                    if self.inputs_received < self.barriers[0][1]:
+                        if self.phase != "barrier":
+                            self.phase = "barrier"
+                            self.pub_clock.publish(ClockMsg(clock=C.stamp(t_ns)))
+                        return
+                    self.barriers.pop(0)
+                    continue
+                self.phase = "start"
+                self.begin_tick(k, t_ns)
+                self.phase = "await_cmd" if k % self.att_div == 0 else "step"
+            if self.phase == "await_cmd":
+                cmd = self.cmd
+                if cmd is None or abs(cmd[0] - t_ns) > 1000:
+                    return
+                self.rotor_cmd = cmd[1]
+                self.phase = "step"
+            if self.phase == "step":
+                self.step_tick(k, t_ns)
+                self.phase = "start"
+                if plant.crashed is not None:
+                    self.end("crashed: " + plant.crashed)
+                    return
+
+    def begin_tick(self, k, t_ns):
+        if self.pending_fault is not None:
+            self.fault, self.pending_fault = self.pending_fault, None
+        if self.pending_wind is not None:
+            self.wind.set_mean(self.pending_wind)
+            self.pending_wind = None
+        if self.fault != self.fault_published:
+            self.pub_fault.publish(C.joint_state(t_ns, position=self.fault))
+            self.fault_published = self.fault
+        if k % self.pos_div == 0 or k % self.att_div == 0:
+            self.pub_clock.publish(ClockMsg(clock=C.stamp(t_ns)))
+            self.pub_odom.publish(C.odometry(t_ns, self.plant.state))
+
+    def step_tick(self, k, t_ns):
+        plant = self.plant
+        w = self.wind.step()
+        plant.step(self.rotor_cmd, self.fault, w)
+        if k % self.att_div == 0:
+            self.pub_thrust.publish(C.joint_state(t_ns, effort=plant.thrust_actual))
+            self.pub_df.publish(C.vector3_stamped(t_ns, plant.disturbance_force, C.WORLD))
+            self.pub_dt.publish(C.vector3_stamped(t_ns, plant.disturbance_torque, C.BODY))
+        if k % self.pos_div == 0:
+            self.pub_wind.publish(C.vector3_stamped(t_ns, w, C.WORLD))
+        if k % 600 == 0 and plant.crashed is None:
+            reason = check_envelope(plant, self.traj(k * self.dt)[0])
+            if reason:
+                plant.crashed = reason
+        if k % int(round(1.0 / self.dt)) == 0:
+            self.pub_diag.publish(C.diagnostics(t_ns, "vtolft/plant_simulator", 0, "running",
+                                                {"t": f"{k * self.dt:.3f}", "inputs_received": self.inputs_received}))
+        self.k = k + 1
+
+    # -- realtime -------------------------------------------------------------------------------
+    def realtime_loop(self):
+        t0 = time.perf_counter()
+        period = self.dt / self.time_scale
+        while not self.finished:
+            k = self.k
+            if self.n_ticks is not None and k >= self.n_ticks:
+                self.end("completed")
+                return
+            target = t0 + k * period
+            delay = target - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            t_ns = int(round(k * 1e9 * self.dt))
+            self.begin_tick(k, t_ns)
+            if self.cmd is not None:
+                self.rotor_cmd = self.cmd[1]
+            self.step_tick(k, t_ns)
+            if self.plant.crashed is not None:
+                self.end("crashed: " + self.plant.crashed)
+                return
+
+    # -- end ------------------------------------------------------------------------------------
+    def end(self, reason: str, code: int = 0):
+        if self.finished:
+            return
+        self.finished = True
+        self.exit_code = code
+        t = self.k * self.dt
+        level = 0 if code == 0 and not reason.startswith("crashed") else 2
+        self.pub_diag.publish(C.diagnostics(int(round(t * 1e9)), "vtolft/plant_simulator", level, reason,
+                                            {"t": f"{t:.3f}", "end_reason": reason}))
+        print("VTOLFT_END " + json.dumps({"end_reason": reason, "t": t, "crashed": self.plant.crashed}), flush=True)
+        if code:
+            self.get_logger().error(reason)
+        fut = getattr(self, "finish_future", None)
+        if fut is not None and not fut.done():
+            fut.set_result(reason)
+
+
+def main(args=None) -> int:
+    return run_node(PlantSimulatorNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

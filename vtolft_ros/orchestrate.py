@@ -1,0 +1,467 @@
+"""``vtolft run``: the ROS 2 closed loop as separate processes, recorded to a rosbag2 MCAP bag.
+
+Starts the recorder, position_controller, attitude_controller and plant_simulator (the same
+executables ``ros2 run vtolft_ros <node>`` starts, each with its own params file), waits until they
+are connected, plays the scenario's fault and wind schedule on ``/vtol/fault`` and ``/vtol/wind``,
+shows progress (sim time, real-time factor), stops everything at the end, finalises the bag and
+prints the same summary as ``vtolft sim``.
+
+Isolation: unless ``--domain-id`` is given, each run reserves a free ROS domain id (a lock file
+per id under the temp dir) and uses localhost-only discovery, so concurrent runs never cross-talk.
+
+Failures (a node dies, the loop stalls, Ctrl-C / SIGTERM): everything is stopped, the bag of what
+was recorded is finalised, and the run exits non-zero naming the node and its last log lines.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+from .errors import ConfigError, RunError, VtolftError
+from .topics import ALL_TOPICS, DEFAULT_NAMESPACE, resolve
+
+NODES = ("position_controller", "attitude_controller", "plant_simulator")
+MODULES = {"position_controller": "vtolft_ros.nodes.position_controller",
+           "attitude_controller": "vtolft_ros.nodes.attitude_controller",
+           "plant_simulator": "vtolft_ros.nodes.plant_simulator",
+           "recorder": "vtolft_ros.bag.recorder"}
+
+
+# ------------------------------------------------------------------------------------------------
+# environment
+
+def ament_env(env: dict) -> dict:
+    """AMENT_PREFIX_PATH including this interpreter's prefix (the wheels do not set it)."""
+    env = dict(env)
+    parts = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if sys.prefix not in parts:
+        parts.append(sys.prefix)
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join(parts)
+    return env
+
+
+def node_command(name: str) -> list:
+    """The executable `ros2 run vtolft_ros <name>` would start, else ``python -m <module>``."""
+    try:
+        os.environ.update({"AMENT_PREFIX_PATH": ament_env(os.environ)["AMENT_PREFIX_PATH"]})
+        from ament_index_python.packages import get_package_prefix
+        exe = Path(get_package_prefix("vtolft_ros")) / "lib" / "vtolft_ros" / name
+        if exe.is_file() and os.access(exe, os.X_OK):
+            return [str(exe)]
+    except Exception:
+        pass
+    return [sys.executable, "-m", MODULES[name]]
+
+
+class DomainLease:
+    """Reserve a ROS domain id for this process's lifetime with a lock file (no other run takes it)."""
+
+    def __init__(self, domain_id: int | None = None):
+        self.fh = None
+        d = Path(tempfile.gettempdir()) / "vtolft_domains"
+        d.mkdir(exist_ok=True)
+        ids = [domain_id] if domain_id is not None else random.sample(range(1, 102), 101)
+        for i in ids:
+            fh = open(d / f"{i}.lock", "w")
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                fh.close()
+                if domain_id is not None:
+                    # an explicit id is the user's choice even if another vtolft run holds it
+                    self.id = domain_id
+                    return
+                continue
+            self.fh, self.id = fh, i
+            return
+        raise RunError("no free ROS domain id in 1..101 (all reserved by running vtolft runs); pass --domain-id")
+
+    def release(self):
+        if self.fh is not None:
+            self.fh.close()
+            self.fh = None
+
+
+# ------------------------------------------------------------------------------------------------
+# processes
+
+class Proc:
+    def __init__(self, name: str, cmd: list, log: Path, env: dict):
+        self.name, self.cmd, self.log = name, cmd, log
+        self.fh = open(log, "wb")
+        self.p = subprocess.Popen(cmd, stdout=self.fh, stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL,
+                                  start_new_session=True)
+
+    def alive(self) -> bool:
+        return self.p.poll() is None
+
+    def text(self) -> str:
+        try:
+            return self.log.read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def tail(self, n: int = 12) -> str:
+        return "\n".join(self.text().strip().splitlines()[-n:])
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 5.0) -> int | None:
+        if self.alive():
+            try:
+                self.p.send_signal(sig)
+                self.p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(5)
+        self.fh.close()
+        return self.p.returncode
+
+
+def _wait_line(proc: Proc, needle: str, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if needle in proc.text():
+            return True
+        if not proc.alive():
+            return False
+        time.sleep(0.05)
+    return False
+
+
+# ------------------------------------------------------------------------------------------------
+# the run
+
+def schedule_plan(scenario):
+    """Scenario events as (t, kind, value) sorted, and the plant's barriers (t, cumulative count)."""
+    ev = [(t, "fault", v) for t, v in scenario.fault_events()] + [(t, "wind", v) for t, v in scenario.wind_events()]
+    ev.sort(key=lambda e: (e[0], e[1]))
+    barriers, n = [], 0
+    for t, _k, _v in ev:
+        n += 1
+        if barriers and abs(barriers[-1][0] - t) < 1e-12:
+            barriers[-1] = (t, n)
+        else:
+            barriers.append((t, n))
+    return ev, barriers
+
+
+def write_params(path: Path, node: str, params, extra: dict):
+    from .core import params as P
+    nested: dict = {}
+    for k, v in P.flatten(params).items():
+        g, _, n = k.partition(".")
+        nested.setdefault(g, {})[n] = v
+    nested.update(extra)
+    path.write_text(yaml.safe_dump({f"/**": {"ros__parameters": nested}}, sort_keys=False))
+
+
+class Run:
+    def __init__(self, scenario, controller: str, mode: str, out: Path, *, namespace=DEFAULT_NAMESPACE,
+                 domain_id=None, duration=None, time_scale=1.0, progress=True, stall_timeout=10.0):
+        self.sc, self.controller, self.mode, self.out = scenario, controller, mode, Path(out)
+        self.ns = namespace
+        self.domain_id = domain_id
+        self.duration = scenario.duration if duration is None else float(duration)
+        self.time_scale = time_scale
+        self.progress = progress
+        self.stall_timeout = stall_timeout
+        self.procs: dict[str, Proc] = {}
+        self.interrupted = None
+
+    def _on_signal(self, signum, frame):
+        self.interrupted = signal.Signals(signum).name
+
+    def execute(self) -> dict:
+        out = self.out
+        bag = out / "bag"
+        if bag.exists():
+            raise ConfigError(f"{bag} already exists; choose another --out (recorded runs are never overwritten)")
+        (out / "params").mkdir(parents=True, exist_ok=True)
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+        lease = DomainLease(self.domain_id)
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            return self._execute(bag, lease.id)
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            lease.release()
+
+    def _env(self, domain: int) -> dict:
+        env = ament_env(os.environ)
+        env["ROS_DOMAIN_ID"] = str(domain)
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env["PYTHONUNBUFFERED"] = "1"
+        return env
+
+    def _start(self, name, params_file, env, extra_args=()):
+        cmd = node_command(name) + ["--ros-args", "--params-file", str(params_file), "-r", f"__ns:={self.ns}",
+                                    *extra_args]
+        self.procs[name] = Proc(name, cmd, self.out / "logs" / f"{name}.log", env)
+
+    def _execute(self, bag: Path, domain: int) -> dict:
+        import rclpy
+        from rclpy.signals import SignalHandlerOptions
+        from geometry_msgs.msg import Vector3Stamped
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Float64MultiArray
+        from .nodes.common import LOOP_QOS, make_executor
+
+        env = self._env(domain)
+        os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH")})
+        sc, out = self.sc, self.out
+        events, barriers = schedule_plan(sc)
+        scen_file = out / "params" / "scenario.yaml"
+        scen_file.write_text(Path(sc.source).read_text() if sc.source and Path(sc.source).is_file() else "")
+        common = {"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name, "controller": self.controller,
+                  "mode": self.mode, "use_sim_time": True, "recorder_present": True}
+        for n in NODES:
+            extra = dict(common)
+            if n == "plant_simulator":
+                extra.update(duration=self.duration, wait_subscribers=3, stall_timeout=float(self.stall_timeout),
+                             time_scale=float(self.time_scale),
+                             input_barriers=[float(t) for t, _ in barriers] if self.mode == "lockstep" else [-1.0],
+                             input_barrier_counts=[int(c) for _, c in barriers] if self.mode == "lockstep" else [0])
+            write_params(out / "params" / f"{n}.yaml", n, sc.params, extra)
+        topics = [resolve(t, self.ns) for t in ALL_TOPICS]
+        types = [t.type for t in ALL_TOPICS]
+        rec_params = out / "params" / "recorder.yaml"
+        rec_params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+            "output": str(bag), "topics": topics, "types": types, "use_sim_time": True}}}))
+        info = {"scenario": sc.name, "controller": self.controller, "mode": self.mode, "duration_s": self.duration,
+                "steady_state_start": sc.steady_state_start, "ct_threshold": sc.ct_threshold, "ct_hold": sc.ct_hold,
+                "namespace": self.ns, "domain_id": domain, "preset": sc.preset, "source": "vtolft run"}
+
+        rclpy.init(domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node("vtolft_orchestrator", namespace=self.ns)
+        ex = make_executor()
+        ex.add_node(node)
+        clock = {"t": -1.0, "wall": None}
+        node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__(
+            "t", m.clock.sec + m.clock.nanosec * 1e-9), LOOP_QOS)
+        pub_fault = node.create_publisher(Float64MultiArray, "fault", LOOP_QOS)
+        pub_wind = node.create_publisher(Vector3Stamped, "wind", LOOP_QOS)
+        future = rclpy.task.Future()
+
+        def spin(seconds):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                ex.spin_until_future_complete(future, timeout_sec=min(0.02, max(1e-3, end - time.monotonic())))
+
+        failure = None
+        end_info = {}
+        wall_start = wall_end = None
+        bar = None
+        try:
+            self._start("recorder", rec_params, env)
+            if not _wait_line(self.procs["recorder"], "recorder ready", 30.0):
+                raise RunError(self._died("recorder", "did not become ready"))
+            self._start("position_controller", out / "params" / "position_controller.yaml", env)
+            self._start("attitude_controller", out / "params" / "attitude_controller.yaml", env)
+            self._start("plant_simulator", out / "params" / "plant_simulator.yaml", env)
+            # wait until the plant and the recorder hear our inputs
+            t_end = time.monotonic() + 30.0
+            while pub_fault.get_subscription_count() < 2 or pub_wind.get_subscription_count() < 2:
+                self._check_alive()
+                if self.interrupted:
+                    raise RunError(f"interrupted ({self.interrupted}) while starting")
+                if time.monotonic() > t_end:
+                    raise RunError("nodes did not connect within 30 s (plant_simulator/recorder do not subscribe to "
+                                   f"{self.ns}/fault and {self.ns}/wind); logs in {out / 'logs'}")
+                spin(0.05)
+            if self.progress:
+                from tqdm import tqdm
+                bar = tqdm(total=round(self.duration, 3), unit="s", desc=f"{sc.name}/{self.controller} sim time",
+                           file=sys.stderr, mininterval=0.5, bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s "
+                           "[{elapsed}<{remaining}{postfix}]")
+            ei = 0
+            last_t, last_change = -1.0, time.monotonic()
+            while True:
+                spin(0.02)
+                t = clock["t"]
+                if t >= 0 and wall_start is None:
+                    wall_start = time.monotonic()
+                while ei < len(events) and (events[ei][0] <= t + 1e-9 or events[ei][0] == 0.0):
+                    _te, kind, val = events[ei]
+                    if kind == "fault":
+                        pub_fault.publish(Float64MultiArray(data=list(val)))
+                    else:
+                        from .nodes.convert import vector3_stamped
+                        pub_wind.publish(vector3_stamped(int(round(max(t, 0) * 1e9)), val, "world"))
+                    ei += 1
+                if bar is not None and t > bar.n:
+                    bar.update(round(t - bar.n, 3))
+                    if wall_start:
+                        bar.set_postfix_str(f"{t / max(time.monotonic() - wall_start, 1e-6):.1f}x real time",
+                                            refresh=False)
+                if t != last_t:
+                    last_t, last_change = t, time.monotonic()
+                plant = self.procs["plant_simulator"]
+                if not plant.alive():
+                    wall_end = time.monotonic()
+                    end_info = _end_line(plant.text())
+                    if plant.p.returncode != 0 or not end_info:
+                        raise RunError(self._died("plant_simulator", end_info.get("end_reason") or
+                                                  f"exited with status {plant.p.returncode}"))
+                    break
+                self._check_alive()
+                if self.interrupted:
+                    raise RunError(f"interrupted ({self.interrupted}) at sim time {max(t, 0):.2f} s")
+                if time.monotonic() - last_change > self.stall_timeout + 5.0:
+                    raise RunError(f"the loop stalled: sim time stuck at {t:.3f} s for {self.stall_timeout + 5:g} s "
+                                   f"(logs in {out / 'logs'})")
+            spin(1.0)   # let the recorder take in the last messages
+        except RunError as exc:
+            failure = exc
+        finally:
+            if bar is not None:
+                bar.close()
+            codes = self._stop_all()
+            node.destroy_node()
+            try:
+                rclpy.shutdown()
+            except Exception:
+                pass
+        bag_state = self._finalise_bag(bag, codes.get("recorder"))
+        info["end_reason"] = end_info.get("end_reason") or (f"failed: {failure}" if failure else "unknown")
+        info["crashed"] = bool(end_info.get("crashed"))
+        try:
+            (bag / "vtolft_run.json").write_text(json.dumps(info, indent=2))
+        except OSError:
+            pass
+        if failure is not None:
+            raise RunError(f"{failure}\nbag of what was recorded: {bag} ({bag_state})")
+        summary = summarize_bag(bag, info)
+        summary["real_time_factor"] = (end_info.get("t", 0.0) / (wall_end - wall_start)
+                                       if wall_start and wall_end and wall_end > wall_start else None)
+        summary["mode"] = self.mode
+        summary["domain_id"] = domain
+        summary["bag"] = str(bag)
+        (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
+        return summary
+
+    def _check_alive(self):
+        for name, p in self.procs.items():
+            if name == "plant_simulator" and not p.alive() and p.p.returncode == 0:
+                continue
+            if not p.alive():
+                raise RunError(self._died(name, f"exited with status {p.p.returncode}"))
+
+    def _died(self, name, what) -> str:
+        p = self.procs.get(name)
+        tail = p.tail() if p else ""
+        return f"{name} {what}; last log lines:\n{tail}\n(full log: {p.log if p else '?'})"
+
+    def _stop_all(self) -> dict:
+        codes = {}
+        for name in ("plant_simulator", "position_controller", "attitude_controller"):
+            if name in self.procs:
+                codes[name] = self.procs[name].stop(signal.SIGINT, 5.0)
+        if "recorder" in self.procs:
+            codes["recorder"] = self.procs["recorder"].stop(signal.SIGINT, 15.0)
+        return codes
+
+    def _finalise_bag(self, bag: Path, recorder_code) -> str:
+        """Make sure a readable bag exists: if the recorder did not close it, rebuild metadata."""
+        if (bag / "metadata.yaml").is_file():
+            return "complete"
+        if not bag.exists():
+            return "nothing recorded"
+        try:
+            from .bag.writer import write_metadata_from_mcap
+            write_metadata_from_mcap(bag)
+            return "recovered from a recorder that did not finish"
+        except VtolftError as exc:
+            return f"unreadable: {exc}"
+
+
+def _end_line(text: str) -> dict:
+    for line in reversed(text.splitlines()):
+        if line.startswith("VTOLFT_END "):
+            try:
+                return json.loads(line[len("VTOLFT_END "):])
+            except ValueError:
+                return {}
+    return {}
+
+
+def _jsonable(obj):
+    from .cli import _clean
+    return _clean(obj)
+
+
+def summarize_bag(bag: Path, info: dict) -> dict:
+    """The `vtolft sim` summary computed from a bag (used by `vtolft run` and `vtolft analyze`)."""
+    from .analysis.rundata import load_run
+    from .core.simulation import run_metrics
+    rd = load_run(bag, info.get("namespace", DEFAULT_NAMESPACE))
+    m = run_metrics(rd.pos, rd.att, info.get("steady_state_start", 10.0), info.get("ct_threshold", 0.1),
+                    info.get("ct_hold", 1.0))
+    dpos = rd.diagnostics.get("vtolft/position_controller", {})
+    datt = rd.diagnostics.get("vtolft/attitude_controller", {})
+
+    def fnum(d, k):
+        try:
+            return float(d[k])
+        except (KeyError, ValueError):
+            return None
+    t_end = float(rd.pos["t"][-1]) + 1.0 / 120.0 if len(rd.pos["t"]) else 0.0
+    return {"scenario": info.get("scenario"), "controller": info.get("controller"),
+            "duration_s": round(t_end, 6), "md_m": m.get("md_m"), "sd_m": m.get("sd_m"), "rmse_m": m.get("rmse_m"),
+            "max_error_m": m.get("max_error_m"), "ec_n": m.get("ec_n"), "ct_s": m.get("ct_s"),
+            "crashed": bool(info.get("crashed")), "crash_reason": None, "end_reason": info.get("end_reason"),
+            "per_axis": m.get("per_axis"), "mt_position_us": fnum(dpos, "compute_time_mean_us"),
+            "mt_attitude_us": fnum(datt, "compute_time_mean_us")}
+
+
+# ------------------------------------------------------------------------------------------------
+# CLI
+
+def add_run_parser(sub):
+    from .core.params import CONTROLLERS
+    r = sub.add_parser("run", help="run a scenario as the ROS 2 three-process loop, recorded to an MCAP bag")
+    r.add_argument("scenario", help="bundled scenario name or scenario YAML path")
+    r.add_argument("--controller", choices=CONTROLLERS, help="controller (default: the scenario's)")
+    r.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    r.add_argument("--out", help="run directory (bag in OUT/bag; default runs/<scenario>-<controller>-<time>)")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
+    r.add_argument("--duration", type=float, help="override the scenario duration (s)")
+    r.add_argument("--time-scale", type=float, default=1.0, help="realtime mode: sim seconds per wall second")
+    r.add_argument("--domain-id", type=int, help="ROS domain id (default: a free one reserved for this run)")
+    r.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="vehicle namespace (default /vtol)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--stall-timeout", type=float, default=10.0, help="wall seconds without progress that end the run")
+    r.add_argument("--allow-violations", action="store_true", help="run even if the parameters violate the "
+                   "paper's conditions")
+    r.set_defaults(func=cmd_run)
+
+
+def cmd_run(args) -> int:
+    from .cli import _check_conditions, print_summary
+    from .core.scenario import load_scenario
+    sc = load_scenario(args.scenario)
+    controller = args.controller or sc.controller
+    _check_conditions(sc, controller, args.allow_violations)
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232")
+    if args.time_scale <= 0:
+        raise ConfigError("--time-scale must be > 0")
+    out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-{controller}-{time.strftime('%Y%m%d-%H%M%S')}"
+    progress = not args.no_progress and sys.stderr.isatty()
+    run = Run(sc, controller, args.mode, out, namespace=args.namespace, domain_id=args.domain_id,
+              duration=args.duration, time_scale=args.time_scale, progress=progress, stall_timeout=args.stall_timeout)
+    summary = run.execute()
+    print_summary(summary, args.json)
+    if not args.json:
+        print(f"bag written to {summary['bag']}")
+    return 0
