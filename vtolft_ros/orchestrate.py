@@ -237,7 +237,7 @@ class Run:
         types = [t.type for t in ALL_TOPICS]
         rec_params = out / "params" / "recorder.yaml"
         rec_params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
-            "output": str(bag), "topics": topics, "types": types, "use_sim_time": True}}}))
+            "output": str(bag), "topics": topics, "types": types, "use_sim_time": True, "qos_depth": 0}}}))
         info = {"scenario": sc.name, "controller": self.controller, "mode": self.mode, "duration_s": self.duration,
                 "steady_state_start": sc.steady_state_start, "ct_threshold": sc.ct_threshold, "ct_hold": sc.ct_hold,
                 "namespace": self.ns, "domain_id": domain, "preset": sc.preset, "source": "vtolft run"}

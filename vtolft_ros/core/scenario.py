@@ -89,7 +89,12 @@ class Scenario:
         return make_trajectory(self.trajectory_spec)
 
     def a0_bar(self) -> float:
-        return self.trajectory().a0_bar(self.duration)
+        """sup |p0''| over the run (Assumption 1), m/s^2 (computed once)."""
+        cached = self.__dict__.get("_a0_bar")
+        if cached is None:
+            cached = self.trajectory().a0_bar(self.duration)
+            object.__setattr__(self, "_a0_bar", cached)
+        return cached
 
     def fault_events(self):
         return self.fault_schedule.events()

@@ -40,7 +40,7 @@ def loop_divisors(params):
     return tuple(out)
 
 
-POS_SERIES = ("t", "p", "v", "p0", "p0d", "p0dd", "q_c_raw", "thrust", "u_hat")
+POS_SERIES = ("t", "p", "v", "q", "w", "wind", "p0", "p0d", "p0dd", "q_c_raw", "thrust", "u_hat")
 ATT_SERIES = ("t", "p", "v", "q", "w", "q_c", "rotor_cmd", "rotor_thrust", "tau_hat", "dist_force", "dist_torque", "wind")
 
 
@@ -174,6 +174,9 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                 pos["t"].append(t)
                 pos["p"].append(x[0:3])
                 pos["v"].append(x[3:6])
+                pos["q"].append(x[6:10])
+                pos["w"].append(x[10:13])
+                pos["wind"].append(plant.last_wind)
                 pos["p0"].append(ref[0])
                 pos["p0d"].append(ref[1])
                 pos["p0dd"].append(ref[2])

@@ -23,9 +23,10 @@ from ..core import params as P
 from ..core.scenario import load_scenario
 from ..errors import ConfigError, VtolftError
 
-#: QoS of every loop topic: reliable, volatile, keep last 1000 (lockstep must lose nothing).
+#: QoS of every loop topic: reliable, volatile, keep all. Lockstep and the bag must lose nothing: a
+#: slow reader (the recorder under load) gets back-pressure instead of overwritten samples.
 LOOP_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-                      history=HistoryPolicy.KEEP_LAST, depth=1000)
+                      history=HistoryPolicy.KEEP_ALL, depth=1000)
 
 MODES = ("lockstep", "realtime")
 
@@ -68,6 +69,9 @@ class VtolftNode(Node):
         d("recorder_present", False, ParameterDescriptor(
             description="lockstep: a recorder subscribes to every output; wait for it before taking inputs, so "
                         "the bag holds every message", read_only=True))
+        d("time_scale", 1.0, ParameterDescriptor(
+            description="realtime mode: sim seconds per wall second (the loops' wall-clock timers are scaled)",
+            read_only=True))
         mode = self.get_parameter("mode").value
         if mode not in MODES:
             raise StartupError(f"parameter mode: {mode!r} is not one of {', '.join(MODES)}")
@@ -98,7 +102,7 @@ class VtolftNode(Node):
                 param = self.declare_parameter(key, default, pd)
             except Exception as exc:  # rclpy raises several types for bad overrides
                 raise StartupError(f"parameter {key}: {exc} (expected {type(default).__name__}, {desc})") from None
-            values[key] = param.value
+            values[key] = _plain(param.value)
         try:
             return P.params_from_dict(P.unflatten(values), where=f"node {self.get_name()} parameters")
         except ConfigError as exc:
@@ -118,7 +122,7 @@ class VtolftNode(Node):
         flat = P.flatten(self.params)
         for p in changes:
             if p.name in flat:
-                flat[p.name] = p.value
+                flat[p.name] = _plain(p.value)
             elif p.name in ("scenario", "controller", "mode", "allow_violations"):
                 return SetParametersResult(successful=False, reason=f"{p.name} is read-only; restart the node")
         try:
@@ -134,13 +138,10 @@ class VtolftNode(Node):
     def when_outputs_matched(self, outputs, start):
         """Call ``start()`` once every publisher in ``outputs`` [(pub, n_loop_consumers)] is matched.
 
-        In lockstep mode a node must not take inputs before its outputs reach their consumers
-        (and the recorder, if ``recorder_present``), or the first messages would be lost and the
-        loop would deadlock or the bag would miss them. In realtime mode ``start()`` runs at once.
+        A node must not take inputs before its outputs reach their consumers (and the recorder,
+        if ``recorder_present``), or the first messages would be lost: in lockstep the loop would
+        deadlock, and the bag would miss them in both modes.
         """
-        if self.mode != "lockstep":
-            start()
-            return
         extra = 1 if self.get_parameter("recorder_present").value else 0
         from rclpy.clock import Clock, ClockType
         state = {"timer": None}
@@ -152,12 +153,35 @@ class VtolftNode(Node):
                 start()
         state["timer"] = self.create_timer(0.02, poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
+    def create_loop_timer(self, rate_hz: float, callback):
+        """realtime mode: a wall-clock (steady) timer at ``rate_hz`` sim-time Hz, scaled by time_scale.
+
+        Sim-time timers fire irregularly when /clock is published at plant rate (measured: a
+        120 Hz sim-time timer fired at ~20 Hz), so the loops pace on the steady clock and stamp
+        their outputs with the current sim time.
+        """
+        from rclpy.clock import Clock, ClockType
+        scale = float(self.get_parameter("time_scale").value)
+        if scale <= 0:
+            raise StartupError("time_scale must be > 0")
+        return self.create_timer(1.0 / (rate_hz * scale), callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
     def take_pending_params(self):
         """New validated params accepted by set_parameters since the last call (or None)."""
         p, self._pending_params = self._pending_params, None
         if p is not None:
             self.params = p
         return p
+
+
+def _plain(value):
+    """ROS parameter value -> plain Python (arrays come back as array.array or numpy arrays)."""
+    if isinstance(value, (str, bytes, bool, int, float)) or value is None:
+        return value
+    try:
+        return [x.item() if hasattr(x, "item") else x for x in value]
+    except TypeError:
+        return value
 
 
 def resolve_namespace(node: Node, name: str) -> str:

@@ -61,7 +61,6 @@ class PlantSimulatorNode(VtolftNode):
         d("stall_timeout", 10.0, ParameterDescriptor(
             description="lockstep: end the run with an error if no progress for this many wall seconds",
             read_only=True))
-        d("time_scale", 1.0, ParameterDescriptor(description="realtime: sim seconds per wall second", read_only=True))
         gp = self.get_parameter
         self.duration = float(gp("duration").value)
         bt, bc = list(gp("input_barriers").value), list(gp("input_barrier_counts").value)
@@ -72,8 +71,6 @@ class PlantSimulatorNode(VtolftNode):
         self.start_delay = float(gp("start_delay").value)
         self.stall_timeout = float(gp("stall_timeout").value)
         self.time_scale = float(gp("time_scale").value)
-        if self.time_scale <= 0:
-            raise StartupError("time_scale must be > 0")
         prm = self.params
         try:
             self.pos_div, self.att_div = loop_divisors(prm)
@@ -98,7 +95,7 @@ class PlantSimulatorNode(VtolftNode):
         self.exit_code = 0
         self.fault_published = None
         self._last_progress = (time.monotonic(), 0)
-        self._ref_check = None
+        self.deferred = []
         self.pub_clock = self.create_publisher(ClockMsg, "/clock", LOOP_QOS)
         self.pub_odom = self.create_publisher(Odometry, "odometry", LOOP_QOS)
         self.pub_thrust = self.create_publisher(JointState, "rotor_thrust", LOOP_QOS)
@@ -151,15 +148,15 @@ class PlantSimulatorNode(VtolftNode):
     def try_start(self):
         if self.started or self.finished:
             return
-        if self.mode == "lockstep":
-            extra = 1 if self.get_parameter("recorder_present").value else 0
-            ready = (self.pub_odom.get_subscription_count() >= self.wait_subscribers
-                     and self.count_publishers(self.resolve_topic_name("rotor_thrust_cmd")) >= 1
-                     and all(p.get_subscription_count() >= extra for p in (
-                         self.pub_clock, self.pub_thrust, self.pub_df, self.pub_dt, self.pub_fault, self.pub_wind,
-                         self.pub_diag)))
-            if not ready:
-                return
+        # both modes: start once the controllers (and the recorder) hear every output
+        extra = 1 if self.get_parameter("recorder_present").value else 0
+        ready = (self.pub_odom.get_subscription_count() >= self.wait_subscribers
+                 and self.count_publishers(self.resolve_topic_name("rotor_thrust_cmd")) >= 1
+                 and all(p.get_subscription_count() >= extra for p in (
+                     self.pub_clock, self.pub_thrust, self.pub_df, self.pub_dt, self.pub_fault, self.pub_wind,
+                     self.pub_diag)))
+        if not ready:
+            return
         if self._discovered_at is None:
             self._discovered_at = time.monotonic()
         if time.monotonic() - self._discovered_at < self.start_delay:
@@ -227,31 +224,42 @@ class PlantSimulatorNode(VtolftNode):
         if self.pending_wind is not None:
             self.wind.set_mean(self.pending_wind)
             self.pending_wind = None
+        pos_due = k % self.pos_div == 0
+        if pos_due or k % self.att_div == 0:
+            # the controllers' input first (the critical path), then what only the bag needs
+            if pos_due or self.mode == "realtime":
+                self.pub_clock.publish(ClockMsg(clock=C.stamp(t_ns)))
+            self.pub_odom.publish(C.odometry(t_ns, self.plant.state))
+        self.flush_outputs()
         if self.fault != self.fault_published:
             self.pub_fault.publish(C.joint_state(t_ns, position=self.fault))
             self.fault_published = self.fault
-        if k % self.pos_div == 0 or k % self.att_div == 0:
-            self.pub_clock.publish(ClockMsg(clock=C.stamp(t_ns)))
-            self.pub_odom.publish(C.odometry(t_ns, self.plant.state))
 
     def step_tick(self, k, t_ns):
         plant = self.plant
         w = self.wind.step()
         plant.step(self.rotor_cmd, self.fault, w)
+        out = self.deferred
         if k % self.att_div == 0:
-            self.pub_thrust.publish(C.joint_state(t_ns, effort=plant.thrust_actual))
-            self.pub_df.publish(C.vector3_stamped(t_ns, plant.disturbance_force, C.WORLD))
-            self.pub_dt.publish(C.vector3_stamped(t_ns, plant.disturbance_torque, C.BODY))
+            out.append((self.pub_thrust, C.joint_state(t_ns, effort=plant.thrust_actual)))
+            out.append((self.pub_df, C.vector3_stamped(t_ns, plant.disturbance_force, C.WORLD)))
+            out.append((self.pub_dt, C.vector3_stamped(t_ns, plant.disturbance_torque, C.BODY)))
         if k % self.pos_div == 0:
-            self.pub_wind.publish(C.vector3_stamped(t_ns, w, C.WORLD))
+            out.append((self.pub_wind, C.vector3_stamped(t_ns, w, C.WORLD)))
         if k % 600 == 0 and plant.crashed is None:
             reason = check_envelope(plant, self.traj(k * self.dt)[0])
             if reason:
                 plant.crashed = reason
         if k % int(round(1.0 / self.dt)) == 0:
-            self.pub_diag.publish(C.diagnostics(t_ns, "vtolft/plant_simulator", 0, "running",
-                                                {"t": f"{k * self.dt:.3f}", "inputs_received": self.inputs_received}))
+            out.append((self.pub_diag, C.diagnostics(t_ns, "vtolft/plant_simulator", 0, "running",
+                                                     {"t": f"{k * self.dt:.3f}", "inputs_received": self.inputs_received})))
         self.k = k + 1
+
+    def flush_outputs(self):
+        """Publish the recorded-only outputs of the previous step(s) (after the next odometry went out)."""
+        for pub, msg in self.deferred:
+            pub.publish(msg)
+        self.deferred.clear()
 
     # -- realtime -------------------------------------------------------------------------------
     def realtime_loop(self):
@@ -281,6 +289,7 @@ class PlantSimulatorNode(VtolftNode):
             return
         self.finished = True
         self.exit_code = code
+        self.flush_outputs()
         t = self.k * self.dt
         level = 0 if code == 0 and not reason.startswith("crashed") else 2
         self.pub_diag.publish(C.diagnostics(int(round(t * 1e9)), "vtolft/plant_simulator", level, reason,

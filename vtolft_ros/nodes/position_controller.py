@@ -55,7 +55,7 @@ class PositionControllerNode(VtolftNode):
     def _start(self):
         self.create_subscription(Odometry, "odometry", self.on_odometry, LOOP_QOS)
         if self.mode == "realtime":
-            self.create_timer(1.0 / self.rate, self.on_timer)
+            self.create_loop_timer(self.rate, self.on_timer)
         self.get_logger().info(f"position controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}, "
                                f"scenario {self.scenario.name}")
 

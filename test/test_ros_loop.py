@@ -1,0 +1,202 @@
+"""The ROS 2 closed loop on real processes and real DDS: lockstep agreement, bag, parameters, failures."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vtolft_ros.analysis.rundata import load_run
+from vtolft_ros.core.scenario import load_scenario
+from vtolft_ros.core.simulation import simulate
+
+PY = sys.executable
+pytestmark = pytest.mark.slow
+
+
+def vtolft(*args, timeout=300, **kw):
+    return subprocess.run([PY, "-m", "vtolft_ros.cli", *args], capture_output=True, text=True, timeout=timeout, **kw)
+
+
+@pytest.fixture(scope="module")
+def case3_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "case3"
+    r = vtolft("run", "case3-ex1", "--mode", "lockstep", "--out", str(out), "--json", "--no-progress")
+    assert r.returncode == 0, r.stderr[-3000:]
+    return out, json.loads(r.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def case3_sim():
+    sc = load_scenario("case3-ex1")
+    return sc, simulate(sc)
+
+
+def test_lockstep_run_tracks_and_equals_in_process_metrics(case3_run, case3_sim):
+    out, summary = case3_run
+    _sc, res = case3_sim
+    ref = res.summary()
+    assert summary["crashed"] is False and summary["end_reason"] == "completed"
+    assert summary["rmse_m"] < 0.5 and summary["max_error_m"] < 1.0
+    for key in ("md_m", "sd_m", "rmse_m", "max_error_m", "ec_n", "ct_s"):
+        assert summary[key] == pytest.approx(ref[key], rel=1e-6, abs=1e-7), key
+    assert summary["bag"] == str(out / "bag")
+    assert (out / "bag" / "metadata.yaml").is_file()
+
+
+def test_lockstep_positions_agree_with_in_process_within_1e6(case3_run, case3_sim):
+    out, _ = case3_run
+    _sc, res = case3_sim
+    rd = load_run(out / "bag")
+    assert len(rd.pos["t"]) == len(res.pos["t"]) == 4800
+    assert np.abs(rd.pos["t"] - res.pos["t"]).max() < 1e-8
+    assert np.abs(rd.pos["p"] - res.pos["p"]).max() < 1e-6
+    assert len(rd.att["t"]) == len(res.att["t"]) == 8000
+    assert np.abs(rd.att["q"] - res.att["q"]).max() < 1e-6
+    # the faults the plant applied are the scenario's Table 5 schedule
+    assert [round(t, 6) for t, _ in rd.faults] == [0.0, 10.0, 20.0]
+    assert rd.faults[-1][1] == pytest.approx((0.35, 0.0, 0.0, 0.0))
+
+
+def test_recorder_lost_nothing(case3_run):
+    out, _ = case3_run
+    import yaml
+    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    # 40 s: position ticks 120 Hz, attitude ticks 200 Hz, odometry on their union (280 Hz)
+    assert counts["/vtol/odometry"] == 11200
+    for topic in ("/vtol/reference", "/vtol/attitude_setpoint", "/vtol/thrust_setpoint",
+                  "/vtol/position_controller/estimate", "/vtol/wind_active"):
+        assert counts[topic] == 4800, topic
+    for topic in ("/vtol/rotor_thrust_cmd", "/vtol/rotor_thrust", "/vtol/attitude_controller/estimate",
+                  "/vtol/disturbance/force", "/vtol/disturbance/torque"):
+        assert counts[topic] == 8000, topic
+    assert counts["/vtol/fault_active"] == 3
+    assert counts["/vtol/fault"] == 3 and counts["/vtol/wind"] == 1
+
+
+def test_bag_decodes_with_rosbags_and_mcap_ros2(case3_run):
+    out, _ = case3_run
+    bag = out / "bag"
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    n_rosbags = {}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn, _t, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+            n_rosbags[conn.topic] = n_rosbags.get(conn.topic, 0) + 1
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    n_mcap = {}
+    mcap_file = next(bag.glob("*.mcap"))
+    with open(mcap_file, "rb") as f:
+        for _s, ch, _m, _d in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            n_mcap[ch.topic] = n_mcap.get(ch.topic, 0) + 1
+    assert n_rosbags == n_mcap
+    assert n_rosbags["/vtol/odometry"] == 11200
+    assert len(n_rosbags) >= 15
+
+
+def _node(name, *ros_args, timeout=30):
+    return subprocess.run([PY, "-m", f"vtolft_ros.nodes.{name}", "--ros-args", *ros_args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_node_with_parameters_violating_proposition_1_exits_with_reason():
+    r = _node("position_controller", "-p", "scenario:=case2", "-p", "position.k2:=[0.1, 0.1, 3.0]")
+    assert r.returncode == 2
+    assert "Proposition 1" in r.stderr and "position.k2[2]" in r.stderr
+
+
+def test_node_with_unknown_scenario_or_bad_type_exits_with_reason():
+    r = _node("attitude_controller", "-p", "scenario:=no-such-scenario")
+    assert r.returncode == 2 and "no-such-scenario" in r.stderr
+    r = _node("attitude_controller", "-p", "attitude.k4:=fast")
+    assert r.returncode == 2 and "attitude.k4" in r.stderr
+
+
+def test_set_parameters_refused_with_reason_and_old_value_kept():
+    import rclpy
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    proc = subprocess.Popen([PY, "-m", "vtolft_ros.nodes.position_controller", "--ros-args", "-p", "scenario:=case2",
+                             "-r", "__ns:=/paramtest"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rclpy.init()
+    node = rclpy.create_node("param_tester")
+    try:
+        setc = node.create_client(SetParameters, "/paramtest/position_controller/set_parameters")
+        getc = node.create_client(GetParameters, "/paramtest/position_controller/get_parameters")
+        assert setc.wait_for_service(timeout_sec=20.0) and getc.wait_for_service(timeout_sec=20.0)
+
+        def call(cli, req):
+            fut = cli.call_async(req)
+            rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
+            return fut.result()
+
+        def set_k2(vals):
+            req = SetParameters.Request()
+            req.parameters = [Parameter(name="position.k2", value=ParameterValue(
+                type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=vals))]
+            return call(setc, req).results[0]
+
+        bad = set_k2([0.1, 0.1, 3.0])
+        assert not bad.successful and "Proposition 1" in bad.reason
+        got = call(getc, GetParameters.Request(names=["position.k2"])).values[0].double_array_value
+        assert list(got) == [0.1, 0.1, 0.15]
+        good = set_k2([0.2, 0.2, 0.2])
+        assert good.successful, good.reason
+        got = call(getc, GetParameters.Request(names=["position.k2"])).values[0].double_array_value
+        assert list(got) == [0.2, 0.2, 0.2]
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(10)
+    assert proc.returncode == 0
+
+
+def test_a_killed_node_ends_the_run_naming_it_with_a_finalised_bag(tmp_path):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([PY, "-m", "vtolft_ros.cli", "run", "case1", "--out", str(out), "--json", "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        pid = None
+        while time.monotonic() < deadline and pid is None:
+            time.sleep(0.5)
+            log = out / "logs" / "plant_simulator.log"
+            if log.is_file() and "starting" in log.read_text():
+                r = subprocess.run(["pgrep", "-f", f"{out}/params/attitude_controller.yaml"], capture_output=True,
+                                   text=True)
+                pids = [int(p) for p in r.stdout.split()]
+                pid = pids[0] if pids else None
+        assert pid, "attitude_controller did not start"
+        time.sleep(1.0)
+        os.kill(pid, signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    assert "attitude_controller" in stderr
+    assert (out / "bag" / "metadata.yaml").is_file()
+    rd = load_run(out / "bag")
+    assert len(rd.pos["t"]) > 10
+
+
+def test_realtime_mode_runs_on_timers_and_reports_periods(tmp_path):
+    out = tmp_path / "rt"
+    r = vtolft("run", "hover", "--mode", "realtime", "--duration", "3", "--out", str(out), "--json", "--no-progress")
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert s["mode"] == "realtime" and not s["crashed"]
+    rd = load_run(out / "bag")
+    # paced to the wall clock: about 1x
+    assert 0.5 < s["real_time_factor"] < 1.5
+    att = rd.diagnostics["vtolft/attitude_controller"]
+    assert int(att["periods"]) > 100 and float(att["period_p50_ms"]) == pytest.approx(5.0, abs=1.0)

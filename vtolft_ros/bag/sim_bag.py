@@ -1,0 +1,74 @@
+"""Write an in-process run (``vtolft sim --out``) as the same rosbag2 MCAP bag the ROS loop records.
+
+Same topics, types, frames and stamps as the three-process lockstep loop (log time = sim time),
+so ``vtolft analyze`` and any rosbag2/MCAP tool read both alike.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..errors import BagError
+from ..topics import (ATTITUDE_ESTIMATE, ATTITUDE_SETPOINT, CLOCK, DEFAULT_NAMESPACE, DIAGNOSTICS, DISTURBANCE_FORCE,
+                      DISTURBANCE_TORQUE, FAULT_ACTIVE, ODOMETRY, POSITION_ESTIMATE, Q_C_FILTERED, REFERENCE_USED,
+                      ROTOR_COMMAND, ROTOR_THRUST, THRUST_SETPOINT, WIND_ACTIVE, resolve)
+
+
+def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPACE) -> Path:
+    """Write ``result`` (a SimResult) as a bag directory ``out``; returns its path."""
+    from rosgraph_msgs.msg import Clock
+
+    from ..nodes import convert as C
+    from .writer import SimBagWriter
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise BagError(f"{out} exists and is not empty; choose another --out (recorded bags are never overwritten)")
+    r = lambda topic: resolve(topic, namespace)  # noqa: E731
+    pos, att = result.pos, result.att
+    items = []  # (t_ns, order, topic, msg)
+    state_at = {}
+    for i, t in enumerate(pos["t"]):
+        ns = C.to_ns(t)
+        x = (*pos["p"][i], *pos["v"][i], *pos["q"][i], *pos["w"][i])
+        state_at[ns] = x
+        items.append((ns, 2, r(ATTITUDE_SETPOINT), C.quaternion_stamped(ns, pos["q_c_raw"][i])))
+        items.append((ns, 2, r(THRUST_SETPOINT), C.vector3_stamped(ns, (0.0, 0.0, pos["thrust"][i]), C.BODY)))
+        items.append((ns, 2, r(REFERENCE_USED), C.reference(ns, (tuple(pos["p0"][i]), tuple(pos["p0d"][i]),
+                                                                   tuple(pos["p0dd"][i])))))
+        items.append((ns, 2, r(POSITION_ESTIMATE), C.vector3_stamped(ns, pos["u_hat"][i], C.WORLD)))
+        items.append((ns, 4, r(WIND_ACTIVE), C.vector3_stamped(ns, pos["wind"][i], C.WORLD)))
+    for i, t in enumerate(att["t"]):
+        ns = C.to_ns(t)
+        state_at[ns] = (*att["p"][i], *att["v"][i], *att["q"][i], *att["w"][i])
+        items.append((ns, 3, r(ROTOR_COMMAND), C.joint_state(ns, effort=att["rotor_cmd"][i])))
+        items.append((ns, 3, r(ATTITUDE_ESTIMATE), C.vector3_stamped(ns, att["tau_hat"][i], C.BODY)))
+        items.append((ns, 3, r(Q_C_FILTERED), C.quaternion_stamped(ns, att["q_c"][i])))
+        items.append((ns, 4, r(ROTOR_THRUST), C.joint_state(ns, effort=att["rotor_thrust"][i])))
+        items.append((ns, 4, r(DISTURBANCE_FORCE), C.vector3_stamped(ns, att["dist_force"][i], C.WORLD)))
+        items.append((ns, 4, r(DISTURBANCE_TORQUE), C.vector3_stamped(ns, att["dist_torque"][i], C.BODY)))
+    for ns, x in state_at.items():
+        items.append((ns, 0, r(CLOCK), Clock(clock=C.stamp(ns))))
+        items.append((ns, 1, r(ODOMETRY), C.odometry(ns, x)))
+    for t, v in result.faults:
+        ns = C.to_ns(t)
+        items.append((ns, 0, r(FAULT_ACTIVE), C.joint_state(ns, position=v)))
+    t_end = C.to_ns(result.duration_s)
+    for name, key in (("vtolft/position_controller", "position"), ("vtolft/attitude_controller", "attitude")):
+        items.append((t_end, 5, r(DIAGNOSTICS), C.diagnostics(t_end, name, 0, "in-process", {
+            "compute_time_mean_us": f"{result.step_time_us.get(key, float('nan')):.3f}",
+            "controller": result.controller})))
+    items.append((t_end, 5, r(DIAGNOSTICS), C.diagnostics(t_end, "vtolft/plant_simulator", 2 if result.crashed else 0,
+                                                          result.end_reason, {"end_reason": result.end_reason})))
+    items.sort(key=lambda it: (it[0], it[1]))
+    out.mkdir(parents=True, exist_ok=True)
+    with SimBagWriter(out) as w:
+        for ns, _o, topic, msg in items:
+            w.write_message(topic, msg, ns)
+    info = {"scenario": scenario.name, "controller": result.controller, "mode": "in-process",
+            "duration_s": result.duration_s, "steady_state_start": scenario.steady_state_start,
+            "ct_threshold": scenario.ct_threshold, "ct_hold": scenario.ct_hold, "namespace": namespace,
+            "preset": scenario.preset, "end_reason": result.end_reason, "crashed": result.crashed,
+            "source": "vtolft sim"}
+    (out / "vtolft_run.json").write_text(json.dumps(info, indent=2))
+    return out
