@@ -4,6 +4,9 @@
     vtolft run SCENARIO [--controller NAME] [--mode lockstep|realtime] [--out DIR] [--json]
     vtolft check PRESET|SCENARIO                                      the paper's conditions
     vtolft list                                                       bundled scenarios and presets
+    vtolft analyze / compare        (vtolft_ros.analysis.cli)   bag metrics, figures, reports
+    vtolft reproduce / sweep        (vtolft_ros.studies.cli)    the paper's tables, fault envelope
+    vtolft bench                    (vtolft_ros.bench.cli)      speed against the limits
 
 Errors are reported as one line ``vtolft: error: ...`` and exit status 2; no tracebacks.
 """
@@ -143,11 +146,18 @@ def build_parser() -> argparse.ArgumentParser:
     ls = sub.add_parser("list", help="list bundled scenarios and presets")
     ls.set_defaults(func=cmd_list)
 
-    try:
-        from .orchestrate import add_run_parser
-        add_run_parser(sub)
-    except ImportError:
-        pass
+    from .orchestrate import add_run_parser
+    add_run_parser(sub)
+    # subcommands contributed by other modules: each exposes add_parsers(subparsers)
+    import importlib
+    for mod in ("vtolft_ros.analysis.cli", "vtolft_ros.studies.cli", "vtolft_ros.bench.cli"):
+        try:
+            m = importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
+            continue
+        m.add_parsers(sub)
     return ap
 
 
