@@ -154,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             m = importlib.import_module(mod)
         except ModuleNotFoundError as exc:
-            if exc.name != mod:
+            if not mod.startswith(exc.name or "\0"):
                 raise
             continue
         m.add_parsers(sub)
