@@ -21,11 +21,12 @@ class Topic:
 
 ODOMETRY = Topic("odometry", "nav_msgs/msg/Odometry", "plant_simulator", "280 Hz (every 120 Hz and 200 Hz tick)",
                  "pose of base_link in world (m, quaternion); twist in base_link (m/s, rad/s), REP 105")
-CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", "plant_simulator", "with odometry", "sim time")
+CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", "plant_simulator",
+              "lockstep: 120 Hz (position ticks) and at input barriers; realtime: with odometry", "sim time")
 ATTITUDE_SETPOINT = Topic("attitude_setpoint", "geometry_msgs/msg/QuaternionStamped", "position_controller", "120 Hz",
                           "commanded attitude q_c (eq. 17), world <- base_link, zero yaw")
 THRUST_SETPOINT = Topic("thrust_setpoint", "geometry_msgs/msg/Vector3Stamped", "position_controller", "120 Hz",
-                        "collective thrust T0 = m|u0| (eq. 15) as [0, 0, T0] N in base_link; same stamp as attitude_setpoint")
+                        "collective thrust T0 = m ‖u0‖ (eq. 15) as [0, 0, T0] N in base_link; same stamp as attitude_setpoint")
 REFERENCE_USED = Topic("reference", "trajectory_msgs/msg/MultiDOFJointTrajectory", "position_controller", "120 Hz",
                        "reference used: one point, p0 (m), p0' (m/s), p0'' (m/s^2) in world")
 REFERENCE_IN = Topic("reference_in", "trajectory_msgs/msg/MultiDOFJointTrajectory", "user", "any",
@@ -67,3 +68,11 @@ def resolve(topic: Topic, namespace: str = DEFAULT_NAMESPACE) -> str:
     if topic.name.startswith("/"):
         return topic.name
     return namespace.rstrip("/") + "/" + topic.name
+
+
+def markdown_table(namespace: str = DEFAULT_NAMESPACE) -> str:
+    """The README's topic table (a test keeps the README in sync with this list)."""
+    rows = ["| topic | type | publisher | rate | content, units, frame |", "|---|---|---|---|---|"]
+    for t in ALL_TOPICS:
+        rows.append(f"| `{resolve(t, namespace)}` | `{t.type}` | {t.publisher} | {t.rate} | {t.description} |")
+    return "\n".join(rows)

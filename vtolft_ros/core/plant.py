@@ -121,58 +121,134 @@ class Plant:
         return (k * ax, k * ay, k * az)
 
     def _rk4(self, x, T, tau, wind):
-        """One classical RK4 step of eqs. (1)-(4), inputs held; written out in scalars for speed."""
-        m, J0, J1, J2, g, cd = self.m, self.J[0], self.J[1], self.J[2], self.g, self.cd
-        dt = self.dt
+        """One classical RK4 step of eqs. (1)-(4) with inputs held, written out in scalars for speed.
+
+        Each stage evaluates: v' = -g e3 + (T/m) R(q) e3 + d_t/m with d_t the air-relative drag
+        (eq. 2); q' = P(q) w (eq. 3); J w' = -w x Jw + tau (eq. 4); p' = v (eq. 1). While resting on
+        the ground (z <= 0 and net vertical force down) the translational derivatives are zero.
+        """
+        m, g, dt = self.m, self.g, self.dt
+        J0, J1, J2 = self.J
+        iJ0, iJ1, iJ2 = 1.0 / J0, 1.0 / J1, 1.0 / J2
         wnx, wny, wnz = wind
         tx, ty, tz = tau
         tm = T / m
+        tm2 = 2.0 * tm
+        cdm = -self.cd / m
         ground = self.ground
+        h = 0.5 * dt
         px, py, pz, vx, vy, vz, q0, q1, q2, q3, wx, wy, wz = x
-        # accumulated weighted slopes
-        apx = apy = apz = avx = avy = avz = aq0 = aq1 = aq2 = aq3 = awx = awy = awz = 0.0
-        # stage state
-        spz, svx, svy, svz = pz, vx, vy, vz
-        s0, s1, s2, s3, swx, swy, swz = q0, q1, q2, q3, wx, wy, wz
-        for c_next, weight in ((0.5 * dt, 1.0), (0.5 * dt, 2.0), (dt, 2.0), (0.0, 1.0)):
-            ax, ay, az = svx - wnx, svy - wny, svz - wnz
-            k = -cd * sqrt(ax * ax + ay * ay + az * az) / m
-            dvx = tm * 2.0 * (s1 * s3 + s0 * s2) + k * ax
-            dvy = tm * 2.0 * (s2 * s3 - s0 * s1) + k * ay
-            dvz = tm * (s0 * s0 - s1 * s1 - s2 * s2 + s3 * s3) - g + k * az
-            dpx, dpy, dpz = svx, svy, svz
-            if ground and spz <= 0.0 and dvz <= 0.0:
-                # resting on the ground: the normal force and friction cancel the net force
-                dpx = dpy = dpz = dvx = dvy = dvz = 0.0
-            dq0 = 0.5 * (-s1 * swx - s2 * swy - s3 * swz)
-            dq1 = 0.5 * (s0 * swx - s3 * swy + s2 * swz)
-            dq2 = 0.5 * (s3 * swx + s0 * swy - s1 * swz)
-            dq3 = 0.5 * (-s2 * swx + s1 * swy + s0 * swz)
-            jx, jy, jz = J0 * swx, J1 * swy, J2 * swz
-            dwx = (tx - (swy * jz - swz * jy)) / J0
-            dwy = (ty - (swz * jx - swx * jz)) / J1
-            dwz = (tz - (swx * jy - swy * jx)) / J2
-            apx += weight * dpx
-            apy += weight * dpy
-            apz += weight * dpz
-            avx += weight * dvx
-            avy += weight * dvy
-            avz += weight * dvz
-            aq0 += weight * dq0
-            aq1 += weight * dq1
-            aq2 += weight * dq2
-            aq3 += weight * dq3
-            awx += weight * dwx
-            awy += weight * dwy
-            awz += weight * dwz
-            if c_next:
-                spz = pz + c_next * dpz
-                svx, svy, svz = vx + c_next * dvx, vy + c_next * dvy, vz + c_next * dvz
-                s0, s1, s2, s3 = q0 + c_next * dq0, q1 + c_next * dq1, q2 + c_next * dq2, q3 + c_next * dq3
-                swx, swy, swz = wx + c_next * dwx, wy + c_next * dwy, wz + c_next * dwz
-        h = dt / 6.0
-        return [px + h * apx, py + h * apy, pz + h * apz, vx + h * avx, vy + h * avy, vz + h * avz,
-                q0 + h * aq0, q1 + h * aq1, q2 + h * aq2, q3 + h * aq3, wx + h * awx, wy + h * awy, wz + h * awz]
+        # stage 1
+        ax, ay, az = vx - wnx, vy - wny, vz - wnz
+        k = cdm * sqrt(ax * ax + ay * ay + az * az)
+        dvx1 = tm2 * (q1 * q3 + q0 * q2) + k * ax
+        dvy1 = tm2 * (q2 * q3 - q0 * q1) + k * ay
+        dvz1 = tm * (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) - g + k * az
+        dpx1, dpy1, dpz1 = vx, vy, vz
+        if ground and pz <= 0.0 and dvz1 <= 0.0:
+            dpx1 = dpy1 = dpz1 = dvx1 = dvy1 = dvz1 = 0.0
+        dq01 = 0.5 * (-q1 * wx - q2 * wy - q3 * wz)
+        dq11 = 0.5 * (q0 * wx - q3 * wy + q2 * wz)
+        dq21 = 0.5 * (q3 * wx + q0 * wy - q1 * wz)
+        dq31 = 0.5 * (-q2 * wx + q1 * wy + q0 * wz)
+        dwx1 = (tx - (wy * J2 * wz - wz * J1 * wy)) * iJ0
+        dwy1 = (ty - (wz * J0 * wx - wx * J2 * wz)) * iJ1
+        dwz1 = (tz - (wx * J1 * wy - wy * J0 * wx)) * iJ2
+        pz2 = pz + h * dpz1
+        vx2 = vx + h * dvx1
+        vy2 = vy + h * dvy1
+        vz2 = vz + h * dvz1
+        q02 = q0 + h * dq01
+        q12 = q1 + h * dq11
+        q22 = q2 + h * dq21
+        q32 = q3 + h * dq31
+        wx2 = wx + h * dwx1
+        wy2 = wy + h * dwy1
+        wz2 = wz + h * dwz1
+        # stage 2
+        ax, ay, az = vx2 - wnx, vy2 - wny, vz2 - wnz
+        k = cdm * sqrt(ax * ax + ay * ay + az * az)
+        dvx2 = tm2 * (q12 * q32 + q02 * q22) + k * ax
+        dvy2 = tm2 * (q22 * q32 - q02 * q12) + k * ay
+        dvz2 = tm * (q02 * q02 - q12 * q12 - q22 * q22 + q32 * q32) - g + k * az
+        dpx2, dpy2, dpz2 = vx2, vy2, vz2
+        if ground and pz2 <= 0.0 and dvz2 <= 0.0:
+            dpx2 = dpy2 = dpz2 = dvx2 = dvy2 = dvz2 = 0.0
+        dq02 = 0.5 * (-q12 * wx2 - q22 * wy2 - q32 * wz2)
+        dq12 = 0.5 * (q02 * wx2 - q32 * wy2 + q22 * wz2)
+        dq22 = 0.5 * (q32 * wx2 + q02 * wy2 - q12 * wz2)
+        dq32 = 0.5 * (-q22 * wx2 + q12 * wy2 + q02 * wz2)
+        dwx2 = (tx - (wy2 * J2 * wz2 - wz2 * J1 * wy2)) * iJ0
+        dwy2 = (ty - (wz2 * J0 * wx2 - wx2 * J2 * wz2)) * iJ1
+        dwz2 = (tz - (wx2 * J1 * wy2 - wy2 * J0 * wx2)) * iJ2
+        pz3 = pz + h * dpz2
+        vx3 = vx + h * dvx2
+        vy3 = vy + h * dvy2
+        vz3 = vz + h * dvz2
+        q03 = q0 + h * dq02
+        q13 = q1 + h * dq12
+        q23 = q2 + h * dq22
+        q33 = q3 + h * dq32
+        wx3 = wx + h * dwx2
+        wy3 = wy + h * dwy2
+        wz3 = wz + h * dwz2
+        # stage 3
+        ax, ay, az = vx3 - wnx, vy3 - wny, vz3 - wnz
+        k = cdm * sqrt(ax * ax + ay * ay + az * az)
+        dvx3 = tm2 * (q13 * q33 + q03 * q23) + k * ax
+        dvy3 = tm2 * (q23 * q33 - q03 * q13) + k * ay
+        dvz3 = tm * (q03 * q03 - q13 * q13 - q23 * q23 + q33 * q33) - g + k * az
+        dpx3, dpy3, dpz3 = vx3, vy3, vz3
+        if ground and pz3 <= 0.0 and dvz3 <= 0.0:
+            dpx3 = dpy3 = dpz3 = dvx3 = dvy3 = dvz3 = 0.0
+        dq03 = 0.5 * (-q13 * wx3 - q23 * wy3 - q33 * wz3)
+        dq13 = 0.5 * (q03 * wx3 - q33 * wy3 + q23 * wz3)
+        dq23 = 0.5 * (q33 * wx3 + q03 * wy3 - q13 * wz3)
+        dq33 = 0.5 * (-q23 * wx3 + q13 * wy3 + q03 * wz3)
+        dwx3 = (tx - (wy3 * J2 * wz3 - wz3 * J1 * wy3)) * iJ0
+        dwy3 = (ty - (wz3 * J0 * wx3 - wx3 * J2 * wz3)) * iJ1
+        dwz3 = (tz - (wx3 * J1 * wy3 - wy3 * J0 * wx3)) * iJ2
+        pz4 = pz + dt * dpz3
+        vx4 = vx + dt * dvx3
+        vy4 = vy + dt * dvy3
+        vz4 = vz + dt * dvz3
+        q04 = q0 + dt * dq03
+        q14 = q1 + dt * dq13
+        q24 = q2 + dt * dq23
+        q34 = q3 + dt * dq33
+        wx4 = wx + dt * dwx3
+        wy4 = wy + dt * dwy3
+        wz4 = wz + dt * dwz3
+        # stage 4
+        ax, ay, az = vx4 - wnx, vy4 - wny, vz4 - wnz
+        k = cdm * sqrt(ax * ax + ay * ay + az * az)
+        dvx4 = tm2 * (q14 * q34 + q04 * q24) + k * ax
+        dvy4 = tm2 * (q24 * q34 - q04 * q14) + k * ay
+        dvz4 = tm * (q04 * q04 - q14 * q14 - q24 * q24 + q34 * q34) - g + k * az
+        dpx4, dpy4, dpz4 = vx4, vy4, vz4
+        if ground and pz4 <= 0.0 and dvz4 <= 0.0:
+            dpx4 = dpy4 = dpz4 = dvx4 = dvy4 = dvz4 = 0.0
+        dq04 = 0.5 * (-q14 * wx4 - q24 * wy4 - q34 * wz4)
+        dq14 = 0.5 * (q04 * wx4 - q34 * wy4 + q24 * wz4)
+        dq24 = 0.5 * (q34 * wx4 + q04 * wy4 - q14 * wz4)
+        dq34 = 0.5 * (-q24 * wx4 + q14 * wy4 + q04 * wz4)
+        dwx4 = (tx - (wy4 * J2 * wz4 - wz4 * J1 * wy4)) * iJ0
+        dwy4 = (ty - (wz4 * J0 * wx4 - wx4 * J2 * wz4)) * iJ1
+        dwz4 = (tz - (wx4 * J1 * wy4 - wy4 * J0 * wx4)) * iJ2
+        s6 = dt / 6.0
+        return [px + s6 * (dpx1 + 2.0 * (dpx2 + dpx3) + dpx4),
+                py + s6 * (dpy1 + 2.0 * (dpy2 + dpy3) + dpy4),
+                pz + s6 * (dpz1 + 2.0 * (dpz2 + dpz3) + dpz4),
+                vx + s6 * (dvx1 + 2.0 * (dvx2 + dvx3) + dvx4),
+                vy + s6 * (dvy1 + 2.0 * (dvy2 + dvy3) + dvy4),
+                vz + s6 * (dvz1 + 2.0 * (dvz2 + dvz3) + dvz4),
+                q0 + s6 * (dq01 + 2.0 * (dq02 + dq03) + dq04),
+                q1 + s6 * (dq11 + 2.0 * (dq12 + dq13) + dq14),
+                q2 + s6 * (dq21 + 2.0 * (dq22 + dq23) + dq24),
+                q3 + s6 * (dq31 + 2.0 * (dq32 + dq33) + dq34),
+                wx + s6 * (dwx1 + 2.0 * (dwx2 + dwx3) + dwx4),
+                wy + s6 * (dwy1 + 2.0 * (dwy2 + dwy3) + dwy4),
+                wz + s6 * (dwz1 + 2.0 * (dwz2 + dwz3) + dwz4)]
 
     def _deriv(self, x, T, tau, wind):
         """Right-hand side of eqs. (1)-(4) (reference form; :meth:`_rk4` inlines it)."""
