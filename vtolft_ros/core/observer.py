@@ -7,17 +7,22 @@ comparison (L_p = 0.6, L_a = 2 vs alpha = 0.25) is therefore one of bandwidths.
 
 Same interface as :class:`vtolft_ros.core.estimator.DynamicsEstimator3`: ``estimate(x)`` then
 ``update(x, f_neg)`` where ``f_neg = -f(x, u)`` (the input the dynamics estimator filters).
+
+Discretisation: xi is updated exactly (zero-order hold) with decay a = exp(-L dt), and the gain on
+x is the discrete c = (1 - a)/dt (-> L as dt -> 0), as in the dynamics estimator; then
+d^_{k+1} = a d^_k + (1 - a) d_k exactly.
 """
 
 from math import exp
 
 
 class DisturbanceObserver3:
-    __slots__ = ("gain", "decay", "xi")
+    __slots__ = ("L", "gain", "decay", "xi")
 
     def __init__(self, gain: float, dt: float):
-        self.gain = gain
+        self.L = gain
         self.decay = exp(-gain * dt)
+        self.gain = (1.0 - self.decay) / dt     # the discrete L on x
         self.reset()
 
     def reset(self):

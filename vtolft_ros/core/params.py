@@ -103,22 +103,55 @@ class ObserverGains:
 
 @dataclass(frozen=True)
 class PidGains:
-    """PX4-style cascaded PID baseline (Section 6.2.2). See vtolft_ros.core.pid for the unit conversion."""
-    pos_p: tuple = _p((0.95, 0.95, 1.0), "1/s", "position P -> velocity setpoint (PX4 MPC_XY_P / MPC_Z_P)", 0.0, 1e3)
-    vel_p: tuple = _p((0.09, 0.09, 0.2), "normalised", "velocity P (PX4 MPC_XY_VEL_P_ACC / MPC_Z_VEL_P_ACC, see pid.py)",
-                      0.0, 1e3)
-    vel_i: tuple = _p((0.02, 0.02, 0.05), "normalised", "velocity I", 0.0, 1e3)
-    vel_d: tuple = _p((0.01, 0.01, 0.0), "normalised", "velocity D", 0.0, 1e3)
-    att_p: tuple = _p((7.0, 7.0, 7.0), "1/s", "attitude P -> rate setpoint", 0.0, 1e3)
-    rate_p: tuple = _p((0.15, 0.15, 0.15), "normalised", "rate P", 0.0, 1e3)
-    rate_i: tuple = _p((0.05, 0.05, 0.05), "normalised", "rate I", 0.0, 1e3)
-    rate_d: tuple = _p((0.003, 0.003, 0.003), "normalised", "rate D", 0.0, 1e3)
-    acc_scale: float = _p(9.81, "m/s^2 per unit", "normalised velocity-loop output -> acceleration (m/s^2)", 0.0, 1e3,
+    """PX4-style cascaded PID baseline (Section 6.2.2); the cascade and the unit conversion are in vtolft_ros.core.pid.
+
+    The paper's gains are PX4's (pre-v1.11) defaults, which act on NORMALISED thrust (0..1 of the full collective
+    thrust) and NORMALISED torque (-1..1 of the largest torque the rotors can make about each axis). They are kept
+    here in those units and converted once, at construction:
+
+    - velocity loop: a [m/s^2] = acc_scale * u [normalised thrust], acc_scale = 4 f_max / m = g / hover_thrust
+      (20.67 m/s^2 for this vehicle: hover thrust 0.475). PX4 v1.11 did the same conversion (g / MPC_THR_HOVER)
+      when it moved to MPC_*_VEL_*_ACC gains.
+    - rate loop: tau_i [N m] = torque_scale_i * u_i [normalised torque], torque_scale = (l f_max, l f_max,
+      2 C f_max) = (1.215, 1.215, 0.896) N m.
+
+    0 (the default) means "derive from the vehicle" as above; a positive value overrides.
+    """
+    pos_p: tuple = _p((0.95, 0.95, 1.0), "1/s", "K_P1 position P -> velocity setpoint (PX4 MPC_XY_P / MPC_Z_P)", 0.0, 1e3)
+    vel_p: tuple = _p((0.09, 0.09, 0.2), "1/(m/s) normalised thrust", "K_P2 velocity P (PX4 MPC_XY_VEL_P / MPC_Z_VEL_P); "
+                      "x acc_scale -> (m/s^2)/(m/s)", 0.0, 1e3)
+    vel_i: tuple = _p((0.02, 0.02, 0.05), "1/m normalised thrust", "K_I velocity I (PX4 MPC_XY_VEL_I / MPC_Z_VEL_I); "
+                      "x acc_scale -> (m/s^2)/m", 0.0, 1e3)
+    vel_d: tuple = _p((0.01, 0.01, 0.0), "1/(m/s^2) normalised thrust", "K_D velocity D on the measured acceleration "
+                      "(PX4 MPC_XY_VEL_D / MPC_Z_VEL_D); x acc_scale -> s", 0.0, 1e3)
+    att_p: tuple = _p((7.0, 7.0, 7.0), "1/s", "attitude K_P1: 2 q_e,r -> body-rate setpoint (PX4 MC_ROLL_P ...)", 0.0, 1e3)
+    rate_p: tuple = _p((0.15, 0.15, 0.15), "1/(rad/s) normalised torque", "attitude K_P2 rate P (PX4 MC_ROLLRATE_P ...); "
+                       "x torque_scale -> N m s/rad", 0.0, 1e3)
+    rate_i: tuple = _p((0.05, 0.05, 0.05), "1/rad normalised torque", "attitude K_I rate I (PX4 MC_ROLLRATE_I ...); "
+                       "x torque_scale -> N m/rad", 0.0, 1e3)
+    rate_d: tuple = _p((0.003, 0.003, 0.003), "1/(rad/s^2) normalised torque", "attitude K_D rate D on the measured "
+                       "angular acceleration (PX4 MC_ROLLRATE_D ...); x torque_scale -> N m s^2/rad", 0.0, 1e3)
+    acc_scale: float = _p(0.0, "m/s^2 per unit", "normalised thrust -> acceleration; 0 = 4 f_max / m (= g / hover "
+                          "thrust, 20.67 m/s^2 for the paper's vehicle)", 0.0, 1e3)
+    torque_scale: tuple = _p((0.0, 0.0, 0.0), "N m per unit", "normalised torque -> torque per body axis; 0 = the "
+                             "largest torque of the rotors: (l f_max, l f_max, 2 C f_max)", 0.0, 1e3)
+    tilt_max_deg: float = _p(35.0, "deg", "maximum tilt of the attitude setpoint (PX4 MPC_TILTMAX_AIR)", 1.0, 89.0)
+    vel_max: float = _p(5.0, "m/s", "horizontal velocity setpoint limit (PX4 MPC_XY_VEL_MAX)", 0.0, 100.0, lo_open=True)
+    vel_max_z: float = _p(3.0, "m/s", "vertical velocity setpoint limit (PX4 MPC_Z_VEL_MAX_UP/DN)", 0.0, 100.0,
                           lo_open=True)
-    torque_scale: float = _p(1.0, "N m per unit", "normalised rate-loop output -> torque: tau = torque_scale * u; "
-                             "default = max roll torque of the vehicle / 1.0 set at load", 0.0, 1e3, lo_open=True)
-    tilt_max_deg: float = _p(35.0, "deg", "maximum tilt of the attitude setpoint", 1.0, 89.0)
-    vel_max: float = _p(5.0, "m/s", "velocity setpoint limit", 0.0, 100.0, lo_open=True)
+    thr_min: float = _p(0.12, "normalised", "minimum collective thrust, fraction of full thrust (PX4 MPC_THR_MIN)",
+                        0.0, 1.0)
+    thr_max: float = _p(1.0, "normalised", "maximum collective thrust, fraction of full thrust (PX4 MPC_THR_MAX)", 0.0,
+                        1.0, lo_open=True)
+    vel_d_cutoff_hz: float = _p(5.0, "Hz", "low-pass cutoff of the velocity-derivative (D) term (PX4 MPC_VELD_LP)", 0.0,
+                                1e3, lo_open=True)
+    rate_d_cutoff_hz: float = _p(30.0, "Hz", "low-pass cutoff of the rate-derivative (D) term (PX4 IMU_DGYRO_CUTOFF)",
+                                 0.0, 1e3, lo_open=True)
+    rate_i_limit: float = _p(0.3, "normalised", "rate integrator limit, normalised torque (PX4 MC_RR_INT_LIM)", 0.0,
+                             10.0)
+    rate_max_deg: tuple = _p((220.0, 220.0, 200.0), "deg/s", "body-rate setpoint limits (PX4 MC_ROLLRATE_MAX ...)", 0.0,
+                             1e4, lo_open=True)
+    acc_feedforward: bool = _p(True, "", "add the reference acceleration p0'' to the acceleration setpoint")
 
 
 CONTROLLERS = ("proposed", "nonsingular", "observer", "pid")
@@ -356,8 +389,9 @@ def discrete_spectral_radius_position(params: Params, axis: int = 0) -> float:
     dt = 1.0 / p.rate_hz
     beta = 1.0 - math.exp(-dt / p.alpha_p)
     est = 1.0 if p.estimator else 0.0
+    ia = beta / dt          # the discrete 1/alpha_p of the estimator (vtolft_ros.core.estimator)
     # a = c . x
-    c = np.array([-k1 * k2, -2 * k2 - est / p.alpha_p, est / p.alpha_p, -est])
+    c = np.array([-k1 * k2, -2 * k2 - est * ia, est * ia, -est])
     A = np.zeros((4, 4))
     A[0] = [1, dt, 0, 0] + 0.5 * dt * dt * c
     A[1] = [0, 1, 0, 0] + dt * c
@@ -385,7 +419,8 @@ def discrete_spectral_radius_attitude(params: Params, axis: int = 0) -> float:
     # s = [k3, 1, 0, 0] . x ; Q_r = [0, k3 jq / 2, 0, 0] . x
     s = np.array([a.k3, 1.0, 0, 0])
     qr = np.array([0, a.k3 * jq / 2, 0, 0])
-    tau_hat = est * (np.array([0, 0, -1.0 / a.alpha_a, 1.0]) + J * s / a.alpha_a)
+    ia = beta / dt          # the discrete 1/alpha_a of the estimator
+    tau_hat = est * (np.array([0, 0, -ia, 1.0]) + J * s * ia)
     tau = -np.array([1.0, 0, 0, 0]) - a.k4 * s - qr - tau_hat
     A = np.zeros((4, 4))
     A[0] = [1, dt / 2, 0, 0] + dt * dt / (4 * J) * tau

@@ -80,6 +80,11 @@ class Plant:
         tau = (tau[0] + self.dtau[0], tau[1] + self.dtau[1], tau[2] + self.dtau[2])
         x = self.state
         n = self._rk4(x, T, tau, wind)
+        qn = sqrt(n[6] * n[6] + n[7] * n[7] + n[8] * n[8] + n[9] * n[9])   # renormalise q (PAPER_NOTES)
+        n[6] /= qn
+        n[7] /= qn
+        n[8] /= qn
+        n[9] /= qn
         if self.ground and n[2] <= 0.0:
             if self.airborne and n[5] < -self.crash_speed and self.crashed is None:
                 self.crashed = f"ground impact at {-n[5]:.2f} m/s"

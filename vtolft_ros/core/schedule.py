@@ -72,15 +72,21 @@ class Schedule:
         """Piecewise-constant (time, value) events, starting with (0, initial)."""
         out = [(0.0, self.initial)]
         cur = self.initial
-        for t, val, ramp in self.entries:
+        for i, (t, val, ramp) in enumerate(self.entries):
+            t_next = self.entries[i + 1][0] if i + 1 < len(self.entries) else math.inf
             if ramp <= 0.0:
                 out.append((t, val))
+                cur = val
             else:
+                # a ramp is cut off where the next entry starts; that entry starts from the value reached
                 n = max(1, int(math.ceil(ramp / self.ramp_step)))
                 for j in range(1, n + 1):
+                    tj = t + ramp * (j - 1) / n
+                    if tj >= t_next - 1e-12:
+                        break
                     a = j / n
-                    out.append((t + ramp * (j - 1) / n, tuple(c + a * (v - c) for c, v in zip(cur, val))))
-            cur = val
+                    out.append((tj, tuple(c + a * (v - c) for c, v in zip(cur, val))))
+                cur = out[-1][1]
         # merge events at the same time (last wins), keep order
         merged = []
         for t, v in out:
