@@ -2,8 +2,9 @@
 
 Runs at import time, i.e. before any test module (and so before rclpy) is imported:
 
-* ROS_DOMAIN_ID: a per-process value in 1..101 derived from the pid (never 0, the default
-  domain), so concurrent test runs and other ROS graphs on the machine do not see each other.
+* ROS_DOMAIN_ID: a domain id in 1..101 reserved for this test process with the same lock files
+  `vtolft run` uses (vtolft_ros.orchestrate.DomainLease; never 0, the default domain), so
+  concurrent test runs, the runs they start and other ROS graphs never see each other.
 * ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: no discovery traffic leaves the machine.
 * AMENT_PREFIX_PATH gets sys.prefix (where the editable install puts the ament marker), which
   the PyPI ROS wheels do not set, so ament_index_python.get_package_prefix('vtolft_ros') works.
@@ -19,7 +20,10 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
-ROS_DOMAIN_ID = 1 + os.getpid() % 101
+from vtolft_ros.orchestrate import DomainLease  # noqa: E402  (no rclpy import)
+
+_LEASE = DomainLease()          # held for the life of the test process
+ROS_DOMAIN_ID = _LEASE.id
 os.environ["ROS_DOMAIN_ID"] = str(ROS_DOMAIN_ID)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated; would conflict with the range above

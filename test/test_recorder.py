@@ -1,0 +1,279 @@
+"""The recorder node as a real subprocess: exact counts on SIGINT, sim time, recovery after SIGKILL."""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from vtolft_ros.bag.reader import open_bag
+from vtolft_ros.bag.writer import write_metadata_from_mcap
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _reserve_domain_id() -> tuple[int, object]:
+    """A ROS domain for this test process only: 102..200 (disjoint from conftest's pid-based 1..101),
+    reserved with an exclusive lock file so concurrent test processes never share one."""
+    import fcntl
+    import tempfile
+
+    for k in range(99):
+        domain = 102 + (os.getpid() + k) % 99
+        f = open(os.path.join(tempfile.gettempdir(), f"vtolft_ros_test_domain_{domain}.lock"), "w")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return domain, f
+        except OSError:
+            f.close()
+    return 1 + os.getpid() % 101, None
+
+
+DOMAIN_ID, _DOMAIN_LOCK = _reserve_domain_id()  # held (lock file open) for the life of this process
+
+
+def _ros_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env.pop("ROS_STATIC_PEERS", None)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+@pytest.fixture(scope="module")
+def ros():
+    """An rclpy context of this test process in the same isolated domain as the recorder."""
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # read by the RMW at context creation
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID, args=[])
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+class Recorder:
+    def __init__(self, output: Path, topics: list[str] | None, *extra: str):
+        cmd = [sys.executable, "-m", "vtolft_ros.bag.recorder", "--ros-args", "-p", f"output:={output}", *extra]
+        if topics is not None:
+            cmd += ["-p", f"topics:=[{','.join(topics)}]"]
+        self.proc = subprocess.Popen(cmd, cwd=REPO, env=_ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True)
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.out: list[str] = []
+        threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self) -> None:
+        for line in self.proc.stdout:
+            self.out.append(line)
+            self.lines.put(line)
+
+    def wait_ready(self, timeout: float = 15.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=0.1)
+            except queue.Empty:
+                if self.proc.poll() is not None:
+                    break
+                continue
+            if line.startswith("recorder ready"):
+                return
+        self.kill()
+        pytest.fail(f"recorder not ready (rc={self.proc.poll()}): {''.join(self.out)} {self.proc.stderr.read()}")
+
+    def stop(self, sig: int, timeout: float = 15.0) -> int:
+        self.proc.send_signal(sig)
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            pytest.fail(f"recorder did not exit after signal {sig}")
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+
+
+def _publishers(ctx, spec: dict[str, type], depth: int):
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    node = rclpy.create_node(f"recorder_test_pub_{os.getpid()}", context=ctx)
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    pubs = {topic: node.create_publisher(cls, topic, qos) for topic, cls in spec.items()}
+    deadline = time.monotonic() + 15
+    while not all(p.get_subscription_count() >= 1 for p in pubs.values()):
+        assert time.monotonic() < deadline, "recorder subscriptions never matched"
+        time.sleep(0.05)
+    return node, pubs
+
+
+def _all_acked(pubs, timeout_s: float = 20.0) -> None:
+    from rclpy.duration import Duration
+
+    for topic, p in pubs.items():
+        assert p.wait_for_all_acked(Duration(seconds=timeout_s)), f"messages on {topic} not acknowledged"
+
+
+def _wait_on_disk(bagdir: Path, n: int, timeout_s: float = 10.0) -> int:
+    """Messages readable from the live ``.part`` file, polled until all ``n`` are there (or timeout)."""
+    from vtolft_ros.bag.reader import McapScan
+
+    deadline = time.monotonic() + timeout_s
+    count = 0
+    while time.monotonic() < deadline:
+        parts = list(bagdir.glob("*.mcap.part"))
+        count = sum(McapScan(parts[0]).channel_counts.values()) if parts else 0
+        if count >= n:
+            break
+        time.sleep(0.1)
+    return count
+
+
+def test_sigint_finalises_bag_with_exact_counts_and_sim_time(tmp_path, ros):
+    from geometry_msgs.msg import Vector3Stamped
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    n = 300
+    out = tmp_path / "bag"
+    topics = {"/vtol/odometry": Odometry, "/vtol/thrust_setpoint": Vector3Stamped, "/vtol/rotor_thrust": JointState}
+    rec = Recorder(out, list(topics) + ["/clock"], "-p", "use_sim_time:=true")
+    try:
+        rec.wait_ready()
+        node, pubs = _publishers(ros, {**topics, "/clock": Clock}, depth=n + 10)
+        clock = Clock()
+        clock.clock.sec = 100
+        pubs["/clock"].publish(clock)
+        _all_acked({"/clock": pubs["/clock"]})
+        time.sleep(0.5)  # the recorder's time source has taken /clock = 100 s
+        for i in range(n):
+            o = Odometry()
+            o.pose.pose.position.x = float(i)
+            pubs["/vtol/odometry"].publish(o)
+            v = Vector3Stamped()
+            v.vector.z = float(i)
+            pubs["/vtol/thrust_setpoint"].publish(v)
+            pubs["/vtol/rotor_thrust"].publish(JointState(name=["rotor_1"], effort=[float(i)]))
+        _all_acked(pubs)
+        time.sleep(0.3)
+        assert rec.stop(signal.SIGINT) == 0
+        node.destroy_node()
+    finally:
+        rec.kill()
+    assert "recorder finished: %d messages" % (3 * n + 1) in "".join(rec.out)
+    assert sorted(p.name for p in out.iterdir()) == ["bag_0.mcap", "metadata.yaml"]
+
+    r = open_bag(out)
+    assert not r.truncated
+    assert r.message_counts == {**{t: n for t in topics}, "/clock": 1}
+    xs = [m.pose.pose.position.x for _, _, m in r.messages("/vtol/odometry")]
+    assert xs == [float(i) for i in range(n)]
+    log_times = {t for topic, t, _ in r.messages() if topic != "/clock"}
+    assert log_times == {100 * 10**9}  # log time is the /clock-driven sim time
+    # the offered QoS of the publishers, as rosbag2 records it (history is not discoverable)
+    assert "reliability: reliable" in r.qos_profiles["/vtol/odometry"]
+    assert "durability: volatile" in r.qos_profiles["/vtol/odometry"]
+
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as ar:
+        assert {c.topic: c.msgcount for c in ar.connections} == r.message_counts
+        efforts = [float(ar.deserialize(raw, c.msgtype).effort[0])
+                   for c, _, raw in ar.messages([c for c in ar.connections if c.topic == "/vtol/rotor_thrust"])]
+    assert efforts == [float(i) for i in range(n)]
+
+
+def test_sigkill_leaves_recoverable_part_file(tmp_path, ros):
+    from geometry_msgs.msg import Vector3Stamped
+
+    n = 5000
+    out = tmp_path / "killed"
+    rec = Recorder(out, ["/vtol/wind"], "-p", "flush_interval:=0.2")
+    try:
+        rec.wait_ready()
+        node, pubs = _publishers(ros, {"/vtol/wind": Vector3Stamped}, depth=n)
+        for i in range(n):
+            v = Vector3Stamped()
+            v.vector.x = float(i)
+            pubs["/vtol/wind"].publish(v)
+        _all_acked(pubs)
+        on_disk = _wait_on_disk(out, n)  # the recorder flushes its open chunk within ~flush_interval
+        assert rec.stop(signal.SIGKILL) == -signal.SIGKILL
+        node.destroy_node()
+    finally:
+        rec.kill()
+    assert sorted(p.name for p in out.iterdir()) == ["killed_0.mcap.part"]
+
+    r = open_bag(out)
+    assert r.truncated
+    xs = [m.vector.x for _, _, m in r.messages()]
+    assert on_disk <= len(xs) <= n  # everything that had reached the file survives the kill
+    assert len(xs) >= 0.9 * n
+    assert xs == [float(i) for i in range(len(xs))]
+
+    write_metadata_from_mcap(out)
+    r2 = open_bag(out)
+    assert not r2.truncated and r2.message_counts == {"/vtol/wind": len(xs)}
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out]) as ar:
+        assert sum(c.msgcount for c in ar.connections) == len(xs)
+
+
+def test_sigterm_and_default_topic_list(tmp_path, ros):
+    from std_msgs.msg import Float64MultiArray
+
+    from vtolft_ros import topics as contract
+
+    out = tmp_path / "all"
+    rec = Recorder(out, None)  # no 'topics' parameter: every contract topic under /vtol
+    try:
+        rec.wait_ready()
+        node, pubs = _publishers(ros, {"/vtol/fault": Float64MultiArray}, depth=20)
+        for i in range(10):
+            pubs["/vtol/fault"].publish(Float64MultiArray(data=[0.1 * i, 0.0, 0.0, 0.0]))
+        _all_acked(pubs)
+        time.sleep(0.3)
+        assert rec.stop(signal.SIGTERM) == 0
+        node.destroy_node()
+    finally:
+        rec.kill()
+    meta = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    assert counts == {contract.resolve(t): (10 if t is contract.FAULT_IN else 0) for t in contract.ALL_TOPICS}
+    types = {t["topic_metadata"]["name"]: t["topic_metadata"]["type"] for t in meta["topics_with_message_count"]}
+    assert types == {contract.resolve(t): t.type for t in contract.ALL_TOPICS}
+    never = [t for t in meta["topics_with_message_count"] if t["message_count"] == 0]
+    assert all(t["topic_metadata"]["offered_qos_profiles"] == [] for t in never)
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out]) as ar:
+        assert {c.topic: c.msgcount for c in ar.connections} == counts
+        data = [list(ar.deserialize(raw, c.msgtype).data) for c, _, raw in ar.messages()]
+    assert [d[0] for d in data] == pytest.approx([0.1 * i for i in range(10)])
+
+
+def test_bad_parameters_exit_with_a_message(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "vtolft_ros.bag.recorder", "--ros-args", "-p", "topics:=[/foo/bar]",
+                           "-p", f"output:={tmp_path / 'b'}"], cwd=REPO, env=_ros_env(), capture_output=True,
+                          text=True, timeout=30)
+    assert proc.returncode == 2
+    assert "no type known for topic '/foo/bar'" in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "vtolft_ros.bag.recorder"], cwd=REPO, env=_ros_env(),
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2 and "parameter 'output' is required" in proc.stderr

@@ -1,0 +1,291 @@
+"""``recorder``: record topics to a rosbag2 MCAP bag, as ``ros2 bag record -s mcap`` would.
+
+Run as ``ros2 run vtolft_ros recorder --ros-args -p output:=runs/x/bag`` or
+``python -m vtolft_ros.bag.recorder --ros-args -p output:=... -p topics:="[/vtol/odometry, /clock]"``.
+
+Parameters:
+
+``output`` (string, required)
+    Bag directory to create (must not exist or be empty).
+``topics`` (string array)
+    Absolute topic names. Default: every topic of :data:`vtolft_ros.topics.ALL_TOPICS` under
+    ``namespace``.
+``types`` (string array, optional)
+    Types parallel to ``topics``; default: the types in :mod:`vtolft_ros.topics` (required for
+    other topics).
+``namespace`` (string, default ``/vtol``)
+    Namespace for the default topic list.
+``qos_depth`` (int, default 0 = keep all)
+    Subscription history (always reliable, volatile). Keep-all means a recorder that falls behind
+    (CPU contention) makes DDS hold and resend samples instead of overwriting them, so nothing is lost
+    as long as the publishers' own history holds them; with keep_last N (e.g. 1000) a backlog of more
+    than N samples per topic is silently dropped.
+``flush_interval`` (double, default 0.5 s)
+    Longest wall time a received message waits in memory before its chunk is written; bounds what a
+    SIGKILL loses.
+
+Messages are taken as serialized bytes (``raw=True``, never deserialized). Log (receive) time is the
+node clock: with ``use_sim_time:=true`` that is ``/clock`` time, which is 0 until the first
+``/clock`` message arrives (messages received before that are logged at 0). Publish time is set
+equal to the log time: rclpy's EventsExecutor fails (``SystemError``) on raw subscriptions whose
+callback takes the message info, so the DDS source timestamp is not available.
+
+A topic's channel is created when its first message arrives, with the QoS
+profiles its publishers offer at that moment (as rosbag2 does); topics that never received a
+message are added at the end with no offered profiles (``[]``).
+
+Prints ``recorder ready ...`` on stdout once every subscription exists. SIGINT/SIGTERM finish the
+bag (``.part`` renamed, ``metadata.yaml`` written), print per-topic counts and exit 0. SIGKILL
+leaves ``<name>_0.mcap.part`` readable by :mod:`vtolft_ros.bag.reader` (all but the last
+``flush_interval``); :func:`vtolft_ros.bag.writer.write_metadata_from_mcap` turns it into a normal bag.
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import traceback
+from typing import Any
+
+from vtolft_ros import topics as contract
+from vtolft_ros.bag.writer import BagWriter, INFINITE_NS, qos_profile, qos_profiles_yaml
+from vtolft_ros.errors import BagError, VtolftError
+
+__all__ = ["main", "RecorderNode", "qos_profiles_yaml_from_endpoints"]
+
+_SPIN_TIMEOUT_S = 0.1
+
+
+def _msg_class(type_name: str) -> Any:
+    parts = type_name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3:
+        raise BagError(f"message type {type_name!r} is not of the form pkg/msg/Type")
+    try:
+        return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
+    except (ImportError, AttributeError) as e:
+        raise BagError(f"cannot import the Python class of {type_name!r} ({e}); install its message package "
+                       f"(ros-jazzy-{parts[0].replace('_', '-')}) in this environment") from e
+
+
+def _policy_name(value: Any) -> str:
+    name = getattr(value, "name", str(value))
+    return name.lower()
+
+
+def _ns(duration: Any) -> int:
+    ns = int(getattr(duration, "nanoseconds", 0))
+    return min(max(ns, 0), INFINITE_NS)
+
+
+def qos_profiles_yaml_from_endpoints(infos: list[Any]) -> str:
+    """``offered_qos_profiles`` string for the rclpy ``TopicEndpointInfo`` list of a topic's publishers."""
+    profiles = []
+    for info in infos:
+        q = info.qos_profile
+        try:
+            profiles.append(qos_profile(
+                depth=int(q.depth), history=_policy_name(q.history), reliability=_policy_name(q.reliability),
+                durability=_policy_name(q.durability), deadline_ns=_ns(q.deadline), lifespan_ns=_ns(q.lifespan),
+                liveliness=_policy_name(q.liveliness), liveliness_lease_duration_ns=_ns(q.liveliness_lease_duration),
+                avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions)))
+        except (BagError, AttributeError, TypeError, ValueError):
+            continue
+    if not profiles:
+        return "[]"
+    return qos_profiles_yaml(*profiles)
+
+
+def _default_types() -> dict[str, str]:
+    return {t.name: t.type for t in contract.ALL_TOPICS}
+
+
+class RecorderNode:
+    """Wraps an rclpy node subscribing (raw) to each topic and writing to a :class:`BagWriter`."""
+
+    def __init__(self) -> None:
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        # publishes nothing: no /rosout, no parameter services (parameters come from --ros-args)
+        self.node = Node("vtolft_recorder", enable_rosout=False, start_parameter_services=False)
+        n = self.node
+        n.declare_parameter("output", "")
+        n.declare_parameter("topics", Parameter.Type.STRING_ARRAY)
+        n.declare_parameter("types", Parameter.Type.STRING_ARRAY)
+        n.declare_parameter("namespace", contract.DEFAULT_NAMESPACE)
+        n.declare_parameter("qos_depth", 0)
+        n.declare_parameter("flush_interval", 0.5)
+
+        output = str(n.get_parameter("output").value or "")
+        if not output:
+            raise BagError("parameter 'output' is required: pass --ros-args -p output:=<bag directory>")
+        namespace = str(n.get_parameter("namespace").value or contract.DEFAULT_NAMESPACE)
+        topics = self._string_array("topics")
+        types = self._string_array("types")
+        by_abs = {contract.resolve(t, namespace): t.type for t in contract.ALL_TOPICS}
+        if topics is None:
+            topics = list(by_abs)
+        if not topics:
+            raise BagError("parameter 'topics' is empty; give at least one absolute topic name")
+        if types is not None and len(types) != len(topics):
+            raise BagError(f"parameter 'types' has {len(types)} entries but 'topics' has {len(topics)}; give one "
+                           "type per topic (or omit 'types')")
+        rel_types = _default_types()
+        self.topic_types: dict[str, str] = {}
+        for i, topic in enumerate(topics):
+            if not topic.startswith("/"):
+                raise BagError(f"topic {topic!r} in parameter 'topics' is not absolute; write it with its namespace, "
+                               f"e.g. {contract.resolve(contract.ODOMETRY, namespace)!r}")
+            if types is not None:
+                type_name = types[i]
+            elif topic in by_abs:
+                type_name = by_abs[topic]
+            else:  # a contract topic under another namespace, e.g. /uav2/odometry
+                matches = sorted((name for name in rel_types if not name.startswith("/")
+                                  and topic.endswith("/" + name)), key=len, reverse=True)
+                if not matches:
+                    raise BagError(f"no type known for topic {topic!r}: it is not in vtolft_ros.topics; pass its "
+                                   "type in parameter 'types' (one per topic)")
+                type_name = rel_types[matches[0]]
+            self.topic_types[topic] = type_name
+
+        depth = int(n.get_parameter("qos_depth").value)
+        if depth < 0:
+            raise BagError(f"parameter 'qos_depth' must be >= 0 (0 = keep all), got {depth}")
+        flush = float(n.get_parameter("flush_interval").value)
+        if flush <= 0:
+            raise BagError(f"parameter 'flush_interval' must be > 0 s, got {flush}")
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_ALL if depth == 0 else HistoryPolicy.KEEP_LAST,
+            depth=max(depth, 1), reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+        classes = {topic: _msg_class(ty) for topic, ty in self.topic_types.items()}
+        self.writer = BagWriter(output, flush_interval_s=flush)
+        self._clock = n.get_clock()
+        self._subs = []
+        for topic, cls in classes.items():
+            self._subs.append(n.create_subscription(cls, topic, self._callback_for(topic), qos, raw=True))
+
+    def _string_array(self, name: str) -> list[str] | None:
+        from rclpy.exceptions import ParameterUninitializedException
+
+        try:
+            value = self.node.get_parameter(name).value
+        except ParameterUninitializedException:
+            return None
+        if value is None:
+            return None
+        return [str(v) for v in value]
+
+    def _callback_for(self, topic: str):
+        writer, clock, type_name = self.writer, self._clock, self.topic_types[topic]
+
+        def callback(data: bytes) -> None:
+            now = clock.now().nanoseconds
+            if not writer.has_topic(topic):
+                try:
+                    qos = qos_profiles_yaml_from_endpoints(self.node.get_publishers_info_by_topic(topic))
+                except Exception:  # graph query failed: record without offered QoS rather than drop data
+                    qos = "[]"
+                writer.add_topic(topic, type_name, qos)
+            writer.write(topic, data, max(now, 0))
+
+        return callback
+
+    def finish(self) -> dict[str, int]:
+        """Stop receiving, add never-published topics, close the bag; returns per-topic counts."""
+        for sub in self._subs:
+            try:
+                self.node.destroy_subscription(sub)
+            except Exception:
+                pass
+        self._subs = []
+        for topic, type_name in self.topic_types.items():
+            if not self.writer.has_topic(topic):
+                self.writer.add_topic(topic, type_name, "[]")
+        self.writer.close()
+        counts = self.writer.message_counts
+        return {t: counts.get(t, 0) for t in self.topic_types}
+
+
+def _make_executor(context: Any) -> Any:
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    except Exception:  # not in this rclpy build
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=context)
+
+
+def _close_quietly(rec: RecorderNode | None) -> None:
+    if rec is not None:
+        try:
+            rec.writer.close()
+        except Exception:
+            pass
+
+
+def main(args: list[str] | None = None) -> int:
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.task import Future
+
+    argv = sys.argv if args is None else args
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = Future()
+    received: list[int] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        received.append(signum)
+        if not stop.done():
+            stop.set_result(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    rec = None
+    code = 0
+    try:
+        rec = RecorderNode()
+        executor = _make_executor(rclpy.get_default_context())
+        executor.add_node(rec.node)
+        print(f"recorder ready: {len(rec.topic_types)} topics -> {rec.writer.path}", flush=True)
+        while not stop.done() and rclpy.ok():
+            executor.spin_until_future_complete(stop, timeout_sec=_SPIN_TIMEOUT_S)
+            rec.writer.maybe_flush()
+        counts = rec.finish()
+        total = sum(counts.values())
+        for topic, c in counts.items():
+            print(f"recorded {c:8d}  {topic}", flush=True)
+        print(f"recorder finished: {total} messages in {rec.writer.path}", flush=True)
+        try:
+            executor.remove_node(rec.node)
+            executor.shutdown()
+        except Exception:
+            pass
+    except VtolftError as e:
+        print(f"recorder error: {e}", file=sys.stderr, flush=True)
+        code = 2
+        _close_quietly(rec)
+    except Exception:
+        traceback.print_exc()
+        print("recorder error: unexpected failure (traceback above); the bag was closed with what was received",
+              file=sys.stderr, flush=True)
+        code = 1
+        _close_quietly(rec)
+    finally:
+        if rec is not None:
+            try:
+                rec.node.destroy_node()
+            except Exception:
+                pass
+        rclpy.try_shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,689 @@
+"""Write rosbag2 (Jazzy) MCAP bags without rosbag2: what ``ros2 bag record -s mcap`` writes.
+
+A bag is a directory ``<dir>/`` holding ``<dir-name>_0.mcap`` and ``metadata.yaml``:
+
+* MCAP profile ``ros2``; one schema per type (name ``pkg/msg/Type``, encoding ``ros2msg``, data the
+  complete definition from :func:`vtolft_ros.bag.msgdefs.message_definition`); one channel per
+  topic (message encoding ``cdr``, metadata ``offered_qos_profiles`` = the QoS list as a YAML string,
+  ``topic_type_hash`` = the ``RIHS01_`` hash); messages carry the CDR bytes, ``log_time`` = receive
+  time, ``publish_time`` = send time (ns). Chunks are uncompressed, as rosbag2's default. At close a
+  ``rosbag2`` metadata record with ``serialized_metadata`` (the bag metadata as YAML) is written, as
+  rosbag2's ``update_metadata`` does, then the summary (schemas, channels, statistics, indexes).
+* ``metadata.yaml``: ``rosbag2_bagfile_information`` version 9 (Jazzy), where a topic's
+  ``offered_qos_profiles`` is a YAML *list* (in the MCAP channel metadata it stays a string).
+
+Crash safety: the MCAP is written as ``<name>_0.mcap.part`` and renamed to ``<name>_0.mcap`` on
+:meth:`BagWriter.close`; ``metadata.yaml`` is written last (temporary file + rename), so a bag with a
+``metadata.yaml`` is always complete. The open chunk is written out (and the file flushed to the OS)
+when it exceeds ``chunk_size`` (1 MiB) *or* when its first message is older than
+``flush_interval_s`` (0.5 s wall time, checked on every write and by :meth:`BagWriter.maybe_flush`).
+A process killed with SIGKILL therefore loses at most the last ~0.5 s of messages (about 1000
+messages at 2000 msg/s, a 1 MiB chunk would be ~1.5 s of the simulator's traffic); everything
+before that is in complete chunks of the ``.part`` file, which :mod:`vtolft_ros.bag.reader` reads
+(``truncated=True``) and :func:`write_metadata_from_mcap` turns back into a normal bag.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import re
+import threading
+import time
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import yaml
+from mcap.writer import CompressionType, Writer as McapWriter
+
+from vtolft_ros import __version__
+from vtolft_ros.bag import msgdefs
+from vtolft_ros.errors import BagError
+
+__all__ = ["BagWriter", "SimBagWriter", "write_metadata_from_mcap", "qos_profile", "qos_profiles_yaml",
+           "parse_qos_profiles_yaml", "DEFAULT_QOS_PROFILES_YAML", "METADATA_VERSION", "ROS_DISTRO",
+           "DEFAULT_CHUNK_SIZE", "DEFAULT_FLUSH_INTERVAL_S", "dump_metadata_yaml", "build_metadata", "cdr_size",
+           "type_name_of"]
+
+METADATA_VERSION = 9
+ROS_DISTRO = "jazzy"
+STORAGE_IDENTIFIER = "mcap"
+SERIALIZATION_FORMAT = "cdr"
+PART_SUFFIX = ".part"
+METADATA_FILE = "metadata.yaml"
+DEFAULT_CHUNK_SIZE = 1024 * 1024
+DEFAULT_FLUSH_INTERVAL_S = 0.5
+LIBRARY = f"vtolft_ros {__version__} (python mcap writer, rosbag2 jazzy layout)"
+
+#: RMW_DURATION_INFINITE (INT64_MAX ns) as rosbag2 writes it: sec 9223372036, nsec 854775807.
+INFINITE_NS = 2**63 - 1
+
+_HISTORY = ("system_default", "keep_last", "keep_all", "unknown")
+_RELIABILITY = ("system_default", "reliable", "best_effort", "unknown", "best_available")
+_DURABILITY = ("system_default", "transient_local", "volatile", "unknown", "best_available")
+_LIVELINESS = ("system_default", "automatic", "manual_by_topic", "unknown", "best_available")
+
+
+# ------------------------------------------------------------------------------------------- YAML
+
+class _Dumper(yaml.SafeDumper):
+    """PyYAML dumper that indents block sequences inside mappings like yaml-cpp does."""
+
+    def increase_indent(self, flow: bool = False, indentless: bool = False):  # noqa: D401
+        return super().increase_indent(flow, False)
+
+
+def _represent_str(dumper: yaml.SafeDumper, data: str):
+    if data == "":
+        return dumper.represent_scalar("tag:yaml.org,2002:str", "", style='"')
+    return dumper.represent_str(data)
+
+
+def _represent_none(dumper: yaml.SafeDumper, _data: None):
+    return dumper.represent_scalar("tag:yaml.org,2002:null", "~")
+
+
+_Dumper.add_representer(str, _represent_str)
+_Dumper.add_representer(type(None), _represent_none)
+
+
+def _dump_block(value: Any) -> str:
+    return yaml.dump(value, Dumper=_Dumper, sort_keys=False, default_flow_style=False, allow_unicode=True,
+                     width=100000)
+
+
+# ----------------------------------------------------------------------------------------------- QoS
+
+def _duration(ns: int) -> dict[str, int]:
+    return {"sec": int(ns) // 1_000_000_000, "nsec": int(ns) % 1_000_000_000}
+
+
+def qos_profile(*, depth: int = 10, history: str = "keep_last", reliability: str = "reliable",
+                durability: str = "volatile", deadline_ns: int = INFINITE_NS, lifespan_ns: int = INFINITE_NS,
+                liveliness: str = "automatic", liveliness_lease_duration_ns: int = INFINITE_NS,
+                avoid_ros_namespace_conventions: bool = False) -> dict[str, Any]:
+    """One QoS profile as rosbag2 (metadata version 9) serialises it, keys in rosbag2's order.
+
+    Defaults: what a default rclpy/rclcpp publisher offers (reliable, volatile, keep_last 10, unset
+    deadline/lifespan/lease reported by the RMW as infinite, automatic liveliness).
+    """
+    for value, allowed, what in ((history, _HISTORY, "history"), (reliability, _RELIABILITY, "reliability"),
+                                 (durability, _DURABILITY, "durability"), (liveliness, _LIVELINESS, "liveliness")):
+        if value not in allowed:
+            raise BagError(f"QoS {what} {value!r} is not one of {', '.join(allowed)}")
+    if int(depth) < 0:
+        raise BagError(f"QoS depth must be >= 0, got {depth}")
+    return {
+        "history": history,
+        "depth": int(depth),
+        "reliability": reliability,
+        "durability": durability,
+        "deadline": _duration(deadline_ns),
+        "lifespan": _duration(lifespan_ns),
+        "liveliness": liveliness,
+        "liveliness_lease_duration": _duration(liveliness_lease_duration_ns),
+        "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions),
+    }
+
+
+def qos_profiles_yaml(*profiles: Mapping[str, Any], **single: Any) -> str:
+    """The ``offered_qos_profiles`` string of an MCAP channel: yaml-cpp's ``YAML::Dump`` of the list.
+
+    ``qos_profiles_yaml(depth=100)`` gives the one-profile list of :func:`qos_profile` (keyword
+    arguments as there); ``qos_profiles_yaml(p1, p2)`` serialises given profile dicts; no arguments
+    and no keywords gives one default profile. Format (no trailing newline)::
+
+        - history: keep_last
+          depth: 10
+          reliability: reliable
+          ...
+          avoid_ros_namespace_conventions: false
+    """
+    if profiles and single:
+        raise BagError("give either profile dicts or qos_profile() keywords, not both")
+    items = list(profiles) if profiles else [qos_profile(**single)]
+    if not items:
+        return "[]"
+    return _dump_block(items).rstrip("\n")
+
+
+def parse_qos_profiles_yaml(text: str | None) -> list[dict[str, Any]]:
+    """Parse an ``offered_qos_profiles`` string (empty -> ``[]``); BagError if it is not a YAML list."""
+    if text is None or not text.strip():
+        return []
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise BagError(f"offered_qos_profiles is not valid YAML ({e}); pass the string from "
+                       "qos_profiles_yaml()") from e
+    if value is None:
+        return []
+    if not isinstance(value, list) or not all(isinstance(p, dict) for p in value):
+        raise BagError(f"offered_qos_profiles must be a YAML list of QoS mappings, got {text[:80]!r}; "
+                       "use qos_profiles_yaml()")
+    return value
+
+
+DEFAULT_QOS_PROFILES_YAML = qos_profiles_yaml()
+
+
+# ------------------------------------------------------------------------------------ metadata YAML
+
+def build_metadata(*, relative_file_paths: list[str], files: list[dict[str, Any]],
+                   topics: list[dict[str, Any]], custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` mapping (version 9), keys in rosbag2's order.
+
+    ``files``: ``{"path", "start_ns", "end_ns", "message_count"}`` (start/end ``None`` if no
+    messages); ``topics``: ``{"name", "type", "offered_qos_profiles" (list), "type_description_hash",
+    "message_count"}``. A bag (or file) without messages gets starting time 0 and duration 0.
+    """
+    starts = [f["start_ns"] for f in files if f["start_ns"] is not None]
+    ends = [f["end_ns"] for f in files if f["end_ns"] is not None]
+    start = min(starts) if starts else 0
+    duration = (max(ends) - start) if ends else 0
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": STORAGE_IDENTIFIER,
+        "duration": {"nanoseconds": int(duration)},
+        "starting_time": {"nanoseconds_since_epoch": int(start)},
+        "message_count": int(sum(f["message_count"] for f in files)),
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": t["name"],
+                    "type": t["type"],
+                    "serialization_format": t.get("serialization_format", SERIALIZATION_FORMAT),
+                    "offered_qos_profiles": list(t["offered_qos_profiles"]),
+                    "type_description_hash": t["type_description_hash"],
+                },
+                "message_count": int(t["message_count"]),
+            }
+            for t in topics
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": list(relative_file_paths),
+        "files": [
+            {
+                "path": f["path"],
+                "starting_time": {"nanoseconds_since_epoch": int(f["start_ns"] or 0)},
+                "duration": {"nanoseconds": int((f["end_ns"] - f["start_ns"]) if f["start_ns"] is not None else 0)},
+                "message_count": int(f["message_count"]),
+            }
+            for f in files
+        ],
+        "custom_data": dict(custom_data) if custom_data else None,
+        "ros_distro": ROS_DISTRO,
+    }
+
+
+def dump_metadata_yaml(info: Mapping[str, Any]) -> str:
+    """Text of ``metadata.yaml`` for a ``rosbag2_bagfile_information`` mapping."""
+    return _dump_block({"rosbag2_bagfile_information": dict(info)})
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as e:
+        raise BagError(f"cannot write {path}: {e}; check that the directory is writable and not full") from e
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+# ----------------------------------------------------------------------------------------- BagWriter
+
+class _Topic:
+    __slots__ = ("name", "type", "channel_id", "qos_yaml", "qos_list", "type_hash", "count", "sequence")
+
+    def __init__(self, name: str, type_name: str, channel_id: int, qos_yaml: str, qos_list: list, type_hash: str):
+        self.name, self.type, self.channel_id = name, type_name, channel_id
+        self.qos_yaml, self.qos_list, self.type_hash = qos_yaml, qos_list, type_hash
+        self.count = 0
+        self.sequence = 0
+
+
+_TOPIC_RE = re.compile(r"^/[A-Za-z0-9_~{}/]*$")
+
+
+class BagWriter:
+    """Write one rosbag2 MCAP bag directory. Not thread-safe beyond an internal lock per call.
+
+    ``BagWriter(path)`` creates ``path/`` (it may exist only if empty). Then :meth:`add_topic` each
+    topic, :meth:`write` serialized CDR messages, and :meth:`close` (or use ``with``). ``close`` is
+    idempotent and returns the bag directory. With ``storage_tmp=False`` the MCAP is written under
+    its final name directly (no ``.part`` + rename).
+    """
+
+    def __init__(self, path: str | os.PathLike, *, storage_tmp: bool = True, chunk_size: int = DEFAULT_CHUNK_SIZE,
+                 flush_interval_s: float | None = DEFAULT_FLUSH_INTERVAL_S,
+                 custom_data: Mapping[str, str] | None = None):
+        self.path = Path(path)
+        if self.path.exists():
+            if not self.path.is_dir():
+                raise BagError(f"bag output {self.path} exists and is not a directory; choose a new directory "
+                               "name (a rosbag2 bag is a directory)")
+            if any(self.path.iterdir()):
+                raise BagError(f"bag output directory {self.path} already exists and is not empty; choose a new "
+                               "directory or remove the old bag first")
+        name = self.path.resolve().name or "bag"
+        self.mcap_name = f"{name}_0.mcap"
+        self.mcap_path = self.path / self.mcap_name
+        self.part_path = self.path / (self.mcap_name + PART_SUFFIX) if storage_tmp else self.mcap_path
+        self.metadata_path = self.path / METADATA_FILE
+        self.custom_data = dict(custom_data) if custom_data else None
+        self._flush_interval = flush_interval_s
+        self._lock = threading.RLock()
+        self._topics: dict[str, _Topic] = {}
+        self._schemas: dict[str, int] = {}
+        self._start: int | None = None
+        self._end: int | None = None
+        self._chunk_opened_at: float | None = None
+        self._closed = False
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.part_path, "wb")
+        except OSError as e:
+            raise BagError(f"cannot create bag {self.path}: {e}; check the path and permissions") from e
+        self._mcap = McapWriter(self._file, chunk_size=int(chunk_size), compression=CompressionType.NONE,
+                                enable_crcs=True)
+        self._mcap.start(profile="ros2", library=LIBRARY)
+        self._file.flush()
+
+    # -- API ------------------------------------------------------------------------------------------
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Registered topics: name -> type."""
+        return {t.name: t.type for t in self._topics.values()}
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        return {t.name: t.count for t in self._topics.values()}
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.count for t in self._topics.values())
+
+    def has_topic(self, name: str) -> bool:
+        return name in self._topics
+
+    def add_topic(self, name: str, type_name: str, qos_profiles_yaml: str | None = None, *,
+                  message_definition: str | None = None, type_description_hash: str | None = None) -> None:
+        """Register ``name`` (absolute, e.g. ``/vtol/odometry``) with ROS type ``type_name``.
+
+        ``qos_profiles_yaml``: the offered QoS list as a YAML string (see :func:`qos_profiles_yaml`);
+        ``None`` = :data:`DEFAULT_QOS_PROFILES_YAML` (reliable, volatile, keep_last 10). The schema
+        text and hash are looked up from the installed ``.msg``/``.json`` unless given.
+        """
+        with self._lock:
+            self._check_open()
+            if not isinstance(name, str) or not _TOPIC_RE.match(name) or name.endswith("/") and name != "/":
+                raise BagError(f"topic name {name!r} is not an absolute ROS topic name; give it with its "
+                               "namespace, e.g. '/vtol/odometry'")
+            type_name = msgdefs.normalize_type_name(type_name)
+            if name in self._topics:
+                if self._topics[name].type != type_name:
+                    raise BagError(f"topic {name!r} was already added with type {self._topics[name].type!r}, "
+                                   f"cannot add it again as {type_name!r}")
+                return
+            qos_yaml = DEFAULT_QOS_PROFILES_YAML if qos_profiles_yaml is None else qos_profiles_yaml
+            qos_list = parse_qos_profiles_yaml(qos_yaml)
+            thash = type_description_hash if type_description_hash is not None else msgdefs.type_hash(type_name)
+            schema_id = self._schemas.get(type_name)
+            if schema_id is None:
+                text = message_definition if message_definition is not None else msgdefs.message_definition(type_name)
+                schema_id = self._mcap.register_schema(name=type_name, encoding="ros2msg", data=text.encode("utf-8"))
+                self._schemas[type_name] = schema_id
+            channel_id = self._mcap.register_channel(
+                topic=name, message_encoding=SERIALIZATION_FORMAT, schema_id=schema_id,
+                metadata={"offered_qos_profiles": qos_yaml, "topic_type_hash": thash})
+            self._topics[name] = _Topic(name, type_name, channel_id, qos_yaml, qos_list, thash)
+
+    def write(self, topic: str, serialized_cdr: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        """Append one serialized message; ``log_time_ns`` is the receive time (ns since the epoch, or
+        sim time), ``publish_time_ns`` the send time (defaults to ``log_time_ns``)."""
+        with self._lock:
+            self._check_open()
+            t = self._topics.get(topic)
+            if t is None:
+                raise BagError(f"topic {topic!r} was not added to bag {self.path}; call add_topic() first")
+            log_time = int(log_time_ns)
+            pub_time = log_time if publish_time_ns is None else int(publish_time_ns)
+            if log_time < 0 or pub_time < 0:
+                raise BagError(f"negative timestamp for a message on {topic!r} (log {log_time}, publish "
+                               f"{pub_time}); MCAP times are unsigned nanoseconds")
+            self._mcap.add_message(channel_id=t.channel_id, log_time=log_time, data=bytes(serialized_cdr),
+                                   publish_time=pub_time, sequence=t.sequence & 0xFFFFFFFF)
+            t.sequence += 1
+            t.count += 1
+            self._start = log_time if self._start is None else min(self._start, log_time)
+            self._end = log_time if self._end is None else max(self._end, log_time)
+            now = time.monotonic()
+            if self._chunk_opened_at is None:
+                self._chunk_opened_at = now
+            elif self._flush_interval is not None and now - self._chunk_opened_at >= self._flush_interval:
+                self._flush_locked()
+
+    def maybe_flush(self) -> None:
+        """Write the open chunk out if its first message is older than ``flush_interval_s``."""
+        with self._lock:
+            if (not self._closed and self._chunk_opened_at is not None and self._flush_interval is not None
+                    and time.monotonic() - self._chunk_opened_at >= self._flush_interval):
+                self._flush_locked()
+
+    def flush(self) -> None:
+        """Write the open chunk (if any) and flush the file to the OS."""
+        with self._lock:
+            if not self._closed:
+                self._flush_locked()
+
+    def close(self) -> Path:
+        """Finish the MCAP (summary, footer), rename the ``.part`` file, then write ``metadata.yaml``."""
+        with self._lock:
+            if self._closed:
+                return self.path
+            self._closed = True
+            try:
+                info = self._metadata()
+                self._mcap.add_metadata("rosbag2", {"serialized_metadata": _dump_block(info).rstrip("\n")})
+                self._mcap.finish()
+                self._file.flush()
+                os.fsync(self._file.fileno())
+                self._file.close()
+                if self.part_path != self.mcap_path:
+                    os.replace(self.part_path, self.mcap_path)
+                _fsync_dir(self.path)
+            except OSError as e:
+                raise BagError(f"cannot finish bag {self.path}: {e}; the completed chunks are still in "
+                               f"{self.part_path}, run write_metadata_from_mcap() on the directory") from e
+            _atomic_write_text(self.metadata_path, dump_metadata_yaml(info))
+            return self.path
+
+    def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # pragma: no cover - best effort only; the .part stays readable anyway
+        try:
+            if not self._closed:
+                self._file.flush()
+        except Exception:
+            pass
+
+    # -- internals ------------------------------------------------------------------------------------
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BagError(f"bag {self.path} is already closed; open a new BagWriter to write more")
+
+    def _flush_locked(self) -> None:
+        try:
+            self._mcap.flush()
+        except OSError as e:
+            raise BagError(f"cannot write to {self.part_path}: {e}; check free disk space") from e
+        self._chunk_opened_at = None
+
+    def _metadata(self) -> dict[str, Any]:
+        files = [{"path": self.mcap_name, "start_ns": self._start, "end_ns": self._end,
+                  "message_count": self.message_count}]
+        topics = [{"name": t.name, "type": t.type, "offered_qos_profiles": t.qos_list,
+                   "type_description_hash": t.type_hash, "message_count": t.count} for t in self._topics.values()]
+        return build_metadata(relative_file_paths=[self.mcap_name], files=files, topics=topics,
+                              custom_data=self.custom_data)
+
+
+# ------------------------------------------------------------------------------------- SimBagWriter
+
+def type_name_of(msg_or_class: Any) -> str:
+    """ROS type name of an rclpy message object or class: ``Odometry()`` -> ``"nav_msgs/msg/Odometry"``."""
+    cls = msg_or_class if isinstance(msg_or_class, type) else type(msg_or_class)
+    module = getattr(cls, "__module__", "") or ""
+    parts = module.split(".")
+    if len(parts) < 2 or parts[1] not in ("msg", "srv", "action") or not hasattr(cls, "_TYPE_SUPPORT"):
+        raise BagError(f"{cls!r} is not a generated ROS message class (module {module!r}); pass an rclpy "
+                       "message such as nav_msgs.msg.Odometry()")
+    return f"{parts[0]}/{parts[1]}/{cls.__name__}"
+
+
+_PRIMITIVE_SIZES = {"boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1, "uint16": 2, "int16": 2, "wchar": 2,
+                    "uint32": 4, "int32": 4, "float": 4, "uint64": 8, "int64": 8, "double": 8, "long double": 16}
+
+
+class _UnsupportedCdr(Exception):
+    pass
+
+
+def _align(pos: int, n: int) -> int:
+    return (pos + n - 1) // n * n
+
+
+def _cdr_struct_end(msg: Any, pos: int) -> int:
+    cls = type(msg)
+    slots = getattr(cls, "SLOT_TYPES", None)
+    if slots is None:
+        raise _UnsupportedCdr(cls)
+    if not slots:  # empty messages carry one uint8 placeholder
+        return pos + 1
+    for name, slot in zip(cls.get_fields_and_field_types(), slots):
+        pos = _cdr_value_end(getattr(msg, name), slot, pos)
+    return pos
+
+
+@functools.lru_cache(maxsize=1)
+def _rosidl_types() -> tuple:
+    from rosidl_parser.definition import AbstractSequence, AbstractString, Array, BasicType, NamespacedType
+    return AbstractSequence, AbstractString, Array, BasicType, NamespacedType
+
+
+def _cdr_value_end(value: Any, slot: Any, pos: int) -> int:
+    AbstractSequence, AbstractString, Array, BasicType, NamespacedType = _rosidl_types()
+    if isinstance(slot, BasicType):
+        n = _PRIMITIVE_SIZES[slot.typename]
+        return _align(pos, min(n, 8)) + n
+    if isinstance(slot, AbstractString):
+        # rosidl C strings end at the first NUL (rclpy's conversion uses strlen)
+        return _align(pos, 4) + 4 + len(value.encode("utf-8").split(b"\0", 1)[0]) + 1
+    if isinstance(slot, NamespacedType):
+        return _cdr_struct_end(value, pos)
+    if isinstance(slot, (Array, AbstractSequence)):
+        if isinstance(slot, AbstractSequence):
+            pos = _align(pos, 4) + 4
+        inner = slot.value_type
+        if isinstance(inner, BasicType):
+            n = _PRIMITIVE_SIZES[inner.typename]
+            return (_align(pos, min(n, 8)) + n * len(value)) if len(value) else pos
+        for item in value:
+            pos = _cdr_value_end(item, inner, pos)
+        return pos
+    raise _UnsupportedCdr(slot)
+
+
+def _has_sequence(cls: type, _seen: frozenset = frozenset()) -> bool:
+    """Whether messages of ``cls`` contain a sequence (directly or in nested types)."""
+    AbstractSequence, _s, Array, _b, NamespacedType = _rosidl_types()
+    import importlib
+
+    for slot in getattr(cls, "SLOT_TYPES", ()):
+        inner = slot.value_type if isinstance(slot, Array) else slot
+        if isinstance(slot, AbstractSequence):
+            return True
+        if isinstance(inner, NamespacedType):
+            name = "/".join(inner.namespaces + [inner.name])
+            if name in _seen:
+                continue
+            try:
+                sub = getattr(importlib.import_module(".".join(inner.namespaces)), inner.name)
+            except (ImportError, AttributeError):
+                return True
+            if _has_sequence(sub, _seen | {name}):
+                return True
+    return False
+
+
+def cdr_size(msg: Any) -> int | None:
+    """Exact CDR (XCDR1) size in bytes of an rclpy message incl. the 4-byte encapsulation header, or
+    None for field kinds not handled (wstring)."""
+    try:
+        return 4 + _cdr_struct_end(msg, 0)
+    except (_UnsupportedCdr, KeyError, AttributeError, TypeError):
+        return None
+
+
+class SimBagWriter(BagWriter):
+    """A :class:`BagWriter` that takes rclpy message objects and serializes them itself.
+
+    ``rclpy.serialization.serialize_message`` needs no ``rclpy.init()`` (it only uses the type
+    support), so this works inside a plain simulation process::
+
+        with SimBagWriter(out_dir) as bag:
+            bag.write_message("/vtol/odometry", odom_msg, t_ns)   # topic added on first use
+
+    Topics are added on first use with the message's type and ``qos_profiles_yaml`` (default
+    :data:`DEFAULT_QOS_PROFILES_YAML`) unless :meth:`add_topic` was called before.
+
+    ``serialize_message`` (rmw_fastrtps ``rmw_serialize``) reports a buffer up to 12 bytes longer
+    than the CDR data for messages with float64 sequences (e.g. a JointState with an empty
+    ``velocity``); the tail is uninitialised. mcap_ros2 ignores it but rosbags rejects such messages
+    ("CDR message size mismatch"), and what DDS puts on the wire is exact. So the bytes are cut to
+    the exact CDR size computed from the message (:func:`cdr_size`).
+    """
+
+    def __init__(self, path: str | os.PathLike, *, qos_profiles_yaml: str | None = None, **kwargs: Any):
+        super().__init__(path, **kwargs)
+        self._default_qos = qos_profiles_yaml
+        self._trim_needed: dict[type, bool] = {}
+        from rclpy.serialization import serialize_message  # local: keep the module importable without rclpy
+        self._serialize = serialize_message
+
+    def write_message(self, topic: str, msg: Any, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        if not self.has_topic(topic):
+            self.add_topic(topic, type_name_of(msg), self._default_qos)
+        try:
+            data = self._serialize(msg)
+        except Exception as e:  # rclpy raises TypeError/ValueError/RuntimeError for bad field values
+            raise BagError(f"cannot serialize the message for {topic!r} ({type(msg).__name__}): {e}") from e
+        cls = type(msg)
+        check = self._trim_needed.get(cls)
+        if check is None or check:
+            exact = cdr_size(msg)
+            if exact is not None and 4 < exact < len(data):
+                data = data[:exact]
+            if check is None:  # types without sequences are exact; check the first one and remember
+                self._trim_needed[cls] = _has_sequence(cls) or exact != len(data)
+        self.write(topic, data, log_time_ns, publish_time_ns)
+
+    def write_messages(self, items: Iterable[tuple[str, Any, int]]) -> None:
+        for topic, msg, t_ns in items:
+            self.write_message(topic, msg, t_ns)
+
+
+# ----------------------------------------------------------------------------------------- recovery
+
+def _rewrite_part(part: Path, target: Path) -> None:
+    """Copy the completed messages of a ``.part`` MCAP into a complete MCAP at ``target``."""
+    from vtolft_ros.bag.reader import McapScan  # local import: reader imports nothing from here at load
+
+    scan = McapScan(part)
+    tmp = target.with_name(target.name + ".recovering")
+    try:
+        with open(tmp, "wb") as f:
+            w = McapWriter(f, chunk_size=DEFAULT_CHUNK_SIZE, compression=CompressionType.NONE)
+            w.start(profile=scan.profile or "ros2", library=scan.library or LIBRARY)
+            schema_map: dict[int, int] = {}
+            channel_map: dict[int, int] = {}
+            for sid, s in scan.schemas.items():
+                schema_map[sid] = w.register_schema(name=s.name, encoding=s.encoding, data=s.data)
+            for cid, c in scan.channels.items():
+                channel_map[cid] = w.register_channel(topic=c.topic, message_encoding=c.message_encoding,
+                                                      schema_id=schema_map.get(c.schema_id, 0),
+                                                      metadata=dict(c.metadata))
+            for _channel, m in scan.iter_raw(file_order=True):
+                w.add_message(channel_id=channel_map[m.channel_id], log_time=m.log_time, data=m.data,
+                              publish_time=m.publish_time, sequence=m.sequence)
+            w.finish()
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+    except OSError as e:
+        raise BagError(f"cannot write the recovered bag file {target}: {e}") from e
+
+
+def write_metadata_from_mcap(bagdir: str | os.PathLike) -> Path:
+    """(Re)build ``bagdir/metadata.yaml`` by scanning the bag's MCAP file(s); returns its path.
+
+    For recovery after a killed writer: a ``<name>.mcap.part`` without a matching ``<name>.mcap`` is
+    first rewritten into a complete ``<name>.mcap`` (all messages of its completed chunks, with
+    summary and indexes) and the ``.part`` file is then deleted. Topic QoS and type hashes are taken
+    from the channel metadata (type hash from the installed ``.json`` if missing).
+    """
+    from vtolft_ros.bag.reader import McapScan
+
+    bag = Path(bagdir)
+    if not bag.is_dir():
+        raise BagError(f"{bag} is not a bag directory (it {'does not exist' if not bag.exists() else 'is a file'}); "
+                       "give the directory that holds the .mcap file")
+    for part in sorted(bag.glob("*.mcap" + PART_SUFFIX)):
+        target = part.with_name(part.name[: -len(PART_SUFFIX)])
+        if not target.exists():
+            _rewrite_part(part, target)
+            part.unlink()
+    mcaps = sorted(bag.glob("*.mcap"), key=_split_index)
+    if not mcaps:
+        raise BagError(f"{bag} contains no .mcap (or .mcap.part) file; nothing to build metadata.yaml from")
+    files: list[dict[str, Any]] = []
+    topics: dict[str, dict[str, Any]] = {}
+    for path in mcaps:
+        scan = McapScan(path)
+        files.append({"path": path.name, "start_ns": scan.start_ns, "end_ns": scan.end_ns,
+                      "message_count": sum(scan.channel_counts.values())})
+        for cid, c in scan.channels.items():
+            schema = scan.schemas.get(c.schema_id)
+            entry = topics.get(c.topic)
+            if entry is None:
+                type_name = schema.name if schema is not None else ""
+                thash = c.metadata.get("topic_type_hash", "")
+                if not thash and type_name:
+                    try:
+                        thash = msgdefs.type_hash(type_name)
+                    except BagError:
+                        thash = ""
+                try:
+                    qos = parse_qos_profiles_yaml(c.metadata.get("offered_qos_profiles", ""))
+                except BagError:
+                    qos = []
+                entry = {"name": c.topic, "type": type_name, "serialization_format": c.message_encoding,
+                         "offered_qos_profiles": qos, "type_description_hash": thash, "message_count": 0}
+                topics[c.topic] = entry
+            entry["message_count"] += scan.channel_counts.get(cid, 0)
+    info = build_metadata(relative_file_paths=[p.name for p in mcaps], files=files, topics=list(topics.values()))
+    target = bag / METADATA_FILE
+    _atomic_write_text(target, dump_metadata_yaml(info))
+    return target
+
+
+def _split_index(path: Path) -> tuple[int, str]:
+    m = re.search(r"_(\d+)\.mcap$", path.name)
+    return (int(m.group(1)) if m else 0, path.name)
