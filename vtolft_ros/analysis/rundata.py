@@ -4,12 +4,22 @@
 (p, v and the p0, p0', p0'' the controller used), with the estimate u_u^ and the setpoint.
 ``att``: one sample per attitude tick: odometry at the ``rotor_thrust`` stamps, q, w, the
 filtered command q_c, rotor commands, actual thrusts, tau_u^, true disturbances, wind.
-Messages are streamed (one pass, per-stamp joins), so long bags do not load every message object.
+
+Streaming and memory: one pass over the bag; each message's few numbers go straight from its CDR
+bytes (:mod:`._cdr`) into flat ``array('d')`` buffers per topic (8 bytes a number, no message
+objects kept); the per-stamp joins are then done on sorted numpy stamp arrays. A 10-minute bag
+(~1.6 M messages) needs ~100 MB beyond the interpreter. The first message of every topic is also
+decoded with the bag's own schema and compared; a topic whose bytes do not match the expected
+layout is decoded with the schema decoder throughout (slower, same result).
+
+Joins: a stamp that occurs twice on a topic keeps its last message (as a dict would).
 """
 
 from __future__ import annotations
 
 import json
+import math
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,6 +27,7 @@ import numpy as np
 
 from ..errors import BagError
 from ..topics import DEFAULT_NAMESPACE
+from . import _cdr
 
 
 def _ns(h):
@@ -32,93 +43,303 @@ class RunData:
     diagnostics: dict = field(default_factory=dict)  # status name -> last key/values
     topics_missing: list = field(default_factory=list)
     truncated: bool = False
+    problems: list = field(default_factory=list)   # why the bag counts as truncated (reader's words)
+    warnings: list = field(default_factory=list)   # messages skipped or decoded the slow way, and why
+    namespace: str = DEFAULT_NAMESPACE
+    bag_path: str = ""
+    message_counts: dict = field(default_factory=dict)  # topic -> messages read
 
 
 REQUIRED = ("odometry", "reference", "rotor_thrust")
+OPTIONAL = ("rotor_thrust_cmd", "position_controller/estimate", "attitude_controller/estimate",
+            "attitude_controller/q_c_filtered", "attitude_setpoint", "thrust_setpoint", "disturbance/force",
+            "disturbance/torque", "fault_active", "wind_active")
+
+# key -> (fast parser, generic extractor from a decoded message, values per row (None = variable))
+_V3 = (_cdr.parse_vector3_stamped, lambda m: (_ns(m.header), (m.vector.x, m.vector.y, m.vector.z)), 3)
+
+
+def _g_odometry(m):
+    p, o, tl, ta = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist.linear, m.twist.twist.angular
+    return _ns(m.header), ((p.x, p.y, p.z), (o.w, o.x, o.y, o.z), (tl.x, tl.y, tl.z), (ta.x, ta.y, ta.z))
+
+
+def _g_reference(m):
+    if not m.points or not m.points[0].transforms:
+        raise _cdr._empty()
+    pt = m.points[0]
+    tr = pt.transforms[0].translation
+    vel = pt.velocities[0].linear if pt.velocities else None
+    acc = pt.accelerations[0].linear if pt.accelerations else None
+    return _ns(m.header), ((tr.x, tr.y, tr.z), (vel.x, vel.y, vel.z) if vel else (0.0, 0.0, 0.0),
+                           (acc.x, acc.y, acc.z) if acc else (0.0, 0.0, 0.0))
+
+
+def _g_quat(m):
+    q = m.quaternion
+    return _ns(m.header), (q.w, q.x, q.y, q.z)
+
+
+def _g_diag(m):
+    return _ns(m.header), [(st.level if isinstance(st.level, int) else ord(st.level), st.name, st.message,
+                            {kv.key: kv.value for kv in st.values}) for st in m.status]
+
+
+_KINDS = {
+    "odometry": (_cdr.parse_odometry, _g_odometry, 13),
+    "reference": (_cdr.parse_reference, _g_reference, 9),
+    "rotor_thrust": (_cdr.parse_joint_state_effort, lambda m: (_ns(m.header), tuple(m.effort)), 4),
+    "rotor_thrust_cmd": (_cdr.parse_joint_state_effort, lambda m: (_ns(m.header), tuple(m.effort)), 4),
+    "position_controller/estimate": _V3,
+    "attitude_controller/estimate": _V3,
+    "attitude_controller/q_c_filtered": (_cdr.parse_quaternion_stamped, _g_quat, 4),
+    "attitude_setpoint": (_cdr.parse_quaternion_stamped, _g_quat, 4),
+    "thrust_setpoint": _V3,
+    "disturbance/force": _V3,
+    "disturbance/torque": _V3,
+    "wind_active": _V3,
+    "fault_active": (_cdr.parse_joint_state_position, lambda m: (_ns(m.header), tuple(m.position)), None),
+    "diagnostics": (_cdr.parse_diagnostics, _g_diag, None),
+}
+
+
+def _flat(key, vals):
+    """Row of floats for the buffers (odometry and reference are nested tuples)."""
+    if key == "odometry":
+        return (*vals[0], *vals[1], *vals[2], *vals[3])
+    if key == "reference":
+        return (*vals[0], *vals[1], *vals[2])
+    return vals
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, (tuple, list)) and isinstance(b, (tuple, list)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a == b
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+class _Topic:
+    """Flat buffers of one topic: stamps (int64) and values (float64, ``width`` per message)."""
+
+    def __init__(self, width):
+        self.width = width
+        self.stamps = array("q")
+        self.values = array("d")
+        self.skipped = 0
+        self.skip_reason = ""
+
+    def table(self):
+        """(unique sorted stamps, values rows) keeping the last message of a repeated stamp."""
+        st = np.frombuffer(self.stamps, dtype=np.int64) if len(self.stamps) else np.zeros(0, np.int64)
+        v = (np.frombuffer(self.values, dtype=np.float64) if len(self.values) else np.zeros(0)).reshape(-1, self.width)
+        if len(st) == 0:
+            return st, v
+        if len(st) < 2 or bool(np.all(st[1:] > st[:-1])):   # the usual case: no copy
+            return st, v
+        order = np.argsort(st, kind="stable")
+        st, v = st[order], v[order]
+        keep = np.ones(len(st), bool)
+        keep[:-1] = st[1:] != st[:-1]
+        return st[keep], v[keep]
+
+
+def _lookup(table, stamps, width, cols=None):
+    """Rows (columns ``cols``) of ``table`` at ``stamps`` (NaN where the topic has no message with that stamp)."""
+    st, v = table
+    if cols is not None:
+        v = v[:, cols]
+        width = v.shape[1]
+    out = np.full((len(stamps), width), np.nan)
+    if len(st) and len(stamps):
+        if len(st) == len(stamps) and np.array_equal(st, stamps):
+            out[:] = v
+            return out
+        idx = np.minimum(np.searchsorted(st, stamps), len(st) - 1)
+        hit = st[idx] == stamps
+        out[hit] = v[idx[hit]]
+    return out
+
+
+def _rotate(q, v):
+    """core.quaternion.rotate row by row (same operations in the same order, so bit-identical)."""
+    q0, q1, q2, q3 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    v0, v1, v2 = v[:, 0], v[:, 1], v[:, 2]
+    tx = 2.0 * (q2 * v2 - q3 * v1)
+    ty = 2.0 * (q3 * v0 - q1 * v2)
+    tz = 2.0 * (q1 * v1 - q2 * v0)
+    return np.column_stack((v0 + q0 * tx + (q2 * tz - q3 * ty), v1 + q0 * ty + (q3 * tx - q1 * tz),
+                            v2 + q0 * tz + (q1 * ty - q2 * tx))).reshape(-1, 3)
 
 
 def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
     from ..bag.reader import BagReader
     rd = BagReader(bag_path)
     ns = namespace.rstrip("/")
-    name = {k: f"{ns}/{k}" for k in ("odometry", "reference", "rotor_thrust", "rotor_thrust_cmd",
-                                     "position_controller/estimate", "attitude_controller/estimate",
-                                     "attitude_controller/q_c_filtered", "attitude_setpoint", "thrust_setpoint",
-                                     "disturbance/force", "disturbance/torque", "fault_active", "wind_active")}
+    name = {k: f"{ns}/{k}" for k in (*REQUIRED, *OPTIONAL)}
     name["diagnostics"] = "/diagnostics"
-    present = set(rd.topics)
+    from ..topics import ALL_TOPICS
+    want = {t.name.lstrip("/"): t.type for t in ALL_TOPICS}
+    norm = lambda ty: ty.replace("/msg/", "/")  # noqa: E731
+    wrong = {k: rd.topics[name[k]] for k in name
+             if name[k] in rd.topics and norm(rd.topics[name[k]]) != norm(want[k])}
+    bad_req = [k for k in REQUIRED if k in wrong]
+    if bad_req:
+        raise BagError(f"{bag_path}: " + "; ".join(f"topic {name[k]} has type {wrong[k] or '(none)'}, expected "
+                                                   f"{want[k]}" for k in bad_req)
+                       + "; this bag was not recorded from a vtolft loop (or uses another namespace)")
+    present = {t for t in rd.topics if not any(t == name[k] for k in wrong)}
     missing = [k for k in REQUIRED if name[k] not in present]
     if missing:
         raise BagError(f"{bag_path}: bag lacks the topic(s) {', '.join(name[k] for k in missing)} needed for the "
                        f"tracking metrics (present: {', '.join(sorted(present)) or 'none'}); was it recorded "
                        f"from a vtolft loop with namespace {namespace}?")
-    odom, ref, est_p = {}, {}, {}
-    thrust, cmd, est_a, qcf, dforce, dtorque = {}, {}, {}, {}, {}, {}
-    wind = {}
-    faults = []
-    diags = {}
-    by_topic = {v: k for k, v in name.items()}
-    for topic, _log_ns, msg in rd.messages([t for t in name.values() if t in present]):
-        k = by_topic[topic]
-        if k == "diagnostics":
-            for st in msg.status:
-                diags[st.name] = {kv.key: kv.value for kv in st.values} | {"message": st.message}
+    by_topic = {v: k for k, v in name.items() if v in present}
+    bufs = {k: _Topic(_KINDS[k][2]) for k in by_topic.values() if _KINDS[k][2] is not None}
+    faults, diags, warnings = [], {}, []
+    for k, ty in wrong.items():
+        warnings.append(f"{name[k]} has type {ty or '(none)'}, expected {want[k]}: ignored")
+    fast = {}        # topic -> True (layout parser verified), False (schema decoder)
+    decoders = {}
+    factory = None
+
+    def generic(topic):
+        nonlocal factory
+        if topic not in decoders:
+            from mcap.records import Schema
+            from mcap_ros2.decoder import DecoderFactory
+            factory = factory or DecoderFactory()
+            tname = rd.topics.get(topic, "")
+            text = rd.schema_text.get(tname)
+            dec = None
+            if text is not None:
+                try:
+                    dec = factory.decoder_for("cdr", Schema(id=len(decoders) + 1, name=tname, encoding="ros2msg",
+                                                            data=text.encode("utf-8")))
+                except Exception as e:  # noqa: BLE001 - a schema mcap_ros2 cannot parse
+                    warnings.append(f"{topic}: schema of {tname} cannot be parsed ({type(e).__name__}: {e})")
+            decoders[topic] = dec
+        return decoders[topic]
+
+    def decode_generic(topic, key, data, log_ns):
+        dec = generic(topic)
+        if dec is None:
+            raise BagError(f"bag {bag_path}: message on {topic!r} at log time {log_ns} ns has neither the expected "
+                           f"layout nor a usable schema; the data or schema is corrupt")
+        try:
+            return _KINDS[key][1](dec(data))
+        except _cdr.CdrError:
+            raise
+        except Exception as e:
+            raise BagError(f"bag {bag_path}: message on {topic!r} at log time {log_ns} ns does not decode with its "
+                           f"schema ({type(e).__name__}: {e}); the data or schema is corrupt") from e
+
+    for topic, log_ns, data in rd.messages(list(by_topic), raw=True):
+        key = by_topic[topic]
+        mode = fast.get(topic)
+        try:
+            if mode is None:          # first message of the topic: check the layout parser against the schema
+                try:
+                    got = _KINDS[key][0](data)
+                except _cdr.CdrError as e:
+                    got = e
+                if generic(topic) is None:
+                    fast[topic] = True
+                    warnings.append(f"{topic}: no usable schema in the bag; fields read by the standard layout")
+                    ref = got
+                else:
+                    try:
+                        ref = decode_generic(topic, key, data, log_ns)
+                    except _cdr.CdrError as e:
+                        ref = e
+                    if isinstance(ref, Exception) or isinstance(got, Exception):
+                        ok = isinstance(ref, Exception) and getattr(got, "empty", False)
+                    else:
+                        ok = _same(got, ref)
+                    fast[topic] = ok
+                    if not ok:
+                        warnings.append(f"{topic}: messages do not have the standard {rd.topics[topic]} layout; "
+                                        "decoded with the bag's schema (slower)")
+                if isinstance(ref, Exception):
+                    if not getattr(ref, "empty", False):
+                        raise BagError(f"bag {bag_path}: {topic!r} has no usable schema and an unexpected layout "
+                                       f"({ref})")
+                    raise ref
+                s, vals = ref
+            elif mode:
+                try:
+                    s, vals = _KINDS[key][0](data)
+                except _cdr.CdrError as e:
+                    if getattr(e, "empty", False):
+                        raise
+                    s, vals = decode_generic(topic, key, data, log_ns)
+            else:
+                s, vals = decode_generic(topic, key, data, log_ns)
+        except _cdr.CdrError as e:   # a reference without a point: nothing to use
+            b = bufs.get(key)
+            if b is not None:
+                b.skipped += 1
+                b.skip_reason = str(e)
             continue
-        s = _ns(msg.header)
-        if k == "odometry":
-            p, o, tl, ta = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist.linear, msg.twist.twist.angular
-            odom[s] = ((p.x, p.y, p.z), (o.w, o.x, o.y, o.z), (tl.x, tl.y, tl.z), (ta.x, ta.y, ta.z))
-        elif k == "reference":
-            pt = msg.points[0]
-            tr = pt.transforms[0].translation
-            vel = pt.velocities[0].linear if pt.velocities else None
-            ref[s] = ((tr.x, tr.y, tr.z), (vel.x, vel.y, vel.z) if vel else (0.0, 0.0, 0.0))
-        elif k == "position_controller/estimate":
-            est_p[s] = (msg.vector.x, msg.vector.y, msg.vector.z)
-        elif k == "rotor_thrust":
-            thrust[s] = tuple(msg.effort)
-        elif k == "rotor_thrust_cmd":
-            cmd[s] = tuple(msg.effort)
-        elif k == "attitude_controller/estimate":
-            est_a[s] = (msg.vector.x, msg.vector.y, msg.vector.z)
-        elif k == "attitude_controller/q_c_filtered":
-            qq = msg.quaternion
-            qcf[s] = (qq.w, qq.x, qq.y, qq.z)
-        elif k == "disturbance/force":
-            dforce[s] = (msg.vector.x, msg.vector.y, msg.vector.z)
-        elif k == "disturbance/torque":
-            dtorque[s] = (msg.vector.x, msg.vector.y, msg.vector.z)
-        elif k == "wind_active":
-            wind[s] = (msg.vector.x, msg.vector.y, msg.vector.z)
-        elif k == "fault_active":
-            faults.append((s * 1e-9, tuple(msg.position)))
-    from ..core.quaternion import rotate
-    pos_t = sorted(s for s in ref if s in odom)
-    nan3 = (np.nan,) * 3
-    pos = {"t": np.array([s * 1e-9 for s in pos_t]),
-           "p": np.array([odom[s][0] for s in pos_t]).reshape(-1, 3),
-           "v": np.array([rotate(odom[s][1], odom[s][2]) for s in pos_t]).reshape(-1, 3),
-           "p0": np.array([ref[s][0] for s in pos_t]).reshape(-1, 3),
-           "p0d": np.array([ref[s][1] for s in pos_t]).reshape(-1, 3),
-           "u_hat": np.array([est_p.get(s, nan3) for s in pos_t]).reshape(-1, 3)}
-    att_t = sorted(s for s in thrust if s in odom)
-    att = {"t": np.array([s * 1e-9 for s in att_t]),
-           "p": np.array([odom[s][0] for s in att_t]).reshape(-1, 3),
-           "q": np.array([odom[s][1] for s in att_t]).reshape(-1, 4),
-           "w": np.array([odom[s][3] for s in att_t]).reshape(-1, 3),
-           "q_c": np.array([qcf.get(s, (np.nan,) * 4) for s in att_t]).reshape(-1, 4),
-           "rotor_cmd": np.array([cmd.get(s, (np.nan,) * 4) for s in att_t]).reshape(-1, 4),
-           "rotor_thrust": np.array([thrust[s] for s in att_t]).reshape(-1, 4),
-           "tau_hat": np.array([est_a.get(s, nan3) for s in att_t]).reshape(-1, 3),
-           "dist_force": np.array([dforce.get(s, nan3) for s in att_t]).reshape(-1, 3),
-           "dist_torque": np.array([dtorque.get(s, nan3) for s in att_t]).reshape(-1, 3)}
-    wt = sorted(wind)
-    att["wind_t"] = np.array([s * 1e-9 for s in wt])
-    att["wind"] = np.array([wind[s] for s in wt]).reshape(-1, 3)
+        if key == "diagnostics":
+            for level, sname, message, kv in vals:
+                diags[sname] = kv | {"message": message}
+            continue
+        if key == "fault_active":
+            faults.append((s * 1e-9, tuple(vals)))
+            continue
+        row = _flat(key, vals)
+        b = bufs[key]
+        if len(row) != b.width:
+            b.skipped += 1
+            b.skip_reason = f"{len(row)} values instead of {b.width}"
+            continue
+        b.stamps.append(s)
+        b.values.extend(row)
+    for key, b in bufs.items():
+        if b.skipped:
+            warnings.append(f"{name[key]}: {b.skipped} message(s) skipped ({b.skip_reason})")
+
+    empty = _Topic(1)
+    tab = {k: b.table() for k, b in bufs.items()}
+    odom = tab["odometry"]
+    ref = tab["reference"]
+
+    def opt(key, width, stamps):
+        return _lookup(tab[key], stamps, width) if key in tab else np.full((len(stamps), width), np.nan)
+
+    pos_ns = np.intersect1d(ref[0], odom[0])
+    pos = {"t": pos_ns * 1e-9,
+           "p": _lookup(odom, pos_ns, 3, slice(0, 3)),
+           "v": _rotate(_lookup(odom, pos_ns, 4, slice(3, 7)), _lookup(odom, pos_ns, 3, slice(7, 10))),
+           "p0": _lookup(ref, pos_ns, 3, slice(0, 3)), "p0d": _lookup(ref, pos_ns, 3, slice(3, 6)),
+           "p0dd": _lookup(ref, pos_ns, 3, slice(6, 9)),
+           "u_hat": opt("position_controller/estimate", 3, pos_ns)}
+    th = tab["rotor_thrust"]
+    att_ns = np.intersect1d(th[0], odom[0])
+    att = {"t": att_ns * 1e-9,
+           "p": _lookup(odom, att_ns, 3, slice(0, 3)),
+           "q": _lookup(odom, att_ns, 4, slice(3, 7)),
+           "w": _lookup(odom, att_ns, 3, slice(10, 13)),
+           "q_c": opt("attitude_controller/q_c_filtered", 4, att_ns),
+           "rotor_cmd": opt("rotor_thrust_cmd", 4, att_ns),
+           "rotor_thrust": _lookup(th, att_ns, 4),
+           "tau_hat": opt("attitude_controller/estimate", 3, att_ns),
+           "dist_force": opt("disturbance/force", 3, att_ns),
+           "dist_torque": opt("disturbance/torque", 3, att_ns)}
+    wst, wv = tab.get("wind_active", empty.table())
+    att["wind_t"] = wst * 1e-9
+    att["wind"] = wv.reshape(-1, 3).copy() if len(wst) else np.zeros((0, 3))
+    counts = {name[k]: len(b.stamps) for k, b in bufs.items()}
+    del tab, odom, ref, th, bufs
     info = _bag_info(Path(bag_path))
     optional_missing = [name[k] for k in name if name[k] not in present and k not in REQUIRED]
     return RunData(pos=pos, att=att, faults=faults, info=info, diagnostics=diags, topics_missing=optional_missing,
-                   truncated=bool(getattr(rd, "truncated", False)))
+                   truncated=bool(getattr(rd, "truncated", False)), problems=list(getattr(rd, "problems", [])),
+                   warnings=warnings, namespace=namespace, bag_path=str(bag_path), message_counts=counts)
 
 
 def _bag_info(path: Path) -> dict:

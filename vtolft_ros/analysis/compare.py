@@ -1,0 +1,172 @@
+"""``vtolft compare``: several bags side by side in the paper's table layout (Tables 2, 4, 6).
+
+Strategy label = controller, or scenario/controller when the scenarios differ (then a warning),
+with the bag's name appended where labels would repeat. "Which is better" per metric: lower is
+better for |MD|, SD, RMSE, max, CT (never converged = worst), EC and MT; runs that crashed are
+ranked after those that did not (their metrics cover a shorter, different window).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..errors import BagError, ConfigError
+
+#: (key, column header, unit, how to rank: value -> sort key; None = unknown)
+METRICS = (("md_m", "MD", "m", abs), ("sd_m", "SD", "m", None), ("ct_s", "CT", "s", None), ("ec_n", "EC", "N", None),
+           ("rmse_m", "RMSE", "m", None), ("max_error_m", "max", "m", None),
+           ("mt_position_us", "MT position", "us", None), ("mt_attitude_us", "MT attitude", "us", None))
+_FMT = {"md_m": "{:.4f}", "sd_m": "{:.4f}", "rmse_m": "{:.4f}", "max_error_m": "{:.4f}", "ct_s": "{:.2f}",
+        "ec_n": "{:.3f}", "mt_position_us": "{:.1f}", "mt_attitude_us": "{:.1f}"}
+
+
+def _label_runs(results, bags):
+    scen = {r.get("scenario") for r in results}
+    warnings = []
+    if len(scen) > 1:
+        warnings.append("the bags are of different scenarios (" + ", ".join(sorted(str(s) for s in scen))
+                        + "): the metrics are not directly comparable")
+        labels = [f"{r.get('scenario')}/{r.get('controller')}" for r in results]
+    else:
+        labels = [str(r.get("controller")) for r in results]
+    base = list(labels)
+    for i, lab in enumerate(base):
+        if base.count(lab) > 1:
+            b = Path(bags[i])
+            if b.suffix in (".mcap", ".part"):
+                name = f"{b.parent.name}/{b.name}"
+            else:
+                name = f"{b.parent.name}/{b.name}" if b.name == "bag" else b.name
+            labels[i] = f"{lab} ({name})"
+    base = list(labels)
+    for i, lab in enumerate(base):   # still equal (same names): number them
+        if base.count(lab) > 1:
+            labels[i] = f"{lab} #{i + 1}"
+    return labels, warnings
+
+
+def _fmt(key, v):
+    return "n/a" if v is None else _FMT[key].format(v)
+
+
+def better_lines(rows):
+    """One "which is better" entry per metric: {key: {"ranking": [labels], "line": text}}."""
+    out = {}
+    for key, name, unit, fn in METRICS:
+        have = [r for r in rows if r[key] is not None or key == "ct_s"]
+        if len(have) < 2 or all(r[key] is None for r in have):
+            out[key] = {"ranking": [], "line": f"**{name}**: not comparable (known for fewer than two runs)"}
+            continue
+
+        def sort_key(r, key=key, fn=fn):
+            v = r[key]
+            return (bool(r["crashed"]), v is None, (fn(v) if fn else v) if v is not None else 0.0)
+        ranked = sorted(have, key=sort_key)
+        best = ranked[0]
+        bv = best[key]
+        shown = (lambda v: abs(v)) if fn is abs else (lambda v: v)   # noqa: E731
+
+        vals = [r[key] for r in ranked if r[key] is not None]
+        fmt = _FMT[key] if len({_FMT[key].format(v) for v in vals}) == len(set(vals)) else "{:.6g}"
+
+        def val(r):
+            v = r[key]
+            if v is None:
+                return "never" if key == "ct_s" else "n/a"
+            return fmt.format(v) + f" {unit}" + (", crashed" if r["crashed"] else "")
+        what = "|MD|" if fn is abs else name
+        if all(sort_key(r) == sort_key(best) for r in ranked[1:]):
+            line = f"**{what}**: equal ({val(best)})"
+        elif len(ranked) == 2:
+            w = ranked[1]
+            line = f"**{what}**: {best['label']} is better ({val(best)} vs {val(w)} for {w['label']}"
+            if bv is not None and w[key] is not None and shown(w[key]) > 0:
+                pct = 100 * (shown(w[key]) - shown(bv)) / shown(w[key])
+                line += f", {pct:.2f} % lower" if pct < 1 else f", {pct:.1f} % lower"
+            line += ")"
+        else:
+            line = f"**{what}**: best {best['label']} ({val(best)}), then " + \
+                ", ".join(f"{r['label']} ({val(r)})" for r in ranked[1:])
+        line += "; lower is better" + ("; crashed runs ranked last" if any(r["crashed"] for r in ranked) else "")
+        out[key] = {"ranking": [r["label"] for r in ranked], "line": line}
+    return out
+
+
+def markdown_table(rows) -> str:
+    head = "| Strategy | MD, m | SD, m | CT, s | EC, N | RMSE, m | max, m | MT pos/att, us | crashed |"
+    L = [head, "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        L.append(f"| {r['label']} | {_fmt('md_m', r['md_m'])} | {_fmt('sd_m', r['sd_m'])} | "
+                 f"{_fmt('ct_s', r['ct_s'])} | {_fmt('ec_n', r['ec_n'])} | {_fmt('rmse_m', r['rmse_m'])} | "
+                 f"{_fmt('max_error_m', r['max_error_m'])} | "
+                 f"{_fmt('mt_position_us', r['mt_position_us'])} / {_fmt('mt_attitude_us', r['mt_attitude_us'])} | "
+                 f"{'yes' if r['crashed'] else 'no'} |")
+    return "\n".join(L)
+
+
+def compare_bags(bags, out_dir=None, options=None) -> dict:
+    """Analyse ``bags`` and compare them; writes compare.md + compare_error.png to ``out_dir`` if given."""
+    from .analyze import analyze_bag
+    bags = [str(b) for b in bags]
+    if len(bags) < 2:
+        raise ConfigError("compare needs at least two bags")
+    results, rds = [], []
+    for b in bags:
+        try:
+            r, rd = analyze_bag(b, options)
+        except BagError as e:
+            raise BagError(f"{b}: {e}" if str(b) not in str(e) else str(e)) from e
+        results.append(r)
+        rds.append(rd)
+    labels, warnings = _label_runs(results, bags)
+    settings = {json.dumps({k: r["settings"][k] for k in ("steady_state_start_s", "ct_threshold_m", "ct_hold_s")})
+                for r in results}
+    if len(settings) > 1:
+        warnings.append("the runs use different steady-state start / CT settings (from their run descriptions); "
+                        "pass --steady-state-start/--ct-threshold/--ct-hold to compare on the same definitions")
+    rows = []
+    for lab, b, r in zip(labels, bags, results):
+        rows.append({"label": lab, "bag": b, "scenario": r.get("scenario"), "controller": r.get("controller"),
+                     **{k: r.get(k) for k, *_ in METRICS}, "crashed": bool(r.get("crashed")),
+                     "end_reason": r.get("end_reason"), "duration_s": r.get("duration_s"),
+                     "partial": r.get("partial"), "warnings": r.get("warnings")})
+        if r.get("partial"):
+            warnings.append(f"{lab}: partial analysis ({'; '.join(r.get('warnings') or [])})")
+        if r.get("crashed"):
+            warnings.append(f"{lab}: crashed ({r.get('end_reason')}); its metrics cover only the "
+                            f"{r.get('duration_s')} s it flew")
+    better = better_lines(rows)
+    table = markdown_table(rows)
+    md = [table, "", "Which is better:", ""] + [f"- {v['line']}" for v in better.values()]
+    if warnings:
+        md += ["", "Warnings:", ""] + [f"- {w}" for w in warnings]
+    text = "\n".join(md) + "\n"
+    res = {"runs": rows, "better": better, "warnings": warnings, "markdown": text, "out": None}
+    if out_dir is not None:
+        from .figures import error_overlay
+        out = Path(out_dir)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            title = " vs ".join(labels)
+            if len(title) > 90:
+                title = f"{len(labels)} runs"
+            error_overlay(list(zip(labels, rds, results)), out / "compare_error.png", f"|e| vs time: {title}")
+            st = results[0]["settings"]
+            doc = ["# Comparison", "", "Bags:", ""] + [f"- {lab}: `{b}`" for lab, b in zip(labels, bags)] + \
+                  ["", text, "![|e| vs time](compare_error.png)", "",
+                   f"Definitions (docs/analysis.md): MD/SD = mean/std of the pooled signed error components over "
+                   f"t >= steady-state start ({st['steady_state_start_s']:g} s for the first run); RMSE/max of |e| "
+                   f"over the same window; CT = first time |e| < {st['ct_threshold_m']:g} m held {st['ct_hold_s']:g} s;"
+                   " EC = mean total actual rotor thrust (N); MT = mean control step compute time (us).", ""]
+            (out / "compare.md").write_text("\n".join(doc))
+            (out / "compare.json").write_text(json.dumps(_clean(res | {"out": str(out)}), indent=2) + "\n")
+        except OSError as e:
+            raise BagError(f"cannot write the comparison to {out}: {e.strerror or e}; give a writable --out DIR") from e
+        res["out"] = str(out)
+    return res
+
+
+def _clean(obj):
+    from ..cli import _clean as c
+    return c(obj)
