@@ -56,7 +56,7 @@ def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPAC
     t_end = C.to_ns(result.duration_s)
     for name, key in (("vtolft/position_controller", "position"), ("vtolft/attitude_controller", "attitude")):
         items.append((t_end, 5, r(DIAGNOSTICS), C.diagnostics(t_end, name, 0, "in-process", {
-            "compute_time_mean_us": f"{result.step_time_us.get(key, float('nan')):.3f}",
+            "compute_time_mean_us": repr(float(result.step_time_us.get(key, float("nan")))),
             "controller": result.controller})))
     items.append((t_end, 5, r(DIAGNOSTICS), C.diagnostics(t_end, "vtolft/plant_simulator", 2 if result.crashed else 0,
                                                           result.end_reason, {"end_reason": result.end_reason})))

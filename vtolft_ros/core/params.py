@@ -220,9 +220,14 @@ def make_group(cls, values: dict, where: str):
     if not isinstance(values, dict):
         raise ConfigError(f"{where}: expected a mapping of parameters, got {values!r}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - set(fields))
+    unknown = sorted(map(str, set(values) - set(fields)))
     if unknown:
-        raise ConfigError(f"{where}: unknown parameter(s) {', '.join(unknown)}; known: {', '.join(fields)}")
+        import difflib
+        hints = []
+        for u in unknown:
+            close = difflib.get_close_matches(u, list(fields), n=1, cutoff=0.6)
+            hints.append(f"{u} (did you mean {close[0]}?)" if close else u)
+        raise ConfigError(f"{where}: unknown parameter(s) {', '.join(hints)}; known: {', '.join(fields)}")
     default = cls()
     kwargs = {k: _coerce(cls, k, v, getattr(default, k), where) for k, v in values.items()}
     return cls(**kwargs)
@@ -234,7 +239,7 @@ def params_from_dict(data: dict, where: str = "params") -> Params:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping of parameter groups, got {type(data).__name__}")
-    unknown = sorted(set(data) - set(_GROUP_CLASSES))
+    unknown = sorted(map(str, set(data) - set(_GROUP_CLASSES)))
     if unknown:
         raise ConfigError(f"{where}: unknown parameter group(s) {', '.join(unknown)}; known: {', '.join(_GROUP_CLASSES)}")
     return Params(**{g: make_group(cls, data.get(g), f"{where}: {g}") for g, cls in _GROUP_CLASSES.items()})
@@ -335,6 +340,9 @@ def load_params(path: Path) -> Params:
     # nested groups, or flat dotted names as `ros2 param dump` writes them
     nested: dict = {}
     for k, v in section.items():
+        if not isinstance(k, str):
+            raise ConfigError(f"{path}: parameter name {k!r} is not a string (expected a group such as 'position' or "
+                              "a dotted name such as 'position.k1')")
         if "." in k:
             g, _, n = k.partition(".")
             nested.setdefault(g, {})[n] = v

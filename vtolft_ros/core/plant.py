@@ -57,6 +57,7 @@ class Plant:
         self.motor = (0.0, 0.0, 0.0, 0.0)   # thrust after saturation and lag, before faults
         self.thrust_actual = (0.0, 0.0, 0.0, 0.0)
         self.airborne = state[2] > 0.05
+        self.ever_airborne = self.airborne
         self.crashed = None   # reason string once crashed
         self._dist_inputs = None
         self.last_wind = (0.0, 0.0, 0.0)
@@ -92,7 +93,7 @@ class Plant:
             n[3] = n[4] = n[5] = 0.0
             self.airborne = False
         elif n[2] > 0.05:
-            self.airborne = True
+            self.airborne = self.ever_airborne = True
         if self.crashed is None and not isfinite(sum(n)):
             self.crashed = "non-finite state"
         self.state = PlantState(n)

@@ -43,12 +43,20 @@ def config_dir() -> Path:
         return Path(__file__).resolve().parents[2] / "config"
 
 
+def _exists(p: Path) -> bool:
+    """Path.exists() that treats unusable names (NUL bytes, too long) as missing instead of raising."""
+    try:
+        return p.exists()
+    except (OSError, ValueError):
+        return False
+
+
 def preset_path(name: str) -> Path:
     p = Path(name)
-    if p.suffix in (".yaml", ".yml") and p.exists():
+    if p.suffix in (".yaml", ".yml") and _exists(p):
         return p
     cand = config_dir() / f"{name}.yaml"
-    if not cand.exists():
+    if not _exists(cand):
         raise ConfigError(f"unknown preset {name!r}: no {cand}; available: {', '.join(list_presets())}")
     return cand
 
@@ -106,8 +114,26 @@ class Scenario:
         return dataclasses.replace(self, params=params)
 
 
+#: plausibility limits of the trajectory parameters (beyond them the reference or its derivatives
+#: overflow or leave any simulated airspace)
+_TRAJ_LIMITS = {"radius": (0.0, 1e4, "m"), "amplitude": (0.0, 1e4, "m"), "omega": (0.0, 100.0, "rad/s"),
+                "phase": (-1e3, 1e3, "rad"), "climb_height": (-1e4, 1e4, "m"), "climb_rate": (0.0, 100.0, "1/s")}
+MAX_DURATION_S = 1e6
+
 _KEYS = {"name", "description", "preset", "controller", "duration", "steady_state_start", "trajectory", "initial",
          "faults", "wind", "params", "metrics"}
+
+
+def _finite_numbers(value, where):
+    """Every number in a (nested) trajectory spec must be finite (NaN/Inf would fly a NaN reference)."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _finite_numbers(v, f"{where}.{k}")
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            _finite_numbers(v, f"{where}[{i}]")
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{where}: must be a finite number, got {value!r}")
 
 
 def _num(d, key, where, default=None, lo=None, lo_open=False):
@@ -121,10 +147,24 @@ def _num(d, key, where, default=None, lo=None, lo_open=False):
     return float(v)
 
 
+def _check_trajectory_ranges(traj, where):
+    if not isinstance(traj, dict):
+        return
+    for k, (lo, hi, unit) in _TRAJ_LIMITS.items():
+        v = traj.get(k)
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and not lo <= abs(v) <= hi and not lo <= v <= hi:
+            raise ConfigError(f"{where}.{k} = {v}: must be within [{lo:g}, {hi:g}] {unit}")
+    c = traj.get("center")
+    if isinstance(c, (list, tuple)):
+        for i, x in enumerate(c):
+            if isinstance(x, (int, float)) and not isinstance(x, bool) and not -1e4 <= x <= 1e4:
+                raise ConfigError(f"{where}.center[{i}] = {x}: must be within [-1e4, 1e4] m")
+
+
 def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping (see config/scenarios/*.yaml)")
-    unknown = sorted(set(data) - _KEYS)
+    unknown = sorted(set(map(str, data)) - _KEYS)
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(_KEYS))}")
     name = str(data.get("name", Path(where).stem))
@@ -133,25 +173,35 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
     if controller not in P.CONTROLLERS:
         raise ConfigError(f"{where}.controller: {controller!r} is not one of {', '.join(P.CONTROLLERS)}")
     duration = _num(data, "duration", where, lo=0.0, lo_open=True)
+    if duration > MAX_DURATION_S:
+        raise ConfigError(f"{where}.duration = {duration}: must be <= {MAX_DURATION_S:g} s")
     ss = _num(data, "steady_state_start", where, default=10.0, lo=0.0)
     if ss >= duration:
         raise ConfigError(f"{where}.steady_state_start = {ss} s must be before the end (duration = {duration} s)")
     traj = data.get("trajectory")
-    make_trajectory(traj, f"{where}.trajectory")  # validate now
+    _finite_numbers(traj, f"{where}.trajectory")
+    _check_trajectory_ranges(traj, f"{where}.trajectory")
+    try:
+        make_trajectory(traj, f"{where}.trajectory")  # validate now
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigError(f"{where}.trajectory: {exc}") from None
     init = data.get("initial", {}) or {}
     if not isinstance(init, dict) or set(init) - {"position", "euler_deg"}:
         raise ConfigError(f"{where}.initial: expected {{position: [x, y, z] m, euler_deg: [roll, pitch, yaw]}}")
     pos = validate_wind(init.get("position", [0, 0, 0]), f"{where}.initial.position", limit=1e4)
     eul = validate_wind(init.get("euler_deg", [0, 0, 0]), f"{where}.initial.euler_deg", limit=180.0)
-    faults = Schedule(data.get("faults"), (0, 0, 0, 0), validate_fault, f"{where}.faults")
+    faults = _schedule(data.get("faults"), (0, 0, 0, 0), validate_fault, f"{where}.faults")
     wind = data.get("wind", {}) or {}
     if not isinstance(wind, dict) or set(wind) - {"schedule", "turbulence"}:
         raise ConfigError(f"{where}.wind: expected {{schedule: [...], turbulence: {{...}}}}")
-    wind_s = Schedule(wind.get("schedule"), (0, 0, 0), validate_wind, f"{where}.wind.schedule")
+    wind_s = _schedule(wind.get("schedule"), (0, 0, 0), validate_wind, f"{where}.wind.schedule")
     tb = wind.get("turbulence", {}) or {}
     tkeys = {f.name for f in dataclasses.fields(TurbulenceParams)}
     if not isinstance(tb, dict) or set(tb) - tkeys:
         raise ConfigError(f"{where}.wind.turbulence: unknown key(s); known: {', '.join(sorted(tkeys))}")
+    seed = tb.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+        raise ConfigError(f"{where}.wind.turbulence.seed: expected an integer in [0, 2^32), got {seed!r}")
     try:
         turb = TurbulenceParams(
             sigma=validate_wind(tb.get("sigma", [0, 0, 0]), f"{where}.wind.turbulence.sigma", limit=20.0),
@@ -159,18 +209,26 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
                                        limit=1e5),
             airspeed=_num(tb, "airspeed", f"{where}.wind.turbulence", default=4.0, lo=0.0, lo_open=True),
             seed=int(tb.get("seed", 0)))
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigError(f"{where}.wind.turbulence: {exc}") from None
     if any(s < 0 for s in turb.sigma) or any(L <= 0 for L in turb.length_scale):
         raise ConfigError(f"{where}.wind.turbulence: sigma must be >= 0 and length_scale > 0")
-    base = load_preset(preset)
+    try:
+        base = load_preset(preset)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}.preset: {exc}") from None
     overrides = data.get("params", {}) or {}
     if not isinstance(overrides, dict):
         raise ConfigError(f"{where}.params: expected a mapping of parameter groups")
-    for g in overrides:
+    for g, v in overrides.items():
         if g not in P._GROUP_CLASSES:
             raise ConfigError(f"{where}.params: unknown parameter group {g!r}; known: {', '.join(P._GROUP_CLASSES)}")
-    params = P.replace(base, **overrides) if overrides else base
+        if not isinstance(v, dict):
+            raise ConfigError(f"{where}.params.{g}: expected a mapping of parameters, got {v!r}")
+    try:
+        params = P.replace(base, **overrides) if overrides else base
+    except ConfigError as exc:
+        raise ConfigError(f"{where}.params.{exc}") from None
     metrics = data.get("metrics", {}) or {}
     if not isinstance(metrics, dict) or set(metrics) - {"ct_threshold", "ct_hold"}:
         raise ConfigError(f"{where}.metrics: known keys are ct_threshold (m) and ct_hold (s)")
@@ -183,15 +241,29 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
                     source=where, overrides=overrides)
 
 
+def _schedule(entries, initial, validate, where):
+    if entries is not None and not isinstance(entries, list):
+        raise ConfigError(f"{where}: expected a list of {{t: seconds, value: [...], ramp: seconds}}, got {entries!r}")
+    for i, e in enumerate(entries or []):
+        if isinstance(e, dict) and any(not isinstance(k, str) for k in e):
+            raise ConfigError(f"{where}[{i}]: keys must be t, value, ramp; got {sorted(map(str, e))}")
+    try:
+        return Schedule(entries, initial, validate, where)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
 def load_scenario(name_or_path: str) -> Scenario:
     """A bundled scenario by name (``paper-sim``, ``case2``, ...) or a YAML file path."""
     p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        if not p.exists():
+    if p.suffix in (".yaml", ".yml") or _exists(p):
+        if not _exists(p):
             raise ConfigError(f"scenario file {p} does not exist")
+        if p.is_dir():
+            raise ConfigError(f"scenario {p} is a directory; give a scenario YAML file or a bundled name")
     else:
         p = config_dir() / "scenarios" / f"{name_or_path}.yaml"
-        if not p.exists():
+        if not _exists(p):
             raise ConfigError(f"unknown scenario {name_or_path!r}; bundled: {', '.join(list_scenarios())} "
                               "(or give a path to a scenario YAML file)")
     return scenario_from_dict(P.read_yaml(p), where=str(p))

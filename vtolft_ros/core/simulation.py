@@ -25,7 +25,8 @@ from .quaternion import tilt_angle
 from .scenario import Scenario
 from .wind import WindField
 
-DIVERGENCE_M = 50.0
+DIVERGENCE_M = 50.0       #: |p - p0| beyond which a run is ended as diverged (m)
+TOUCHDOWN_REF_Z = 0.3     #: back on the ground while the reference is above this height (m) = crash
 
 
 def loop_divisors(params):
@@ -228,6 +229,8 @@ def check_envelope(plant, p0) -> str | None:
         return f"diverged: |p - p0| > {DIVERGENCE_M:g} m"
     if plant.airborne and tilt_angle(s[6:10]) > math.pi / 2:
         return "flipped: tilt > 90 deg"
+    if plant.ever_airborne and not plant.airborne and p0[2] > TOUCHDOWN_REF_Z:
+        return f"unplanned touchdown: on the ground while the reference is at z = {p0[2]:.2f} m"
     return None
 
 

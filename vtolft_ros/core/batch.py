@@ -1,0 +1,887 @@
+"""Batched (vectorised) closed loop: N vehicles with the same controller and parameters, numpy over N.
+
+The same control laws, plant, RK4, wind and multi-rate schedule as :func:`vtolft_ros.core.simulation.simulate`,
+written with every scalar of the scalar core replaced by an array over the vehicles ("rows") and every
+floating-point operation in the same order, so a row reproduces the scalar run to rounding (the tests
+require 1e-9; in practice the difference is a few ulp, from numpy's vs libm's sin/cos/exp). Rows may
+differ in trajectory, initial state, fault and wind schedules and turbulence seed, but share the
+controller, the parameter set and the tick pattern (each row's tick k advances together; rows may start at
+different ticks as long as their loop phases agree, which :meth:`Batch.take` snapshots rely on).
+
+Used by the fault-tolerance sweep (vtolft_ros.studies.sweep): bisection over many runs, with snapshots at the
+fault onset (the pre-fault flight is simulated once per wind/seed and copied) and early termination of rows
+that have lost tracking (:meth:`Batch.compact`).
+
+Not covered: the scalar loop's per-step timing (MT) and its full series recording (the batch records p, p0 at
+position ticks and the rotor thrusts at attitude ticks only on request).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import ConfigError
+from .command_filter import discretise_second_order
+from .params import Params
+from .pid import conversion as pid_conversion, _lpf_coeff
+from .plant import initial_state
+from .simulation import DIVERGENCE_M, loop_divisors
+from .wind import Turbulence
+
+_TRAJ_KINDS = ("circle", "hover", "figure_eight")
+
+
+def _f(x):
+    return np.ascontiguousarray(x, dtype=float)
+
+
+class _Rows:
+    """Per-row arrays listed in ``_fields`` (first axis or last axis = rows, see ``_axis``); take/concat them."""
+    _fields: tuple = ()
+
+    def _take_into(self, new, idx):
+        for name in self._fields:
+            a = getattr(self, name)
+            setattr(new, name, a[..., idx].copy() if a.ndim > 1 else a[idx].copy())
+
+    def _concat_into(self, new, others):
+        for name in self._fields:
+            arrs = [getattr(o, name) for o in others]
+            setattr(new, name, np.concatenate(arrs, axis=-1) if arrs[0].ndim > 1 else np.concatenate(arrs))
+
+
+# ------------------------------------------------------------------------------------------------
+# trajectory, vectorised (trajectory.py, same operation order)
+
+class _TrajRows(_Rows):
+    _fields = ("kind", "c", "h", "k", "r", "w", "phi", "amp")
+
+    @classmethod
+    def from_specs(cls, trajs):
+        self = cls()
+        n = len(trajs)
+        self.kind = np.array([_TRAJ_KINDS.index(t.kind) for t in trajs], dtype=np.int64)
+        self.c = _f([t.c for t in trajs]).T.copy()           # (3, N)
+        self.h = _f([t.h for t in trajs])
+        self.k = _f([t.k for t in trajs])
+        self.r = _f([getattr(t, "r", 0.0) for t in trajs])
+        self.w = _f([getattr(t, "w", 0.0) for t in trajs])
+        self.phi = _f([getattr(t, "phi", 0.0) for t in trajs])
+        self.amp = _f([getattr(t, "a", 0.0) for t in trajs])
+        assert self.c.shape == (3, n)
+        return self
+
+    def __call__(self, t):
+        h, k = self.h, self.k
+        with np.errstate(over="ignore", invalid="ignore"):
+            e = np.exp(-k * t)
+        climb = k > 0.0
+        z = np.where(climb, self.c[2] + h * (1.0 - e), self.c[2] + h)
+        zd = np.where(climb, h * k * e, 0.0)
+        zdd = np.where(climb, -h * k * k * e, 0.0)
+        kinds = self.kind
+        px = self.c[0].copy()
+        py = self.c[1].copy()
+        vx = np.zeros_like(t)
+        vy = np.zeros_like(t)
+        ax = np.zeros_like(t)
+        ay = np.zeros_like(t)
+        if (kinds == 0).any():
+            r, w = self.r, self.w
+            a = w * t + self.phi
+            ca, sa = np.cos(a), np.sin(a)
+            m = kinds == 0
+            px = np.where(m, self.c[0] + r * ca, px)
+            py = np.where(m, self.c[1] + r * sa, py)
+            vx = np.where(m, -r * w * sa, vx)
+            vy = np.where(m, r * w * ca, vy)
+            ax = np.where(m, -r * w * w * ca, ax)
+            ay = np.where(m, -r * w * w * sa, ay)
+        if (kinds == 2).any():
+            A, w = self.amp, self.w
+            s1, c1 = np.sin(w * t), np.cos(w * t)
+            s2, c2 = np.sin(2 * w * t), np.cos(2 * w * t)
+            m = kinds == 2
+            px = np.where(m, self.c[0] + A * s1, px)
+            py = np.where(m, self.c[1] + 0.5 * A * s2, py)
+            vx = np.where(m, A * w * c1, vx)
+            vy = np.where(m, A * w * c2, vy)
+            ax = np.where(m, -A * w * w * s1, ax)
+            ay = np.where(m, -2 * A * w * w * s2, ay)
+        return (px, py, z), (vx, vy, zd), (ax, ay, zdd)
+
+
+# ------------------------------------------------------------------------------------------------
+# estimators (estimator.py / observer.py), vectorised
+
+class _EstRows(_Rows):
+    """Dynamics estimator (kind 'est') or disturbance observer (kind 'obs') on (3, N) inputs."""
+    _fields = ("s1", "s2")
+
+    def __init__(self, kind, param, dt, n):
+        self.kind = kind
+        if kind == "est":
+            self.alpha = param
+            self.beta = 1.0 - math.exp(-dt / param)
+            self.gain = self.beta / dt           # DynamicsEstimator3.gain, the discrete 1/alpha
+        else:
+            self.decay = math.exp(-param * dt)
+            self.gain = (1.0 - self.decay) / dt   # DisturbanceObserver3.gain, the discrete L
+        self.s1 = np.zeros((3, n))   # yx or xi
+        self.s2 = np.zeros((3, n))   # yf (estimator only)
+
+    def clone_empty(self):
+        new = object.__new__(type(self))
+        new.__dict__.update({k: v for k, v in self.__dict__.items() if k not in self._fields})
+        return new
+
+    def estimate(self, x):
+        if self.kind == "est":
+            c = self.gain
+            return [(x[i] - self.s1[i]) * c + self.s2[i] for i in range(3)]
+        L = self.gain
+        return [self.s1[i] + L * x[i] for i in range(3)]
+
+    def update(self, x, f):
+        if self.kind == "est":
+            b = self.beta
+            yx, yf = self.s1, self.s2
+            self.s1 = np.array([yx[i] + b * (x[i] - yx[i]) for i in range(3)])
+            self.s2 = np.array([yf[i] + b * (f[i] - yf[i]) for i in range(3)])
+        else:
+            a, L, xi = self.decay, self.gain, self.s1
+            b = 1.0 - a
+            self.s1 = np.array([a * xi[i] + b * (f[i] - L * x[i]) for i in range(3)])
+
+
+def _smooth_sat(x, a, b):
+    with np.errstate(over="ignore", invalid="ignore"):
+        hi = a + b * (1.0 - np.exp(-(x - a) / b))
+        lo = -a - b * (1.0 - np.exp((x + a) / b))
+    return np.where(x > a, hi, np.where(x < -a, lo, x))
+
+
+def _extract(u0x, u0y, u0z):
+    """extract_attitude (17), vectorised: (q_c components, singular)."""
+    n = np.sqrt(u0x * u0x + u0y * u0y + u0z * u0z)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = (1.0 + u0z / n) * 0.5
+        q0 = np.sqrt(c)
+        k = 1.0 / (2.0 * n * q0)
+        q1 = -u0y * k
+        q2 = u0x * k
+    sing = (n <= 0.0) | ~(c > 1e-12)
+    one = np.ones_like(n)
+    zero = np.zeros_like(n)
+    return (np.where(sing, one, q0), np.where(sing, zero, q1), np.where(sing, zero, q2), zero), sing
+
+
+def _mix(thrust, t0, t1, t2, l, c, fm):
+    """thrusts_from_wrench + saturate; returns (unsaturated (4,N), saturated (4,N))."""
+    a = 0.5 * (thrust + t2 / c)
+    b = 0.5 * (thrust - t2 / c)
+    ty = t1 / l
+    tx = t0 / l
+    f = np.array([0.5 * (a + ty), 0.5 * (b - tx), 0.5 * (a - ty), 0.5 * (b + tx)])
+    return f, np.clip(f, 0.0, fm)
+
+
+# ------------------------------------------------------------------------------------------------
+# controllers, vectorised
+
+class _ProposedPos(_Rows):
+    """ProposedPositionController (position_control.py) over rows."""
+    _fields = ()
+
+    def __init__(self, params: Params, est):
+        v, g = params.vehicle, params.position
+        self.m, self.g = v.mass, v.gravity
+        self.k1, self.k2 = tuple(g.k1), tuple(g.k2)
+        self.u_bar, self.du_bar = g.u_bar, g.delta_u_bar
+        self.est = est
+
+    def rows(self):
+        return [self.est] if self.est is not None else []
+
+    def step(self, p, v, p0, p0d, p0dd):
+        k1, k2, g = self.k1, self.k2, self.g
+        pe = [p[i] - p0[i] for i in range(3)]
+        ve = [v[i] - p0d[i] for i in range(3)]
+        z = [ve[i] + k1[i] * pe[i] for i in range(3)]
+        nz = 1.0 / np.sqrt(1.0 + z[0] * z[0] + z[1] * z[1] + z[2] * z[2])
+        nv = 1.0 / np.sqrt(1.0 + ve[0] * ve[0] + ve[1] * ve[1] + ve[2] * ve[2])
+        est = self.est
+        if est is not None:
+            uh = est.estimate(ve)
+            a, b = self.u_bar, self.du_bar
+            fu = [_smooth_sat(uh[i], a, b) for i in range(3)]
+            u0 = [p0dd[0] - k2[0] * (z[0] * nz + ve[0] * nv) - fu[0],
+                  p0dd[1] - k2[1] * (z[1] * nz + ve[1] * nv) - fu[1],
+                  g + p0dd[2] - k2[2] * (z[2] * nz + ve[2] * nv) - fu[2]]
+            est.update(ve, (p0dd[0] - u0[0], p0dd[1] - u0[1], g + p0dd[2] - u0[2]))
+        else:
+            u0 = [p0dd[0] - k2[0] * (z[0] * nz + ve[0] * nv),
+                  p0dd[1] - k2[1] * (z[1] * nz + ve[1] * nv),
+                  g + p0dd[2] - k2[2] * (z[2] * nz + ve[2] * nv)]
+        thrust = self.m * np.sqrt(u0[0] * u0[0] + u0[1] * u0[1] + u0[2] * u0[2])
+        qc, _ = _extract(*u0)
+        return qc, thrust
+
+
+class _ProposedAtt(_Rows):
+    """ProposedAttitudeController (attitude_control.py, command filter, mixer) over rows."""
+    _fields = ("fx", "fxd", "finit")
+
+    def __init__(self, params: Params, est, n):
+        v, a = params.vehicle, params.attitude
+        self.J = tuple(v.inertia)
+        self.k3, self.k4 = a.k3, a.k4
+        self.jq = self.J if a.qr_inertia else (1.0, 1.0, 1.0)
+        self.shortest = a.shortest_path
+        self.est = est
+        self.phi, self.gam = discretise_second_order(a.cmd_filter_wn, a.cmd_filter_zeta, 1.0 / a.rate_hz)
+        self.l, self.c, self.fm = v.arm_length, v.yaw_moment_coeff, v.rotor_thrust_max
+        self.fx = np.zeros((4, n))
+        self.fxd = np.zeros((4, n))
+        self.finit = np.zeros(n, dtype=bool)
+
+    def rows(self):
+        return [self, self.est] if self.est is not None else [self]
+
+    def _filter(self, u):
+        x, xd = self.fx, self.fxd
+        new = ~self.finit
+        if new.any():
+            x = np.where(new, u, x)
+            xd = np.where(new, 0.0, xd)
+            self.finit = np.ones_like(self.finit)
+        dot = u[0] * x[0] + u[1] * x[1] + u[2] * x[2] + u[3] * x[3]
+        flip = (dot < 0.0) & ~new
+        u = np.where(flip, -u, u)
+        n = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+        q = x / n
+        d = xd / n
+        r = q[0] * d[0] + q[1] * d[1] + q[2] * d[2] + q[3] * d[3]
+        qd = d - r * q
+        q0, q1, q2, q3 = q
+        d0, d1, d2, d3 = qd
+        wc = (2.0 * (-q1 * d0 + q0 * d1 + q3 * d2 - q2 * d3),
+              2.0 * (-q2 * d0 - q3 * d1 + q0 * d2 + q1 * d3),
+              2.0 * (-q3 * d0 + q2 * d1 - q1 * d2 + q0 * d3))
+        (p00, p01), (p10, p11) = self.phi
+        g0, g1 = self.gam
+        self.fx = p00 * x + p01 * xd + g0 * u
+        self.fxd = p10 * x + p11 * xd + g1 * u
+        return q, wc
+
+    def step(self, q, w, qc_raw, thrust):
+        J, jq, k3, k4 = self.J, self.jq, self.k3, self.k4
+        qc, wc = self._filter(np.array(qc_raw))
+        a0, a1, a2, a3 = qc[0], -qc[1], -qc[2], -qc[3]
+        b0, b1, b2, b3 = q
+        e0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+        e1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+        e2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+        e3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+        if self.shortest:
+            fl = e0 < 0.0
+            e0, e1, e2, e3 = (np.where(fl, -e0, e0), np.where(fl, -e1, e1), np.where(fl, -e2, e2),
+                              np.where(fl, -e3, e3))
+        # R~^T w_c = rotate((e0, -e1, -e2, -e3), wc)
+        r0, r1, r2, r3 = e0, -e1, -e2, -e3
+        v0, v1, v2 = wc
+        tx = 2.0 * (r2 * v2 - r3 * v1)
+        ty = 2.0 * (r3 * v0 - r1 * v2)
+        tz = 2.0 * (r1 * v1 - r2 * v0)
+        wcb = (v0 + r0 * tx + (r2 * tz - r3 * ty), v1 + r0 * ty + (r3 * tx - r1 * tz),
+               v2 + r0 * tz + (r1 * ty - r2 * tx))
+        er = (e1, e2, e3)
+        we = [w[i] - wcb[i] for i in range(3)]
+        s = [we[i] + k3 * er[i] for i in range(3)]
+        jw = [J[i] * w[i] for i in range(3)]
+        g = (-(w[1] * jw[2] - w[2] * jw[1]), -(w[2] * jw[0] - w[0] * jw[2]), -(w[0] * jw[1] - w[1] * jw[0]))
+        c = (we[1] * wcb[2] - we[2] * wcb[1], we[2] * wcb[0] - we[0] * wcb[2], we[0] * wcb[1] - we[1] * wcb[0])
+        d = (er[1] * we[2] - er[2] * we[1] + e0 * we[0],
+             er[2] * we[0] - er[0] * we[2] + e0 * we[1],
+             er[0] * we[1] - er[1] * we[0] + e0 * we[2])
+        h = 0.5 * k3
+        qr = [g[i] + J[i] * c[i] + h * jq[i] * d[i] for i in range(3)]
+        js = [J[i] * s[i] for i in range(3)]
+        est = self.est
+        if est is not None:
+            th = est.estimate(js)
+            tau = [-er[i] - k4 * s[i] - qr[i] - th[i] for i in range(3)]
+            est.update(js, [-qr[i] - tau[i] for i in range(3)])
+        else:
+            tau = [-er[i] - k4 * s[i] - qr[i] for i in range(3)]
+        _, cmd = _mix(thrust, tau[0], tau[1], tau[2], self.l, self.c, self.fm)
+        return cmd
+
+
+class _PidPos(_Rows):
+    """PidPositionController (pid.py) over rows."""
+    _fields = ("vint", "vprev", "vdot", "vinit")
+
+    def __init__(self, params: Params, n):
+        v, gn = params.vehicle, params.pid
+        self.dt = 1.0 / params.position.rate_hz
+        self.m, self.g = v.mass, v.gravity
+        acc, _tq, _tf = pid_conversion(v, gn)
+        self.kp = tuple(gn.pos_p)
+        self.kv = tuple(acc * k for k in gn.vel_p)
+        self.ki = tuple(acc * k for k in gn.vel_i)
+        self.kd = tuple(acc * k for k in gn.vel_d)
+        self.vmax_xy, self.vmax_z = gn.vel_max, gn.vel_max_z
+        self.tan_tilt = math.tan(math.radians(gn.tilt_max_deg))
+        self.a_min, self.a_max = gn.thr_min * acc, gn.thr_max * acc
+        self.acc_ff = gn.acc_feedforward
+        self.d_beta = _lpf_coeff(gn.vel_d_cutoff_hz, self.dt)
+        self.arw = tuple(2.0 / k if k > 0.0 else 0.0 for k in self.kv[:2])
+        self.vint = np.zeros((3, n))
+        self.vprev = np.zeros((3, n))
+        self.vdot = np.zeros((3, n))
+        self.vinit = np.zeros(n, dtype=bool)
+
+    def rows(self):
+        return [self]
+
+    def step(self, p, v, p0, p0d, p0dd):
+        kp, kv, ki, kd, g = self.kp, self.kv, self.ki, self.kd, self.g
+        vs = [kp[i] * (p0[i] - p[i]) + p0d[i] for i in range(3)]
+        nxy = np.sqrt(vs[0] * vs[0] + vs[1] * vs[1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(nxy > self.vmax_xy, self.vmax_xy / nxy, 1.0)
+        vs[0] = vs[0] * s
+        vs[1] = vs[1] * s
+        vs[2] = np.clip(vs[2], -self.vmax_z, self.vmax_z)
+        ev = [vs[i] - v[i] for i in range(3)]
+        b, idt = self.d_beta, 1.0 / self.dt
+        vd, vp = self.vdot, self.vprev
+        ini = self.vinit
+        vd = np.array([np.where(ini, vd[i] + b * ((v[i] - vp[i]) * idt - vd[i]), vd[i]) for i in range(3)])
+        self.vdot = vd
+        self.vprev = np.array([v[0], v[1], v[2]])
+        self.vinit = np.ones_like(ini)
+        vi = self.vint
+        a = [kv[i] * ev[i] + vi[i] - kd[i] * vd[i] for i in range(3)]
+        if self.acc_ff:
+            a = [a[i] + p0dd[i] for i in range(3)]
+        hx, hy = a[0], a[1]
+        hn = np.sqrt(hx * hx + hy * hy)
+        lim = self.tan_tilt * g
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(hn > lim, lim / hn, 1.0)
+        hx = hx * s
+        hy = hy * s
+        inv = 1.0 / np.sqrt(hx * hx + hy * hy + g * g)
+        n = (hx * inv, hy * inv, g * inv)
+        tc = (a[2] + g) / n[2]
+        at_min = tc <= self.a_min
+        tc = np.where(at_min, self.a_min, tc)
+        tv = [tc * n[0], tc * n[1], tc * n[2]]
+        at_max = tv[2] >= self.a_max
+        tv[2] = np.where(at_max, self.a_max, tv[2])
+        rem = self.a_max * self.a_max - tv[2] * tv[2]
+        txy_max = np.sqrt(np.where(rem > 0.0, rem, 0.0))
+        txy = np.sqrt(tv[0] * tv[0] + tv[1] * tv[1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(txy > txy_max, txy_max / txy, 1.0)
+        tv[0] = tv[0] * s
+        tv[1] = tv[1] * s
+        evz = np.where((at_min & (ev[2] <= 0.0)) | (at_max & (ev[2] >= 0.0)), 0.0, ev[2])
+        sat = a[0] * a[0] + a[1] * a[1] > tv[0] * tv[0] + tv[1] * tv[1]
+        evx = np.where(sat, ev[0] - self.arw[0] * (a[0] - tv[0]), ev[0])
+        evy = np.where(sat, ev[1] - self.arw[1] * (a[1] - tv[1]), ev[1])
+        dt = self.dt
+        self.vint = np.clip(np.array([vi[0] + ki[0] * evx * dt, vi[1] + ki[1] * evy * dt, vi[2] + ki[2] * evz * dt]),
+                            -g, g)
+        thrust = self.m * np.sqrt(tv[0] * tv[0] + tv[1] * tv[1] + tv[2] * tv[2])
+        qc, _ = _extract(tv[0], tv[1], tv[2])
+        return qc, thrust
+
+
+_CYC1 = np.array([1, 2, 0])
+_CYC2 = np.array([2, 0, 1])
+_SIGNS = np.array([(0, 1, 1), (-1, 0, -1), (0, -1, 1), (1, 0, -1)], dtype=float)   # rotor x axis
+
+
+class _PidAtt(_Rows):
+    """PidAttitudeController (pid.py) over rows."""
+    _fields = ("rint", "wprev", "wdot", "winit")
+
+    def __init__(self, params: Params, n):
+        v, gn = params.vehicle, params.pid
+        self.dt = 1.0 / params.attitude.rate_hz
+        _acc, self.tq, _tf = pid_conversion(v, gn)
+        self.ka, self.kp, self.ki, self.kd = tuple(gn.att_p), tuple(gn.rate_p), tuple(gn.rate_i), tuple(gn.rate_d)
+        self.i_lim = gn.rate_i_limit
+        self.w_max = tuple(math.radians(x) for x in gn.rate_max_deg)
+        self.d_beta = _lpf_coeff(gn.rate_d_cutoff_hz, self.dt)
+        self.l, self.c, self.fm = v.arm_length, v.yaw_moment_coeff, v.rotor_thrust_max
+        self.ifr = math.radians(400.0)
+        self.rint = np.zeros((3, n))
+        self.wprev = np.zeros((3, n))
+        self.wdot = np.zeros((3, n))
+        self.winit = np.zeros(n, dtype=bool)
+
+    def rows(self):
+        return [self]
+
+    def step(self, q, w, q_c, thrust):
+        a0, a1, a2, a3 = q[0], -q[1], -q[2], -q[3]
+        b0, b1, b2, b3 = q_c
+        e0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+        e1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+        e2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+        e3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+        fl = e0 < 0.0
+        e = (np.where(fl, -e1, e1), np.where(fl, -e2, e2), np.where(fl, -e3, e3))
+        ka, wm = self.ka, self.w_max
+        ws = [np.clip(2.0 * ka[i] * e[i], -wm[i], wm[i]) for i in range(3)]
+        er = [ws[i] - w[i] for i in range(3)]
+        b, idt = self.d_beta, 1.0 / self.dt
+        wd, wp, ini = self.wdot, self.wprev, self.winit
+        wd = np.array([np.where(ini, wd[i] + b * ((w[i] - wp[i]) * idt - wd[i]), wd[i]) for i in range(3)])
+        self.wdot = wd
+        self.wprev = np.array([w[0], w[1], w[2]])
+        self.winit = np.ones_like(ini)
+        kp, ki, kd, ri, tq = self.kp, self.ki, self.kd, self.rint, self.tq
+        u = [kp[i] * er[i] + ri[i] - kd[i] * wd[i] for i in range(3)]
+        tau = [tq[i] * u[i] for i in range(3)]
+        f, cmd = _mix(thrust, tau[0], tau[1], tau[2], self.l, self.c, self.fm)
+        over = f > self.fm          # (4, N)
+        under = f < 0.0
+        dt = self.dt
+        new = np.empty_like(ri)
+        for i in range(3):
+            s = _SIGNS[:, i][:, None]
+            pos = (((s > 0) & over) | ((s < 0) & under)).any(axis=0)
+            neg = (((s < 0) & over) | ((s > 0) & under)).any(axis=0)
+            ei = er[i]
+            ei = np.where(pos & (ei > 0.0), 0.0, ei)
+            ei = np.where(neg & (ei < 0.0), 0.0, ei)
+            fac = ei / self.ifr
+            fac = 1.0 - fac * fac
+            fac = np.where(fac < 0.0, 0.0, fac)
+            new[i] = np.clip(ri[i] + fac * ki[i] * ei * dt, -self.i_lim, self.i_lim)
+        self.rint = new
+        return cmd
+
+
+def _make_controllers(name, params, n):
+    dtp = 1.0 / params.position.rate_hz
+    dta = 1.0 / params.attitude.rate_hz
+    if name == "pid":
+        return _PidPos(params, n), _PidAtt(params, n)
+    if name not in ("proposed", "nonsingular", "observer"):
+        raise ConfigError(f"batch: unknown controller {name!r}")
+    if name == "nonsingular" or not params.position.estimator:
+        ep = None
+    elif name == "observer":
+        ep = _EstRows("obs", params.observer.l_p, dtp, n)
+    else:
+        ep = _EstRows("est", params.position.alpha_p, dtp, n)
+    if name == "nonsingular" or not params.attitude.estimator:
+        ea = None
+    elif name == "observer":
+        ea = _EstRows("obs", params.observer.l_a, dta, n)
+    else:
+        ea = _EstRows("est", params.attitude.alpha_a, dta, n)
+    return _ProposedPos(params, ep), _ProposedAtt(params, ea, n)
+
+
+# ------------------------------------------------------------------------------------------------
+# turbulence: the scalar generator's exact sequence, cached per parameter set
+
+_TURB_CACHE: dict = {}
+
+
+def turbulence_sequence(tp, dt, n):
+    """(n, 3) array: the wind.Turbulence samples of ``tp`` for ticks 0..n-1 (exactly the scalar sequence)."""
+    key = (tp, dt)
+    have = _TURB_CACHE.get(key)
+    if have is not None and len(have) >= n:
+        return have
+    gen = Turbulence(tp, dt)
+    if not gen.enabled:
+        seq = np.zeros((n, 3))
+    else:
+        seq = np.array([gen.sample() for _ in range(n)], dtype=float)
+    if len(_TURB_CACHE) > 64:
+        _TURB_CACHE.clear()
+    _TURB_CACHE[key] = seq
+    return seq
+
+
+# ------------------------------------------------------------------------------------------------
+
+class RowSpec:
+    """One vehicle of a batch: what a Scenario gives the scalar loop."""
+    __slots__ = ("trajectory", "x0", "fault_events", "wind_events", "turbulence", "tag")
+
+    def __init__(self, trajectory, x0, fault_events, wind_events, turbulence, tag=None):
+        self.trajectory, self.x0 = trajectory, tuple(x0)
+        self.fault_events, self.wind_events = list(fault_events), list(wind_events)
+        self.turbulence, self.tag = turbulence, tag
+
+    @classmethod
+    def from_scenario(cls, sc, tag=None):
+        x0 = initial_state(sc.initial_position, tuple(math.radians(a) for a in sc.initial_euler_deg))
+        return cls(sc.trajectory(), x0, sc.fault_events(), sc.wind_events(), sc.turbulence, tag)
+
+
+def _event_table(lists, width, default):
+    """Event times (M, N) and values (M, width, N), padded with t = inf (rows on the last axis)."""
+    n = len(lists)
+    m = max(1, max((len(x) for x in lists), default=0))
+    tt = np.full((m + 1, n), np.inf)
+    vv = np.zeros((m + 1, width, n))
+    for i, evs in enumerate(lists):
+        for j, (t, v) in enumerate(evs):
+            tt[j, i] = t
+            vv[j, :, i] = v
+    return tt, vv
+
+
+class Batch(_Rows):
+    """N closed loops stepped together. Build with :meth:`from_scenarios` or :meth:`from_rows`."""
+
+    _fields = ("X", "motor", "airborne", "crashed", "k", "qc", "thrust", "cmd", "ref0", "fault", "wmean",
+               "f_t", "f_v", "f_i", "w_t", "w_v", "w_i", "turb_id", "ids", "end_k", "ec_sum", "ec_n")
+
+    def __init__(self):
+        pass
+
+    # construction -----------------------------------------------------------------------------
+    @classmethod
+    def from_scenarios(cls, scenarios, controller=None, params=None, horizon_s=None):
+        rows = [RowSpec.from_scenario(sc) for sc in scenarios]
+        ctrl = controller or scenarios[0].controller
+        prm = params or scenarios[0].params
+        if params is None and any(sc.params != prm for sc in scenarios):
+            raise ConfigError("batch: all scenarios must use the same parameters (pass params= to override)")
+        horizon = horizon_s if horizon_s is not None else max(sc.duration for sc in scenarios)
+        return cls.from_rows(rows, ctrl, prm, horizon)
+
+    @classmethod
+    def from_rows(cls, rows, controller, params: Params, horizon_s: float):
+        self = cls()
+        n = len(rows)
+        self.controller, self.params = controller, params
+        self.pos_div, self.att_div = loop_divisors(params)
+        self.dt = 1.0 / params.plant.rate_hz
+        v, pl = params.vehicle, params.plant
+        self.m, self.g, self.J = v.mass, v.gravity, tuple(v.inertia)
+        self.l, self.cy, self.fm = v.arm_length, v.yaw_moment_coeff, v.rotor_thrust_max
+        self.cd, self.tau_m, self.dtau = pl.drag_coefficient, pl.motor_time_constant, tuple(pl.torque_disturbance)
+        self.ground, self.crash_speed = pl.ground, pl.crash_speed
+        self.motor_beta = 1.0 - math.exp(-self.dt / self.tau_m) if self.tau_m > 0 else 1.0
+        self.traj = _TrajRows.from_specs([r.trajectory for r in rows])
+        self.X = _f([r.x0 for r in rows]).T.copy()      # (13, N)
+        self.motor = np.zeros((4, n))
+        self.airborne = self.X[2] > 0.05
+        self.crashed = np.zeros(n, dtype=np.int64)      # 0 = no; 1 ground impact; 2 non-finite; 3 diverged; 4 flipped
+        self.k = np.zeros(n, dtype=np.int64)
+        self.qc = np.zeros((4, n))
+        self.qc[0] = 1.0
+        self.thrust = np.zeros(n)
+        self.cmd = np.zeros((4, n))
+        self.ref0 = np.zeros((3, n))
+        self.fault = np.zeros((4, n))
+        self.wmean = np.zeros((3, n))
+        self.f_t, self.f_v = _event_table([r.fault_events for r in rows], 4, 0.0)
+        self.w_t, self.w_v = _event_table([r.wind_events for r in rows], 3, 0.0)
+        self.f_i = np.zeros(n, dtype=np.int64)
+        self.w_i = np.zeros(n, dtype=np.int64)
+        self._ev_wait = 0
+        # turbulence: one exact sequence per distinct parameter set
+        n_ticks = int(round(horizon_s / self.dt)) + 2
+        uniq = []
+        ids = []
+        for r in rows:
+            if r.turbulence not in uniq:
+                uniq.append(r.turbulence)
+            ids.append(uniq.index(r.turbulence))
+        self.turb = np.stack([turbulence_sequence(tp, self.dt, n_ticks) for tp in uniq])   # (U, T, 3)
+        self.turb_id = np.array(ids, dtype=np.int64)
+        self.ids = np.arange(n)
+        self.tags = [r.tag for r in rows]
+        self.end_k = np.full(n, -1, dtype=np.int64)     # tick count at which a row ended (crash), -1 = running
+        self.ec_sum = np.zeros(n)                       # sum of total actual thrust over attitude ticks
+        self.ec_n = np.zeros(n)
+        self.pos, self.att = _make_controllers(controller, params, n)
+        return self
+
+    @property
+    def n(self):
+        return self.X.shape[1]
+
+    def _parts(self):
+        return [self, self.traj] + self.pos.rows() + self.att.rows()
+
+    def take(self, idx) -> "Batch":
+        """A new batch with rows ``idx`` (copies: the snapshot of those rows' complete state)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        new = object.__new__(Batch)
+        new.__dict__.update({k: v for k, v in self.__dict__.items()})
+        new.traj = object.__new__(_TrajRows)
+        new.pos = _clone_ctrl(self.pos)
+        new.att = _clone_ctrl(self.att)
+        for old, nw in zip(self._parts(), new._parts()):
+            old._take_into(nw, idx)
+        new.tags = [self.tags[i] for i in idx]
+        return new
+
+    @staticmethod
+    def concat(batches) -> "Batch":
+        """Rows of several batches (same controller and parameters, tick phases aligned) in one batch."""
+        b0 = batches[0]
+        new = object.__new__(Batch)
+        new.__dict__.update(b0.__dict__)
+        new.traj = object.__new__(_TrajRows)
+        new.pos = _clone_ctrl(b0.pos)
+        new.att = _clone_ctrl(b0.att)
+        # turbulence tables: stack and re-index
+        offs, tabs = [], []
+        T = max(b.turb.shape[1] for b in batches)
+        o = 0
+        for b in batches:
+            t = b.turb
+            if t.shape[1] < T:
+                t = np.concatenate([t, np.zeros((t.shape[0], T - t.shape[1], 3))], axis=1)
+            tabs.append(t)
+            offs.append(o)
+            o += t.shape[0]
+        # event tables may have different widths
+        for name, w in (("f", 4), ("w", 3)):
+            m = max(getattr(b, f"{name}_t").shape[0] for b in batches)
+            for b in batches:
+                tt, vv = getattr(b, f"{name}_t"), getattr(b, f"{name}_v")
+                if tt.shape[0] < m:
+                    pad = m - tt.shape[0]
+                    setattr(b, f"{name}_t", np.concatenate([tt, np.full((pad, tt.shape[1]), np.inf)], axis=0))
+                    setattr(b, f"{name}_v", np.concatenate([vv, np.zeros((pad, w, vv.shape[2]))], axis=0))
+        for parts in zip(*[b._parts() for b in batches], new._parts()):
+            *olds, nw = parts
+            _concat_rows(olds, nw)
+        new.turb = np.concatenate(tabs, axis=0)
+        new.turb_id = np.concatenate([b.turb_id + off for b, off in zip(batches, offs)])
+        new.tags = [t for b in batches for t in b.tags]
+        new._ev_wait = 0
+        if len({int(x) % (b0.pos_div * b0.att_div) for x in new.k}) > 1:
+            raise ConfigError("batch.concat: rows' tick phases differ (loops would not be due together)")
+        return new
+
+    def set_fault_events(self, events_per_row):
+        """Replace every row's fault schedule: a list (per row) of (t, fault vector) events."""
+        self.f_t, self.f_v = _event_table(events_per_row, 4, 0.0)
+        self.f_i = np.zeros(self.n, dtype=np.int64)
+        self._ev_wait = 0
+        # events already in the past relative to the row's time apply at the next tick, as in the scalar loop
+
+    def compact(self, keep) -> "Batch":
+        return self.take(np.flatnonzero(keep))
+
+    # stepping ---------------------------------------------------------------------------------
+    def time(self):
+        return self.k * self.dt
+
+    def _apply_events(self, t):
+        if self._ev_wait > 0:          # no row's next event can be due yet (conservative count of ticks)
+            self._ev_wait -= 1
+            return
+        rows = np.arange(self.n)
+        for tt, vv, ii, target in ((self.f_t, self.f_v, "f_i", "fault"), (self.w_t, self.w_v, "w_i", "wmean")):
+            i = getattr(self, ii)
+            while True:
+                nxt = tt[i, rows]
+                due = nxt <= t + 1e-9
+                if not due.any():
+                    break
+                cur = getattr(self, target)
+                cur[:, due] = vv[i[due], :, rows[due]].T
+                i = i + due
+                setattr(self, ii, i)
+        slack = min(float(np.min(self.f_t[self.f_i, rows] - t)), float(np.min(self.w_t[self.w_i, rows] - t)))
+        self._ev_wait = int(min(slack / self.dt, 1e9)) - 2 if math.isfinite(slack) else 1 << 40
+
+    def tick(self, record=None):
+        """One plant tick for every row (events, due loops, plant step). Returns True on a position tick."""
+        k0 = int(self.k[0])
+        t = self.k * self.dt
+        self._apply_events(t)
+        X = self.X
+        pos_due = k0 % self.pos_div == 0
+        if pos_due:
+            ref = self.traj(t)
+            self.ref0 = np.array(ref[0])
+            if record is not None:
+                record(self, t, ref)
+            qc, thrust = self.pos.step((X[0], X[1], X[2]), (X[3], X[4], X[5]), ref[0], ref[1], ref[2])
+            self.qc = np.array(qc)
+            self.thrust = thrust
+        if k0 % self.att_div == 0:
+            self.cmd = self.att.step((X[6], X[7], X[8], X[9]), (X[10], X[11], X[12]), self.qc, self.thrust)
+        wind = self.wmean + self.turb[self.turb_id, self.k].T
+        fa = self._plant_step(self.cmd, self.fault, wind)
+        if k0 % self.att_div == 0:
+            self.ec_sum = self.ec_sum + (((fa[0] + fa[1]) + fa[2]) + fa[3])
+            self.ec_n = self.ec_n + 1.0
+        self.k = self.k + 1
+        if (k0 % 600) == 0:
+            self._check_envelope()
+        return pos_due
+
+    def _check_envelope(self):
+        X = self.X
+        d = np.sqrt((X[0] - self.ref0[0]) ** 2 + (X[1] - self.ref0[1]) ** 2 + (X[2] - self.ref0[2]) ** 2)
+        q0, q1, q2, q3 = X[6], X[7], X[8], X[9]
+        bz = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+        ok = self.crashed == 0
+        div = ok & (d > DIVERGENCE_M)
+        self.crashed = np.where(div, 3, self.crashed)
+        flip = (self.crashed == 0) & self.airborne & (np.arccos(np.clip(bz, -1.0, 1.0)) > math.pi / 2)
+        self.crashed = np.where(flip, 4, self.crashed)
+
+    def _plant_step(self, f_cmd, fault, wind):
+        fm = self.fm
+        sat = np.clip(f_cmd, 0.0, fm)
+        if self.tau_m > 0:
+            mot = self.motor + self.motor_beta * (sat - self.motor)
+        else:
+            mot = sat
+        self.motor = mot
+        fa = mot * (1.0 - fault)
+        l, c = self.l, self.cy
+        T = fa[0] + fa[1] + fa[2] + fa[3]
+        tau = (l * (fa[3] - fa[1]) + self.dtau[0], l * (fa[0] - fa[2]) + self.dtau[1],
+               c * (fa[0] - fa[1] + fa[2] - fa[3]) + self.dtau[2])
+        n = self._rk4(self.X, T, tau, wind)
+        with np.errstate(all="ignore"):
+            qn = np.sqrt(n[6] * n[6] + n[7] * n[7] + n[8] * n[8] + n[9] * n[9])   # renormalise q, as Plant.step
+            n[6:10] = n[6:10] / qn
+        if self.ground:
+            below = n[2] <= 0.0
+            impact = below & self.airborne & (n[5] < -self.crash_speed) & (self.crashed == 0)
+            self.crashed = np.where(impact, 1, self.crashed)
+            for i in (2, 3, 4, 5):
+                n[i] = np.where(below, 0.0, n[i])
+            self.airborne = np.where(below, False, np.where(n[2] > 0.05, True, self.airborne))
+        else:
+            self.airborne = np.where(n[2] > 0.05, True, self.airborne)
+        bad = ~np.isfinite(n).all(axis=0) & (self.crashed == 0)
+        self.crashed = np.where(bad, 2, self.crashed)
+        self.X = n
+        return fa
+
+    def _rk4(self, x, T, tau, wind):
+        """Plant._rk4 over rows: the same four stages, in the same operation order."""
+        m, g, dt = self.m, self.g, self.dt
+        J0, J1, J2 = self.J
+        iJ0, iJ1, iJ2 = 1.0 / J0, 1.0 / J1, 1.0 / J2
+        tm = T / m
+        tm2 = 2.0 * tm
+        cdm = -self.cd / m
+        h = 0.5 * dt
+        wnx, wny, wnz = wind[0], wind[1], wind[2]
+        tau_s = np.array(tau)
+        Jj = np.array([J1, J2, J0])[:, None]
+        Jk = np.array([J2, J0, J1])[:, None]
+        iJ = np.array([iJ0, iJ1, iJ2])[:, None]
+        ground = self.ground
+
+        def stage(S):
+            pz_, vx_, vy_, vz_, a0, a1, a2, a3, ox, oy, oz = S[2:13]
+            ax, ay, az = vx_ - wnx, vy_ - wny, vz_ - wnz
+            k = cdm * np.sqrt(ax * ax + ay * ay + az * az)
+            D = np.empty_like(S)
+            dvx = tm2 * (a1 * a3 + a0 * a2) + k * ax
+            dvy = tm2 * (a2 * a3 - a0 * a1) + k * ay
+            dvz = tm * (a0 * a0 - a1 * a1 - a2 * a2 + a3 * a3) - g + k * az
+            D[0:3] = S[3:6]
+            D[3], D[4], D[5] = dvx, dvy, dvz
+            if ground:
+                rest = (pz_ <= 0.0) & (dvz <= 0.0)
+                if rest.any():
+                    D[0:6, rest] = 0.0
+            # q' = P(q) w, rows stacked: 0.5 ((-a1 ox - a2 oy) - a3 oz) == 0.5 (((-a1) ox + (-a2) oy) + (-a3) oz)
+            # exactly (x - y is x + (-y) in IEEE arithmetic), so this equals Plant._rk4 bit for bit
+            n1, n2, n3 = -a1, -a2, -a3
+            D[6:10] = 0.5 * ((np.array([n1, a0, a3, n2]) * ox + np.array([n2, n3, a0, a1]) * oy)
+                             + np.array([n3, a2, n1, a0]) * oz)
+            # J w' = tau - w x Jw: (t_i - ((w_j J_k) w_k - (w_k J_j) w_j)) / J_i over (i, j, k) cyclic
+            W = S[10:13]
+            Wj, Wk = W[_CYC1], W[_CYC2]
+            D[10:13] = (tau_s - (Wj * Jk * Wk - Wk * Jj * Wj)) * iJ
+            return D
+
+        with np.errstate(all="ignore"):
+            d1 = stage(x)
+            d2 = stage(x + h * d1)
+            d3 = stage(x + h * d2)
+            d4 = stage(x + dt * d3)
+            return x + (dt / 6.0) * (d1 + 2.0 * (d2 + d3) + d4)
+
+    # running ----------------------------------------------------------------------------------
+    def run(self, n_ticks: int, record=None, on_pos_tick=None):
+        """Advance every row ``n_ticks`` ticks. Rows that crash keep being stepped (their state is frozen in
+        ``end_k``); ``on_pos_tick(batch, t)`` after each position tick's plant step may return a boolean mask of
+        rows to drop (the batch is compacted in place when enough rows are dropped)."""
+        for _ in range(n_ticks):
+            with np.errstate(all="ignore"):
+                self.tick(record)
+            newly = (self.crashed != 0) & (self.end_k < 0)
+            if newly.any():
+                self.end_k = np.where(newly, self.k, self.end_k)
+        return self
+
+
+def _clone_ctrl(c):
+    new = object.__new__(type(c))
+    new.__dict__.update(c.__dict__)
+    if getattr(c, "est", None) is not None:
+        new.est = c.est.clone_empty()
+    return new
+
+
+def _concat_rows(olds, new):
+    for name in olds[0]._fields:
+        arrs = [getattr(o, name) for o in olds]
+        setattr(new, name, np.concatenate(arrs, axis=-1) if arrs[0].ndim > 1 else np.concatenate(arrs))
+
+
+# ------------------------------------------------------------------------------------------------
+# convenience: the scalar simulate()'s p/p0 series and metrics for a batch of scenarios
+
+def simulate_batch(scenarios, controller=None, params=None, duration=None):
+    """Run scenarios as one batch (same controller and parameters). Returns a list of dicts per row:
+    ``t``, ``p``, ``p0`` at position ticks (like SimResult.pos), ``crashed``, ``end_time``, ``ec_n``.
+    Rows that crash keep their series up to (and including) the tick of the crash, like simulate()."""
+    dur = duration if duration is not None else max(sc.duration for sc in scenarios)
+    b = Batch.from_scenarios(scenarios, controller, params, horizon_s=dur)
+    n_ticks = int(round(dur / b.dt))
+    ts, ps, p0s = [], [], []
+
+    def rec(batch, t, ref):
+        ts.append(t.copy())
+        ps.append(batch.X[0:3].copy())
+        p0s.append(np.array(ref[0]))
+
+    b.run(n_ticks, record=rec)
+    T = np.array(ts)          # (K, N)
+    P = np.array(ps)          # (K, 3, N)
+    P0 = np.array(p0s)
+    out = []
+    for i in range(b.n):
+        end = b.end_k[i]
+        if end >= 0:
+            m = T[:, i] < end * b.dt - 1e-12
+        else:
+            m = np.ones(len(T), dtype=bool)
+        out.append({"t": T[m, i], "p": P[m, :, i], "p0": P0[m, :, i], "crashed": bool(b.crashed[i]),
+                    "crash_code": int(b.crashed[i]),
+                    "end_time": (end if end >= 0 else n_ticks) * b.dt,
+                    "ec_n": float(b.ec_sum[i] / max(b.ec_n[i], 1.0))})
+    return out
