@@ -116,7 +116,10 @@ setup(
             # for the no-build-isolation pip install in test/test_packaging.py
             "setuptools>=64",
             "wheel",
+            # vtolft sweep --dask is tested with a LocalCluster
+            "dask[distributed]",
         ],
+        "dask": ["dask[distributed]"],
     },
     zip_safe=False,
     maintainer="vtolft_ros maintainers",

@@ -32,6 +32,44 @@
       drag_coefficient: 0.05
       motor_time_constant: 0.0
       ground: true
+    # 'Observer' baseline (Section 5, refs. [11, 18, 33]): nonlinear disturbance observer gains, as printed.
+    # With l_p = 1/alpha_p and l_a = 1/alpha_a it is exactly the dynamics estimator (test_baselines);
+    # the paper's comparison is one of bandwidths (0.6 and 2 rad/s against 1/0.25 = 4 rad/s).
     observer:
       l_p: 0.6
       l_a: 2.0
+    # PX4-style cascaded PID baseline (Section 6.2.2, vtolft_ros.core.pid; the paper
+    # compares PID in its experiments only, the section is here so `--controller pid` flies the Section 5 case too). The paper's gains, as printed, are
+    # PX4's (pre-v1.11) defaults, which act on NORMALISED thrust (0..1 of the full 4 f_max) and NORMALISED torque
+    # (-1..1 of the largest torque the rotors can make about an axis). They are kept in those units here and
+    # converted to SI by the controller:
+    #   acc_scale: 0 = derive 4 f_max / m = 21.6 / 1.045 = 20.67 m/s^2 per unit thrust (= g / hover thrust 0.475;
+    #              PX4 v1.11 made the same conversion, g / MPC_THR_HOVER, for its MPC_*_VEL_*_ACC gains), so
+    #              K_P2 = (0.09, 0.09, 0.2) -> (1.86, 1.86, 4.13) (m/s^2)/(m/s), K_I = (0.02, 0.02, 0.05) ->
+    #              (0.41, 0.41, 1.03) (m/s^2)/m, K_D = (0.01, 0.01, 0) -> (0.21, 0.21, 0) s;
+    #   torque_scale: 0 = derive (l f_max, l f_max, 2 C f_max) = (1.215, 1.215, 0.896) N m per unit torque, so
+    #              K_P2 = 0.15 -> 0.182 N m s/rad about x/y (rate bandwidth 0.182 / J_x = 28 rad/s),
+    #              K_I = 0.05 -> 0.061 N m/rad, K_D = 0.003 -> 0.0036 N m s^2/rad.
+    # K_P1 (position, 1/s) and K_P1 (attitude, 1/s) are SI already. The remaining values are PX4 defaults
+    # (the paper gives none): tilt 35 deg, thrust 0.12..1, D-term filters 5 Hz / 30 Hz, rate integrator limit 0.3.
+    pid:
+      pos_p: [0.95, 0.95, 1.0]       # K_P1, position loop
+      vel_p: [0.09, 0.09, 0.2]       # K_P2, velocity loop (normalised)
+      vel_i: [0.02, 0.02, 0.05]      # K_I (normalised)
+      vel_d: [0.01, 0.01, 0.0]       # K_D (normalised)
+      att_p: [7.0, 7.0, 7.0]         # K_P1, attitude loop
+      rate_p: [0.15, 0.15, 0.15]     # K_P2, rate loop (normalised)
+      rate_i: [0.05, 0.05, 0.05]     # K_I (normalised)
+      rate_d: [0.003, 0.003, 0.003]  # K_D (normalised)
+      acc_scale: 0.0                 # 0 = 4 f_max / m (see above)
+      torque_scale: [0.0, 0.0, 0.0]  # 0 = (l f_max, l f_max, 2 C f_max) (see above)
+      tilt_max_deg: 35.0
+      vel_max: 5.0
+      vel_max_z: 3.0
+      thr_min: 0.12
+      thr_max: 1.0
+      vel_d_cutoff_hz: 5.0
+      rate_d_cutoff_hz: 30.0
+      rate_i_limit: 0.3
+      rate_max_deg: [220.0, 220.0, 200.0]
+      acc_feedforward: true

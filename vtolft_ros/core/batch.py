@@ -27,7 +27,7 @@ from .command_filter import discretise_second_order
 from .params import Params
 from .pid import conversion as pid_conversion, _lpf_coeff
 from .plant import initial_state
-from .simulation import DIVERGENCE_M, loop_divisors
+from .simulation import DIVERGENCE_M, TOUCHDOWN_REF_Z, loop_divisors
 from .wind import Turbulence
 
 _TRAJ_KINDS = ("circle", "hover", "figure_eight")
@@ -548,7 +548,7 @@ def _event_table(lists, width, default):
 class Batch(_Rows):
     """N closed loops stepped together. Build with :meth:`from_scenarios` or :meth:`from_rows`."""
 
-    _fields = ("X", "motor", "airborne", "crashed", "k", "qc", "thrust", "cmd", "ref0", "fault", "wmean",
+    _fields = ("X", "motor", "airborne", "ever_airborne", "crashed", "k", "qc", "thrust", "cmd", "ref0", "fault", "wmean",
                "f_t", "f_v", "f_i", "w_t", "w_v", "w_i", "turb_id", "ids", "end_k", "ec_sum", "ec_n")
 
     def __init__(self):
@@ -582,7 +582,9 @@ class Batch(_Rows):
         self.X = _f([r.x0 for r in rows]).T.copy()      # (13, N)
         self.motor = np.zeros((4, n))
         self.airborne = self.X[2] > 0.05
-        self.crashed = np.zeros(n, dtype=np.int64)      # 0 = no; 1 ground impact; 2 non-finite; 3 diverged; 4 flipped
+        self.ever_airborne = self.airborne.copy()
+        # 0 = no; 1 ground impact; 2 non-finite; 3 diverged; 4 flipped; 5 unplanned touchdown (simulation.check_envelope)
+        self.crashed = np.zeros(n, dtype=np.int64)
         self.k = np.zeros(n, dtype=np.int64)
         self.qc = np.zeros((4, n))
         self.qc[0] = 1.0
@@ -727,23 +729,28 @@ class Batch(_Rows):
         wind = self.wmean + self.turb[self.turb_id, self.k].T
         fa = self._plant_step(self.cmd, self.fault, wind)
         if k0 % self.att_div == 0:
-            self.ec_sum = self.ec_sum + (((fa[0] + fa[1]) + fa[2]) + fa[3])
-            self.ec_n = self.ec_n + 1.0
+            live = self.end_k < 0          # as simulate(): samples up to and including the crash tick
+            self.ec_sum = self.ec_sum + np.where(live, ((fa[0] + fa[1]) + fa[2]) + fa[3], 0.0)
+            self.ec_n = self.ec_n + live
+        if k0 % (self.pos_div * self.att_div) == 0:
+            due = (self.k % 600) == 0      # simulate() checks at its ticks k = 0, 600, ... (rows' k may differ)
+            if due.any():
+                self._check_envelope(due)
         self.k = self.k + 1
-        if (k0 % 600) == 0:
-            self._check_envelope()
         return pos_due
 
-    def _check_envelope(self):
+    def _check_envelope(self, due):
         X = self.X
         d = np.sqrt((X[0] - self.ref0[0]) ** 2 + (X[1] - self.ref0[1]) ** 2 + (X[2] - self.ref0[2]) ** 2)
         q0, q1, q2, q3 = X[6], X[7], X[8], X[9]
         bz = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
-        ok = self.crashed == 0
+        ok = (self.crashed == 0) & due
         div = ok & (d > DIVERGENCE_M)
         self.crashed = np.where(div, 3, self.crashed)
-        flip = (self.crashed == 0) & self.airborne & (np.arccos(np.clip(bz, -1.0, 1.0)) > math.pi / 2)
+        flip = (self.crashed == 0) & due & self.airborne & (np.arccos(np.clip(bz, -1.0, 1.0)) > math.pi / 2)
         self.crashed = np.where(flip, 4, self.crashed)
+        down = (self.crashed == 0) & due & self.ever_airborne & ~self.airborne & (self.ref0[2] > TOUCHDOWN_REF_Z)
+        self.crashed = np.where(down, 5, self.crashed)
 
     def _plant_step(self, f_cmd, fault, wind):
         fm = self.fm
@@ -768,9 +775,12 @@ class Batch(_Rows):
             self.crashed = np.where(impact, 1, self.crashed)
             for i in (2, 3, 4, 5):
                 n[i] = np.where(below, 0.0, n[i])
-            self.airborne = np.where(below, False, np.where(n[2] > 0.05, True, self.airborne))
+            up = ~below & (n[2] > 0.05)
+            self.airborne = np.where(below, False, np.where(up, True, self.airborne))
         else:
-            self.airborne = np.where(n[2] > 0.05, True, self.airborne)
+            up = n[2] > 0.05
+            self.airborne = np.where(up, True, self.airborne)
+        self.ever_airborne = self.ever_airborne | up
         bad = ~np.isfinite(n).all(axis=0) & (self.crashed == 0)
         self.crashed = np.where(bad, 2, self.crashed)
         self.X = n

@@ -59,7 +59,7 @@ and omega_c the rate setpoint w_sp (body, rad/s).
 
 from __future__ import annotations
 
-from math import cos, exp, pi, radians, sqrt, tan
+from math import exp, pi, radians, sqrt, tan
 
 from .attitude_control import AttitudeOutput
 from .mixer import Mixer, thrusts_from_wrench
@@ -100,7 +100,7 @@ class PidPositionController:
         self.dt = dt
         self.m = vehicle.mass
         self.g = vehicle.gravity
-        acc, _tq, t_full = conversion(vehicle, gains)
+        acc, _tq, _t_full = conversion(vehicle, gains)
         self.acc_scale = acc
         self.kp = tuple(gains.pos_p)
         self.kv = tuple(acc * k for k in gains.vel_p)
@@ -109,7 +109,6 @@ class PidPositionController:
         self.vmax_xy = gains.vel_max
         self.vmax_z = gains.vel_max_z
         self.tan_tilt = tan(radians(gains.tilt_max_deg))
-        self.cos_tilt = cos(radians(gains.tilt_max_deg))
         # collective thrust limits as accelerations (m/s^2): thr * T_full / m
         self.a_min = gains.thr_min * acc
         self.a_max = gains.thr_max * acc

@@ -1,0 +1,86 @@
+"""``vtolft reproduce`` and ``vtolft sweep`` (picked up by vtolft_ros.cli through ``add_parsers``)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..errors import ConfigError
+
+
+def _floats(text: str, what: str) -> tuple:
+    try:
+        vals = tuple(float(x) for x in str(text).split(",") if x.strip() != "")
+    except ValueError:
+        raise ConfigError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if not vals:
+        raise ConfigError(f"{what}: give at least one value")
+    return vals
+
+
+def _progress(label):
+    def cb(done, total):
+        print(f"vtolft {label}: {done}/{total} done", file=sys.stderr, flush=True)
+    return cb
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+    res = reproduce(Path(args.out), jobs=args.jobs, quick=args.quick, bags=not args.no_bags,
+                    progress=None if args.quiet else _progress("reproduce"))
+    print(f"wrote {res['report']}  ({len(res['runs'])} runs, {res['wall_s']:.1f} s wall)")
+    for v in res["verdicts"]:
+        print(f"  [{v['verdict']}] {v['claim']}")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from .sweep import DEFAULT_CONTROLLERS, FAULT_SETS, LossCriterion, sweep
+    crit = LossCriterion(lost_error=args.lost_error, lost_time=args.lost_time, recover_error=args.recover_error,
+                         recover_span=args.recover_span, window=args.window)
+    controllers = tuple(args.controller) if args.controller else DEFAULT_CONTROLLERS
+    faults = tuple(x.strip() for x in args.faults.split(",")) if args.faults else FAULT_SETS
+    res = sweep(Path(args.out), controllers=controllers, fault_sets=faults, winds=_floats(args.wind, "--wind"),
+                onsets=_floats(args.onset, "--onset"), seeds=args.seeds, jobs=args.jobs, dask_address=args.dask,
+                crit=crit, tol=args.tol, scenario=args.scenario, probes=args.probes,
+                progress=None if args.quiet else _progress("sweep"))
+    info = res["info"]
+    print(f"wrote {Path(args.out) / 'SUMMARY.md'}, envelope.csv, {len(info['figures'])} heat map(s): "
+          f"{len(res['rows'])} jobs, {info['vehicle_seconds']:.0f} vehicle-s in {info['wall_s']:.1f} s "
+          f"({info['vehicle_seconds_per_wall_s']:.0f} vehicle-s per wall-s)")
+    return 0
+
+
+def add_parsers(sub):
+    from ..core.params import CONTROLLERS
+    r = sub.add_parser("reproduce", help="re-run every scenario of the paper's Sections 5 and 6 and write REPRODUCTION.md")
+    r.add_argument("--out", default="reproduction", help="output directory (default: ./reproduction)")
+    r.add_argument("--jobs", type=int, default=None, help="parallel processes (default: all cores)")
+    r.add_argument("--quick", action="store_true", help="short durations (a smoke test; verdicts mostly 'cannot be checked')")
+    r.add_argument("--no-bags", action="store_true", help="do not write a bag per run (faster)")
+    r.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    r.set_defaults(func=cmd_reproduce)
+
+    s = sub.add_parser("sweep", help="fault-tolerance envelope: largest tolerated loss of effectiveness by bisection")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--controller", nargs="+", choices=CONTROLLERS,
+                   help="controllers (default: proposed pid observer nonsingular)")
+    s.add_argument("--faults", help="fault sets, comma-separated rotor sets (default: 1,1+2,2,3,4)")
+    s.add_argument("--wind", default="0,2,4,6,8", help="mean wind speeds along +x, m/s (default 0,2,4,6,8)")
+    s.add_argument("--onset", default="10,13,16,19,22",
+                   help="fault onset times, s, multiples of 0.025 s (default 10,13,16,19,22: one circle period)")
+    s.add_argument("--seeds", type=int, default=1, help="turbulence seeds per cell (default 1)")
+    s.add_argument("--jobs", type=int, default=None, help="parallel processes (default: all cores)")
+    s.add_argument("--dask", metavar="ADDRESS", help="run the chunks on this Dask scheduler (tcp://host:8786)")
+    s.add_argument("--scenario", default="case2", help="base scenario: trajectory, preset, turbulence (default case2)")
+    s.add_argument("--tol", type=float, default=0.01, help="bisection tolerance on v (default 0.01)")
+    s.add_argument("--probes", type=int, default=1,
+                   help="values tried per job and round: 1 = bisection (default); 3 = quartering (fewer, larger batches)")
+    s.add_argument("--window", type=float, default=10.0, help="s after the onset that are judged (default 10)")
+    s.add_argument("--lost-error", type=float, default=0.5, help="m; lost if above this ... (default 0.5)")
+    s.add_argument("--lost-time", type=float, default=2.0, help="... for more than this many s (default 2)")
+    s.add_argument("--recover-error", type=float, default=0.3,
+                   help="m; lost if the mean error over the window's last --recover-span s exceeds this (default 0.3)")
+    s.add_argument("--recover-span", type=float, default=2.0, help="s (default 2)")
+    s.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    s.set_defaults(func=cmd_sweep)

@@ -1,0 +1,481 @@
+"""``vtolft reproduce``: every scenario of the paper's Sections 5 and 6 with the controllers it compares,
+one bag per run, and DIR/REPRODUCTION.md with our numbers beside the paper's Tables 2, 4 and 6, figures,
+and a verdict per claim.
+
+Runs (in parallel processes, in-process simulation ~100x real time):
+
+=============  ===========================  ==================================================
+comparison     scenario                     controllers
+=============  ===========================  ==================================================
+Table 2        paper-sim (150 s)            proposed, observer
+Case I         case1                        proposed, nonsingular
+Case II        case2 (Table 4)              proposed, pid
+Case III       case3-ex1, case3-ex2         proposed, pid (Table 6: proposed)
+v1 = 45 %      case3-v45 (case3-ex1 with    proposed, pid
+               v1 = 0.45 from 20 s)
+=============  ===========================  ==================================================
+
+Verdicts use the tracking metrics (vtolft_ros.core.metrics) and, for "loses tracking", the sweep's
+loss criterion (vtolft_ros.studies.sweep.LossCriterion) on the 10 s after each fault onset.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from .sweep import LossCriterion, assess_trace
+
+# the paper's numbers, exactly as printed
+PAPER = {
+    "table2": {"proposed": {"md": 1.3193e-4, "sd": 0.0255, "mt": 2.1616e-4, "ec": 10.9094},
+               "observer": {"md": 7.0984e-4, "sd": 0.1375, "mt": 2.1712e-4, "ec": 10.9161}},
+    "table4": {"proposed": {"md": 0.0060, "sd": 0.1004, "ct": 3, "ec": 7.2922},
+               "pid": {"md": 0.0194, "sd": 0.3222, "ct": 8, "ec": 7.0009}},
+    "table6": {"case3-ex1": {"md": 0.0073, "sd": 0.1202, "ct": 3, "ec": 7.2353},
+               "case3-ex2": {"md": 0.0141, "sd": 0.2361, "ct": 3, "ec": 7.5490}},
+}
+
+RUNS = (
+    ("table2", "paper-sim", ("proposed", "observer")),
+    ("case1", "case1", ("proposed", "nonsingular")),
+    ("case2", "case2", ("proposed", "pid")),
+    ("case3-ex1", "case3-ex1", ("proposed", "pid")),
+    ("case3-ex2", "case3-ex2", ("proposed", "pid")),
+    ("case3-v45", "case3-v45", ("proposed", "pid")),
+)
+TITLES = {"table2": "Section 5 simulation (Table 2): proposed vs observer",
+          "case1": "Case I (Table 3 faults, no wind): proposed vs nonsingular",
+          "case2": "Case II (Table 3 faults, 4 m/s wind; Table 4): proposed vs PID",
+          "case3-ex1": "Case III example 1 (v1 = 35 % from 20 s, wind; Table 6)",
+          "case3-ex2": "Case III example 2 (v1 = 30 %, v2 = 15 % from 20 s, wind; Table 6)",
+          "case3-v45": "Case III with v1 = 45 % from 20 s (the paper: the proposed controller fails)"}
+QUICK_DURATION = {"paper-sim": 12.0}      # s; every other scenario: 24 s in --quick
+QUICK_DEFAULT = 24.0
+ENERGY_TOL = 0.05                           # "similar energy": EC within 5 %
+
+
+def v45_scenario():
+    """case3-ex1 with rotor 1's 35 % loss from 20 s raised to 45 % (derived programmatically)."""
+    from ..core.scenario import load_scenario
+    from ..core.schedule import Schedule, validate_fault
+    base = load_scenario("case3-ex1")
+    entries = []
+    changed = 0
+    for t, val, ramp in base.fault_schedule.entries:
+        val = list(val)
+        if abs(val[0] - 0.35) < 1e-12:
+            val[0] = 0.45
+            changed += 1
+        entries.append({"t": t, "value": val, "ramp": ramp})
+    if changed != 1:
+        raise RuntimeError("case3-ex1 no longer has exactly one v1 = 0.35 entry; update v45_scenario()")
+    return dataclasses.replace(base, name="case3-v45",
+                               description="case3-ex1 with v1 = 45 % from 20 s (derived by vtolft reproduce)",
+                               fault_schedule=Schedule(entries, (0, 0, 0, 0), validate_fault, "case3-v45.faults"))
+
+
+def load(name):
+    from ..core.scenario import load_scenario
+    return v45_scenario() if name == "case3-v45" else load_scenario(name)
+
+
+def _run_one(item: dict) -> dict:
+    """Worker: simulate one (scenario, controller), write its bag, return summary + compact series."""
+    from ..core.params import check_conditions
+    from ..core.simulation import simulate
+    t0 = time.perf_counter()
+    out = {"key": item["key"], "scenario": item["scenario"], "controller": item["controller"]}
+    try:
+        sc = load(item["scenario"])
+        dur = sc.duration
+        if item.get("quick"):
+            dur = min(dur, QUICK_DURATION.get(sc.name, QUICK_DEFAULT))
+        rep = check_conditions(sc.params, sc.a0_bar(), item["controller"])
+        out["condition_violations"] = list(rep.violations)
+        res = simulate(sc, controller=item["controller"], duration=dur)
+        out["summary"] = res.summary()
+        out["faults"] = [(float(t), tuple(v)) for t, v in res.faults]
+        out["fault_events"] = [(float(t), tuple(v)) for t, v in sc.fault_events() if t > 0]
+        t = res.pos["t"]
+        e = res.pos["p"] - res.pos["p0"]
+        out["t"] = t
+        out["e"] = e
+        crit = LossCriterion()
+        en = np.linalg.norm(e, axis=1)
+        out["loss"] = [dict(onset_s=float(on), fault=list(v), **assess_trace(t, en, on, res.crashed, crit))
+                       for on, v in out["fault_events"]]
+        out["duration_s"] = res.duration_s
+        out["scenario_duration_s"] = dur
+        out["steady_state_start"] = sc.steady_state_start
+        out["ct"] = {"threshold_m": sc.ct_threshold, "hold_s": sc.ct_hold}
+        if item.get("bags"):
+            try:
+                from ..bag.sim_bag import write_sim_bag
+                bag = Path(item["out"]) / "bags" / f"{item['key']}__{item['controller']}"
+                out["bag"] = str(write_sim_bag(res, sc, bag))
+            except Exception as exc:      # noqa: BLE001 - reported in the report, the numbers stand
+                out["bag_error"] = f"{type(exc).__name__}: {exc}"
+    except Exception as exc:              # noqa: BLE001
+        out["error"] = f"{type(exc).__name__}: {exc}"
+        out["traceback"] = traceback.format_exc()
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+
+def _fmt(x, spec=".4g"):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return format(x, spec)
+
+
+def _cell(text) -> str:
+    """Text safe inside a markdown table cell."""
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def _m(run, k):
+    return None if run is None or "summary" not in run else run["summary"].get(k)
+
+
+def _better(a, b, name_a, name_b):
+    """(verdict, evidence): a tracks better than b if its SD and RMSE are both lower."""
+    if a is None or b is None or "summary" not in a or "summary" not in b:
+        return "cannot be checked", "a run is missing"
+    if a["summary"]["crashed"]:
+        return "does not hold", f"{name_a} crashed ({a['summary']['crash_reason']})"
+    sa, sb, ra, rb = _m(a, "sd_m"), _m(b, "sd_m"), _m(a, "rmse_m"), _m(b, "rmse_m")
+    if sa is None or sb is None:
+        return "cannot be checked", "no steady-state samples"
+    crashed_b = b["summary"]["crashed"]
+    ev = (f"SD {sa:.4f} vs {sb:.4f} m, RMSE {ra:.4f} vs {rb:.4f} m, |MD| {abs(_m(a, 'md_m')):.4f} vs "
+          f"{abs(_m(b, 'md_m')):.4f} m ({name_a} vs {name_b})" + (f"; {name_b} crashed" if crashed_b else ""))
+    if crashed_b or (sa < sb and ra < rb):
+        return "holds", ev
+    if sa >= sb and ra >= rb:
+        return "does not hold", ev
+    return "does not hold", ev + " (mixed: one metric better, one worse)"
+
+
+def _energy(a, b, name_a, name_b, paper_pct=None):
+    if a is None or b is None or "summary" not in a or "summary" not in b:
+        return "cannot be checked", "a run is missing"
+    if b["summary"]["crashed"] or a["summary"]["crashed"]:
+        return "cannot be checked", "a run crashed, its EC is not comparable"
+    ea, eb = _m(a, "ec_n"), _m(b, "ec_n")
+    d = (ea - eb) / eb
+    ev = f"EC {ea:.4f} vs {eb:.4f} N ({100 * d:+.2f} %, {name_a} vs {name_b})"
+    if paper_pct is not None:
+        ev += f"; paper {paper_pct:+.2f} %"
+    return ("holds" if abs(d) <= ENERGY_TOL else "does not hold"), ev
+
+
+def _loss_at(run, onset):
+    if run is None or "loss" not in run:
+        return None
+    for L in run["loss"]:
+        if abs(L["onset_s"] - onset) < 1e-6:
+            return L
+    return None
+
+
+def _loses(run, onset, name, expect_lost=True):
+    L = _loss_at(run, onset)
+    if L is None:
+        return "cannot be checked", f"{name}: no fault at {onset:g} s in this run"
+    if L["reason"] == "incomplete":
+        return "cannot be checked", (f"{name}: the run ends before {onset:g} s + 10 s (use the full durations, "
+                                     "not --quick)")
+    ev = (f"{name} after the {onset:g} s fault: {L['reason']} (max |e| {_fmt(L['max_error_m'], '.3f')} m, "
+          f"mean |e| over the last 2 s of the window {_fmt(L['tail_mean_m'], '.3f')} m)")
+    ok = L["lost"] == expect_lost
+    return ("holds" if ok else "does not hold"), ev
+
+
+def _verdicts(R):
+    g = lambda k, c: R.get((k, c))  # noqa: E731
+    V = []
+
+    def add(claim, ve):
+        V.append({"claim": claim, "verdict": ve[0], "evidence": ve[1]})
+
+    add("Table 2: the proposed controller tracks better than the observer baseline",
+        _better(g("table2", "proposed"), g("table2", "observer"), "proposed", "observer"))
+    add("Table 2: with similar energy (EC within 5 %)",
+        _energy(g("table2", "proposed"), g("table2", "observer"), "proposed", "observer",
+                100 * (PAPER["table2"]["proposed"]["ec"] / PAPER["table2"]["observer"]["ec"] - 1)))
+    add("Case I: the proposed controller tracks better than the nonsingular (no-estimator) one",
+        _better(g("case1", "proposed"), g("case1", "nonsingular"), "proposed", "nonsingular"))
+    cI = g("case1", "nonsingular")
+    l10, l20 = _loss_at(cI, 10.0), _loss_at(cI, 20.0)
+    if l10 is None and l20 is None:
+        add("Case I: the nonsingular controller loses tracking after the faults",
+            ("cannot be checked", "no nonsingular run"))
+    else:
+        v10, v20 = _loses(cI, 10.0, "nonsingular"), _loses(cI, 20.0, "nonsingular")
+        verdict = "holds" if "holds" in (v10[0], v20[0]) else (
+            "cannot be checked" if "cannot be checked" in (v10[0], v20[0]) else "does not hold")
+        add("Case I: the nonsingular controller loses tracking after the faults", (verdict, v10[1] + "; " + v20[1]))
+    add("Case I: the proposed controller keeps tracking through the Table 3 faults",
+        _combine([_loses(g("case1", "proposed"), 10.0, "proposed", False),
+                  _loses(g("case1", "proposed"), 20.0, "proposed", False)]))
+    add("Case II (Table 4): the proposed controller tracks better than PID",
+        _better(g("case2", "proposed"), g("case2", "pid"), "proposed", "PID"))
+    add("Case II: with similar energy (the paper: +4.16 %; EC within 5 %)",
+        _energy(g("case2", "proposed"), g("case2", "pid"), "proposed", "PID",
+                100 * (PAPER["table4"]["proposed"]["ec"] / PAPER["table4"]["pid"]["ec"] - 1)))
+    add("Case II: PID completes the run without losing tracking (implied by the paper's Table 4)",
+        _loses(g("case2", "pid"), 20.0, "PID", False))
+    for ex, txt in (("case3-ex1", "example 1 (v1 = 35 %)"), ("case3-ex2", "example 2 (v1 = 30 %, v2 = 15 %)")):
+        add(f"Case III {txt}: the proposed controller keeps tracking", _loses(g(ex, "proposed"), 20.0, "proposed",
+                                                                              False))
+        add(f"Case III {txt}: PID loses tracking after the 20 s fault", _loses(g(ex, "pid"), 20.0, "PID", True))
+        add(f"Case III {txt}: the proposed controller tracks better than PID",
+            _better(g(ex, "proposed"), g(ex, "pid"), "proposed", "PID"))
+    add("Section 6.2.3: the proposed controller fails when v1 reaches 45 %",
+        _loses(g("case3-v45", "proposed"), 20.0, "proposed", True))
+    mts = [(_m(r, "mt_position_us") or 0.0) + (_m(r, "mt_attitude_us") or 0.0)
+           for (k, c), r in R.items() if c in ("proposed",) and r and "summary" in r]
+    if mts:
+        worst = max(mts)
+        add("Section 5: the control computation is negligible against the 200 Hz / 120 Hz loop periods",
+            ("holds" if worst < 0.1 * 5000.0 else "does not hold",
+             f"mean position + attitude step at most {worst:.1f} us here (Python, this machine) vs the 5000 us "
+             "attitude period; the paper's MT (216 us, MATLAB?) is not comparable across hardware"))
+    return V
+
+
+def _combine(vs):
+    verdicts = [v[0] for v in vs]
+    if "does not hold" in verdicts:
+        v = "does not hold"
+    elif "cannot be checked" in verdicts:
+        v = "cannot be checked"
+    else:
+        v = "holds"
+    return v, "; ".join(x[1] for x in vs)
+
+
+# ------------------------------------------------------------------------------------------------
+# figures
+
+def _figure(path, runs, title):
+    """Error per axis and |e| vs time for the runs of one comparison (the paper's Figs. 3, 9, 14, 17, 18)."""
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(9, 8), dpi=100, layout="constrained")
+    axes = fig.subplots(4, 1, sharex=True)
+    onsets = set()
+    for r in runs:
+        if "t" not in r:
+            continue
+        t, e = np.asarray(r["t"]), np.asarray(r["e"])
+        lab = r["controller"] + (" (crashed)" if r["summary"]["crashed"] else "")
+        for i in range(3):
+            axes[i].plot(t, e[:, i], lw=0.9, label=lab)
+        axes[3].plot(t, np.linalg.norm(e, axis=1), lw=0.9, label=lab)
+        onsets.update(on for on, _v in r.get("fault_events", []))
+    for ax, lab in zip(axes, ("$e_x$ (m)", "$e_y$ (m)", "$e_z$ (m)", "$|e|$ (m)")):
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3)
+        for on in sorted(onsets):
+            ax.axvline(on, color="tab:red", ls="--", lw=0.8, alpha=0.7)
+    axes[3].axhline(LossCriterion().lost_error, color="0.4", ls=":", lw=0.8, label="0.5 m (loss criterion)")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[3].legend(loc="upper right", fontsize=8)
+    axes[3].set_xlabel("time (s); dashed red: fault onsets")
+    axes[0].set_title(title)
+    fig.savefig(path)
+
+
+# ------------------------------------------------------------------------------------------------
+# report
+
+def _table2(R):
+    L = ["| strategy | MD (m) ours | MD paper | SD (m) ours | SD paper | MT (s) ours: pos + att step | MT paper | "
+         "EC (N) ours | EC paper | RMSE (m) ours | max abs(e) (m) ours |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in ("proposed", "observer"):
+        r, P = R.get(("table2", c)), PAPER["table2"][c]
+        mt = None
+        if r and "summary" in r:
+            mt = ((_m(r, "mt_position_us") or 0) + (_m(r, "mt_attitude_us") or 0)) * 1e-6
+        L.append(f"| {c} | {_fmt(_m(r, 'md_m'))} | {P['md']:.4e} | {_fmt(_m(r, 'sd_m'))} | {P['sd']} | {_fmt(mt)} | "
+                 f"{P['mt']:.4e} | {_fmt(_m(r, 'ec_n'), '.4f')} | {P['ec']} | {_fmt(_m(r, 'rmse_m'))} | "
+                 f"{_fmt(_m(r, 'max_error_m'))} |")
+    return L
+
+
+def _table46(R, rows):
+    L = ["| run | MD (m) ours | MD paper | SD (m) ours | SD paper | CT (s) ours | CT paper | EC (N) ours | EC paper | "
+         "RMSE (m) ours | max abs(e) (m) ours |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for label, key, c, P in rows:
+        r = R.get((key, c))
+        Ps = P or {}
+        L.append(f"| {label} | {_fmt(_m(r, 'md_m'))} | {Ps.get('md', '-')} | {_fmt(_m(r, 'sd_m'))} | {Ps.get('sd', '-')} | "
+                 f"{_fmt(_m(r, 'ct_s'), '.2f')} | {Ps.get('ct', '-')} | {_fmt(_m(r, 'ec_n'), '.4f')} | {Ps.get('ec', '-')} | "
+                 f"{_fmt(_m(r, 'rmse_m'))} | {_fmt(_m(r, 'max_error_m'))} |")
+    return L
+
+
+def _assumptions(quick: bool):
+    A = [
+        "Wind: the paper's wind model (its ref. [34]) is not available. Wind acts through air-relative quadratic "
+        "drag d_t = -c_d (v - w)|v - w| with c_d = 0.05 N s^2/m^2 (preset `plant.drag_coefficient`); no disturbance "
+        "torque. Section 5: 2 m/s mean wind along +x plus first-order Dryden turbulence (sigma 0.3/0.3/0.15 m/s, "
+        "seed 1). Cases II-III: the 'fan' is a 4 m/s mean wind along +x from t = 0 with light turbulence (sigma "
+        "0.3/0.3/0.15 m/s, L 50/50/20 m, seed 2), everywhere (the real fan's wind field is local and unknown).",
+        "Presets: `paper-sim` is the paper's Section 5 gains; u_bar = 4 m/s^2 and delta_u_bar = 0.1 m/s^2 are our "
+        "choice (not printed). Section 6 runs use the WORKING preset `paper-experiment`, which differs from the "
+        "printed gains (`paper-experiment-printed`) in two values: attitude.k4 5 -> 1.0 (k4 Ts/J = 3.9 makes the "
+        "200 Hz attitude loop unstable) and position.alpha_p 4 -> 0.25 s (a 4 s estimator filter drifts metres "
+        "off the circle). Observer baseline: L_p = 0.6, L_a = 2 as printed.",
+        "PID baseline: PX4-style cascade (vtolft_ros.core.pid) with the paper's gains read as PX4 normalised "
+        "gains, converted to SI with acc_scale = 4 f_max / m = 20.67 m/s^2 per unit thrust (= g / hover thrust) "
+        "and torque units (l f_max, l f_max, 2 C f_max) = (1.215, 1.215, 0.896) N m; tilt limit 35 deg, rate "
+        "integrator limit 0.3, PX4 anti-windup. The paper's PID implementation details are not given.",
+        "Initial state of the experiments: on the ground below p0(0), p(0) = [0.5, 0, 0] m, level (the paper "
+        "does not give the experiments' initial state). Section 5: p(0) = [0, -2, 0] m, roll 20 deg, as printed; "
+        "the plant has ground contact, so the run starts on the ground.",
+        "Metrics (the paper defines none): MD/SD = mean/std of the pooled signed error components over t >= 10 s; "
+        "CT = first time |e| < 0.1 m for at least 1 s; EC = mean total actual rotor thrust (N); MT = mean wall "
+        "time of one position + one attitude step of our Python implementation. The paper's experimental EC "
+        "values (7.0-7.5 N) are below m g = 10.25 N, which no hovering vehicle can do: our EC cannot match them.",
+        "Loss of tracking ('loses tracking', 'fails'): the sweep's criterion on the 10 s after a fault onset: "
+        + LossCriterion().describe() + ".",
+        "v1 = 45 %: case3-ex1 with its 20 s rotor-1 entry raised from 0.35 to 0.45 (derived in code, "
+        "`vtolft_ros.studies.reproduce.v45_scenario`); everything else as case3-ex1.",
+        "No sensor noise, estimation or delays (full state, as the paper's Section 2.2 assumes); ideal motors "
+        "(no lag); the plant integrates with RK4 at 600 Hz, the loops run at 120 / 200 Hz.",
+    ]
+    if quick:
+        A.insert(0, f"**--quick**: durations cut to {QUICK_DURATION['paper-sim']:g} s (paper-sim) and "
+                    f"{QUICK_DEFAULT:g} s (Section 6): the numbers are NOT comparable with the paper's and most "
+                    "verdicts cannot be checked.")
+    return A
+
+
+def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: int, figures: dict) -> Path:
+    L = ["# Reproduction of the paper's Sections 5 and 6", "",
+         f"Generated by `vtolft reproduce{' --quick' if quick else ''}` in {wall:.1f} s wall on {jobs} process(es). "
+         "Every run is an in-process closed loop (vtolft_ros.core.simulation) and is saved as a bag under `bags/` "
+         "(`vtolft analyze bags/<run>` re-derives its metrics).", ""]
+    L += ["## Verdicts", "", "| claim | verdict | deciding numbers |", "|---|---|---|"]
+    for v in verdicts:
+        L.append(f"| {_cell(v['claim'])} | **{v['verdict']}** | {_cell(v['evidence'])} |")
+    L += ["", "## Table 2 (Section 5 simulation): ours beside the paper's", ""] + _table2(R)
+    L += ["", "Figure: " + (f"![table2]({figures['table2']})" if "table2" in figures else "(not drawn)"), ""]
+    L += ["## Table 4 (Case II): ours beside the paper's", ""]
+    L += _table46(R, [("proposed", "case2", "proposed", PAPER["table4"]["proposed"]),
+                      ("PID", "case2", "pid", PAPER["table4"]["pid"])])
+    L += ["", "Figure: " + (f"![case2]({figures['case2']})" if "case2" in figures else "(not drawn)"), ""]
+    L += ["## Table 6 (Case III, proposed): ours beside the paper's", ""]
+    L += _table46(R, [("ex.1 proposed", "case3-ex1", "proposed", PAPER["table6"]["case3-ex1"]),
+                      ("ex.1 PID (not in the paper's table)", "case3-ex1", "pid", None),
+                      ("ex.2 proposed", "case3-ex2", "proposed", PAPER["table6"]["case3-ex2"]),
+                      ("ex.2 PID (not in the paper's table)", "case3-ex2", "pid", None)])
+    L += [""]
+    for k in ("case3-ex1", "case3-ex2"):
+        if k in figures:
+            L.append(f"![{k}]({figures[k]})")
+    L += ["", "## Case I (no table in the paper) and v1 = 45 %", ""]
+    L += _table46(R, [("Case I proposed", "case1", "proposed", None), ("Case I nonsingular", "case1", "nonsingular", None),
+                      ("v1 = 45 % proposed", "case3-v45", "proposed", None), ("v1 = 45 % PID", "case3-v45", "pid", None)])
+    L += [""]
+    for k in ("case1", "case3-v45"):
+        if k in figures:
+            L.append(f"![{k}]({figures[k]})")
+    L += ["", "## Loss-of-tracking check after each fault onset", "",
+          "| run | controller | onset (s) | new fault v | outcome | max abs(e) in window (m) | mean abs(e), last 2 s (m) |",
+          "|---|---|---|---|---|---|---|"]
+    for (k, c), r in R.items():
+        for Lo in (r or {}).get("loss", []):
+            L.append(f"| {k} | {c} | {Lo['onset_s']:g} | {Lo['fault']} | {Lo['reason']} | {_fmt(Lo['max_error_m'], '.3f')} | "
+                     f"{_fmt(Lo['tail_mean_m'], '.3f')} |")
+    L += ["", "## Runs", "", "| run | controller | duration (s) | end | bag | wall (s) |", "|---|---|---|---|---|---|"]
+    for (k, c), r in R.items():
+        if r is None:
+            continue
+        if "error" in r:
+            L.append(f"| {k} | {c} | - | ERROR: {r['error']} | - | {r['wall_s']:.1f} |")
+            continue
+        bag = Path(r["bag"]).relative_to(out) if r.get("bag") else ("not written: " + r.get("bag_error", "--no-bags"))
+        L.append(f"| {k} | {c} | {r['duration_s']:.1f} | {r['summary']['end_reason']} | {bag} | {r['wall_s']:.1f} |")
+        for viol in r.get("condition_violations", []):
+            L.append(f"|  | | | condition violated: {viol} | | |")
+    L += ["", "## Assumptions that differ from (or are missing in) the paper", ""]
+    L += [f"- {a}" for a in _assumptions(quick)]
+    L += [""]
+    path = out / "REPRODUCTION.md"
+    path.write_text("\n".join(L))
+    return path
+
+
+def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: bool = True, progress=None,
+              only=None) -> dict:
+    """Run the comparisons (``only``: a subset of the RUNS keys, for tests) and write the report."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if bags and (out / "bags").exists() and any((out / "bags").iterdir()):
+        from ..errors import ConfigError
+        raise ConfigError(f"{out / 'bags'} already holds bags; choose a new --out (bags are never overwritten)")
+    if only is not None:
+        unknown = set(only) - {k for k, _s, _c in RUNS}
+        if unknown:
+            from ..errors import ConfigError
+            raise ConfigError(f"unknown comparison(s) {sorted(unknown)}; known: {[k for k, _s, _c in RUNS]}")
+    runs = [r for r in RUNS if only is None or r[0] in only]
+    items = [{"key": key, "scenario": sc, "controller": c, "quick": quick, "bags": bags, "out": str(out)}
+             for key, sc, ctrls in runs for c in ctrls]
+    order = sorted(range(len(items)), key=lambda i: items[i]["scenario"] != "paper-sim")   # longest first
+    n = jobs or os.cpu_count() or 1
+    wall0 = time.perf_counter()
+    results = {}
+    if n <= 1:
+        for i in order:
+            results[i] = _run_one(items[i])
+            if progress:
+                progress(len(results), len(items))
+    else:
+        with ProcessPoolExecutor(max_workers=min(n, len(items))) as ex:
+            futs = {i: ex.submit(_run_one, items[i]) for i in order}
+            for i in order:
+                results[i] = futs[i].result()
+                if progress:
+                    progress(len(results), len(items))
+    R = {(items[i]["key"], items[i]["controller"]): results[i] for i in range(len(items))}
+    verdicts = _verdicts(R)
+    figures = {}
+    for key, _sc, ctrls in runs:
+        rr = [R[(key, c)] for c in ctrls if "summary" in R[(key, c)]]
+        if rr:
+            name = f"fig_{key}.png"
+            try:
+                _figure(out / name, rr, TITLES[key])
+                figures[key] = name
+            except Exception:   # noqa: BLE001 - a figure must not lose the report
+                pass
+    wall = time.perf_counter() - wall0
+    report = write_report(out, R, verdicts, quick, wall, n, figures)
+    summary = {f"{k}__{c}": {kk: vv for kk, vv in r.items() if kk not in ("t", "e", "traceback")}
+               for (k, c), r in R.items()}
+    (out / "reproduction.json").write_text(json.dumps({"verdicts": verdicts, "runs": summary, "paper": PAPER,
+                                                       "quick": quick, "wall_s": wall}, indent=1, default=_json))
+    return {"report": report, "runs": R, "verdicts": verdicts, "wall_s": wall}
+
+
+def _json(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
