@@ -1,0 +1,39 @@
+"""``vtolft bench``: how fast each layer runs, each figure beside a baseline measured in the same run.
+
+Parts (``--only``):
+
+``controller``  step time of every controller's position and attitude law (median, p99) on the
+                inputs of a short closed-loop run, beside the paper's MT (216 us);
+``inprocess``   real-time factor of the in-process loop (``paper-sim``, ``case2``) beside the bare
+                600 Hz tick loop with the same modulo checks and no physics or control;
+``messages``    CPU cost of building, serializing and deserializing each loop message (no DDS), and
+                what it adds up to per simulated second at the loop's rates;
+``lockstep``    real-time factor of the ROS 2 three-process lockstep loop (``vtolft run``, with the
+                recorder; and without it), of the same three nodes composed in one process (without,
+                with a recorder process, with the recorder in-process), beside a bare three-process
+                ping loop with the same message pattern and executor; CPU per simulated second of
+                every process;
+``realtime``    period error and missed periods of the 120 Hz and 200 Hz loops in ``--mode realtime``;
+``recorder``    highest aggregate message rate the recorder takes with zero loss;
+``sweep``       simulated vehicle-seconds per wall second: one simulate() run, N processes, and
+                ``vtolft_ros.studies.sweep`` when it exists;
+``profile``     (only when asked for) a lockstep run with every process under cProfile, top costs.
+
+Targets are printed beside the figures; nothing is asserted (timings depend on the machine).
+"""
+
+#: the default parts, in run order
+PARTS = ("controller", "inprocess", "messages", "lockstep", "realtime", "recorder", "sweep")
+#: parts run only when named in --only
+EXTRA_PARTS = ("profile",)
+
+TARGETS = {
+    "controller_step_us": 50.0,      # position + attitude, median
+    "inprocess_rtf": 100.0,
+    "lockstep_rtf": 5.0,
+    "lockstep_vs_bare": 0.7,
+    "composed_rtf": 15.0,
+    "realtime_p99_err_ms": 0.5,
+    "recorder_msgs": 2000.0,
+    "sweep_vs": 500.0,
+}

@@ -1,0 +1,252 @@
+"""Benchmarks of the pure core (no ROS): controller step time, in-process loop speed, sweep throughput."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..core.scenario import load_scenario
+
+PAPER_MT_US = 216.0
+SCENARIO = "case2"          # the README's main job: faults and wind, experimental preset
+
+
+def _stats_us(ns):
+    a = np.asarray(ns, dtype=float) * 1e-3
+    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "mean_us": float(a.mean()),
+            "max_us": float(a.max()), "n": int(a.size)}
+
+
+def _inputs(sc, controller, duration):
+    """Realistic controller inputs: the states and references of a short closed-loop run."""
+    from ..core.simulation import simulate
+    res = simulate(sc, controller=controller, duration=duration)
+    P, A = res.pos, res.att
+    tup = lambda row: tuple(float(v) for v in row)
+    pos = [(tup(P["p"][i]), tup(P["v"][i]), tup(P["p0"][i]), tup(P["p0d"][i]), tup(P["p0dd"][i]))
+           for i in range(len(P["t"]))]
+    # attitude inputs: the state at each attitude tick and the setpoint of the latest position tick <= t
+    j = np.searchsorted(P["t"], A["t"] + 1e-9, side="right") - 1
+    att = [(tup(A["q"][i]), tup(A["w"][i]), tup(P["q_c_raw"][j[i]]), float(P["thrust"][j[i]]))
+           for i in range(len(A["t"]))]
+    return pos, att, res
+
+
+def bench_controllers(quick: bool) -> dict:
+    """Per controller: position and attitude step time, median and p99 over replayed closed-loop inputs."""
+    from ..core.controllers import make_attitude_controller, make_position_controller
+    from ..core.params import CONTROLLERS
+    sc = load_scenario(SCENARIO)
+    duration, passes = (8.0, 2) if quick else (25.0, 5)
+    pc = time.perf_counter_ns
+    # the cost of the timing itself (two clock reads around an empty call of the same arity)
+    nop = lambda *a: None
+    over = []
+    for _ in range(5000):
+        c0 = pc()
+        nop(1, 2, 3, 4, 5)
+        over.append(pc() - c0)
+    out = {"scenario": SCENARIO, "replay_duration_s": duration, "passes": passes, "paper_mt_us": PAPER_MT_US,
+           "timer_overhead_median_us": float(np.median(over)) * 1e-3, "controllers": {}, "notes": []}
+    for name in CONTROLLERS:
+        if name == "pid" and importlib.util.find_spec("vtolft_ros.core.pid") is None:
+            out["controllers"][name] = {"skipped": "vtolft_ros.core.pid does not exist yet"}
+            out["notes"].append("pid skipped: vtolft_ros.core.pid does not exist yet")
+            continue
+        pos_in, att_in, res = _inputs(sc, name, duration)
+        tp, ta = [], []
+        for _ in range(passes):
+            ctrl = make_position_controller(name, sc.params)
+            step = ctrl.step
+            for args in pos_in:
+                c0 = pc()
+                step(*args)
+                tp.append(pc() - c0)
+            ctrl = make_attitude_controller(name, sc.params)
+            step = ctrl.step
+            for args in att_in:
+                c0 = pc()
+                step(*args)
+                ta.append(pc() - c0)
+        sp, sa = _stats_us(tp), _stats_us(ta)
+        out["controllers"][name] = {"position": sp, "attitude": sa,
+                                    "sum_median_us": sp["median_us"] + sa["median_us"],
+                                    "in_loop_mean_us": res.step_time_us}
+    return out
+
+
+# -------------------------------------------------------------------------------------------------
+# in-process loop
+
+def bare_loop(n: int, pos_div: int, att_div: int, events) -> float:
+    """The in-process loop's skeleton: the same tick loop, event check and modulo checks, trivial work.
+
+    Returns the wall time (s) of ``n`` ticks.
+    """
+    x = (0.0,) * 13
+    ne = len(events)
+    ei = 0
+    dt = 1.0 / (pos_div * 120.0)
+    acc = 0.0
+    w0 = time.perf_counter()
+    for k in range(n):
+        t = k * dt
+        while ei < ne and events[ei][0] <= t + 1e-9:
+            ei += 1
+        att_due = k % att_div == 0
+        if k % pos_div == 0:
+            acc += x[0]
+        if att_due:
+            acc += x[6]
+        if k % 600 == 0:
+            acc += 1.0
+    return time.perf_counter() - w0
+
+
+def _breakdown(sc, duration: float) -> dict:
+    """Where a tick's time goes: plant step, wind, controllers, the rest (wrappers on one ClosedLoop)."""
+    from ..core.simulation import ClosedLoop
+    loop = ClosedLoop(sc)
+    pc = time.perf_counter
+    acc = {"plant_step": 0.0, "wind_step": 0.0}
+
+    def timed(fn, key):
+        def w(*a):
+            c0 = pc()
+            r = fn(*a)
+            acc[key] += pc() - c0
+            return r
+        return w
+    loop.plant.step = timed(loop.plant.step, "plant_step")
+    loop.wind.step = timed(loop.wind.step, "wind_step")
+    n = int(round(duration / loop.dt))
+    w0 = pc()
+    for _ in range(n):
+        loop.tick()
+    wall = pc() - w0
+    sim = n * loop.dt
+    ms = lambda s: 1e3 * s / sim     # ms of wall per sim second
+    ctrl = loop.t_pos + loop.t_att
+    return {"sim_s": sim, "wall_ms_per_sim_s": ms(wall), "plant_step_ms_per_sim_s": ms(acc["plant_step"]),
+            "wind_ms_per_sim_s": ms(acc["wind_step"]), "controllers_ms_per_sim_s": ms(ctrl),
+            "other_ms_per_sim_s": ms(wall - acc["plant_step"] - acc["wind_step"] - ctrl),
+            "plant_step_us": 1e6 * acc["plant_step"] / n}
+
+
+def bench_inprocess(quick: bool) -> dict:
+    from ..core.simulation import loop_divisors, simulate
+    out = {"scenarios": {}}
+    reps = 3
+    out["repetitions"] = reps
+    out["notes"] = ["real_time_factor: the best of the repetitions (the least disturbed by other load on the "
+                    "machine); real_time_factor_median beside it; bare loop likewise"]
+    for name in ("paper-sim", "case2"):
+        sc = load_scenario(name)
+        dur = 10.0 if quick else min(sc.duration, 60.0)
+        runs = [simulate(sc, duration=dur) for _ in range(reps)]
+        res = min(runs, key=lambda r: r.wall_time_s)
+        rtf = res.duration_s / res.wall_time_s
+        rtf_med = float(np.median([r.duration_s / r.wall_time_s for r in runs]))
+        pos_div, att_div = loop_divisors(sc.params)
+        n = int(round(dur * sc.params.plant.rate_hz))
+        ev = sorted(list(sc.fault_events()) + list(sc.wind_events()), key=lambda e: e[0])
+        walls = [bare_loop(n, pos_div, att_div, ev) for _ in range(3)]
+        bare_rtf = dur / min(walls)
+        out["scenarios"][name] = {"duration_s": res.duration_s, "wall_s": res.wall_time_s, "real_time_factor": rtf,
+                                  "real_time_factor_median": rtf_med,
+                                  "bare_loop_real_time_factor": bare_rtf, "ratio_to_bare": rtf / bare_rtf,
+                                  "crashed": res.crashed}
+    out["breakdown_case2"] = _breakdown(load_scenario("case2"), 5.0 if quick else 20.0)
+    return out
+
+
+# -------------------------------------------------------------------------------------------------
+# sweep throughput
+
+def _one_run(args):
+    name, duration = args
+    from ..core.simulation import simulate
+    sc = load_scenario(name)
+    t0 = time.perf_counter()
+    res = simulate(sc, duration=duration)
+    return res.duration_s, time.perf_counter() - t0
+
+
+def _warm(_):
+    from ..core import simulation  # noqa: F401  (import cost out of the timed part)
+    return os.getpid()
+
+
+def _sweep_module():
+    """vtolft_ros.studies.sweep if someone has built it, else None."""
+    if importlib.util.find_spec("vtolft_ros.studies") is None or \
+            importlib.util.find_spec("vtolft_ros.studies.sweep") is None:
+        return None
+    return importlib.import_module("vtolft_ros.studies.sweep")
+
+
+def _measure_sweep_module(mod, quick: bool, work) -> dict:
+    """Vehicle-seconds per wall second of ``vtolft_ros.studies.sweep.sweep`` on a small grid."""
+    import inspect
+    import tempfile
+    f = getattr(mod, "sweep", None)
+    if not callable(f):
+        return {"status": "present, but it has no sweep() function; not measured",
+                "public": sorted(n for n in dir(mod) if not n.startswith("_"))}
+    grid = (dict(controllers=("proposed",), fault_sets=("1", "1+2", "2", "3", "4"), winds=(4.0,), onsets=(10.0,))
+            if quick else
+            dict(controllers=("proposed", "pid"), fault_sets=("1", "1+2"), winds=(0.0, 4.0, 8.0), onsets=(10.0, 16.0)))
+    try:
+        names = set(inspect.signature(f).parameters)
+    except (TypeError, ValueError):
+        names = set()
+    kw = {k: v for k, v in {**grid, "figures": False, "progress": None}.items() if k in names}
+    out_dir = Path(work) if work else Path(tempfile.mkdtemp(prefix="vtolft_bench_sweep_"))
+    t0 = time.perf_counter()
+    try:
+        r = f(out_dir / "sweep", **kw)
+    except Exception as exc:
+        return {"status": f"present; sweep({', '.join(kw)}) failed: {type(exc).__name__}: {exc}; not measured"}
+    wall = time.perf_counter() - t0
+    info = r.get("info", {}) if isinstance(r, dict) else {}
+    vs = info.get("vehicle_seconds")
+    if vs is None:
+        return {"status": f"ran sweep() in {wall:.1f} s but its result has no info.vehicle_seconds; not measured",
+                "wall_s": wall}
+    jobs = 1
+    for v in grid.values():
+        jobs *= len(v)
+    return {"status": "measured", "grid": {k: list(v) for k, v in grid.items()}, "jobs": jobs,
+            "workers": info.get("workers"),
+            "vehicle_seconds": vs, "wall_s": wall, "vehicle_s_per_s": vs / wall,
+            "sweep_reported_vehicle_s_per_s": info.get("vehicle_seconds_per_wall_s")}
+
+
+def bench_sweep(quick: bool, work=None) -> dict:
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing as mp
+    ncpu = os.cpu_count() or 1
+    dur = 10.0 if quick else 40.0
+    sim_s, wall = _one_run((SCENARIO, dur))
+    out = {"scenario": SCENARIO, "run_duration_s": dur,
+           "single_run": {"sim_s": sim_s, "wall_s": wall, "vehicle_s_per_s": sim_s / wall}, "parallel": {}}
+    ctx = mp.get_context("fork") if hasattr(os, "fork") else None
+    for nproc in sorted({ncpu, 2 * ncpu} if not quick else {ncpu}):
+        runs = 2 * nproc
+        with ProcessPoolExecutor(max_workers=nproc, mp_context=ctx) as pool:
+            list(pool.map(_warm, range(nproc)))
+            t0 = time.perf_counter()
+            res = list(pool.map(_one_run, [(SCENARIO, dur)] * runs))
+            w = time.perf_counter() - t0
+        tot = sum(r[0] for r in res)
+        out["parallel"][str(nproc)] = {"processes": nproc, "runs": runs, "vehicle_seconds": tot, "wall_s": w,
+                                       "vehicle_s_per_s": tot / w, "speedup_vs_single": (tot / w) / (sim_s / wall)}
+    mod = _sweep_module()
+    out["studies_sweep"] = {"status": "not built yet (vtolft_ros.studies.sweep does not exist)"} if mod is None \
+        else _measure_sweep_module(mod, quick, work)
+    return out

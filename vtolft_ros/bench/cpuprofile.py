@@ -1,0 +1,39 @@
+"""Run a module under cProfile with a CPU-time clock (the main thread's): ``python -m
+vtolft_ros.bench.cpuprofile OUT.prof MODULE [args...]``.
+
+The default wall clock of ``python -m cProfile`` charges to ``publish`` and ``spin`` the time a
+process spends descheduled (on 2 cores a publish wakes the reader, which preempts the writer), so
+the loop's processes all look like they wait in the same two calls. ``time.thread_time`` counts
+only what the main thread (where the executor runs the callbacks) computes. The profile is written
+when the module returns or calls ``sys.exit``.
+"""
+
+from __future__ import annotations
+
+import cProfile
+import runpy
+import sys
+import time
+
+
+def main() -> int:
+    if len(sys.argv) < 3:
+        print(__doc__, file=sys.stderr)
+        return 2
+    out, module = sys.argv[1], sys.argv[2]
+    sys.argv = [module] + sys.argv[3:]
+    prof = cProfile.Profile(time.thread_time)
+    code = 0
+    prof.enable()
+    try:
+        runpy.run_module(module, run_name="__main__", alter_sys=True)
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    finally:
+        prof.disable()
+        prof.dump_stats(out)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

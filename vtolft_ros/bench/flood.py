@@ -1,0 +1,102 @@
+"""Test publisher for the recorder benchmark: N messages at increasing aggregate rates.
+
+``python -m vtolft_ros.bench.flood --prefix /bench --step RATE:COUNT [--step ...]``
+
+Step i publishes COUNT messages at RATE msg/s (aggregate) round-robin on the topics
+``PREFIX/s<i>/<kind>`` (kinds: Odometry, Vector3Stamped, QuaternionStamped, JointState, the loop's
+types), with the loop's QoS, so the bag's per-topic counts tell the loss of each step. It waits
+until every topic is matched (the recorder subscribed) before the first step and pauses 0.5 s
+between steps. Prints ``FLOOD_END {json}``: per step the target rate, the achieved rate, messages
+published and publish errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+KINDS = (("odometry", "nav_msgs/msg/Odometry"), ("vector", "geometry_msgs/msg/Vector3Stamped"),
+         ("quaternion", "geometry_msgs/msg/QuaternionStamped"), ("joint", "sensor_msgs/msg/JointState"))
+
+
+def topics(prefix: str, n_steps: int):
+    """[(topic, type)] of every step, in step order."""
+    return [(f"{prefix}/s{i}/{k}", ty) for i in range(n_steps) for k, ty in KINDS]
+
+
+def _messages(C, t_ns):
+    x = (0.1, 0.2, 1.0, 0.3, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.01, 0.02, 0.03)
+    return [C.odometry(t_ns, x), C.vector3_stamped(t_ns, (1.0, 2.0, 3.0), C.WORLD),
+            C.quaternion_stamped(t_ns, (1.0, 0.0, 0.0, 0.0)), C.joint_state(t_ns, effort=(4.0, 4.0, 4.0, 4.0))]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m vtolft_ros.bench.flood")
+    ap.add_argument("--prefix", default="/bench")
+    ap.add_argument("--step", action="append", required=True, help="RATE:COUNT (repeatable, in order)")
+    ap.add_argument("--timeout", type=float, default=30.0, help="s to wait for the recorder to subscribe")
+    a = ap.parse_args(argv)
+    steps = [(float(s.split(":")[0]), int(s.split(":")[1])) for s in a.step]
+
+    import rclpy
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+    from nav_msgs.msg import Odometry
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import JointState
+    from ..nodes import convert as C
+    from ..nodes.common import LOOP_QOS
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("bench_flood", enable_rosout=False, start_parameter_services=False)
+    classes = (Odometry, Vector3Stamped, QuaternionStamped, JointState)
+    pubs = [[node.create_publisher(cls, f"{a.prefix}/s{i}/{k}", LOOP_QOS) for cls, (k, _t) in zip(classes, KINDS)]
+            for i in range(len(steps))]
+    out = {"steps": []}
+    try:
+        end = time.monotonic() + a.timeout
+        while not all(p.get_subscription_count() >= 1 for ps in pubs for p in ps):
+            if time.monotonic() > end:
+                out["error"] = "the recorder did not subscribe to every topic"
+                print("FLOOD_END " + json.dumps(out), flush=True)
+                return 3
+            time.sleep(0.05)
+        time.sleep(0.3)
+        for i, (rate, count) in enumerate(steps):
+            msgs = _messages(C, 0)
+            ps = pubs[i]
+            errors = 0
+            t0 = time.perf_counter()
+            sent = 0
+            while sent < count:
+                due = min(count, int((time.perf_counter() - t0) * rate) + 1)
+                while sent < due:
+                    j = sent % 4
+                    m = msgs[j]
+                    m.header.stamp.sec, m.header.stamp.nanosec = sent // 1000, (sent % 1000) * 1000
+                    try:
+                        ps[j].publish(m)
+                    except Exception:
+                        errors += 1
+                    sent += 1
+                if sent < count:
+                    nxt = t0 + sent / rate
+                    d = nxt - time.perf_counter()
+                    if d > 0.0002:
+                        time.sleep(d)
+            wall = time.perf_counter() - t0
+            out["steps"].append({"rate_target": rate, "published": sent, "errors": errors, "wall_s": wall,
+                                 "rate_achieved": sent / wall if wall > 0 else None})
+            time.sleep(0.5)
+        print("FLOOD_END " + json.dumps(out), flush=True)
+        return 0
+    finally:
+        node.destroy_node()
+        try:
+            rclpy.shutdown()
+        except Exception:
+            pass
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,365 @@
+"""The bare three-process lockstep loop: the real loop's message pattern with no physics and no control.
+
+Run as ``python -m vtolft_ros.bench.pingloop ROLE [options]`` (the bench starts three of them in
+one ROS domain):
+
+``plant``
+    Ticks at the plant rate (600 Hz sim). On every position (120 Hz) or attitude (200 Hz) tick it
+    publishes a stamped ``nav_msgs/Odometry`` on ``odometry`` (and ``/clock`` on position ticks, as
+    the lockstep plant does); on attitude ticks it waits for the ``rotor_thrust_cmd`` JointState
+    stamped with that tick before going on. Prints ``PING_END {json}`` (sim time, wall time of the
+    loop proper, real-time factor) and exits.
+``pos``
+    On odometry stamped on a 120 Hz tick, replies with ``attitude_setpoint`` (QuaternionStamped) and
+    ``thrust_setpoint`` (Vector3Stamped) of the same stamp.
+``att``
+    On odometry stamped on a 200 Hz tick, waits for the setpoint pair of the latest position tick
+    <= t, then replies with ``rotor_thrust_cmd`` (JointState, 4 efforts) stamped t.
+``timers``
+    Bare steady-clock timers at ``--rate`` Hz (default 120 and 200) for ``--duration`` wall s, on
+    the same executor: prints ``TIMERS_END {rate: [wall marks]}`` (the realtime jitter floor).
+``observe``
+    Records the wall arrival time and the stamp of each message on the given topics (realtime
+    period jitter as seen by a subscriber; /clock progress); on SIGINT/SIGTERM writes them to
+    ``--result`` (JSON: topic -> [[wall_s, stamp_s], ...]) and exits.
+
+``--pattern full`` adds every side output the real nodes publish (plant: rotor_thrust,
+disturbance/force, disturbance/torque at attitude ticks and wind_active at position ticks, sent
+after the next odometry; position: reference and estimate; attitude: estimate and q_c_filtered),
+so ``critical`` vs ``full`` separates the cost of the round trips from that of the extra messages.
+
+Same QoS (:data:`vtolft_ros.nodes.common.LOOP_QOS`), same executor (:func:`make_executor`), same
+message builders (:mod:`vtolft_ros.nodes.convert`) and the same start handshake (a process takes
+inputs only once its outputs are matched) as the nodes; the values are constants.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import time
+
+PLANT_HZ, POS_HZ, ATT_HZ = 600.0, 120.0, 200.0
+
+
+def _is_tick(t_ns: int, rate_hz: float) -> bool:
+    x = t_ns * 1e-9 * rate_hz
+    return abs(x - round(x)) * 1e9 / rate_hz < 1000.0
+
+
+class _Base:
+    def __init__(self, name, ns):
+        import rclpy
+        from rclpy.node import Node
+        self.rclpy = rclpy
+        self.node = Node(name, namespace=ns, enable_rosout=False, start_parameter_services=False)
+        from ..nodes.common import LOOP_QOS
+        self.qos = LOOP_QOS
+
+    def when_matched(self, pubs, start, extra_check=None):
+        from rclpy.clock import Clock, ClockType
+        state = {}
+
+        def poll():
+            if all(p.get_subscription_count() >= 1 for p in pubs) and (extra_check is None or extra_check()):
+                state["t"].cancel()
+                start()
+        state["t"] = self.node.create_timer(0.02, poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+class PlantLike(_Base):
+    def __init__(self, ns, duration, full):
+        super().__init__("bench_plant", ns)
+        from geometry_msgs.msg import Vector3Stamped
+        from nav_msgs.msg import Odometry
+        from rosgraph_msgs.msg import Clock as ClockMsg
+        from sensor_msgs.msg import JointState
+        from ..nodes import convert as C
+        self.C, self.ClockMsg = C, ClockMsg
+        n = self.node
+        self.full = full
+        self.pub_clock = n.create_publisher(ClockMsg, "/clock", self.qos)
+        self.pub_odom = n.create_publisher(Odometry, "odometry", self.qos)
+        if full:
+            self.pub_thrust = n.create_publisher(JointState, "rotor_thrust", self.qos)
+            self.pub_df = n.create_publisher(Vector3Stamped, "disturbance/force", self.qos)
+            self.pub_dt = n.create_publisher(Vector3Stamped, "disturbance/torque", self.qos)
+            self.pub_wind = n.create_publisher(Vector3Stamped, "wind_active", self.qos)
+        n.create_subscription(JointState, "rotor_thrust_cmd", self.on_cmd, self.qos)
+        self.dt = 1.0 / PLANT_HZ
+        self.pos_div, self.att_div = int(PLANT_HZ / POS_HZ), int(PLANT_HZ / ATT_HZ)
+        self.n_ticks = int(round(duration / self.dt))
+        self.k = 0
+        self.waiting = None
+        self.cmd_stamp = None
+        self.deferred = []
+        self.x = (0.1, 0.2, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self.t0 = self.t1 = None
+        self.future = None
+        self.started = False
+        self.discovered = None
+        from rclpy.clock import Clock, ClockType
+        self._timer = n.create_timer(0.05, self.try_start, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def try_start(self):
+        if self.started:
+            return
+        n = self.node
+        if (self.pub_odom.get_subscription_count() < 2
+                or n.count_publishers(n.resolve_topic_name("rotor_thrust_cmd")) < 1):
+            return
+        if self.discovered is None:
+            self.discovered = time.monotonic()
+        if time.monotonic() - self.discovered < 0.2:      # the real plant's start_delay
+            return
+        self.started = True
+        self._timer.cancel()
+        self.t0 = time.perf_counter()
+        self.run_ticks()
+
+    def on_cmd(self, msg):
+        self.cmd_stamp = self.C.stamp_ns(msg.header.stamp)
+        if self.waiting is not None and self.cmd_stamp == self.waiting:
+            self.waiting = None
+            self.k += 1
+            self.run_ticks()
+
+    def run_ticks(self):
+        C, x = self.C, self.x
+        pos_div, att_div = self.pos_div, self.att_div
+        while self.k < self.n_ticks:
+            k = self.k
+            t_ns = int(round(k * 1e9 * self.dt))
+            pos_due = k % pos_div == 0
+            att_due = k % att_div == 0
+            if pos_due or att_due:
+                if pos_due:
+                    self.pub_clock.publish(self.ClockMsg(clock=C.stamp(t_ns)))
+                self.pub_odom.publish(C.odometry(t_ns, x))
+            if self.deferred:
+                for pub, msg in self.deferred:
+                    pub.publish(msg)
+                self.deferred.clear()
+            if self.full:
+                if att_due:
+                    self.deferred += [(self.pub_thrust, C.joint_state(t_ns, effort=(4.0, 4.0, 4.0, 4.0))),
+                                      (self.pub_df, C.vector3_stamped(t_ns, (0.0, 0.0, 0.1), C.WORLD)),
+                                      (self.pub_dt, C.vector3_stamped(t_ns, (0.0, 0.0, 0.01), C.BODY))]
+                if pos_due:
+                    self.deferred.append((self.pub_wind, C.vector3_stamped(t_ns, (2.0, 0.0, 0.0), C.WORLD)))
+            if att_due and self.cmd_stamp != t_ns:
+                self.waiting = t_ns
+                return
+            self.k = k + 1
+        self.t1 = time.perf_counter()
+        sim = self.n_ticks * self.dt
+        wall = self.t1 - self.t0
+        print("PING_END " + json.dumps({"t": sim, "wall_s": wall, "real_time_factor": sim / wall if wall > 0 else None,
+                                        "ticks": self.n_ticks, "window": [self.t0, self.t1, sim]}), flush=True)
+        if self.future is not None and not self.future.done():
+            self.future.set_result(True)
+
+
+class PosLike(_Base):
+    def __init__(self, ns, full):
+        super().__init__("bench_position", ns)
+        from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+        from trajectory_msgs.msg import MultiDOFJointTrajectory
+        from ..nodes import convert as C
+        self.C = C
+        n = self.node
+        self.full = full
+        self.pub_att = n.create_publisher(QuaternionStamped, "attitude_setpoint", self.qos)
+        self.pub_thr = n.create_publisher(Vector3Stamped, "thrust_setpoint", self.qos)
+        if full:
+            self.pub_ref = n.create_publisher(MultiDOFJointTrajectory, "reference", self.qos)
+            self.pub_est = n.create_publisher(Vector3Stamped, "position_controller/estimate", self.qos)
+        self.when_matched([self.pub_att, self.pub_thr], self._start)
+        self.ref = ((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+    def _start(self):
+        from nav_msgs.msg import Odometry
+        self.node.create_subscription(Odometry, "odometry", self.on_odom, self.qos)
+
+    def on_odom(self, msg):
+        C = self.C
+        t_ns = C.stamp_ns(msg.header.stamp)
+        if not _is_tick(t_ns, POS_HZ):
+            return
+        C.from_odometry(msg)
+        self.pub_att.publish(C.quaternion_stamped(t_ns, (1.0, 0.0, 0.0, 0.0)))
+        self.pub_thr.publish(C.vector3_stamped(t_ns, (0.0, 0.0, 16.0), C.BODY))
+        if self.full:
+            self.pub_ref.publish(C.reference(t_ns, self.ref))
+            self.pub_est.publish(C.vector3_stamped(t_ns, (0.0, 0.0, 0.0), C.WORLD))
+
+
+class AttLike(_Base):
+    def __init__(self, ns, full):
+        super().__init__("bench_attitude", ns)
+        from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+        from sensor_msgs.msg import JointState
+        from ..nodes import convert as C
+        self.C = C
+        n = self.node
+        self.full = full
+        self.pub_cmd = n.create_publisher(JointState, "rotor_thrust_cmd", self.qos)
+        if full:
+            self.pub_est = n.create_publisher(Vector3Stamped, "attitude_controller/estimate", self.qos)
+            self.pub_qcf = n.create_publisher(QuaternionStamped, "attitude_controller/q_c_filtered", self.qos)
+        n.create_subscription(QuaternionStamped, "attitude_setpoint", self.on_q, self.qos)
+        n.create_subscription(Vector3Stamped, "thrust_setpoint", self.on_t, self.qos)
+        self.sp_q, self.sp_t = {}, {}
+        self.setpoint = None
+        self.pending = None
+        self.when_matched([self.pub_cmd], self._start)
+
+    def _start(self):
+        from nav_msgs.msg import Odometry
+        self.node.create_subscription(Odometry, "odometry", self.on_odom, self.qos)
+
+    def on_q(self, msg):
+        s = self.C.stamp_ns(msg.header.stamp)
+        o = msg.quaternion
+        self.sp_q[s] = (o.w, o.x, o.y, o.z)
+        self._pair(s)
+
+    def on_t(self, msg):
+        s = self.C.stamp_ns(msg.header.stamp)
+        self.sp_t[s] = msg.vector.z
+        self._pair(s)
+
+    def _pair(self, s):
+        if s in self.sp_q and s in self.sp_t:
+            self.setpoint = (s, self.sp_q.pop(s), self.sp_t.pop(s))
+            for d in (self.sp_q, self.sp_t):
+                for k in [k for k in d if k <= s]:
+                    del d[k]
+            if self.pending is not None:
+                self._try()
+
+    def on_odom(self, msg):
+        t_ns = self.C.stamp_ns(msg.header.stamp)
+        if _is_tick(t_ns, ATT_HZ):
+            self.pending = (t_ns, msg)
+            self._try()
+
+    def _try(self):
+        t_ns, msg = self.pending
+        kpos = math.floor(t_ns * 1e-9 * POS_HZ + 1e-6)
+        need = int(round(kpos * 1e9 / POS_HZ))
+        sp = self.setpoint
+        if sp is None or abs(sp[0] - need) > 1000:
+            return
+        self.pending = None
+        C = self.C
+        C.from_odometry(msg)
+        self.pub_cmd.publish(C.joint_state(t_ns, effort=(4.0, 4.0, 4.0, 4.0)))
+        if self.full:
+            self.pub_est.publish(C.vector3_stamped(t_ns, (0.0, 0.0, 0.0), C.BODY))
+            self.pub_qcf.publish(C.quaternion_stamped(t_ns, sp[1]))
+
+
+class Observer(_Base):
+    """Wall arrival times per topic (topic:type pairs)."""
+
+    def __init__(self, ns, topics):
+        super().__init__("bench_observer", ns)
+        import importlib
+        self.arrivals = {}
+        for spec in topics:
+            name, _, ty = spec.partition(":")
+            pkg, _, cls = ty.replace("/msg/", "/").partition("/")
+            msg_cls = getattr(importlib.import_module(f"{pkg}.msg"), cls)
+            lst = self.arrivals.setdefault(name, [])
+            self.node.create_subscription(msg_cls, name, self._recorder(lst), self.qos)
+        print("observer ready", flush=True)
+
+    @staticmethod
+    def _recorder(lst):
+        """Callback appending [wall arrival (perf_counter s), message stamp (s)]."""
+        pc = time.perf_counter
+
+        def cb(m):
+            now = pc()
+            s = m.clock if hasattr(m, "clock") else m.header.stamp
+            lst.append((now, s.sec + s.nanosec * 1e-9))
+        return cb
+
+
+class Timers(_Base):
+    """Bare steady-clock timers at the loops' rates (the realtime jitter floor of this machine)."""
+
+    def __init__(self, ns, rates, duration):
+        super().__init__("bench_timers", ns)
+        from rclpy.clock import Clock, ClockType
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.marks = {}
+        for r in rates:
+            lst = self.marks.setdefault(f"{r:g}", [])
+            self.node.create_timer(1.0 / r, (lambda lst: lambda: lst.append(time.perf_counter()))(lst), clock=steady)
+        self.node.create_timer(duration, self._done, clock=steady)
+        self.future = None
+
+    def _done(self):
+        print("TIMERS_END " + json.dumps(self.marks), flush=True)
+        if self.future is not None and not self.future.done():
+            self.future.set_result(True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m vtolft_ros.bench.pingloop")
+    ap.add_argument("role", choices=("plant", "pos", "att", "observe", "timers"))
+    ap.add_argument("--rate", type=float, action="append", default=[], help="timers: rate in Hz (repeatable)")
+    ap.add_argument("--ns", default="/vtol")
+    ap.add_argument("--duration", type=float, default=5.0, help="plant: sim seconds to run")
+    ap.add_argument("--pattern", choices=("critical", "full"), default="critical")
+    ap.add_argument("--topic", action="append", default=[], help="observe: TOPIC:pkg/msg/Type (repeatable)")
+    ap.add_argument("--result", help="observe: JSON file to write the arrival times to")
+    ap.add_argument("--timeout", type=float, default=120.0, help="wall seconds after which to give up")
+    a = ap.parse_args(argv)
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from ..nodes.common import make_executor
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):
+        stop["flag"] = True
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, on_signal)
+    full = a.pattern == "full"
+    obj = {"plant": lambda: PlantLike(a.ns, a.duration, full), "pos": lambda: PosLike(a.ns, full),
+           "att": lambda: AttLike(a.ns, full), "observe": lambda: Observer(a.ns, a.topic),
+           "timers": lambda: Timers(a.ns, a.rate or [POS_HZ, ATT_HZ], a.duration)}[a.role]()
+    ex = make_executor()
+    ex.add_node(obj.node)
+    future = rclpy.task.Future()
+    obj.future = future
+    deadline = time.monotonic() + a.timeout
+    code = 0
+    try:
+        while not stop["flag"] and not future.done():
+            ex.spin_until_future_complete(future, timeout_sec=0.05)
+            if time.monotonic() > deadline:
+                print(f"pingloop {a.role}: timed out after {a.timeout:g} s", file=sys.stderr, flush=True)
+                code = 3
+                break
+        if a.role == "observe" and a.result:
+            with open(a.result, "w") as fh:
+                json.dump(obj.arrivals, fh)
+    finally:
+        obj.node.destroy_node()
+        try:
+            rclpy.shutdown()
+        except Exception:
+            pass
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

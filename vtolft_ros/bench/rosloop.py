@@ -1,0 +1,617 @@
+"""Benchmarks on real processes and real DDS: lockstep loop, bare ping loop, composed loop,
+realtime jitter, recorder throughput, and a profiled lockstep run.
+
+Every measurement reserves its own ROS domain (:class:`vtolft_ros.orchestrate.DomainLease`) with
+localhost-only discovery, so it never sees another run on the machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..errors import RunError
+from ..orchestrate import (MODULES, NODES, DomainLease, Proc, Run, _wait_line, ament_env, node_command,
+                           schedule_plan, write_params)
+from ..topics import ALL_TOPICS, DEFAULT_NAMESPACE, resolve
+
+NS = DEFAULT_NAMESPACE
+LOCKSTEP_SCENARIO = "case2"
+REALTIME_SCENARIO = "hover"
+
+
+def _env(domain: int) -> dict:
+    env = ament_env(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def is_interrupt(exc: BaseException) -> bool:
+    """vtolft run turns Ctrl-C / SIGTERM into an error of its own: the bench must stop on it, not go on."""
+    return type(exc).__name__ == "RunInterrupted" or str(exc).startswith("interrupted")
+
+
+def _py(module: str) -> list:
+    return [sys.executable, "-m", module]
+
+
+def _end_json(text: str, tag: str) -> dict:
+    for line in reversed(text.splitlines()):
+        if line.startswith(tag + " "):
+            try:
+                return json.loads(line[len(tag) + 1:])
+            except ValueError:
+                return {}
+    return {}
+
+
+def _wait_exit(proc: Proc, timeout: float):
+    end = time.monotonic() + timeout
+    while proc.alive() and time.monotonic() < end:
+        time.sleep(0.02)
+    return not proc.alive()
+
+
+def _observer(name: str, topics: list, result: Path, env: dict, logdir: Path) -> Proc:
+    cmd = _py("vtolft_ros.bench.pingloop") + ["observe", "--ns", NS, "--result", str(result), "--timeout", "600"]
+    for t in topics:
+        cmd += ["--topic", t]
+    p = Proc(name, cmd, logdir / f"{name}.log", env)
+    if not _wait_line(p, "observer ready", 30.0):
+        p.stop()
+        raise RunError(f"bench observer did not start: {p.tail()}")
+    return p
+
+
+def _clock_window(obs: dict):
+    """[wall0, wall1, sim span] of the /clock arrivals [(wall, stamp)], or None."""
+    a = obs.get("/clock") or []
+    if len(a) < 2:
+        return None
+    (w0, t0), (w1, t1) = a[0], a[-1]
+    return [w0, w1, t1 - t0] if w1 > w0 else None
+
+
+def _rtf(window):
+    return window[2] / (window[1] - window[0]) if window else None
+
+
+# -------------------------------------------------------------------------------------------------
+# lockstep: the real loop through vtolft run (with the recorder)
+
+def lockstep_run(work: Path, duration: float, controller: str = "proposed", scenario: str = LOCKSTEP_SCENARIO) -> dict:
+    """``vtolft run`` in lockstep (recorder included); RTF from its summary and from /clock arrivals."""
+    from ..core.scenario import load_scenario
+    sc = load_scenario(scenario)
+    lease = DomainLease()
+    env = _env(lease.id)
+    obs_file = work / "lockstep_clock.json"
+    (work / "logs").mkdir(parents=True, exist_ok=True)
+    obs = _observer("clock_observer", ["/clock:rosgraph_msgs/msg/Clock"], obs_file, env, work / "logs")
+    t0 = time.perf_counter()
+    try:
+        summary = Run(sc, controller, "lockstep", work / "run", duration=duration, progress=False,
+                      domain_id=lease.id).execute()
+    finally:
+        obs.stop(signal.SIGINT, 10.0)
+        lease.release()
+    total = time.perf_counter() - t0
+    arrivals = json.loads(obs_file.read_text()) if obs_file.exists() else {}
+    window = _clock_window(arrivals)
+    bag_loss = None
+    try:
+        meta = yaml.safe_load((Path(summary["bag"]) / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        bag_loss = _bag_loss({t["topic_metadata"]["name"]: t["message_count"]
+                              for t in meta["topics_with_message_count"]}, duration)
+    except (OSError, KeyError, TypeError, ValueError):
+        pass
+    return {"scenario": scenario, "controller": controller, "duration_s": summary.get("duration_s"),
+            "bag_loss": bag_loss,
+            "real_time_factor_summary": summary.get("real_time_factor"),
+            "real_time_factor": _rtf(window) or summary.get("real_time_factor"), "window": window,
+            "wall_total_s": total, "end_reason": summary.get("end_reason"),
+            "mt_position_us": summary.get("mt_position_us"), "mt_attitude_us": summary.get("mt_attitude_us")}
+
+
+# -------------------------------------------------------------------------------------------------
+# lockstep without the recorder: the three node processes and a minimal orchestrator here
+
+def _write_node_params(sc, controller, duration, pdir: Path, recorder: bool) -> dict:
+    events, barriers = schedule_plan(sc)
+    common = {"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name, "controller": controller,
+              "mode": "lockstep", "use_sim_time": True, "recorder_present": recorder}
+    files = {}
+    for n in NODES:
+        extra = dict(common)
+        if n == "plant_simulator":
+            extra.update(duration=float(duration), wait_subscribers=2, stall_timeout=10.0, time_scale=1.0,
+                         input_barriers=[float(t) for t, _ in barriers] or [-1.0],
+                         input_barrier_counts=[int(c) for _, c in barriers] or [0])
+        files[n] = pdir / f"{n}.yaml"
+        write_params(files[n], n, sc.params, extra)
+    return files
+
+
+def lockstep_no_recorder(work: Path, duration: float, controller: str = "proposed",
+                         scenario: str = LOCKSTEP_SCENARIO) -> dict:
+    import rclpy
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.signals import SignalHandlerOptions
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray
+    from ..core.scenario import load_scenario
+    from ..nodes.common import LOOP_QOS, make_executor
+    from ..nodes.convert import vector3_stamped
+
+    sc = load_scenario(scenario)
+    events, _ = schedule_plan(sc)
+    (work / "params").mkdir(parents=True, exist_ok=True)
+    (work / "logs").mkdir(parents=True, exist_ok=True)
+    files = _write_node_params(sc, controller, duration, work / "params", recorder=False)
+    lease = DomainLease()
+    env = _env(lease.id)
+    for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH"):
+        os.environ[k] = env[k]
+    rclpy.init(domain_id=lease.id, signal_handler_options=SignalHandlerOptions.NO)
+    procs = {}
+    st = {"ei": 0, "t": -1.0, "first": None, "last": None}
+    try:
+        node = rclpy.create_node("bench_orchestrator", namespace=NS, enable_rosout=False)
+        ex = make_executor()
+        ex.add_node(node)
+        pub_fault = node.create_publisher(Float64MultiArray, "fault", LOOP_QOS)
+        pub_wind = node.create_publisher(Vector3Stamped, "wind", LOOP_QOS)
+
+        def pump():
+            # as vtolft run: the t = 0 inputs go out as soon as the plant hears us (no /clock needed:
+            # the plant's one /clock at a barrier may precede our subscription's match)
+            t = st["t"]
+            if pub_fault.get_subscription_count() < 1 or pub_wind.get_subscription_count() < 1:
+                return
+            while st["ei"] < len(events) and (events[st["ei"]][0] <= t + 1e-9 or events[st["ei"]][0] == 0.0):
+                _te, kind, val = events[st["ei"]]
+                if kind == "fault":
+                    pub_fault.publish(Float64MultiArray(data=[float(v) for v in val]))
+                else:
+                    pub_wind.publish(vector3_stamped(int(round(max(t, 0) * 1e9)), val, "world"))
+                st["ei"] += 1
+
+        def on_clock(m):
+            now = time.perf_counter()
+            t = m.clock.sec + m.clock.nanosec * 1e-9
+            if st["first"] is None:
+                st["first"] = (t, now)
+            st["last"] = (t, now)
+            st["t"] = t
+            pump()
+        node.create_subscription(Clock, "/clock", on_clock, LOOP_QOS)
+        fut = rclpy.task.Future()
+        for n in NODES:
+            cmd = node_command(n) + ["--ros-args", "--params-file", str(files[n]), "-r", f"__ns:={NS}"]
+            procs[n] = Proc(n, cmd, work / "logs" / f"{n}.log", env)
+        end = time.monotonic() + 30.0
+        while pub_fault.get_subscription_count() < 1 or pub_wind.get_subscription_count() < 1:
+            ex.spin_until_future_complete(fut, timeout_sec=0.05)
+            if time.monotonic() > end or any(not p.alive() for p in procs.values()):
+                raise RunError("lockstep (no recorder): nodes did not connect; logs in " + str(work / "logs"))
+        plant = procs["plant_simulator"]
+        deadline = time.monotonic() + 60.0 + 10.0 * duration
+        while plant.alive():
+            pump()
+            ex.spin_until_future_complete(fut, timeout_sec=0.02)
+            if time.monotonic() > deadline:
+                raise RunError("lockstep (no recorder): the loop did not finish; logs in " + str(work / "logs"))
+        end_info = _end_json(plant.text(), "VTOLFT_END")
+    finally:
+        for n in ("plant_simulator", "position_controller", "attitude_controller"):
+            if n in procs:
+                procs[n].stop(signal.SIGINT, 5.0)
+        try:
+            rclpy.shutdown()
+        except Exception:
+            pass
+        lease.release()
+    first, last = st["first"], st["last"]
+    window = [first[1], last[1], last[0] - first[0]] if first and last and last[1] > first[1] else None
+    return {"scenario": scenario, "controller": controller, "duration_s": end_info.get("t"),
+            "end_reason": end_info.get("end_reason"), "real_time_factor": _rtf(window), "window": window}
+
+
+# -------------------------------------------------------------------------------------------------
+# the bare ping loop and the composed loop
+
+def ping_loop(work: Path, duration: float, pattern: str = "critical") -> dict:
+    lease = DomainLease()
+    env = _env(lease.id)
+    logs = work / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    procs = {}
+    try:
+        for role in ("pos", "att", "plant"):
+            cmd = _py("vtolft_ros.bench.pingloop") + [role, "--ns", NS, "--duration", str(duration),
+                                                      "--pattern", pattern, "--timeout", str(60 + 10 * duration)]
+            procs[role] = Proc(f"ping_{role}", cmd, logs / f"ping_{pattern}_{role}.log", env)
+        if not _wait_exit(procs["plant"], 90.0 + 10.0 * duration):
+            raise RunError(f"bare ping loop ({pattern}) did not finish: {procs['plant'].tail()}")
+        res = _end_json(procs["plant"].text(), "PING_END")
+        if not res:
+            raise RunError(f"bare ping loop ({pattern}) failed: {procs['plant'].tail()}")
+    finally:
+        for p in procs.values():
+            p.stop(signal.SIGINT, 5.0)
+        lease.release()
+    res["pattern"] = pattern
+    return res
+
+
+#: per-topic messages per sim second of the lockstep loop (what a lossless bag holds)
+LOOP_RATES = {"odometry": 280, "clock": 120, "attitude_setpoint": 120, "thrust_setpoint": 120, "reference": 120,
+              "position_controller/estimate": 120, "wind_active": 120, "rotor_thrust_cmd": 200, "rotor_thrust": 200,
+              "attitude_controller/estimate": 200, "attitude_controller/q_c_filtered": 200, "disturbance/force": 200,
+              "disturbance/torque": 200}
+
+
+def _bag_loss(counts: dict, duration: float) -> dict:
+    """Expected vs recorded messages of the fixed-rate loop topics."""
+    exp = rec = 0
+    for rel, rate in LOOP_RATES.items():
+        name = "/clock" if rel == "clock" else f"{NS}/{rel}"
+        if rel == "clock":
+            continue    # lockstep also publishes /clock at barriers: not a fixed count
+        e = int(round(rate * duration))
+        exp += e
+        rec += min(int(counts.get(name, 0)), e)
+    return {"expected": exp, "recorded": rec, "lost": exp - rec}
+
+
+def composed(work: Path, duration: float, controller: str = "proposed", scenario: str = LOCKSTEP_SCENARIO,
+             recorder: str | None = None) -> dict:
+    """The three nodes in one process; ``recorder``: None, "inproc" (in the same process and
+    executor) or "process" (the recorder executable in a process of its own, as vtolft run has it)."""
+    from ..core.scenario import load_scenario
+    sc = load_scenario(scenario)
+    pdir = work / "params_composed"
+    pdir.mkdir(parents=True, exist_ok=True)
+    record = recorder is not None
+    files = _write_node_params(sc, controller, duration, pdir, recorder=record)
+    # one file, one section per node (fully qualified names), so no node sees another's parameters
+    merged = {}
+    for n, f in files.items():
+        merged[f"{NS}/{n}"] = yaml.safe_load(f.read_text())["/**"]
+    rec_params = {"ros__parameters": {
+        "output": str(work / "bag"), "topics": [resolve(t, NS) for t in ALL_TOPICS],
+        "types": [t.type for t in ALL_TOPICS], "use_sim_time": True, "qos_depth": 0}}
+    if record:
+        merged[f"{NS}/plant_simulator"]["ros__parameters"]["wait_subscribers"] = 3
+    if recorder == "inproc":
+        merged[f"{NS}/vtolft_recorder"] = rec_params
+    pfile = pdir / "composed.yaml"
+    pfile.write_text(yaml.safe_dump(merged, sort_keys=False))
+    events, _ = schedule_plan(sc)
+    efile = pdir / "events.json"
+    efile.write_text(json.dumps([[t, k, list(v)] for t, k, v in events]))
+    lease = DomainLease()
+    env = _env(lease.id)
+    (work / "logs").mkdir(parents=True, exist_ok=True)
+    cmd = _py("vtolft_ros.bench.composed") + ["--params", str(pfile), "--events", str(efile), "--ns", NS,
+                                              "--timeout", str(60 + 10 * duration)]
+    if recorder == "inproc":
+        cmd.append("--record")
+    rec = p = None
+    try:
+        if recorder == "process":
+            rfile = pdir / "recorder.yaml"
+            rfile.write_text(yaml.safe_dump({"/**": rec_params}))
+            rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(rfile), "-r",
+                                                              f"__ns:={NS}"], work / "logs" / "recorder.log", env)
+            if not _wait_line(rec, "recorder ready", 30.0):
+                raise RunError(f"recorder did not start: {rec.tail()}")
+        p = Proc("composed", cmd, work / "logs" / "composed.log", env)
+        if not _wait_exit(p, 90.0 + 10.0 * duration):
+            raise RunError(f"composed loop did not finish: {p.tail()}")
+        res = _end_json(p.text(), "COMPOSED_END")
+        if not res or p.p.returncode != 0:
+            raise RunError(f"composed loop failed (status {p.p.returncode}): {p.tail()}")
+        if rec is not None:
+            time.sleep(1.0)    # as vtolft run: let the recorder take in the last messages
+            rec.stop(signal.SIGINT, 15.0)
+            meta = yaml.safe_load((work / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+            res["recorded"] = {t["topic_metadata"]["name"]: t["message_count"]
+                               for t in meta["topics_with_message_count"]}
+    finally:
+        if p is not None:
+            p.stop(signal.SIGINT, 5.0)
+        if rec is not None:
+            rec.stop(signal.SIGINT, 15.0)
+        lease.release()
+    res.update(scenario=scenario, controller=controller, recorder=recorder)
+    if res.get("recorded") is not None:
+        res["bag_loss"] = _bag_loss(res["recorded"], duration)
+        res["recorded_total"] = sum(res.pop("recorded").values())
+    else:
+        res.pop("recorded", None)
+    return res
+
+
+def bench_lockstep(work: Path, quick: bool) -> dict:
+    dur = 5.0 if quick else 30.0
+    out = {"duration_s": dur, "scenario": LOCKSTEP_SCENARIO, "executor": _executor_name(), "notes": [
+        "bare: the three-process ping loop (vtolft_ros.bench.pingloop), critical-path messages only; bare_full: the "
+        "same with every side output the nodes publish; ros: vtolft run (vtolft_ros.orchestrate.Run, recorder "
+        "included), real_time_factor from the /clock arrivals at an observer process over the loop proper, "
+        "real_time_factor_summary is the run summary's; ros_no_recorder: the same three node processes without "
+        "the recorder (a minimal orchestrator in the bench process plays the schedule); composed: the three "
+        "unchanged nodes in one process on one executor (vtolft_ros.bench.composed); composed_recorder: that "
+        "process plus the recorder executable in its own process; composed_recorder_inproc (full only): the "
+        "recorder node in the same process and executor. cpu: CPU time of every process over the loop "
+        "window, per simulated second, and the cores the rest of the machine used meanwhile."]}
+
+    from .cpu import CpuSampler
+
+    def attempt(key, fn, *a):
+        try:
+            with CpuSampler() as cs:
+                out[key] = fn(*a)
+                time.sleep(0.1)
+            w = out[key].get("window")
+            if w:
+                out[key]["cpu"] = cs.window(w[0], w[1], w[2])
+        except Exception as exc:     # one failing measurement must not lose the others
+            if is_interrupt(exc):
+                raise KeyboardInterrupt from exc
+            out[key] = {"error": f"{type(exc).__name__}: {exc}"}
+    attempt("bare", ping_loop, work / "ping_critical", dur, "critical")
+    attempt("bare_full", ping_loop, work / "ping_full", dur, "full")
+    attempt("ros", lockstep_run, work / "lockstep", dur)
+    attempt("ros_no_recorder", lockstep_no_recorder, work / "lockstep_norec", dur)
+    attempt("composed", composed, work / "composed", dur)
+    attempt("composed_recorder", composed, work / "composed_rec", dur, "proposed", LOCKSTEP_SCENARIO, "process")
+    if not quick:
+        attempt("composed_recorder_inproc", composed, work / "composed_rec_in", dur, "proposed", LOCKSTEP_SCENARIO,
+                "inproc")
+    # the floor again at the end: the machine is shared, so bracket the loop runs with it and
+    # take the ratios against the mean of the two
+    attempt("bare_after", ping_loop, work / "ping_critical_after", dur, "critical")
+    b0 = (out.get("bare") or {}).get("real_time_factor")
+    b1 = (out.get("bare_after") or {}).get("real_time_factor")
+    vals = [b for b in (b0, b1) if b]
+    bare = sum(vals) / len(vals) if vals else None
+    out["bare_mean_real_time_factor"] = bare
+    if len(vals) == 2:
+        out["bare_spread"] = abs(b0 - b1) / bare
+    out["notes"].append("ratio_to_bare: against the mean of the bare ping loop run first and last (bare, "
+                        "bare_after); bare_spread = |first - last| / mean, a measure of how much the machine's "
+                        "load changed meanwhile")
+    for k in ("ros", "ros_no_recorder", "composed", "composed_recorder", "composed_recorder_inproc", "bare_full"):
+        r = (out.get(k) or {}).get("real_time_factor")
+        if r and bare:
+            out[k]["ratio_to_bare"] = r / bare
+    return out
+
+
+def _executor_name() -> str:
+    from ..nodes.common import make_executor
+    try:
+        ex = make_executor()
+        name = type(ex).__name__
+        ex.shutdown()
+        return name
+    except Exception as exc:  # pragma: no cover
+        return f"unknown ({exc})"
+
+
+# -------------------------------------------------------------------------------------------------
+# realtime
+
+def _period_stats(arrivals, nominal_s: float) -> dict:
+    w = np.asarray([a[0] for a in arrivals], float)
+    if w.size < 3:
+        return {"periods": int(max(w.size - 1, 0))}
+    p = np.diff(w) * 1e3
+    nom = nominal_s * 1e3
+    err = np.abs(p - nom)
+    return {"periods": int(p.size), "period_p50_ms": float(np.median(p)), "period_p99_ms": float(np.percentile(p, 99)),
+            "period_max_ms": float(p.max()), "error_p50_ms": float(np.median(err)),
+            "error_p99_ms": float(np.percentile(err, 99)), "error_max_ms": float(err.max()),
+            "missed": int((p > 1.5 * nom).sum())}
+
+
+def bare_timers(work: Path, duration: float, rates) -> dict:
+    """Periods of bare steady timers on the nodes' executor, one process per rate (as the two
+    controllers), run together."""
+    lease = DomainLease()
+    env = _env(lease.id)
+    (work / "logs").mkdir(parents=True, exist_ok=True)
+    procs = {}
+    out = {}
+    try:
+        for r in rates:
+            cmd = _py("vtolft_ros.bench.pingloop") + ["timers", "--duration", str(duration), "--rate", str(r)]
+            procs[r] = Proc(f"timers_{r:g}", cmd, work / "logs" / f"timers_{r:g}.log", env)
+        for r, p in procs.items():
+            if not _wait_exit(p, 60.0 + duration):
+                raise RunError(f"bare timers did not finish: {p.tail()}")
+            marks = _end_json(p.text(), "TIMERS_END").get(f"{float(r):g}", [])
+            out[f"{float(r):g}"] = _period_stats([(w, 0.0) for w in marks], 1.0 / r)
+    finally:
+        for p in procs.values():
+            p.stop(signal.SIGINT, 5.0)
+        lease.release()
+    return out
+
+
+def bench_realtime(work: Path, quick: bool) -> dict:
+    """``vtolft run hover --mode realtime --duration 5``: the controllers' own period stats
+    (/diagnostics) and the arrival periods of their outputs at a subscriber."""
+    from ..analysis.rundata import load_run
+    from ..core.scenario import load_scenario
+    sc = load_scenario(REALTIME_SCENARIO)
+    dur = 5.0
+    lease = DomainLease()
+    env = _env(lease.id)
+    obs_file = work / "realtime_arrivals.json"
+    (work / "logs").mkdir(parents=True, exist_ok=True)
+    obs = _observer("rt_observer", [f"{NS}/attitude_setpoint:geometry_msgs/msg/QuaternionStamped",
+                                    f"{NS}/rotor_thrust_cmd:sensor_msgs/msg/JointState",
+                                    f"{NS}/odometry:nav_msgs/msg/Odometry"], obs_file, env, work / "logs")
+    try:
+        summary = Run(sc, sc.controller, "realtime", work / "run", duration=dur, progress=False,
+                      domain_id=lease.id).execute()
+    finally:
+        obs.stop(signal.SIGINT, 10.0)
+        lease.release()
+    diags = load_run(Path(summary["bag"])).diagnostics
+    arr = json.loads(obs_file.read_text()) if obs_file.exists() else {}
+    odo = arr.get(f"{NS}/odometry") or []
+    lo, hi = (odo[0][0], odo[-1][0]) if odo else (-1e18, 1e18)
+    floor = bare_timers(work / "timers", 3.0 if quick else dur,
+                        (sc.params.position.rate_hz, sc.params.attitude.rate_hz))
+    out = {"scenario": REALTIME_SCENARIO, "duration_s": dur, "end_reason": summary.get("end_reason"), "loops": {},
+           "notes": ["controller_diagnostics: the controllers' own timer periods (period_* on /diagnostics, the "
+                     "whole run); subscriber_arrivals: arrival periods of their outputs at a subscriber process, "
+                     "counted from its first odometry (it may match the publishers late) to its last; bare_timer: "
+                     "a steady timer at the same rate, one process per rate, same executor, both run together just "
+                     "after the loop (the floor of this machine now)"]}
+    for key, diag_name, topic, rate in (("position_120hz", "vtolft/position_controller", "attitude_setpoint",
+                                         sc.params.position.rate_hz),
+                                        ("attitude_200hz", "vtolft/attitude_controller", "rotor_thrust_cmd",
+                                         sc.params.attitude.rate_hz)):
+        nominal = 1.0 / rate
+        d = diags.get(diag_name, {})
+
+        def f(k):
+            try:
+                return float(d[k])
+            except (KeyError, TypeError, ValueError):
+                return None
+        ctl = {"period_p50_ms": f("period_p50_ms"), "period_p99_ms": f("period_p99_ms"),
+               "period_max_ms": f("period_max_ms"), "periods": f("periods")}
+        nom_ms = nominal * 1e3
+        for q in ("p50", "p99", "max"):
+            v = ctl[f"period_{q}_ms"]
+            ctl[f"error_{q}_ms"] = abs(v - nom_ms) if v is not None else None
+        ctl["missed_at_least"] = (1 if ctl["period_max_ms"] > 1.5 * nom_ms else 0) if ctl["period_max_ms"] else None
+        seen = [a for a in arr.get(f"{NS}/{topic}") or [] if lo <= a[0] <= hi]
+        out["loops"][key] = {"nominal_ms": nom_ms, "controller_diagnostics": ctl,
+                             "subscriber_arrivals": _period_stats(seen, nominal),
+                             "bare_timer": floor.get(f"{float(rate):g}", {})}
+    return out
+
+
+# -------------------------------------------------------------------------------------------------
+# recorder throughput
+
+def bench_recorder(work: Path, quick: bool) -> dict:
+    from . import flood
+    rates = [1000, 2000, 4000, 8000] if quick else [1000, 2000, 4000, 8000, 12000, 16000, 24000]
+    secs = 1.0 if quick else 2.0
+    steps = [(r, int(r * secs)) for r in rates]
+    tops = flood.topics("/bench", len(steps))
+    lease = DomainLease()
+    env = _env(lease.id)
+    bag = work / "recorder_bag"
+    logs = work / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    pfile = work / "recorder.yaml"
+    pfile.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+        "output": str(bag), "topics": [t for t, _ in tops], "types": [ty for _, ty in tops], "qos_depth": 0}}}))
+    rec = fl = None
+    try:
+        rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(pfile)],
+                   logs / "recorder.log", env)
+        if not _wait_line(rec, "recorder ready", 30.0):
+            raise RunError(f"recorder did not start: {rec.tail()}")
+        cmd = _py("vtolft_ros.bench.flood") + ["--prefix", "/bench"]
+        cmd += [x for r, c in steps for x in ("--step", f"{r}:{c}")]
+        fl = Proc("flood", cmd, logs / "flood.log", env)
+        if not _wait_exit(fl, 60.0 + sum(c / r + 1.0 for r, c in steps)):
+            raise RunError(f"flood publisher did not finish: {fl.tail()}")
+        pub = _end_json(fl.text(), "FLOOD_END")
+        if not pub.get("steps"):
+            raise RunError(f"flood publisher failed: {fl.tail()}")
+        # let the recorder drain: wait until the bag stops growing for 1.5 s (its flush interval is 0.5 s)
+        last, since = -1, time.monotonic()
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end:
+            size = sum(f.stat().st_size for f in bag.glob("*") if f.is_file()) if bag.exists() else 0
+            if size != last:
+                last, since = size, time.monotonic()
+            elif time.monotonic() - since > 1.5:
+                break
+            time.sleep(0.1)
+        rec.stop(signal.SIGINT, 30.0)
+    finally:
+        if fl is not None:
+            fl.stop(signal.SIGINT, 5.0)
+        if rec is not None:
+            rec.stop(signal.SIGINT, 30.0)
+        lease.release()
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    out = {"seconds_per_step": secs, "steps": [], "highest_lossless_rate": None}
+    for i, s in enumerate(pub["steps"]):
+        recorded = sum(counts.get(f"/bench/s{i}/{k}", 0) for k, _ in flood.KINDS)
+        sustained = s["rate_achieved"] is not None and s["rate_achieved"] >= 0.9 * s["rate_target"]
+        lossless = recorded == s["published"] and s["errors"] == 0
+        out["steps"].append({**s, "recorded": recorded, "lost": s["published"] - recorded, "lossless": lossless,
+                             "publisher_sustained": sustained})
+        if lossless and sustained:
+            out["highest_lossless_rate"] = s["rate_target"]
+    return out
+
+
+# -------------------------------------------------------------------------------------------------
+# profile a lockstep run (not part of the default bench: --only profile)
+
+class _ProfiledRun(Run):
+    """vtolft run with every process (recorder and nodes) under cProfile on a CPU clock."""
+
+    def __init__(self, *a, prof_dir: Path, **kw):
+        super().__init__(*a, **kw)
+        self.prof_dir = prof_dir
+
+    def _start(self, name, params_file, env, extra_args=()):
+        cmd = [sys.executable, "-m", "vtolft_ros.bench.cpuprofile", str(self.prof_dir / f"{name}.prof"), MODULES[name],
+               "--ros-args", "--params-file", str(params_file), "-r", f"__ns:={self.ns}", *extra_args]
+        self.procs[name] = Proc(name, cmd, self.out / "logs" / f"{name}.log", env)
+
+
+def bench_profile(work: Path, quick: bool, top: int = 15) -> dict:
+    import pstats
+    from ..core.scenario import load_scenario
+    if not hasattr(Run, "_start"):
+        return {"error": "vtolft_ros.orchestrate.Run has no _start hook any more; profile not run"}
+    sc = load_scenario(LOCKSTEP_SCENARIO)
+    dur = 5.0 if quick else 20.0
+    prof = work / "profile"
+    prof.mkdir(parents=True, exist_ok=True)
+    summary = _ProfiledRun(sc, sc.controller, "lockstep", work / "profiled_run", duration=dur, progress=False,
+                           prof_dir=prof).execute()
+    out = {"scenario": LOCKSTEP_SCENARIO, "duration_s": dur, "profile_dir": str(prof),
+           "real_time_factor_under_cprofile": summary.get("real_time_factor"), "processes": {}}
+    for name in (*NODES, "recorder"):
+        f = prof / f"{name}.prof"
+        if not f.is_file():
+            out["processes"][name] = {"error": "no profile written"}
+            continue
+        st = pstats.Stats(str(f))
+        total = st.total_tt
+        rows = []
+        for (file, line, fn), (cc, nc, tt, ct, _callers) in st.stats.items():
+            rows.append((tt, ct, nc, f"{Path(file).name}:{line}({fn})"))
+        rows.sort(reverse=True)
+        out["processes"][name] = {"total_s": total, "top_tottime": [
+            {"function": r[3], "tottime_s": r[0], "cumtime_s": r[1], "calls": r[2],
+             "share": r[0] / total if total else None}
+            for r in rows[:top]]}
+    return out

@@ -1,0 +1,323 @@
+"""Run the selected benchmark parts, collect one JSON document, render the table."""
+
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+from . import PARTS, TARGETS
+
+
+def meta(quick: bool, parts) -> dict:
+    try:
+        from importlib.metadata import version
+        rclpy_v = version("ros-jazzy-rclpy")
+    except Exception:
+        rclpy_v = None
+    if rclpy_v is None:
+        try:
+            from importlib.metadata import version
+            rclpy_v = version("rclpy")
+        except Exception:
+            rclpy_v = "unknown"
+    try:
+        load = os.getloadavg()
+    except OSError:
+        load = None
+    cpu_model = None
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu_model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"timestamp": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "cpu_count": os.cpu_count(), "cpu_model": cpu_model,
+            "python": platform.python_version(), "rclpy": rclpy_v,
+            "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
+            "platform": platform.platform(), "load_average_at_start": load, "quick": quick, "parts": list(parts)}
+
+def run(parts, quick: bool, workdir: Path | None = None, keep: bool = False, log=None) -> dict:
+    """Run ``parts`` (names from :data:`PARTS`) and return the results document."""
+    from . import compute, messages, rosloop
+    from .cpu import CpuSampler
+    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    fns = {"controller": lambda w: compute.bench_controllers(quick),
+           "inprocess": lambda w: compute.bench_inprocess(quick),
+           "lockstep": lambda w: rosloop.bench_lockstep(w, quick),
+           "realtime": lambda w: rosloop.bench_realtime(w, quick),
+           "recorder": lambda w: rosloop.bench_recorder(w, quick),
+           "sweep": lambda w: compute.bench_sweep(quick, w),
+           "messages": lambda w: messages.bench_messages(quick),
+           "profile": lambda w: rosloop.bench_profile(w, quick)}
+    own = workdir is None
+    work = Path(tempfile.mkdtemp(prefix="vtolft_bench_")) if own else Path(workdir)
+    work.mkdir(parents=True, exist_ok=True)
+    doc = {"meta": meta(quick, parts), "results": {}, "wall_s": {}, "machine_load": {}}
+    t_all = time.perf_counter()
+    try:
+        for p in parts:
+            log(f"vtolft bench: {p} ...")
+            with CpuSampler(interval=0.25) as cs:
+                t0 = time.perf_counter()
+                try:
+                    doc["results"][p] = fns[p](work / p)
+                except Exception as exc:   # report the failure, go on with the other parts
+                    if rosloop.is_interrupt(exc):
+                        raise KeyboardInterrupt from exc
+                    doc["results"][p] = {"error": f"{type(exc).__name__}: {exc}",
+                                         "traceback": traceback.format_exc(limit=5)}
+                t1 = time.perf_counter()
+                time.sleep(0.3)
+            doc["wall_s"][p] = t1 - t0
+            w = cs.window(t0 + 0.3, t1) if t1 - t0 > 0.6 else {}
+            if w.get("available"):
+                # cores busy with this bench's processes, and with everything else on the machine
+                doc["machine_load"][p] = {"ours_cores": round(w["ours_cores"], 3),
+                                          "others_cores": None if w["others_cores"] is None
+                                          else round(w["others_cores"], 3), "cpu_count": w["cpu_count"]}
+            log(f"vtolft bench: {p} done in {doc['wall_s'][p]:.1f} s")
+    finally:
+        doc["wall_s"]["total"] = time.perf_counter() - t_all
+        if own and not keep:
+            shutil.rmtree(work, ignore_errors=True)
+        else:
+            doc["meta"]["workdir"] = str(work)
+    doc["table"] = rows(doc["results"])
+    if doc["machine_load"]:
+        doc["table"].append({"part": "machine", "figure": "cores busy: others (ours) per part", "value": ", ".join(
+            f"{p} {m['others_cores']:.2f} ({m['ours_cores']:.2f})" for p, m in doc["machine_load"].items()
+            if m.get("others_cores") is not None), "baseline": f"of {os.cpu_count()} CPUs; others = the machine's "
+            "busy time minus this bench's", "ratio": None, "target": "", "met": ""})
+    return doc
+
+
+# -------------------------------------------------------------------------------------------------
+# table
+
+def _f(v, fmt="{:.1f}"):
+    return "n/a" if v is None else fmt.format(v)
+
+
+def _met(ok, target):
+    if not target:
+        return ""
+    return "n/a" if ok is None else ("yes" if ok else "NO")
+
+
+def _fn(name: str) -> str:
+    """'file.py:12(func)' -> 'func'; '~:0(<built-in method rclpy._rclpy_pybind11.publish>)' -> 'publish'."""
+    inner = name[name.find("(") + 1:-1] if name.endswith(")") and "(" in name else name
+    if inner.startswith("<built-in method "):
+        return inner[len("<built-in method "):].rstrip(">").split(".")[-1]
+    if inner.startswith("<method "):
+        return inner[len("<method "):].rstrip(">").replace("'", "")
+    return inner
+
+
+def rows(res: dict) -> list:
+    """Table rows: {part, figure, value, baseline, ratio, target, met}."""
+    out = []
+
+    def row(part, figure, value, baseline="", ratio=None, target="", met=None):
+        out.append({"part": part, "figure": figure, "value": value, "baseline": baseline,
+                    "ratio": None if ratio is None else round(ratio, 4), "target": target, "met": _met(met, target)})
+
+    r = res.get("controller")
+    if r:
+        if "error" in r:
+            row("controller", "step time", "error: " + r["error"])
+        else:
+            mt = r["paper_mt_us"]
+            for name, c in r["controllers"].items():
+                if "skipped" in c:
+                    row("controller", f"{name}", "skipped: " + c["skipped"])
+                    continue
+                p, a = c["position"], c["attitude"]
+                row("controller", f"{name} position med/p99 us", f"{p['median_us']:.1f} / {p['p99_us']:.1f}",
+                    f"paper MT {mt:g}", p["median_us"] / mt)
+                row("controller", f"{name} attitude med/p99 us", f"{a['median_us']:.1f} / {a['p99_us']:.1f}",
+                    f"paper MT {mt:g}", a["median_us"] / mt)
+                s = c["sum_median_us"]
+                row("controller", f"{name} pos+att median us", f"{s:.1f}", f"paper MT {mt:g}", s / mt,
+                    f"< {TARGETS['controller_step_us']:g}", s < TARGETS["controller_step_us"])
+    r = res.get("inprocess")
+    if r:
+        if "error" in r:
+            row("inprocess", "RTF", "error: " + r["error"])
+        else:
+            for name, s in r["scenarios"].items():
+                row("inprocess", f"{name} RTF", f"{s['real_time_factor']:.1f}x",
+                    f"bare loop {s['bare_loop_real_time_factor']:.0f}x", s["ratio_to_bare"],
+                    f">= {TARGETS['inprocess_rtf']:g}", s["real_time_factor"] >= TARGETS["inprocess_rtf"])
+            b = r.get("breakdown_case2")
+            if b:
+                row("inprocess", "case2 ms wall per sim s", f"{b['wall_ms_per_sim_s']:.2f}",
+                    f"plant {b['plant_step_ms_per_sim_s']:.2f}, ctrl {b['controllers_ms_per_sim_s']:.2f}, "
+                    f"wind {b['wind_ms_per_sim_s']:.2f}, rest {b['other_ms_per_sim_s']:.2f}")
+    r = res.get("lockstep")
+    if r:
+        bare = r.get("bare_mean_real_time_factor") or (r.get("bare") or {}).get("real_time_factor")
+        bl = f"bare ping {bare:.2f}x" if bare else "bare ping n/a"
+        if r.get("bare_spread") is not None:
+            bl += f" (mean of first/last, spread {r['bare_spread']:.0%})"
+        for key, label in (("bare", "bare 3-proc ping RTF (first)"), ("bare_after", "bare 3-proc ping RTF (last)"),
+                           ("bare_full", "bare ping, all messages RTF"),
+                           ("ros", "ROS lockstep RTF (recorder)"),
+                           ("ros_no_recorder", "ROS lockstep RTF (no recorder)"),
+                           ("composed", "composed 1-proc RTF (no rec.)"),
+                           ("composed_recorder", "composed + recorder process RTF"),
+                           ("composed_recorder_inproc", "composed incl. recorder RTF")):
+            if key not in r:
+                continue
+            s = r.get(key) or {}
+            if "error" in s:
+                row("lockstep", label, "error: " + s["error"][:80])
+                continue
+            v = s.get("real_time_factor")
+            if key in ("bare", "bare_after"):
+                row("lockstep", label, f"{_f(v, '{:.2f}')}x", "the floor: no physics, no control")
+            elif key in ("composed", "composed_recorder", "composed_recorder_inproc"):
+                extra = ""
+                if s.get("bag_loss"):
+                    extra = f"; bag lost {s['bag_loss']['lost']} of {s['bag_loss']['expected']}"
+                row("lockstep", label, f"{_f(v, '{:.2f}')}x", bl + extra, s.get("ratio_to_bare"),
+                    f">= {TARGETS['composed_rtf']:g}", None if v is None else v >= TARGETS["composed_rtf"])
+            elif key in ("ros", "ros_no_recorder"):
+                ok = None if v is None or not bare else (v >= TARGETS["lockstep_rtf"] and
+                                                          v / bare >= TARGETS["lockstep_vs_bare"])
+                bag = s.get("bag_loss")
+                extra = f"; bag lost {bag['lost']} of {bag['expected']}" if bag else ""
+                row("lockstep", label, f"{_f(v, '{:.2f}')}x", bl + extra, s.get("ratio_to_bare"),
+                    f">= {TARGETS['lockstep_rtf']:g} and >= {TARGETS['lockstep_vs_bare']:g} bare", ok)
+            else:
+                row("lockstep", label, f"{_f(v, '{:.2f}')}x", bl, s.get("ratio_to_bare"))
+            c = s.get("cpu") or {}
+            if c.get("available"):
+                per = c.get("cpu_ms_per_sim_s") or {}
+                top = ", ".join(f"{k} {v:.0f}" for k, v in sorted(per.items(), key=lambda kv: -kv[1])[:3])
+                row("lockstep", "  CPU ms per sim s", f"{c.get('ours_cpu_ms_per_sim_s', 0):.0f}",
+                    f"{top}; cores: ours {c['ours_cores']:.2f}, others {_f(c.get('others_cores'), '{:.2f}')} "
+                    f"of {c['cpu_count']}")
+    r = res.get("messages")
+    if r:
+        if "error" in r:
+            row("messages", "per-message cost", "error: " + r["error"][:80])
+        else:
+            o = r["per_message_us"].get("odometry", {})
+            row("messages", "odometry build/ser/deser us",
+                f"{o.get('build_us', 0):.1f} / {o.get('serialize_us', 0):.1f} / {o.get('deserialize_us', 0):.1f}",
+                f"{o.get('bytes')} B")
+            row("messages", "Python msg work, ms per sim s", f"{r['loop_ms_per_sim_s']:.1f}",
+                f"{r['messages_per_sim_s']} msgs/sim s published, {r['critical_path_messages_per_sim_s']} on the "
+                "critical path")
+    r = res.get("realtime")
+    if r:
+        if "error" in r:
+            row("realtime", "period error", "error: " + r["error"][:80])
+        else:
+            for key, L in r["loops"].items():
+                c, s = L["controller_diagnostics"], L["subscriber_arrivals"]
+                ok = None
+                if c.get("error_p99_ms") is not None:
+                    ok = c["error_p99_ms"] <= TARGETS["realtime_p99_err_ms"] and s.get("missed", 0) == 0 \
+                        and not c.get("missed_at_least")
+                b = L.get("bare_timer") or {}
+                row("realtime", f"{key} period err p50/p99/max ms",
+                    f"{_f(c.get('error_p50_ms'), '{:.3f}')} / {_f(c.get('error_p99_ms'), '{:.3f}')} / "
+                    f"{_f(c.get('error_max_ms'), '{:.2f}')}",
+                    f"bare timer {_f(b.get('error_p50_ms'), '{:.3f}')} / {_f(b.get('error_p99_ms'), '{:.3f}')} / "
+                    f"{_f(b.get('error_max_ms'), '{:.2f}')}, {b.get('missed', 'n/a')} missed",
+                    (c["error_p99_ms"] / b["error_p99_ms"]) if c.get("error_p99_ms") is not None
+                    and b.get("error_p99_ms") else None,
+                    f"p99 <= {TARGETS['realtime_p99_err_ms']:g}, 0 missed", ok)
+                row("realtime", f"{key} at subscriber p50/p99/max, missed",
+                    f"{_f(s.get('error_p50_ms'), '{:.3f}')} / {_f(s.get('error_p99_ms'), '{:.3f}')} / "
+                    f"{_f(s.get('error_max_ms'), '{:.2f}')}, {s.get('missed', 'n/a')} of {s.get('periods', 0)}",
+                    f"nominal {L['nominal_ms']:.3f} ms; incl. DDS delivery")
+    r = res.get("recorder")
+    if r:
+        if "error" in r:
+            row("recorder", "lossless rate", "error: " + r["error"][:80])
+        else:
+            hl = r.get("highest_lossless_rate")
+            tried = ", ".join(f"{s['rate_target']:.0f}{'' if s['lossless'] else ' LOSS'}"
+                              f"{'' if s['publisher_sustained'] else ' (pub ' + _f(s['rate_achieved'], '{:.0f}') + ')'}"
+                              for s in r["steps"])
+            row("recorder", "highest lossless msg/s", _f(hl, "{:.0f}"), f"tried {tried}; the loop makes 2200 "
+                "msgs per sim s (11000/s at 5x)", None,
+                f">= {TARGETS['recorder_msgs']:g}", None if hl is None else hl >= TARGETS["recorder_msgs"])
+    r = res.get("sweep")
+    if r:
+        if "error" in r:
+            row("sweep", "throughput", "error: " + r["error"][:80])
+        else:
+            single = r["single_run"]["vehicle_s_per_s"]
+            row("sweep", "single simulate() vehicle-s/s", f"{single:.0f}")
+            for n, p in r["parallel"].items():
+                row("sweep", f"{n}-process simulate() vehicle-s/s", f"{p['vehicle_s_per_s']:.0f}",
+                    f"single {single:.0f}", p["speedup_vs_single"], f">= {TARGETS['sweep_vs']:g}",
+                    p["vehicle_s_per_s"] >= TARGETS["sweep_vs"])
+            s = r.get("studies_sweep") or {}
+            if s.get("status") == "measured":
+                row("sweep", "studies.sweep vehicle-s/s", f"{s['vehicle_s_per_s']:.0f}",
+                    f"single simulate() {single:.0f}; grid of {s.get('jobs')} jobs, {s.get('workers')} workers, "
+                    f"{s['vehicle_seconds']:.0f} vehicle-s",
+                    s["vehicle_s_per_s"] / single, f">= {TARGETS['sweep_vs']:g}",
+                    s["vehicle_s_per_s"] >= TARGETS["sweep_vs"])
+            else:
+                row("sweep", "studies.sweep", s.get("status", "n/a"))
+    r = res.get("profile")
+    if r:
+        if "error" in r:
+            row("profile", "lockstep", "error: " + r["error"][:80])
+        else:
+            for name, p in r["processes"].items():
+                if "error" in p:
+                    row("profile", f"{name}", "error: " + p["error"])
+                    continue
+                top = p.get("top_tottime") or []
+                row("profile", f"{name} top 3 (CPU self time)",
+                    "; ".join(f"{_fn(t['function'])} {_f(t.get('share'), '{:.0%}')}"
+                              for t in top[:3]), f"of {_f(p.get('total_s'), '{:.1f}')} CPU s (whole process)")
+    return out
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    return str(v)
+
+
+def render(doc: dict) -> str:
+    m = doc["meta"]
+    head = (f"vtolft bench ({'quick' if m['quick'] else 'full'})  {m['timestamp']}  {m['cpu_count']} CPUs "
+            f"({m.get('cpu_model') or '?'}), load {tuple(round(x, 2) for x in m['load_average_at_start'] or ())}, "
+            f"Python {m['python']}, rclpy {m['rclpy']}")
+    cols = ("part", "figure", "value", "baseline", "ratio", "target", "met")
+    table = [[_cell(r[c]) for c in cols] for r in doc["table"]]
+    w = [max(len(c), *(len(t[i]) for t in table)) if table else len(c) for i, c in enumerate(cols)]
+    lines = [head, "  ".join(c.ljust(w[i]) for i, c in enumerate(cols)), "  ".join("-" * x for x in w)]
+    lines += ["  ".join(t[i].ljust(w[i]) for i in range(len(cols))).rstrip() for t in table]
+    lines.append(f"ratio = value / baseline (the baseline measured in the same run); wall time "
+                 f"{doc['wall_s'].get('total', 0):.0f} s")
+    return "\n".join(lines)
+
+
+def markdown(doc: dict) -> str:
+    cols = ("part", "figure", "value", "baseline", "ratio", "target", "met")
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in doc["table"]:
+        lines.append("| " + " | ".join(_cell(r[c]).replace("|", "/") for c in cols) + " |")
+    return "\n".join(lines)
+
+
+__all__ = ["run", "rows", "render", "markdown", "meta", "PARTS"]
