@@ -10,15 +10,22 @@ Isolation: unless ``--domain-id`` is given, each run reserves a free ROS domain 
 per id under the temp dir) and uses localhost-only discovery, so concurrent runs never cross-talk.
 
 Failures (a node dies, the loop stalls, Ctrl-C / SIGTERM): everything is stopped, the bag of what
-was recorded is finalised, and the run exits non-zero naming the node and its last log lines.
+was recorded is finalised, and the run exits non-zero naming the node and its last log lines
+(status 2; 130 / 143 for SIGINT / SIGTERM). If the recorder itself dies, its ``.part`` file is
+recovered into a readable bag (all completed chunks) and the run says so. Everything (scenario,
+``--param`` overrides, the paper's conditions, ``--out``, options) is validated before the first
+process starts. Input rejections the nodes report on ``/diagnostics`` are relayed as warnings on
+stderr and summarised in the result (``inputs_rejected``).
 """
 
 from __future__ import annotations
 
 import fcntl
 import json
+import math
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -62,6 +69,25 @@ def node_command(name: str) -> list:
     except Exception:
         pass
     return [sys.executable, "-m", MODULES[name]]
+
+
+class RunInterrupted(RunError):
+    """The run was stopped by SIGINT / SIGTERM (exit status 128 + signal number)."""
+
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum = signum
+
+
+def _exit_text(code) -> str:
+    if code is None:
+        return "is still running"
+    if code < 0:
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"exited with status {code}"
 
 
 class DomainLease:
@@ -127,12 +153,12 @@ class Proc:
         return self.p.returncode
 
 
-def _wait_line(proc: Proc, needle: str, timeout: float) -> bool:
+def _wait_line(proc: Proc, needle: str, timeout: float, run=None) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if needle in proc.text():
             return True
-        if not proc.alive():
+        if not proc.alive() or (run is not None and run.interrupted):
             return False
         time.sleep(0.05)
     return False
@@ -155,6 +181,42 @@ def schedule_plan(scenario):
     return ev, barriers
 
 
+def apply_param_overrides(params, items, where: str = "--param"):
+    """Params with ``group.name=value`` overrides (values parsed as YAML) applied and validated."""
+    from .core import params as P
+    groups: dict = {}
+    for item in items or ():
+        key, eq, text = str(item).partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ConfigError(f"{where} {item!r}: expected group.name=value, e.g. position.alpha_p=0.3")
+        group, dot, name = key.partition(".")
+        if not dot or group not in P._GROUP_CLASSES:
+            raise ConfigError(f"{where} {item!r}: unknown parameter group {group!r}; parameters are group.name "
+                              f"with group one of {', '.join(P._GROUP_CLASSES)}")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{where} {item!r}: the value is not valid YAML ({exc})") from None
+        groups.setdefault(group, {})[name] = value
+    if not groups:
+        return params
+    try:
+        return P.replace(params, **groups)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+_NAMESPACE_RE = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
+
+
+def check_namespace(ns: str) -> str:
+    if not isinstance(ns, str) or not _NAMESPACE_RE.match(ns) or "__" in ns:
+        raise ConfigError(f"--namespace {ns!r}: not a valid ROS namespace (absolute, tokens of letters, digits and "
+                          "single underscores not starting with a digit, e.g. /vtol or /fleet/uav2)")
+    return ns
+
+
 def write_params(path: Path, node: str, params, extra: dict):
     from .core import params as P
     nested: dict = {}
@@ -167,7 +229,8 @@ def write_params(path: Path, node: str, params, extra: dict):
 
 class Run:
     def __init__(self, scenario, controller: str, mode: str, out: Path, *, namespace=DEFAULT_NAMESPACE,
-                 domain_id=None, duration=None, time_scale=1.0, progress=True, stall_timeout=10.0):
+                 domain_id=None, duration=None, time_scale=1.0, progress=True, stall_timeout=10.0,
+                 allow_violations=False):
         self.sc, self.controller, self.mode, self.out = scenario, controller, mode, Path(out)
         self.ns = namespace
         self.domain_id = domain_id
@@ -175,19 +238,41 @@ class Run:
         self.time_scale = time_scale
         self.progress = progress
         self.stall_timeout = stall_timeout
+        self.allow_violations = bool(allow_violations)
         self.procs: dict[str, Proc] = {}
         self.interrupted = None
+        self.interrupted_signum = None
+        self.rejections: dict = {}      # node status name -> {topic: count} (from /diagnostics)
+        self._warned: dict = {}
+        self._bar = None
 
     def _on_signal(self, signum, frame):
         self.interrupted = signal.Signals(signum).name
+        self.interrupted_signum = signum
 
-    def execute(self) -> dict:
+    def _interrupted(self, where: str):
+        return RunInterrupted(f"interrupted ({self.interrupted}) {where}", self.interrupted_signum)
+
+    def prepare_out(self) -> Path:
+        """Validate --out and create the run directory (before any process starts); returns the bag path."""
         out = self.out
         bag = out / "bag"
+        if out.exists() and not out.is_dir():
+            raise ConfigError(f"--out {out}: exists and is not a directory; give a run directory")
         if bag.exists():
             raise ConfigError(f"{bag} already exists; choose another --out (recorded runs are never overwritten)")
-        (out / "params").mkdir(parents=True, exist_ok=True)
-        (out / "logs").mkdir(parents=True, exist_ok=True)
+        try:
+            (out / "params").mkdir(parents=True, exist_ok=True)
+            (out / "logs").mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"--out {out}: cannot create the run directory ({exc.strerror or exc}); choose a "
+                              "writable location") from None
+        if not os.access(out, os.W_OK):
+            raise ConfigError(f"--out {out}: not writable; choose a writable location")
+        return bag
+
+    def execute(self) -> dict:
+        bag = self.prepare_out()
         lease = DomainLease(self.domain_id)
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
@@ -212,6 +297,7 @@ class Run:
     def _execute(self, bag: Path, domain: int) -> dict:
         import rclpy
         from rclpy.signals import SignalHandlerOptions
+        from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Vector3Stamped
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Float64MultiArray
@@ -224,7 +310,8 @@ class Run:
         scen_file = out / "params" / "scenario.yaml"
         scen_file.write_text(Path(sc.source).read_text() if sc.source and Path(sc.source).is_file() else "")
         common = {"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name, "controller": self.controller,
-                  "mode": self.mode, "use_sim_time": True, "recorder_present": True}
+                  "mode": self.mode, "use_sim_time": True, "recorder_present": True,
+                  "allow_violations": self.allow_violations}
         for n in NODES:
             extra = dict(common)
             if n == "plant_simulator":
@@ -249,6 +336,7 @@ class Run:
         clock = {"t": -1.0, "wall": None}
         node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__(
             "t", m.clock.sec + m.clock.nanosec * 1e-9), LOOP_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, LOOP_QOS)
         pub_fault = node.create_publisher(Float64MultiArray, "fault", LOOP_QOS)
         pub_wind = node.create_publisher(Vector3Stamped, "wind", LOOP_QOS)
         future = rclpy.task.Future()
@@ -264,7 +352,9 @@ class Run:
         bar = None
         try:
             self._start("recorder", rec_params, env)
-            if not _wait_line(self.procs["recorder"], "recorder ready", 30.0):
+            if not _wait_line(self.procs["recorder"], "recorder ready", 30.0, self):
+                if self.interrupted:
+                    raise self._interrupted("while starting")
                 raise RunError(self._died("recorder", "did not become ready"))
             self._start("position_controller", out / "params" / "position_controller.yaml", env)
             self._start("attitude_controller", out / "params" / "attitude_controller.yaml", env)
@@ -274,7 +364,7 @@ class Run:
             while pub_fault.get_subscription_count() < 2 or pub_wind.get_subscription_count() < 2:
                 self._check_alive()
                 if self.interrupted:
-                    raise RunError(f"interrupted ({self.interrupted}) while starting")
+                    raise self._interrupted("while starting")
                 if time.monotonic() > t_end:
                     raise RunError("nodes did not connect within 30 s (plant_simulator/recorder do not subscribe to "
                                    f"{self.ns}/fault and {self.ns}/wind); logs in {out / 'logs'}")
@@ -284,6 +374,7 @@ class Run:
                 bar = tqdm(total=round(self.duration, 3), unit="s", desc=f"{sc.name}/{self.controller} sim time",
                            file=sys.stderr, mininterval=0.5, bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s "
                            "[{elapsed}<{remaining}{postfix}]")
+                self._bar = bar
             ei = 0
             last_t, last_change = -1.0, time.monotonic()
             while True:
@@ -311,15 +402,15 @@ class Run:
                     wall_end = time.monotonic()
                     end_info = _end_line(plant.text())
                     if plant.p.returncode != 0 or not end_info:
-                        raise RunError(self._died("plant_simulator", end_info.get("end_reason") or
-                                                  f"exited with status {plant.p.returncode}"))
+                        reason = end_info.get("end_reason") or _exit_text(plant.p.returncode)
+                        raise RunError(self._died("plant_simulator", reason) + self._rejection_hints())
                     break
-                self._check_alive()
+                self._check_alive(t)
                 if self.interrupted:
-                    raise RunError(f"interrupted ({self.interrupted}) at sim time {max(t, 0):.2f} s")
+                    raise self._interrupted(f"at sim time {max(t, 0):.2f} s")
                 if time.monotonic() - last_change > self.stall_timeout + 5.0:
                     raise RunError(f"the loop stalled: sim time stuck at {t:.3f} s for {self.stall_timeout + 5:g} s "
-                                   f"(logs in {out / 'logs'})")
+                                   f"(logs in {out / 'logs'})" + self._rejection_hints())
             spin(1.0)   # let the recorder take in the last messages
         except RunError as exc:
             failure = exc
@@ -335,27 +426,96 @@ class Run:
         bag_state = self._finalise_bag(bag, codes.get("recorder"))
         info["end_reason"] = end_info.get("end_reason") or (f"failed: {failure}" if failure else "unknown")
         info["crashed"] = bool(end_info.get("crashed"))
-        try:
-            (bag / "vtolft_run.json").write_text(json.dumps(info, indent=2))
-        except OSError:
-            pass
+        info["bag_state"] = bag_state
+        info["bag_truncated"] = bag_state != "complete"
+        info["inputs_rejected"] = self.rejection_summary()
+        if bag.is_dir():
+            try:
+                (bag / "vtolft_run.json").write_text(json.dumps(info, indent=2))
+            except OSError:
+                pass
+        self._report_rejections()
         if failure is not None:
-            raise RunError(f"{failure}\nbag of what was recorded: {bag} ({bag_state})")
+            msg = f"{failure}\nbag of what was recorded: {bag} ({bag_state})"
+            if isinstance(failure, RunInterrupted):
+                raise RunInterrupted(msg, failure.signum)
+            raise RunError(msg)
         summary = summarize_bag(bag, info)
         summary["real_time_factor"] = (end_info.get("t", 0.0) / (wall_end - wall_start)
                                        if wall_start and wall_end and wall_end > wall_start else None)
         summary["mode"] = self.mode
         summary["domain_id"] = domain
+        summary["inputs_rejected"] = info["inputs_rejected"]
         summary["bag"] = str(bag)
         (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
         return summary
 
-    def _check_alive(self):
+    def _check_alive(self, t: float | None = None):
         for name, p in self.procs.items():
             if name == "plant_simulator" and not p.alive() and p.p.returncode == 0:
                 continue
             if not p.alive():
-                raise RunError(self._died(name, f"exited with status {p.p.returncode}"))
+                at = f" at sim time {t:.2f} s" if t is not None and t >= 0 else ""
+                if name == "recorder":
+                    raise RunError(self._died("recorder", f"{_exit_text(p.p.returncode)}{at}: the run was stopped "
+                                              "(nothing more could be recorded); its bag is recovered from the "
+                                              "completed chunks (the last ~0.5 s before it died are lost)"))
+                raise RunError(self._died(name, _exit_text(p.p.returncode) + at))
+
+    # -- input rejections reported by the nodes --------------------------------------------------
+    def _on_diagnostics(self, msg):
+        for st in msg.status:
+            if not st.name.startswith("vtolft/"):
+                continue
+            counts = {}
+            for kv in st.values:
+                if kv.key.startswith("rejected.") or kv.key == "nonfinite_outputs":
+                    try:
+                        n = int(kv.value)
+                    except ValueError:
+                        continue
+                    if n:
+                        counts[kv.key.partition(".")[2] or kv.key] = n
+            node = st.name.partition("/")[2]
+            if counts:
+                self.rejections[node] = counts
+            level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+            if level >= 1:
+                now = time.monotonic()
+                if now - self._warned.get(node, -math.inf) >= 5.0:
+                    self._warned[node] = now
+                    self._print(f"vtolft: warning: {node}: {st.message}")
+
+    def _print(self, text: str):
+        if self._bar is not None:
+            self._bar.write(text, file=sys.stderr)
+        else:
+            print(text, file=sys.stderr, flush=True)
+
+    def rejection_summary(self) -> dict:
+        return {n: dict(c) for n, c in sorted(self.rejections.items())}
+
+    def _report_rejections(self):
+        if self.rejections:
+            parts = [f"{n}: " + ", ".join(f"{t} {c}" for t, c in sorted(cs.items()))
+                     for n, cs in sorted(self.rejections.items())]
+            self._print("vtolft: warning: invalid inputs were rejected during the run (the last good values stayed "
+                        "in force): " + "; ".join(parts) + f" (details in {self.out / 'logs'})")
+
+    def _rejection_hints(self) -> str:
+        """The last input rejection each node logged (a rejected input stalls the lockstep loop)."""
+        hints = []
+        for name in NODES:
+            p = self.procs.get(name)
+            if p is None:
+                continue
+            lines = [ln for ln in p.text().splitlines() if " rejected: " in ln or "replaces the tick" in ln]
+            if lines:
+                hints.append(f"  {name}: {lines[-1].strip()}")
+        if not hints:
+            return ""
+        return "\ninputs rejected by the nodes (in lockstep a rejected input leaves its tick unserved):\n" + \
+            "\n".join(hints)
 
     def _died(self, name, what) -> str:
         p = self.procs.get(name)
@@ -363,12 +523,28 @@ class Run:
         return f"{name} {what}; last log lines:\n{tail}\n(full log: {p.log if p else '?'})"
 
     def _stop_all(self) -> dict:
+        """SIGINT to the nodes (all at once), then to the recorder once they are gone.
+
+        A stopping node first waits until the recorder acknowledged everything it published (up to
+        10 s, see nodes.common.drain_publishers), so a recorder lagging under load loses nothing;
+        without a live recorder there is nothing to wait for and the nodes get 3 s.
+        """
+        rec = self.procs.get("recorder")
+        grace = 15.0 if rec is not None and rec.alive() else 3.0
+        nodes = [self.procs[n] for n in ("plant_simulator", "position_controller", "attitude_controller")
+                 if n in self.procs]
+        for p in nodes:
+            if p.alive():
+                try:
+                    p.p.send_signal(signal.SIGINT)
+                except OSError:
+                    pass
+        end = time.monotonic() + grace
         codes = {}
-        for name in ("plant_simulator", "position_controller", "attitude_controller"):
-            if name in self.procs:
-                codes[name] = self.procs[name].stop(signal.SIGINT, 5.0)
-        if "recorder" in self.procs:
-            codes["recorder"] = self.procs["recorder"].stop(signal.SIGINT, 15.0)
+        for p in nodes:
+            codes[p.name] = p.stop(signal.SIGINT, max(0.1, end - time.monotonic()))
+        if rec is not None:
+            codes["recorder"] = rec.stop(signal.SIGINT, 15.0)
         return codes
 
     def _finalise_bag(self, bag: Path, recorder_code) -> str:
@@ -380,7 +556,13 @@ class Run:
         try:
             from .bag.writer import write_metadata_from_mcap
             write_metadata_from_mcap(bag)
-            return "recovered from a recorder that did not finish"
+            try:
+                from .bag.reader import BagReader
+                n = f"{BagReader(bag).message_count} messages"
+            except VtolftError:
+                n = "the messages"
+            return (f"recovered, truncated: {n} of the completed chunks of a recorder that did not finish; "
+                    "the last ~0.5 s before it stopped are missing")
         except VtolftError as exc:
             return f"unreadable: {exc}"
 
@@ -441,26 +623,61 @@ def add_run_parser(sub):
     r.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="vehicle namespace (default /vtol)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--stall-timeout", type=float, default=10.0, help="wall seconds without progress that end the run")
+    r.add_argument("-p", "--param", action="append", default=[], metavar="GROUP.NAME=VALUE",
+                   help="override one parameter of the scenario's set (value as YAML), e.g. -p position.alpha_p=0.3; "
+                   "repeatable; validated with the scenario before anything starts")
     r.add_argument("--allow-violations", action="store_true", help="run even if the parameters violate the "
                    "paper's conditions")
     r.set_defaults(func=cmd_run)
 
 
-def cmd_run(args) -> int:
-    from .cli import _check_conditions, print_summary
+def _positive(value, option: str, allow_none: bool = False):
+    if value is None and allow_none:
+        return None
+    if value is None or not math.isfinite(value) or value <= 0:
+        raise ConfigError(f"{option} {value}: must be a finite number > 0")
+    return float(value)
+
+
+def validate_run_args(args):
+    """Everything `vtolft run` needs, validated before any process starts: (scenario, controller, out)."""
+    from .core.params import check_conditions
     from .core.scenario import load_scenario
     sc = load_scenario(args.scenario)
     controller = args.controller or sc.controller
-    _check_conditions(sc, controller, args.allow_violations)
+    if args.param:
+        sc = sc.with_params(apply_param_overrides(sc.params, args.param))
+    _positive(args.duration, "--duration", allow_none=True)
+    _positive(args.time_scale, "--time-scale")
+    _positive(args.stall_timeout, "--stall-timeout")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232")
-    if args.time_scale <= 0:
-        raise ConfigError("--time-scale must be > 0")
+    check_namespace(args.namespace)
+    rep = check_conditions(sc.params, sc.a0_bar(), controller)
+    if not rep.ok:
+        where = f"scenario {sc.name} ({sc.source or 'built-in'}; preset {sc.preset}, controller {controller}" + \
+            (f", --param {' '.join(args.param)}" if args.param else "") + ")"
+        if args.allow_violations:
+            for v in rep.violations:
+                print(f"vtolft: warning: {where}: {v}", file=sys.stderr)
+        else:
+            rep.raise_if_violated(where)
     out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-{controller}-{time.strftime('%Y%m%d-%H%M%S')}"
+    return sc, controller, out
+
+
+def cmd_run(args) -> int:
+    from .cli import print_summary
+    sc, controller, out = validate_run_args(args)
     progress = not args.no_progress and sys.stderr.isatty()
     run = Run(sc, controller, args.mode, out, namespace=args.namespace, domain_id=args.domain_id,
-              duration=args.duration, time_scale=args.time_scale, progress=progress, stall_timeout=args.stall_timeout)
-    summary = run.execute()
+              duration=args.duration, time_scale=args.time_scale, progress=progress, stall_timeout=args.stall_timeout,
+              allow_violations=args.allow_violations)
+    try:
+        summary = run.execute()
+    except RunInterrupted as exc:
+        print(f"vtolft: {exc}", file=sys.stderr, flush=True)
+        return 128 + int(exc.signum or signal.SIGINT)
     print_summary(summary, args.json)
     if not args.json:
         print(f"bag written to {summary['bag']}")

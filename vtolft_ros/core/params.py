@@ -407,6 +407,8 @@ def discrete_spectral_radius_position(params: Params, axis: int = 0) -> float:
     A[3] = [0, 0, 0, 1 - beta] - beta * c  # v_u filters g e3 + p0'' - u0 = -a
     if not p.estimator:
         A = A[:2, :2]
+    if not np.isfinite(A).all():   # absurd (e.g. denormal) values overflow: not a stable loop
+        return math.inf
     return float(max(abs(np.linalg.eigvals(A))))
 
 
@@ -437,6 +439,8 @@ def discrete_spectral_radius_attitude(params: Params, axis: int = 0) -> float:
     A[3] = np.array([0, 0, 0, 1 - beta]) + beta * (-qr - tau)
     if not a.estimator:
         A = A[:2, :2]
+    if not np.isfinite(A).all():   # absurd (e.g. denormal) values overflow: not a stable loop
+        return math.inf
     return float(max(abs(np.linalg.eigvals(A))))
 
 
@@ -480,11 +484,11 @@ def check_conditions(params: Params, a0_bar: float, controller: str = "proposed"
         out.append(f"Proposition 1: position.k2[2] (kappa_2z) = {p.k2[2]} must be < (g - a0_bar - u_bar - delta_u_bar)/2 "
                    f"= ({g} - {a0_bar:.3f} - {p.u_bar} - {p.delta_u_bar})/2 = {bound:.3f} (non-singular extraction)")
     for i, roots in enumerate(hurwitz_attitude_roots(params)):
-        if any(r.real >= 0 for r in roots):
+        if any(not r.real < 0 for r in roots):   # (NaN roots of absurd values fail too)
             out.append(f"Hurwitz (43), axis {'xyz'[i]}: roots {roots} not in the open left half-plane "
                        "(attitude.k3, attitude.k4)")
     for i, roots in enumerate(hurwitz_position_roots(params)):
-        if any(r.real >= 0 for r in roots):
+        if any(not r.real < 0 for r in roots):   # (NaN roots of absurd values fail too)
             out.append(f"Hurwitz (45), axis {'xyz'[i]}: roots {roots} not in the open left half-plane "
                        "(position.k1, position.k2)")
     if controller in ("proposed", "nonsingular", "observer"):

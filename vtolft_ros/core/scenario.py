@@ -119,19 +119,23 @@ class Scenario:
 _TRAJ_LIMITS = {"radius": (0.0, 1e4, "m"), "amplitude": (0.0, 1e4, "m"), "omega": (0.0, 100.0, "rad/s"),
                 "phase": (-1e3, 1e3, "rad"), "climb_height": (-1e4, 1e4, "m"), "climb_rate": (0.0, 100.0, "1/s")}
 MAX_DURATION_S = 1e6
+#: ramps are played as steps of Schedule.ramp_step (0.05 s): bound the number of events they make
+MAX_RAMP_EVENTS = 100_000
 
 _KEYS = {"name", "description", "preset", "controller", "duration", "steady_state_start", "trajectory", "initial",
          "faults", "wind", "params", "metrics"}
 
 
-def _finite_numbers(value, where):
+def _finite_numbers(value, where, depth=0):
     """Every number in a (nested) trajectory spec must be finite (NaN/Inf would fly a NaN reference)."""
+    if depth > 3 and isinstance(value, (dict, list, tuple)):
+        raise ConfigError(f"{where}: nested too deeply (a trajectory takes numbers and [x, y, z] lists)")
     if isinstance(value, dict):
         for k, v in value.items():
-            _finite_numbers(v, f"{where}.{k}")
+            _finite_numbers(v, f"{where}.{k}", depth + 1)
     elif isinstance(value, (list, tuple)):
         for i, v in enumerate(value):
-            _finite_numbers(v, f"{where}[{i}]")
+            _finite_numbers(v, f"{where}[{i}]", depth + 1)
     elif isinstance(value, float) and not math.isfinite(value):
         raise ConfigError(f"{where}: must be a finite number, got {value!r}")
 
@@ -195,6 +199,15 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
     if not isinstance(wind, dict) or set(wind) - {"schedule", "turbulence"}:
         raise ConfigError(f"{where}.wind: expected {{schedule: [...], turbulence: {{...}}}}")
     wind_s = _schedule(wind.get("schedule"), (0, 0, 0), validate_wind, f"{where}.wind.schedule")
+    n_ramp = 0
+    for sched in (faults, wind_s):
+        for i, (_t, _v, ramp) in enumerate(sched.entries):
+            if ramp > duration:
+                raise ConfigError(f"{sched.where}[{i}].ramp = {ramp} s: must be <= the duration ({duration} s)")
+            n_ramp += math.ceil(ramp / sched.ramp_step)
+    if n_ramp > MAX_RAMP_EVENTS:
+        raise ConfigError(f"{where}: the fault and wind ramps would make {n_ramp} input events (each ramp is played "
+                          f"in steps of 0.05 s); at most {MAX_RAMP_EVENTS}: shorten the ramps")
     tb = wind.get("turbulence", {}) or {}
     tkeys = {f.name for f in dataclasses.fields(TurbulenceParams)}
     if not isinstance(tb, dict) or set(tb) - tkeys:

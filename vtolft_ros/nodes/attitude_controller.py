@@ -8,6 +8,19 @@ output), ``/diagnostics``.
 lockstep mode: on each odometry message at an attitude tick t, waits for the setpoint pair of the
 latest position tick <= t (position before attitude, as in the in-process loop), then computes
 and publishes the rotor commands stamped t. realtime mode: a 200 Hz timer using the latest data.
+
+Inputs are validated (:mod:`vtolft_ros.nodes.guard`); rejected messages are counted on
+``/diagnostics``, warned about (throttled) and ignored. A setpoint pair older than the one in
+force is rejected. In lockstep the controller waits for the setpoint of each tick (a rejected
+one stalls the loop until the plant's stall timeout ends the run, naming it).
+
+Failsafe (realtime; PX4's offboard loss -> *Descend* as the anchor, :mod:`.failsafe`): without a
+fresh setpoint pair for ``setpoint_timeout`` s it commands level attitude at hover thrust for
+``failsafe_hold`` s, then a controlled descent at ``failsafe_descent_rate`` m/s, then cuts thrust
+on the ground; reported on ``/diagnostics`` (level WARN) and left when setpoints return. Without
+odometry for ``odometry_timeout`` s it stops commanding (the plant then holds and cuts). A
+non-finite output is never published: the controller is rebuilt and the failsafe output (or equal
+hover thrusts) is published instead, and counted.
 """
 
 from __future__ import annotations
@@ -23,23 +36,49 @@ from sensor_msgs.msg import JointState
 
 from ..core.controllers import make_attitude_controller
 from . import convert as C
+from . import guard as G
 from .common import LOOP_QOS, StepTimer, VtolftNode, run_node
+from .failsafe import LEVEL, failsafe_phase, failsafe_thrust, hover_rotor_thrusts
 from .position_controller import is_tick
+
+#: setpoints waiting for their partner (attitude or thrust) are bounded: a publisher of only one
+#: half (or of random stamps) cannot grow memory
+MAX_UNPAIRED = 64
 
 
 class AttitudeControllerNode(VtolftNode):
-    def __init__(self):
-        super().__init__("attitude_controller")
+    def __init__(self, **kw):
+        super().__init__("attitude_controller", **kw)
+        self.setpoint_timeout = self.declare_duration(
+            "setpoint_timeout", 1.0, "realtime: sim s without a fresh setpoint pair before the failsafe (level "
+            "attitude at hover thrust, then a controlled descent); PX4 COM_OF_LOSS_T")
+        self.failsafe_hold = self.declare_duration(
+            "failsafe_hold", 2.0, "realtime failsafe: sim s of level hover before the controlled descent")
+        self.descent_rate = self.declare_duration(
+            "failsafe_descent_rate", 0.7, "realtime failsafe: descent speed (m/s); PX4 MPC_LAND_SPEED")
+        self.odometry_timeout = self.declare_duration(
+            "odometry_timeout", 0.5, "realtime: sim s without valid odometry after which the controller stops "
+            "commanding and reports it")
         self.rate = self.params.attitude.rate_hz
         self.pos_rate = self.params.position.rate_hz
         self.ctrl = make_attitude_controller(self.controller_name, self.params)
+        veh = self.params.vehicle
+        self.t_max = 4.0 * veh.rotor_thrust_max
+        self.sp_t_limit = 10.0 * self.t_max
         self.sp_q = {}        # stamp -> q_c
         self.sp_t = {}        # stamp -> thrust
         self.setpoint = None  # (stamp, q_c, thrust) latest complete pair
-        self.pending = None   # odometry waiting for its setpoint (lockstep)
-        self.last_odom = None
+        self.setpoint_rx = None  # wall_sim_s() when it was completed (realtime staleness)
+        self.pending = None   # (t_ns, state) waiting for its setpoint (lockstep)
+        self.state = None     # (stamp_ns, p, v, q, w) of the latest accepted odometry
+        self.state_rx = None
+        self.failsafe = None  # (entered at wall_sim_s, phase) while in failsafe
+        self.failsafe_count = 0
+        self.odom_stale = False
+        self.guard = G.InputGuard(self, ("odometry", "attitude_setpoint", "thrust_setpoint"))
         self.stats = StepTimer()
         self.next_diag_ns = 0
+        self.next_stale_diag = 0.0
         self.pub_cmd = self.create_publisher(JointState, "rotor_thrust_cmd", LOOP_QOS)
         self.pub_est = self.create_publisher(Vector3Stamped, "attitude_controller/estimate", LOOP_QOS)
         self.pub_qcf = self.create_publisher(QuaternionStamped, "attitude_controller/q_c_filtered", LOOP_QOS)
@@ -52,23 +91,55 @@ class AttitudeControllerNode(VtolftNode):
     def _start(self):
         self.create_subscription(Odometry, "odometry", self.on_odometry, LOOP_QOS)
         if self.mode == "realtime":
+            self.started_at = self.wall_sim_s()
             self.create_loop_timer(self.rate, self.on_timer)
         self.get_logger().info(f"attitude controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}")
 
     # -- setpoint pairing -----------------------------------------------------------------------
+    def _sp_stamp(self, msg, topic):
+        s = G.check_stamp(msg.header.stamp)
+        sp = self.setpoint
+        if sp is not None and s < sp[0]:
+            raise G.Rejected(f"stamp {s * 1e-9:.6f} s is older than the setpoint in force ({sp[0] * 1e-9:.6f} s)")
+        return s
+
+    def _lockstep_note(self):
+        return ("; lockstep: the loop waits for a valid setpoint (the plant's stall timeout ends the run)"
+                if self.mode == "lockstep" else "")
+
     def on_att_sp(self, msg):
-        o = msg.quaternion
-        self.sp_q[C.stamp_ns(msg.header.stamp)] = (o.w, o.x, o.y, o.z)
-        self._pair(C.stamp_ns(msg.header.stamp))
+        try:
+            s = self._sp_stamp(msg, "attitude_setpoint")
+            o = msg.quaternion
+            q, renorm = G.check_quaternion(o.w, o.x, o.y, o.z, "quaternion")
+        except G.Rejected as exc:
+            self.guard.reject("attitude_setpoint", str(exc), self._lockstep_note())
+            return
+        if renorm:
+            self.guard.renormalised += 1
+        self._store(self.sp_q, s, q)
 
     def on_thr_sp(self, msg):
-        self.sp_t[C.stamp_ns(msg.header.stamp)] = msg.vector.z
-        self._pair(C.stamp_ns(msg.header.stamp))
+        try:
+            s = self._sp_stamp(msg, "thrust_setpoint")
+            t = G.check_thrust_setpoint(msg, self.sp_t_limit)
+        except G.Rejected as exc:
+            self.guard.reject("thrust_setpoint", str(exc), self._lockstep_note())
+            return
+        self._store(self.sp_t, s, t)
+
+    def _store(self, d, s, value):
+        d[s] = value
+        if len(d) > MAX_UNPAIRED:
+            del d[min(d)]
+        self._pair(s)
 
     def _pair(self, s):
         if s in self.sp_q and s in self.sp_t:
             if self.setpoint is None or s >= self.setpoint[0]:
                 self.setpoint = (s, self.sp_q.pop(s), self.sp_t.pop(s))
+                if self.mode == "realtime":
+                    self.setpoint_rx = self.wall_sim_s()
             for d in (self.sp_q, self.sp_t):     # drop anything older than the pair in force
                 for k in [k for k in d if k <= s]:
                     del d[k]
@@ -82,46 +153,134 @@ class AttitudeControllerNode(VtolftNode):
 
     # -- lockstep ---------------------------------------------------------------------------------
     def on_odometry(self, msg):
-        self.last_odom = msg
-        if self.mode != "lockstep":
+        try:
+            t_ns = G.check_stamp(msg.header.stamp)
+            st = self.state
+            if st is not None and t_ns <= st[0]:
+                raise G.Rejected(f"stamp {t_ns * 1e-9:.6f} s is not newer than the last accepted odometry "
+                                 f"({st[0] * 1e-9:.6f} s): stamps went backwards or repeated")
+            p, v, q, w, renorm = G.check_odometry(msg)
+        except G.Rejected as exc:
+            lock = ("; lockstep: no rotor command for this tick, the loop waits (the plant's stall timeout ends "
+                    "the run)") if self.mode == "lockstep" else ""
+            self.guard.reject("odometry", str(exc), lock)
             return
-        t_ns = C.stamp_ns(msg.header.stamp)
+        if renorm:
+            self.guard.renormalised += 1
+        self.state = (t_ns, p, v, q, w)
+        if self.mode != "lockstep":
+            self.state_rx = self.wall_sim_s()
+            return
         if is_tick(t_ns, self.rate):
-            self.pending = (t_ns, msg)
+            if self.pending is not None:
+                self.get_logger().warning(
+                    f"odometry at {t_ns * 1e-9:.6f} s replaces the tick {self.pending[0] * 1e-9:.6f} s still waiting "
+                    "for its setpoint (lockstep expects one odometry per tick: is another node publishing odometry?)",
+                    throttle_duration_sec=2.0)
+            self.pending = (t_ns, self.state)
             self._try_pending()
 
     def _try_pending(self):
-        t_ns, msg = self.pending
+        t_ns, st = self.pending
         need = self.required_setpoint_stamp(t_ns)
         sp = self.setpoint
         if sp is None or abs(sp[0] - need) > 1000:
             return   # wait for the position controller's output for this tick
         self.pending = None
-        self.compute(t_ns, msg, sp)
+        self.compute(t_ns, st, sp[1], sp[2])
 
     # -- realtime ---------------------------------------------------------------------------------
     def on_timer(self):
-        if self.last_odom is None or self.setpoint is None:
+        now = self.wall_sim_s()
+        t_ns = self.get_clock().now().nanoseconds
+        st = self.state
+        if st is None or now - self.state_rx > self.odometry_timeout:
+            since = now - (self.state_rx if self.state_rx is not None else self.started_at)
+            if since <= self.odometry_timeout:
+                return
+            if not self.odom_stale:
+                self.odom_stale = True
+                self.get_logger().warning(
+                    f"no valid odometry for {since:.2f} s (odometry_timeout {self.odometry_timeout:g} s): not "
+                    "commanding until it returns (the plant holds the last command, then cuts thrust)")
+            if now >= self.next_stale_diag:
+                self.next_stale_diag = now + 1.0
+                self.publish_diagnostics(t_ns, G.WARN, f"odometry stale for {since:.1f} s: not commanding")
             return
+        if self.odom_stale:
+            self.odom_stale = False
+            self.get_logger().info("odometry is back: commanding again")
+        sp = self.setpoint
+        age = now - (self.setpoint_rx if sp is not None else self.started_at)
         self.stats.mark_period()
-        self.compute(self.get_clock().now().nanoseconds, self.last_odom, self.setpoint)
+        if sp is not None and age <= self.setpoint_timeout:
+            if self.failsafe is not None:
+                self.get_logger().info(f"fresh setpoints again: leaving the failsafe (was in it for "
+                                       f"{now - self.failsafe[0]:.2f} s)")
+                self.failsafe = None
+            self.compute(t_ns, st, sp[1], sp[2])
+            return
+        if sp is None and age <= self.setpoint_timeout:
+            return   # starting: the first setpoint is on its way
+        self.compute_failsafe(t_ns, st, now, age)
 
-    def compute(self, t_ns, odom, sp):
+    def compute_failsafe(self, t_ns, st, now, age):
+        if self.failsafe is None:
+            self.failsafe = (now, "hold")
+            self.failsafe_count += 1
+            self.get_logger().warning(
+                f"no fresh setpoint for {age:.2f} s (setpoint_timeout {self.setpoint_timeout:g} s): failsafe, level "
+                f"attitude at hover thrust for {self.failsafe_hold:g} s, then descent at {self.descent_rate:g} m/s")
+        entered, old_phase = self.failsafe
+        phase = failsafe_phase(now - entered, self.failsafe_hold, st[1][2])
+        if phase != old_phase:
+            self.get_logger().warning(f"failsafe: {phase}" + (" (thrust cut)" if phase == "landed" else ""))
+            self.failsafe = (entered, phase)
+        veh = self.params.vehicle
+        thrust = failsafe_thrust(phase, veh.mass, veh.gravity, st[2][2], self.descent_rate, self.t_max)
+        self.compute(t_ns, st, LEVEL, thrust)
+
+    def compute(self, t_ns, st, q_c, thrust):
         if self.take_pending_params() is not None:
             self.ctrl = make_attitude_controller(self.controller_name, self.params)
             self.get_logger().info("parameters changed: controller rebuilt (estimator and filter reset)")
-        _p, _v, q, w = C.from_odometry(odom)
+        q, w = st[3], st[4]
         c0 = time.perf_counter()
-        out = self.ctrl.step(q, w, sp[1], sp[2])
+        out = self.ctrl.step(q, w, q_c, thrust)
         self.stats.add(time.perf_counter() - c0)
-        self.pub_cmd.publish(C.joint_state(t_ns, effort=out[0]))
-        self.pub_est.publish(C.vector3_stamped(t_ns, out[2], C.BODY))
-        self.pub_qcf.publish(C.quaternion_stamped(t_ns, out[3]))
+        cmd, tau_hat, qcf = out[0], out[2], out[3]
+        if not G.all_finite(cmd, tau_hat, qcf):
+            self.guard.nonfinite_outputs += 1
+            self.ctrl = make_attitude_controller(self.controller_name, self.params)
+            veh = self.params.vehicle
+            out = self.ctrl.step(q, w, LEVEL, veh.mass * veh.gravity)
+            cmd, tau_hat, qcf = out[0], out[2], out[3]
+            if not G.all_finite(cmd, tau_hat, qcf):
+                cmd, tau_hat, qcf = hover_rotor_thrusts(veh.mass, veh.gravity, veh.rotor_thrust_max), None, None
+            self.get_logger().error(
+                f"non-finite controller output at t = {t_ns * 1e-9:.4f} s: controller rebuilt (estimator and filter "
+                f"reset), published the level-hover command {tuple(round(f, 4) for f in cmd)} N instead",
+                throttle_duration_sec=2.0)
+        self.pub_cmd.publish(C.joint_state(t_ns, effort=cmd))
+        if tau_hat is not None:
+            self.pub_est.publish(C.vector3_stamped(t_ns, tau_hat, C.BODY))
+            self.pub_qcf.publish(C.quaternion_stamped(t_ns, qcf))
         if t_ns >= self.next_diag_ns:
-            vals = self.stats.values()
-            vals["controller"] = self.controller_name
-            self.pub_diag.publish(C.diagnostics(t_ns, "vtolft/attitude_controller", 0, "running", vals))
+            if self.failsafe is not None:
+                self.publish_diagnostics(t_ns, G.WARN, f"failsafe ({self.failsafe[1]}): no fresh setpoint for "
+                                         f"{self.wall_sim_s() - (self.setpoint_rx or self.started_at):.1f} s")
+            else:
+                self.publish_diagnostics(t_ns)
             self.next_diag_ns = t_ns + 1_000_000_000
+
+    def publish_diagnostics(self, t_ns, level=G.OK, message="running"):
+        vals = self.stats.values()
+        vals["controller"] = self.controller_name
+        vals["failsafe"] = self.failsafe[1] if self.failsafe is not None else "off"
+        vals["failsafe_entries"] = self.failsafe_count
+        vals["odometry_stale"] = self.odom_stale
+        level, message = self.guard.diag(vals, level, message)
+        self.pub_diag.publish(C.diagnostics(t_ns, "vtolft/attitude_controller", level, message, vals))
 
     def on_shutdown(self):
         vals = self.stats.values()

@@ -5,11 +5,18 @@ with its unit, description and range in the descriptor; the defaults come from t
 scenario (its preset plus overrides), and a params file or ``-p`` overrides win. At start the full
 set is validated with the core's rules and the paper's conditions (exit status 2 with the reason
 if they fail); later ``set_parameters`` calls are validated the same way and refused with the
-reason if they would break a rule (the old value stays).
+reason if they would break a rule (the old value stays). Parameters given to a node that it does
+not declare (a typo such as ``position.k11`` in a params file) make it exit with status 2 naming
+them (checked by :func:`run_node` once the node has declared everything).
+
+Every node validates each input message (:mod:`vtolft_ros.nodes.guard`), counts rejections per
+topic and reports them in its ``/diagnostics`` status.
 """
 
 from __future__ import annotations
 
+import difflib
+import math
 import signal
 import sys
 import time
@@ -54,8 +61,49 @@ class VtolftNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     # -- parameters ---------------------------------------------------------------------------
+    def declare_checked(self, name, default, descriptor=None):
+        """declare_parameter, with a bad override (wrong type) turned into a StartupError naming it."""
+        try:
+            return self.declare_parameter(name, default, descriptor or ParameterDescriptor())
+        except Exception as exc:  # rclpy raises several types for bad overrides
+            raise StartupError(f"parameter {name}: {exc} (expected {type(default).__name__}"
+                               f"{'; ' + descriptor.description if descriptor is not None else ''})") from None
+
+    def declare_duration(self, name: str, default: float, description: str) -> float:
+        """A read-only float parameter that must be finite and > 0 (a timeout, in seconds)."""
+        v = self.declare_checked(name, float(default), ParameterDescriptor(description=description,
+                                                                            read_only=True)).value
+        if not (isinstance(v, float) and math.isfinite(v) and v > 0):
+            raise StartupError(f"parameter {name} = {v!r}: must be a finite number > 0 (s); {description}")
+        return v
+
+    def check_unknown_parameters(self):
+        """Refuse parameter overrides (params file, -p) for names this node never declared."""
+        declared = set(self._parameters)
+        overrides = getattr(self, "_parameter_overrides", {}) or {}
+        unknown = sorted(k for k in overrides if k not in declared and not k.startswith("qos_overrides."))
+        if not unknown:
+            return
+        parts = []
+        for k in unknown:
+            close = difflib.get_close_matches(k, declared, n=1, cutoff=0.6)
+            parts.append(f"{k} (did you mean {close[0]}?)" if close else k)
+        groups = sorted({k.partition(".")[0] for k in unknown if "." in k} & set(P._GROUP_CLASSES))
+        if groups:
+            known = ", ".join(n for n in sorted(declared) if n.partition(".")[0] in groups)
+        else:
+            known = ", ".join(sorted(n for n in declared if "." not in n))
+        files = [a for i, a in enumerate(sys.argv[1:], 1) if sys.argv[i - 1] == "--params-file"]
+        src = f"--params-file {', '.join(files)} or -p" if files else "--params-file or -p"
+        raise StartupError(f"unknown parameter(s) {', '.join(parts)} given to {self.get_name()} ({src}); a typo? "
+                           f"known: {known}")
+
+    def wall_sim_s(self) -> float:
+        """Monotonic wall time in sim seconds (x time_scale): the clock of the realtime staleness checks."""
+        return time.monotonic() * self.time_scale
+
     def _declare_common(self):
-        d = self.declare_parameter
+        d = self.declare_checked
         d("scenario", "paper-sim", ParameterDescriptor(
             description="bundled scenario name or scenario YAML path: trajectory, initial state, schedules, preset",
             read_only=True))
@@ -76,6 +124,10 @@ class VtolftNode(Node):
         if mode not in MODES:
             raise StartupError(f"parameter mode: {mode!r} is not one of {', '.join(MODES)}")
         self.mode = mode
+        scale = self.get_parameter("time_scale").value
+        if not (isinstance(scale, float) and math.isfinite(scale) and scale > 0):
+            raise StartupError(f"parameter time_scale = {scale!r}: must be a finite number > 0 (sim s per wall s)")
+        self.time_scale = float(scale)
 
     def _load_scenario(self):
         try:
@@ -120,11 +172,15 @@ class VtolftNode(Node):
 
     def _on_set_parameters(self, changes):
         flat = P.flatten(self.params)
+        touched = False
         for p in changes:
             if p.name in flat:
                 flat[p.name] = _plain(p.value)
+                touched = True
             elif p.name in ("scenario", "controller", "mode", "allow_violations"):
                 return SetParametersResult(successful=False, reason=f"{p.name} is read-only; restart the node")
+        if not touched:   # e.g. a node-level parameter being declared: nothing to rebuild
+            return SetParametersResult(successful=True)
         try:
             new = P.params_from_dict(P.unflatten(flat), where="set_parameters")
             rep = P.check_conditions(new, self.scenario.a0_bar(), self.controller_name)
@@ -161,10 +217,8 @@ class VtolftNode(Node):
         their outputs with the current sim time.
         """
         from rclpy.clock import Clock, ClockType
-        scale = float(self.get_parameter("time_scale").value)
-        if scale <= 0:
-            raise StartupError("time_scale must be > 0")
-        return self.create_timer(1.0 / (rate_hz * scale), callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        return self.create_timer(1.0 / (rate_hz * self.time_scale), callback,
+                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def take_pending_params(self):
         """New validated params accepted by set_parameters since the last call (or None)."""
@@ -211,11 +265,33 @@ class Stopper:
         self.signal = signum
 
 
+#: longest wall time a stopping node waits for its subscribers (the recorder) to acknowledge what it
+#: published; a recorder that lags under load would otherwise lose the tail of the run
+DRAIN_TIMEOUT_S = 10.0
+
+
+def drain_publishers(node, timeout_s: float) -> bool:
+    """Wait (bounded) until every reliable reader has acknowledged every sample of ``node``'s publishers."""
+    from rclpy.duration import Duration
+    end = time.monotonic() + timeout_s
+    ok = True
+    for pub in list(node.publishers):
+        left = end - time.monotonic()
+        if left <= 0:
+            return False
+        try:
+            ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
+        except Exception:  # best effort: a publisher that cannot tell does not block the exit
+            pass
+    return ok
+
+
 def run_node(factory, args=None, *, poll=0.05) -> int:
     """Init rclpy, build the node with ``factory()``, spin until signalled or ``node.finished``.
 
     Returns the process exit status: 0 on a clean stop, ``node.exit_code`` if the node set one,
-    2 if it could not start (the reason is printed on stderr, nothing half-started stays).
+    2 if it could not start (the reason is printed on stderr, nothing half-started stays): bad or
+    unknown parameters, a bad scenario.
     """
     from rclpy.signals import SignalHandlerOptions
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
@@ -224,6 +300,8 @@ def run_node(factory, args=None, *, poll=0.05) -> int:
     try:
         try:
             node = factory()
+            if hasattr(node, "check_unknown_parameters"):
+                node.check_unknown_parameters()
         except (StartupError, VtolftError) as exc:
             print(f"[vtolft] cannot start: {exc}", file=sys.stderr, flush=True)
             return 2
@@ -236,6 +314,7 @@ def run_node(factory, args=None, *, poll=0.05) -> int:
         code = getattr(node, "exit_code", 0)
         if hasattr(node, "on_shutdown"):
             node.on_shutdown()
+        drain_publishers(node, DRAIN_TIMEOUT_S)
         return int(code)
     finally:
         if node is not None:

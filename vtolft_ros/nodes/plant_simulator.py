@@ -16,6 +16,14 @@ realtime: paced to the wall clock (``time_scale`` x), holding the latest rotor c
 
 When the run ends (duration reached, crash, divergence, stall) it prints one line
 ``VTOLFT_END {json}`` on stdout and exits (status 0; 4 for a stall).
+
+Inputs are validated (:mod:`vtolft_ros.nodes.guard`): a rejected rotor command, fault or wind is
+counted (``/diagnostics``, level WARN for the period), warned about (throttled) and ignored; the
+last good value stays in force, and a rejected fault/wind does not count towards the input
+barriers. lockstep: a missing (or rejected) rotor command for the current tick stalls the loop
+until ``stall_timeout``; the run then ends naming the missing input. realtime: without a valid
+rotor command for ``cmd_timeout`` s the plant holds the last one, then cuts thrust (all rotors 0;
+reported with level ERROR) until commands return.
 """
 
 from __future__ import annotations
@@ -36,19 +44,19 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.plant import Plant, initial_state
-from ..core.schedule import validate_fault, validate_wind
 from ..core.simulation import check_envelope, loop_divisors
 from ..core.wind import WindField
 from ..errors import ConfigError
 from . import convert as C
+from . import guard as G
 from .common import LOOP_QOS, StartupError, VtolftNode, run_node
 
 
 class PlantSimulatorNode(VtolftNode):
-    def __init__(self):
-        super().__init__("plant_simulator")
-        d = self.declare_parameter
-        d("duration", self.scenario.duration, ParameterDescriptor(
+    def __init__(self, **kw):
+        super().__init__("plant_simulator", **kw)
+        d = self.declare_checked
+        d("duration", float(self.scenario.duration), ParameterDescriptor(
             description="sim time to run (s); 0 = until stopped", read_only=True))
         d("input_barriers", [-1.0], ParameterDescriptor(
             description="lockstep: sim times (s) at which to hold until input_barrier_counts inputs have arrived",
@@ -58,19 +66,24 @@ class PlantSimulatorNode(VtolftNode):
         d("wait_subscribers", 2, ParameterDescriptor(
             description="lockstep: start once odometry has this many subscribers", read_only=True))
         d("start_delay", 0.2, ParameterDescriptor(description="s of wall time to wait after discovery", read_only=True))
-        d("stall_timeout", 10.0, ParameterDescriptor(
-            description="lockstep: end the run with an error if no progress for this many wall seconds",
-            read_only=True))
+        self.stall_timeout = self.declare_duration(
+            "stall_timeout", 10.0, "lockstep: end the run with an error if no progress for this many wall seconds")
+        self.cmd_timeout = self.declare_duration(
+            "cmd_timeout", 0.5, "realtime: sim s without a valid rotor_thrust_cmd during which the last command is "
+            "held; then thrust is cut (all rotors 0) until commands return")
         gp = self.get_parameter
         self.duration = float(gp("duration").value)
+        if not (math.isfinite(self.duration) and self.duration >= 0):
+            raise StartupError(f"parameter duration = {self.duration!r}: must be a finite number >= 0 (s; 0 = until "
+                               "stopped)")
         bt, bc = list(gp("input_barriers").value), list(gp("input_barrier_counts").value)
         if len(bt) != len(bc):
             raise StartupError("input_barriers and input_barrier_counts must have the same length")
         self.barriers = [(t, int(c)) for t, c in zip(bt, bc) if t >= 0.0]
         self.wait_subscribers = int(gp("wait_subscribers").value)
         self.start_delay = float(gp("start_delay").value)
-        self.stall_timeout = float(gp("stall_timeout").value)
-        self.time_scale = float(gp("time_scale").value)
+        if not (math.isfinite(self.start_delay) and self.start_delay >= 0):
+            raise StartupError(f"parameter start_delay = {self.start_delay!r}: must be a finite number >= 0 (s)")
         prm = self.params
         try:
             self.pos_div, self.att_div = loop_divisors(prm)
@@ -89,7 +102,12 @@ class PlantSimulatorNode(VtolftNode):
         self.pending_wind = None
         self.inputs_received = 0
         self.rotor_cmd = (0.0, 0.0, 0.0, 0.0)
-        self.cmd = None            # (stamp_ns, values) latest received
+        self.cmd = None            # (stamp_ns, values) latest accepted
+        self.cmd_rx_k = 0          # realtime: plant tick at which it arrived
+        self.cmd_cut = False       # realtime: thrust cut after cmd_timeout
+        self.wind_stamp = -1
+        self.f_max = prm.vehicle.rotor_thrust_max
+        self.guard = G.InputGuard(self, ("rotor_thrust_cmd", "fault", "wind"))
         self.started = False
         self.finished = False
         self.exit_code = 0
@@ -117,29 +135,44 @@ class PlantSimulatorNode(VtolftNode):
 
     # -- inputs ---------------------------------------------------------------------------------
     def on_cmd(self, msg):
-        if len(msg.effort) != 4:
-            self.get_logger().warning(f"rotor_thrust_cmd rejected: expected 4 efforts, got {len(msg.effort)}",
-                                      throttle_duration_sec=1.0)
+        try:
+            s = G.check_stamp(msg.header.stamp)
+            cur = self.cmd
+            if cur is not None and s < cur[0]:
+                raise G.Rejected(f"stamp {s * 1e-9:.6f} s is older than the command in force ({cur[0] * 1e-9:.6f} s)")
+            if self.mode == "lockstep" and s > self.k * self.dt * 1e9 + 1000:
+                raise G.Rejected(f"stamp {s * 1e-9:.6f} s is ahead of the plant's sim time {self.k * self.dt:.6f} s "
+                                 "(lockstep: a command answers odometry the plant published; is another node "
+                                 "publishing odometry or rotor_thrust_cmd?)")
+            values = G.check_rotor_cmd(msg.effort, self.f_max)
+        except G.Rejected as exc:
+            self.guard.reject("rotor_thrust_cmd", str(exc))
             return
-        self.cmd = (C.stamp_ns(msg.header.stamp), tuple(msg.effort))
+        self.cmd = (s, values)
+        self.cmd_rx_k = self.k
         if self.mode == "lockstep" and self.phase == "await_cmd":
             self.run_ticks()
 
     def on_fault(self, msg):
         try:
-            self.pending_fault = validate_fault(list(msg.data), "fault")
-        except ConfigError as exc:
-            self.get_logger().warning(f"/fault rejected: {exc}", throttle_duration_sec=1.0)
+            self.pending_fault = G.check_fault(msg.data)
+        except G.Rejected as exc:
+            self.guard.reject("fault", str(exc), "; not counted as a scheduled input")
+            return
         self.inputs_received += 1
         if self.mode == "lockstep" and self.phase == "barrier":
             self.run_ticks()
 
     def on_wind(self, msg):
-        v = msg.vector
         try:
-            self.pending_wind = validate_wind([v.x, v.y, v.z], "wind")
-        except ConfigError as exc:
-            self.get_logger().warning(f"/wind rejected: {exc}", throttle_duration_sec=1.0)
+            s = G.check_stamp(msg.header.stamp)
+            if s < self.wind_stamp:
+                raise G.Rejected(f"stamp {s * 1e-9:.6f} s is older than the wind in force ({self.wind_stamp * 1e-9:.6f} s)")
+            self.pending_wind = G.check_wind(msg)
+        except G.Rejected as exc:
+            self.guard.reject("wind", str(exc), "; not counted as a scheduled input")
+            return
+        self.wind_stamp = s
         self.inputs_received += 1
         if self.mode == "lockstep" and self.phase == "barrier":
             self.run_ticks()
@@ -178,10 +211,26 @@ class PlantSimulatorNode(VtolftNode):
         if self.k != k_last:
             self._last_progress = (now, self.k)
         elif now - t_last > self.stall_timeout:
-            what = {"await_cmd": "rotor_thrust_cmd for the current attitude tick (is attitude_controller running?)",
-                    "barrier": f"scheduled fault/wind inputs ({self.inputs_received} received)"}.get(self.phase, self.phase)
             self.end(f"stalled: no progress for {self.stall_timeout:g} s at t = {self.k * self.dt:.4f} s, "
-                     f"waiting for {what}", code=4)
+                     f"waiting for {self.missing_input()}", code=4)
+
+    def missing_input(self) -> str:
+        """What the lockstep loop is waiting for, for the stall message."""
+        t = self.k * self.dt
+        if self.phase == "await_cmd":
+            cmd = self.cmd
+            last = f"last accepted stamped {cmd[0] * 1e-9:.4f} s" if cmd is not None else "none accepted yet"
+            rej = self.guard.total.get("rotor_thrust_cmd", 0)
+            rej_s = (f"; {rej} rejected, last: {self.guard.last_reason['rotor_thrust_cmd']}" if rej else "")
+            return (f"rotor_thrust_cmd stamped {t:.4f} s from attitude_controller ({last}{rej_s}); it computes on "
+                    "odometry and the position controller's setpoints: is it running, or did a controller reject "
+                    "its input? (see its log and /diagnostics)")
+        if self.phase == "barrier":
+            need = self.barriers[0][1] if self.barriers else self.inputs_received
+            return (f"the scheduled fault/wind inputs for t = {self.barriers[0][0] if self.barriers else t:g} s on "
+                    f"fault and wind ({self.inputs_received} of {need} valid inputs received; is the orchestrator "
+                    "running?)")
+        return self.phase
 
     # -- the tick machine -----------------------------------------------------------------------
     def run_ticks(self):
@@ -251,8 +300,12 @@ class PlantSimulatorNode(VtolftNode):
             if reason:
                 plant.crashed = reason
         if k % int(round(1.0 / self.dt)) == 0:
-            out.append((self.pub_diag, C.diagnostics(t_ns, "vtolft/plant_simulator", 0, "running",
-                                                     {"t": f"{k * self.dt:.3f}", "inputs_received": self.inputs_received})))
+            vals = {"t": f"{k * self.dt:.3f}", "inputs_received": self.inputs_received, "thrust_cut": self.cmd_cut}
+            level, message = G.OK, "running"
+            if self.cmd_cut:
+                level, message = G.ERROR, f"no valid rotor_thrust_cmd for > {self.cmd_timeout:g} s: thrust cut"
+            level, message = self.guard.diag(vals, level, message)
+            out.append((self.pub_diag, C.diagnostics(t_ns, "vtolft/plant_simulator", level, message, vals)))
         self.k = k + 1
 
     def flush_outputs(self):
@@ -276,12 +329,27 @@ class PlantSimulatorNode(VtolftNode):
                 time.sleep(delay)
             t_ns = int(round(k * 1e9 * self.dt))
             self.begin_tick(k, t_ns)
-            if self.cmd is not None:
-                self.rotor_cmd = self.cmd[1]
+            self.realtime_command(k)
             self.step_tick(k, t_ns)
             if self.plant.crashed is not None:
                 self.end("crashed: " + self.plant.crashed)
                 return
+
+    def realtime_command(self, k):
+        """Hold the latest valid command for cmd_timeout, then cut thrust until commands return."""
+        cmd = self.cmd
+        age = (k - self.cmd_rx_k) * self.dt
+        if age <= self.cmd_timeout and cmd is not None:
+            if self.cmd_cut:
+                self.cmd_cut = False
+                self.get_logger().warning(f"rotor commands are back at t = {k * self.dt:.3f} s: thrust restored")
+            self.rotor_cmd = cmd[1]
+        elif cmd is not None and not self.cmd_cut:   # (before the first command the rotors are at 0 anyway)
+            self.cmd_cut = True
+            self.rotor_cmd = (0.0, 0.0, 0.0, 0.0)
+            self.get_logger().error(f"no valid rotor_thrust_cmd for {age:.3f} s (cmd_timeout {self.cmd_timeout:g} s) "
+                                    f"at t = {k * self.dt:.3f} s: held the last command, now thrust cut (all rotors "
+                                    "0) until commands return")
 
     # -- end ------------------------------------------------------------------------------------
     def end(self, reason: str, code: int = 0):
@@ -292,8 +360,9 @@ class PlantSimulatorNode(VtolftNode):
         self.flush_outputs()
         t = self.k * self.dt
         level = 0 if code == 0 and not reason.startswith("crashed") else 2
-        self.pub_diag.publish(C.diagnostics(int(round(t * 1e9)), "vtolft/plant_simulator", level, reason,
-                                            {"t": f"{t:.3f}", "end_reason": reason}))
+        vals = {"t": f"{t:.3f}", "end_reason": reason, "inputs_received": self.inputs_received}
+        level, _msg = self.guard.diag(vals, level, reason)
+        self.pub_diag.publish(C.diagnostics(int(round(t * 1e9)), "vtolft/plant_simulator", level, reason, vals))
         print("VTOLFT_END " + json.dumps({"end_reason": reason, "t": t, "crashed": self.plant.crashed}), flush=True)
         if code:
             self.get_logger().error(reason)

@@ -9,6 +9,14 @@ Publishes: ``attitude_setpoint`` (QuaternionStamped q_c) and ``thrust_setpoint``
 lockstep mode: computes on each odometry message whose stamp is a multiple of the loop period
 (the plant publishes one per tick). realtime mode: a 120 Hz timer on the (sim-time) clock, using
 the latest odometry.
+
+Inputs are validated (:mod:`vtolft_ros.nodes.guard`): a rejected message is counted, warned about
+(throttled) and ignored, the last good value stays in force. In lockstep a rejected odometry at a
+tick leaves that tick without setpoints: the plant's stall timeout then ends the run, naming it.
+realtime: without odometry for ``odometry_timeout`` s the controller stops commanding (the
+attitude controller's failsafe takes over) and reports it on ``/diagnostics`` until odometry
+returns. Non-finite outputs are never published: level attitude at hover thrust is published
+instead, counted, and the controller is rebuilt (estimator reset).
 """
 
 from __future__ import annotations
@@ -24,7 +32,9 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from ..core.controllers import make_position_controller
 from ..core.trajectory import make_trajectory
 from . import convert as C
+from . import guard as G
 from .common import LOOP_QOS, StepTimer, VtolftNode, run_node
+from .failsafe import LEVEL
 
 
 def is_tick(t_ns: int, rate_hz: float) -> bool:
@@ -34,15 +44,25 @@ def is_tick(t_ns: int, rate_hz: float) -> bool:
 
 
 class PositionControllerNode(VtolftNode):
-    def __init__(self):
-        super().__init__("position_controller")
+    def __init__(self, **kw):
+        super().__init__("position_controller", **kw)
+        self.odometry_timeout = self.declare_duration(
+            "odometry_timeout", 0.5, "realtime: sim s without valid odometry after which the controller stops "
+            "commanding and reports it")
         self.rate = self.params.position.rate_hz
         self.traj = make_trajectory(self.scenario.trajectory_spec)
         self.ctrl = make_position_controller(self.controller_name, self.params)
+        veh = self.params.vehicle
+        self.hover_thrust = veh.mass * veh.gravity
         self.ext_ref = None
-        self.last_odom = None
+        self.ext_ref_stamp = -1
+        self.state = None          # (stamp_ns, p, v) of the latest accepted odometry
+        self.state_rx = None       # wall_sim_s() when it arrived
+        self.stale = False
+        self.guard = G.InputGuard(self, ("odometry", "reference_in"))
         self.timer_stats = StepTimer()
         self.next_diag_ns = 0
+        self.next_stale_diag = 0.0
         self.pub_att = self.create_publisher(QuaternionStamped, "attitude_setpoint", LOOP_QOS)
         self.pub_thr = self.create_publisher(Vector3Stamped, "thrust_setpoint", LOOP_QOS)
         self.pub_ref = self.create_publisher(MultiDOFJointTrajectory, "reference", LOOP_QOS)
@@ -55,52 +75,101 @@ class PositionControllerNode(VtolftNode):
     def _start(self):
         self.create_subscription(Odometry, "odometry", self.on_odometry, LOOP_QOS)
         if self.mode == "realtime":
+            self.started_at = self.wall_sim_s()
             self.create_loop_timer(self.rate, self.on_timer)
         self.get_logger().info(f"position controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}, "
                                f"scenario {self.scenario.name}")
 
     def on_reference(self, msg):
         try:
-            self.ext_ref = C.from_reference(msg)
-        except ValueError as exc:
-            self.get_logger().warning(f"reference_in rejected: {exc}")
+            s = G.check_stamp(msg.header.stamp)
+            if s < self.ext_ref_stamp:
+                raise G.Rejected(f"stamp {s * 1e-9:.6f} s is older than the reference in force "
+                                 f"({self.ext_ref_stamp * 1e-9:.6f} s)")
+            ref = G.check_reference(msg, self.params.vehicle.gravity)
+        except G.Rejected as exc:
+            self.guard.reject("reference_in", str(exc))
+            return
+        self.ext_ref, self.ext_ref_stamp = ref, s
 
     def on_odometry(self, msg):
-        self.last_odom = msg
-        if self.mode != "lockstep":
+        try:
+            t_ns = G.check_stamp(msg.header.stamp)
+            st = self.state
+            if st is not None and t_ns <= st[0]:
+                raise G.Rejected(f"stamp {t_ns * 1e-9:.6f} s is not newer than the last accepted odometry "
+                                 f"({st[0] * 1e-9:.6f} s): stamps went backwards or repeated")
+            p, v, _q, _w, renorm = G.check_odometry(msg)
+        except G.Rejected as exc:
+            lock = ""
+            if self.mode == "lockstep":
+                lock = ("; lockstep: no setpoint for this tick, the loop waits for a valid odometry (the plant's "
+                        "stall timeout ends the run)")
+            self.guard.reject("odometry", str(exc), lock)
             return
-        t_ns = C.stamp_ns(msg.header.stamp)
+        if renorm:
+            self.guard.renormalised += 1
+        self.state = (t_ns, p, v)
+        if self.mode != "lockstep":
+            self.state_rx = self.wall_sim_s()
+            return
         if is_tick(t_ns, self.rate):
-            self.compute(t_ns, msg)
+            self.compute(t_ns, p, v)
 
     def on_timer(self):
-        if self.last_odom is None:
+        now = self.wall_sim_s()
+        if self.state is None or now - self.state_rx > self.odometry_timeout:
+            since = now - (self.state_rx if self.state_rx is not None else self.started_at)
+            if since <= self.odometry_timeout:
+                return   # starting: the first odometry is on its way
+            if not self.stale:
+                self.stale = True
+                self.get_logger().warning(
+                    f"no valid odometry for {since:.2f} s (odometry_timeout {self.odometry_timeout:g} s): not "
+                    "commanding until it returns (the attitude controller's failsafe takes over)")
+            if now >= self.next_stale_diag:
+                self.next_stale_diag = now + 1.0
+                self.publish_diagnostics(self.get_clock().now().nanoseconds, G.WARN,
+                                         f"odometry stale for {since:.1f} s: not commanding")
             return
+        if self.stale:
+            self.stale = False
+            self.get_logger().info("odometry is back: commanding again")
         self.timer_stats.mark_period()
-        self.compute(self.get_clock().now().nanoseconds, self.last_odom)
+        self.compute(self.get_clock().now().nanoseconds, self.state[1], self.state[2])
 
-    def compute(self, t_ns: int, odom):
+    def compute(self, t_ns: int, p, v):
         if self.take_pending_params() is not None:
             self.ctrl = make_position_controller(self.controller_name, self.params)
             self.get_logger().info("parameters changed: controller rebuilt (estimator reset)")
-        p, v, _q, _w = C.from_odometry(odom)
         ref = self.ext_ref if self.ext_ref is not None else self.traj(t_ns * 1e-9)
         c0 = time.perf_counter()
         out = self.ctrl.step(p, v, ref[0], ref[1], ref[2])
         self.timer_stats.add(time.perf_counter() - c0)
         q_c, thrust, _u0, u_hat = out[0], out[1], out[2], out[3]
+        if not G.all_finite(q_c, thrust, u_hat):
+            self.guard.nonfinite_outputs += 1
+            self.get_logger().error(
+                f"non-finite controller output at t = {t_ns * 1e-9:.4f} s (q_c {q_c}, T0 {thrust}): published level "
+                f"attitude at hover thrust {self.hover_thrust:.3f} N instead; controller rebuilt (estimator reset)",
+                throttle_duration_sec=2.0)
+            self.ctrl = make_position_controller(self.controller_name, self.params)
+            q_c, thrust, u_hat = LEVEL, self.hover_thrust, None
         self.pub_att.publish(C.quaternion_stamped(t_ns, q_c))
         self.pub_thr.publish(C.vector3_stamped(t_ns, (0.0, 0.0, thrust), C.BODY))
         self.pub_ref.publish(C.reference(t_ns, ref))
-        self.pub_est.publish(C.vector3_stamped(t_ns, u_hat, C.WORLD))
+        if u_hat is not None:
+            self.pub_est.publish(C.vector3_stamped(t_ns, u_hat, C.WORLD))
         if t_ns >= self.next_diag_ns:
             self.publish_diagnostics(t_ns)
             self.next_diag_ns = t_ns + 1_000_000_000
 
-    def publish_diagnostics(self, t_ns):
+    def publish_diagnostics(self, t_ns, level=G.OK, message="running"):
         vals = self.timer_stats.values()
         vals["controller"] = self.controller_name
-        self.pub_diag.publish(C.diagnostics(t_ns, "vtolft/position_controller", 0, "running", vals))
+        vals["odometry_stale"] = self.stale
+        level, message = self.guard.diag(vals, level, message)
+        self.pub_diag.publish(C.diagnostics(t_ns, "vtolft/position_controller", level, message, vals))
 
     def on_shutdown(self):
         vals = self.timer_stats.values()

@@ -1,0 +1,426 @@
+"""Reliability of `vtolft run` on real processes and real DDS: garbage inputs, signals, killed
+processes (nodes and the recorder), isolation of concurrent runs, validation before anything
+starts, a stalled lockstep loop.
+
+Runs are short and several are started concurrently to keep the file's wall time low; nothing
+asserts on timing (generous timeouts only).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from vtolft_ros.analysis.rundata import load_run
+from vtolft_ros.bag.reader import BagReader
+from vtolft_ros.core.scenario import load_scenario
+from vtolft_ros.core.simulation import simulate
+from vtolft_ros.orchestrate import DomainLease
+
+PY = sys.executable
+pytestmark = pytest.mark.slow
+METRICS = ("md_m", "sd_m", "rmse_m", "max_error_m", "ec_n", "ct_s")
+
+
+def assert_metrics_equal(summary: dict, ref: dict, what=""):
+    for key in METRICS:
+        if ref[key] is None:
+            assert summary[key] is None, (what, key)
+        else:
+            assert summary[key] == pytest.approx(ref[key], rel=1e-6, abs=1e-7), (what, key)
+
+
+def start_run(out: Path, scenario: str, *args) -> subprocess.Popen:
+    return subprocess.Popen([PY, "-m", "vtolft_ros.cli", "run", scenario, "--out", str(out), "--json",
+                             "--no-progress", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_started(out: Path, proc: subprocess.Popen, timeout: float = 120.0):
+    log = out / "logs" / "plant_simulator.log"
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if log.is_file() and "starting" in log.read_text(errors="replace"):
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"run ended before the plant started: {proc.communicate()[1][-3000:]}")
+        time.sleep(0.2)
+    raise AssertionError("the plant did not start")
+
+
+def pid_of(out: Path, name: str) -> int:
+    r = subprocess.run(["pgrep", "-f", f"{out}/params/{name}.yaml"], capture_output=True, text=True)
+    pids = [int(p) for p in r.stdout.split()]
+    assert pids, f"{name} is not running"
+    return pids[0]
+
+
+def leftovers(out: Path) -> list:
+    r = subprocess.run(["pgrep", "-f", f"{out}/params/"], capture_output=True, text=True)
+    return r.stdout.split()
+
+
+def finish(proc: subprocess.Popen, timeout: float = 180.0):
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return proc.returncode, stdout, stderr
+
+
+def summary_of(stdout: str) -> dict:
+    return json.loads(stdout.strip().splitlines()[-1])
+
+
+def counts(bag: Path) -> dict:
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    return {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+
+
+def assert_finalised(bag: Path, min_samples: int = 10):
+    assert (bag / "metadata.yaml").is_file()
+    assert not list(bag.glob("*.part")), "the bag's temporary .part file was not renamed / recovered"
+    mcaps = list(bag.glob("*.mcap"))
+    assert len(mcaps) == 1
+    # metadata.yaml is written last
+    assert (bag / "metadata.yaml").stat().st_mtime_ns >= mcaps[0].stat().st_mtime_ns
+    rd = load_run(bag)
+    assert len(rd.pos["t"]) > min_samples
+    return rd
+
+
+def loop_counts_exact(c: dict, seconds: float):
+    pos, att = round(120 * seconds), round(200 * seconds)
+    assert c["/vtol/odometry"] == pos + att - round(40 * seconds)   # union of the 120 and 200 Hz ticks
+    for t in ("/vtol/reference", "/vtol/attitude_setpoint", "/vtol/thrust_setpoint", "/vtol/wind_active"):
+        assert c[t] == pos, t
+    for t in ("/vtol/rotor_thrust_cmd", "/vtol/rotor_thrust", "/vtol/attitude_controller/estimate"):
+        assert c[t] == att, t
+
+
+def statuses(bag: Path, name: str):
+    out = []
+    for _topic, _t, msg in BagReader(bag).messages("/diagnostics"):
+        for st in msg.status:
+            if st.name == name:
+                level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+                out.append((level, st.message, {kv.key: kv.value for kv in st.values}))
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+
+def test_garbage_on_fault_and_wind_is_rejected_reported_and_the_run_completes(tmp_path):
+    """The 'done when' of issue 6: a user publishing garbage on /vtol/fault and /vtol/wind."""
+    import rclpy
+    from geometry_msgs.msg import Vector3Stamped
+    from std_msgs.msg import Float64MultiArray
+
+    lease = DomainLease()
+    out = tmp_path / "garbage"
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=lease.id)
+    node = rclpy.create_node("garbage_publisher", namespace="/vtol", context=ctx)
+    pub_f = node.create_publisher(Float64MultiArray, "fault", 10)
+    pub_w = node.create_publisher(Vector3Stamped, "wind", 10)
+    sent = {"fault": 0, "wind": 0}
+    stop = threading.Event()
+    bad_faults = [[math.nan, 0.0, 0.0, 0.0], [0.1, 0.2], [1.5, 0.0, 0.0, 0.0], [-0.2, 0.0, 0.0, 0.0],
+                  [0.0, math.inf, 0.0, 0.0], [0.0] * 7]
+    bad_winds = [(math.nan, 0.0, 0.0), (1e6, 0.0, 0.0), (0.0, -math.inf, 0.0), (0.0, 0.0, 60.0)]
+
+    def spam():
+        i = 0
+        while not stop.is_set():
+            if pub_f.get_subscription_count() >= 2:       # the plant and the recorder hear it
+                pub_f.publish(Float64MultiArray(data=bad_faults[i % len(bad_faults)]))
+                w = Vector3Stamped()
+                w.vector.x, w.vector.y, w.vector.z = bad_winds[i % len(bad_winds)]
+                pub_w.publish(w)
+                sent["fault"] += 1
+                sent["wind"] += 1
+                i += 1
+            time.sleep(0.05)
+
+    th = threading.Thread(target=spam, daemon=True)
+    try:
+        proc = start_run(out, "case1", "--duration", "5", "--domain-id", str(lease.id))
+        th.start()
+        code, stdout, stderr = finish(proc)
+    finally:
+        stop.set()
+        th.join(5)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        lease.release()
+    assert code == 0, stderr[-3000:]
+    assert sent["fault"] > 5
+    s = summary_of(stdout)
+    assert s["end_reason"] == "completed" and not s["crashed"]
+    # the user sees warnings on the terminal and a summary of what was rejected
+    assert "vtolft: warning: plant_simulator" in stderr and "rejected" in stderr
+    rej = s["inputs_rejected"]["plant_simulator"]
+    assert rej["fault"] > 0 and rej["wind"] > 0
+    log = (out / "logs" / "plant_simulator.log").read_text()
+    assert "fault rejected: " in log and "wind rejected: " in log
+    assert "not counted as a scheduled input" in log
+    # a valid, complete bag; the loop lost nothing and the garbage changed nothing
+    bag = out / "bag"
+    assert_finalised(bag)
+    c = counts(bag)
+    loop_counts_exact(c, 5.0)
+    assert c["/vtol/fault_active"] == 1                    # the fault in force never changed
+    assert c["/vtol/fault"] >= 1 + 1 and c["/vtol/wind"] >= 2   # the garbage is recorded as received
+    assert_metrics_equal(s, simulate(load_scenario("case1"), duration=5.0).summary())
+    assert s["ec_n"] is not None and s["ct_s"] is not None
+    # diagnostics in the bag: WARN periods with the per-topic counters
+    st = statuses(bag, "vtolft/plant_simulator")
+    warn = [x for x in st if x[0] == 1]
+    assert warn, st
+    assert int(warn[-1][2]["rejected.fault"]) > 0 and int(warn[-1][2]["rejected.wind"]) > 0
+    assert any("rejected in the last period" in m and "fault" in m for _l, m, _v in warn)
+
+
+def test_sigint_and_sigterm_stop_the_run_and_finalise_the_bag(tmp_path):
+    runs = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        out = tmp_path / sig.name
+        runs[sig] = (out, start_run(out, "case1"))
+    for sig, (out, proc) in runs.items():
+        wait_started(out, proc)
+        # while recording: only the temporary .part file, no metadata.yaml
+        bag = out / "bag"
+        assert (bag / "bag_0.mcap.part").is_file() and not (bag / "metadata.yaml").exists()
+        assert not (bag / "bag_0.mcap").exists()
+    time.sleep(1.5)
+    for sig, (out, proc) in runs.items():
+        proc.send_signal(sig)
+    for sig, (out, proc) in runs.items():
+        code, _stdout, stderr = finish(proc, 120)
+        assert code == 128 + sig, stderr[-3000:]
+        assert f"interrupted ({sig.name})" in stderr
+        assert_finalised(out / "bag")
+        info = json.loads((out / "bag" / "vtolft_run.json").read_text())
+        assert info["bag_state"] == "complete" and info["end_reason"].startswith("failed: interrupted")
+        assert not leftovers(out), "node processes left running"
+
+
+def test_killed_plant_position_controller_or_recorder_end_the_run_naming_it(tmp_path):
+    runs = {}
+    for name in ("plant_simulator", "position_controller", "recorder"):
+        out = tmp_path / name
+        runs[name] = (out, start_run(out, "case1"))
+    for name, (out, proc) in runs.items():
+        wait_started(out, proc)
+    time.sleep(2.0)   # > the recorder's 0.5 s flush interval: some chunks are complete
+    for name, (out, proc) in runs.items():
+        os.kill(pid_of(out, name), signal.SIGKILL)
+    for name, (out, proc) in runs.items():
+        code, _stdout, stderr = finish(proc, 120)
+        assert code == 2, stderr[-3000:]
+        assert f"{name} was killed by SIGKILL" in stderr
+        bag = out / "bag"
+        rd = assert_finalised(bag)
+        info = json.loads((bag / "vtolft_run.json").read_text())
+        if name == "recorder":
+            assert "recovered" in stderr and "bag of what was recorded" in stderr
+            assert info["bag_truncated"] is True and info["bag_state"].startswith("recovered")
+            assert rd.info.get("bag_truncated") is True
+        else:
+            assert info["bag_state"] == "complete" and info["bag_truncated"] is False
+        assert not leftovers(out), f"processes left running after {name} was killed"
+
+
+def test_recorder_killed_leaves_a_readable_truncated_bag(tmp_path):
+    """SIGKILL of a recorder: the .part's completed chunks load (truncated=True), analysis included."""
+    import rclpy
+    from geometry_msgs.msg import Transform, Twist
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+    from vtolft_ros.nodes.convert import stamp
+
+    lease = DomainLease()
+    bag = tmp_path / "bag"
+    ns = "/rk"
+    topics = [f"{ns}/odometry", f"{ns}/reference", f"{ns}/rotor_thrust"]
+    params = tmp_path / "rec.yaml"
+    params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"output": str(bag), "topics": topics}}}))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(lease.id), PYTHONUNBUFFERED="1")
+    rec = subprocess.Popen([PY, "-m", "vtolft_ros.bag.recorder", "--ros-args", "--params-file", str(params)],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=lease.id)
+    node = rclpy.create_node("rk_pub", context=ctx)
+    try:
+        pubs = [node.create_publisher(t, n, 100) for t, n in ((Odometry, topics[0]), (MultiDOFJointTrajectory,
+                                                                                       topics[1]),
+                                                              (JointState, topics[2]))]
+        end = time.monotonic() + 60
+        while any(p.get_subscription_count() < 1 for p in pubs):
+            assert time.monotonic() < end and rec.poll() is None, "recorder did not subscribe"
+            time.sleep(0.05)
+        sent = 0
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:
+            t_ns = sent * 5_000_000
+            o = Odometry()
+            o.header.stamp = stamp(t_ns)
+            o.pose.pose.orientation.w = 1.0
+            r = MultiDOFJointTrajectory()
+            r.header.stamp = stamp(t_ns)
+            pt = MultiDOFJointTrajectoryPoint()
+            pt.transforms, pt.velocities, pt.accelerations = [Transform()], [Twist()], [Twist()]
+            r.points = [pt]
+            j = JointState()
+            j.header.stamp = stamp(t_ns)
+            j.effort = [1.0] * 4
+            for p, m in zip(pubs, (o, r, j)):
+                p.publish(m)
+            sent += 1
+            time.sleep(0.005)
+        time.sleep(1.0)      # > flush_interval: the chunks are written out
+        rec.send_signal(signal.SIGKILL)
+        rec.wait(10)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        lease.release()
+        if rec.poll() is None:
+            rec.kill()
+    assert not (bag / "metadata.yaml").exists() and list(bag.glob("*.mcap.part"))
+    reader = BagReader(bag)
+    assert reader.truncated and 0 < reader.message_counts[topics[0]] <= sent
+    rd = load_run(bag, ns)
+    assert rd.truncated and 0 < len(rd.pos["t"]) <= sent
+    import importlib.util
+    if importlib.util.find_spec("vtolft_ros.analysis.cli") is not None:
+        r = subprocess.run([PY, "-m", "vtolft_ros.cli", "analyze", str(bag), "--namespace", ns, "--no-report"],
+                           capture_output=True, text=True, timeout=120)
+        if "unrecognized arguments" in r.stderr:   # an older analyze
+            r = subprocess.run([PY, "-m", "vtolft_ros.cli", "analyze", str(bag), "--namespace", ns],
+                               capture_output=True, text=True, timeout=120)
+        assert "truncat" in (r.stdout + r.stderr).lower(), r.stdout[-2000:] + r.stderr[-2000:]
+
+
+def test_two_concurrent_runs_are_isolated_with_correct_distinct_bags(tmp_path):
+    runs = {sc: (tmp_path / sc, start_run(tmp_path / sc, sc, "--duration", "3")) for sc in ("hover", "case1")}
+    results = {}
+    for sc, (out, proc) in runs.items():
+        code, stdout, stderr = finish(proc)
+        assert code == 0, stderr[-3000:]
+        results[sc] = summary_of(stdout)
+    assert results["hover"]["domain_id"] != results["case1"]["domain_id"]
+    for sc, (out, _proc) in runs.items():
+        bag = out / "bag"
+        c = counts(bag)
+        loop_counts_exact(c, 3.0)
+        assert c["/vtol/fault"] == 1 and c["/vtol/wind"] == 1 and c["/vtol/fault_active"] == 1
+        rd = load_run(bag)
+        traj = load_scenario(sc).trajectory()
+        expect = [traj(t)[0] for t in rd.pos["t"]]
+        assert max(abs(a - b) for e, r in zip(expect, rd.pos["p0"]) for a, b in zip(e, r)) < 1e-9
+        assert_metrics_equal(results[sc], simulate(load_scenario(sc), duration=3.0).summary(), sc)
+
+
+def test_bad_configuration_fails_before_any_process_starts(tmp_path):
+    good = Path(load_scenario("hover").source).read_text()
+    cases = {
+        "malformed": ("name: x\nduration: [1, 2\n", ["malformed YAML", "line"]),
+        "typo": (good + "durration: 3\n", ["unknown key(s) durration"]),
+        "type": (good.replace("duration: 20.0", "duration: ten"), ["duration", "expected a number", "'ten'"]),
+        "prop1": (good + "params: {position: {k2: [0.8, 0.8, 4.0]}}\n", ["Proposition 1", "position.k2[2]"]),
+        "badparam": (good + "params: {position: {k11: 1.0}}\n", ["params", "k11"]),
+    }
+    procs = {}
+    for name, (text, _expect) in cases.items():
+        f = tmp_path / f"{name}.yaml"
+        f.write_text(text)
+        procs[name] = (f, tmp_path / f"out-{name}", None)
+    cli_cases = {
+        "param-unknown": (["hover", "-p", "position.k11=1"], ["--param", "k11", "known: k1"]),
+        "param-type": (["hover", "-p", "position.alpha_p=fast"], ["--param", "position.alpha_p", "expected a number"]),
+        "param-rule": (["hover", "-p", "position.k2=[0.8, 0.8, 4.0]"], ["Proposition 1", "position.k2[2]", "--param"]),
+        "duration": (["hover", "--duration", "-1"], ["--duration", "> 0"]),
+        "namespace": (["hover", "--namespace", "bad ns"], ["--namespace", "not a valid ROS namespace"]),
+    }
+    running = {}
+    for name, (f, out, _) in procs.items():
+        running[name] = (out, subprocess.Popen([PY, "-m", "vtolft_ros.cli", "run", str(f), "--out", str(out)],
+                                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    for name, (args, _expect) in cli_cases.items():
+        out = tmp_path / f"out-{name}"
+        running[name] = (out, subprocess.Popen([PY, "-m", "vtolft_ros.cli", "run", *args, "--out", str(out)],
+                                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    out_file = tmp_path / "not-a-dir"
+    out_file.write_text("x")
+    running["out-file"] = (out_file, subprocess.Popen([PY, "-m", "vtolft_ros.cli", "run", "hover", "--out",
+                                                       str(out_file)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                                      text=True))
+    expect = {n: e for n, (_t, e) in cases.items()} | {n: e for n, (_a, e) in cli_cases.items()}
+    expect["out-file"] = ["--out", "not a directory"]
+    for name, (out, proc) in running.items():
+        _o, err = proc.communicate(timeout=120)
+        assert proc.returncode == 2, (name, err)
+        assert "Traceback" not in err, (name, err)
+        assert err.count("vtolft: error:") == 1, (name, err)
+        for e in expect[name]:
+            assert e in err, (name, e, err)
+        if name in cases:
+            assert str(procs[name][0]) in err, (name, "the message names the file", err)
+        if name == "out-file":
+            assert out.is_file()
+        else:
+            assert not out.exists(), (name, "a run directory was created: something started")
+
+
+def test_a_rejected_input_in_lockstep_ends_the_run_with_a_clear_stall_reason(tmp_path):
+    """A spoofed odometry from the future makes the real ones 'backwards': rejected, the loop waits,
+    the stall timeout ends the run naming the missing input and the rejections."""
+    import rclpy
+    from nav_msgs.msg import Odometry
+
+    from vtolft_ros.nodes.common import LOOP_QOS
+    from vtolft_ros.nodes.convert import stamp
+
+    lease = DomainLease()
+    out = tmp_path / "stall"
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=lease.id)
+    node = rclpy.create_node("spoofer", namespace="/vtol", context=ctx)
+    pub = node.create_publisher(Odometry, "odometry", LOOP_QOS)
+    try:
+        proc = start_run(out, "case1", "--domain-id", str(lease.id), "--stall-timeout", "3")
+        wait_started(out, proc)
+        end = time.monotonic() + 60
+        while pub.get_subscription_count() < 3:
+            assert time.monotonic() < end
+            time.sleep(0.05)
+        time.sleep(1.0)   # let the loop run a little first
+        m = Odometry()
+        m.header.stamp = stamp(1000 * 1_000_000_000)
+        m.pose.pose.position.z = 1.0
+        m.pose.pose.orientation.w = 1.0
+        pub.publish(m)
+        code, _stdout, stderr = finish(proc, 120)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        lease.release()
+    assert code == 2, stderr[-3000:]
+    assert "stalled: no progress for 3 s" in stderr
+    assert "waiting for rotor_thrust_cmd stamped" in stderr and "from attitude_controller" in stderr
+    assert "inputs rejected by the nodes" in stderr
+    assert "rotor_thrust_cmd rejected: stamp 1000.000000 s is ahead of the plant's sim time" in stderr
+    assert_finalised(out / "bag", min_samples=1)

@@ -1,0 +1,252 @@
+"""Input validation of every subscribed topic, per-topic rejection counters, output checks.
+
+Every message a node takes in goes through one of the ``check_*`` functions below before it can
+change anything. They are O(1): a handful of chained comparisons ``-L < x < L`` (False for NaN and
++-Inf, so one test covers "finite" and "in range") and, for quaternions, the squared norm. An
+accepted message is returned unchanged (the values the in-process loop would use, so lockstep
+stays bit-identical); a rejected one raises :class:`Rejected` with a reason naming the field, the
+value and the rule, and the caller keeps the last good value in force.
+
+Rules (also in docs/what_happens_when.md):
+
+* every float finite; positions |x| <= 1e4 m, velocities <= 1e3 m/s, body rates <= 1e3 rad/s;
+* quaternions: | |q| - 1 | <= 1e-9 used as is; <= 1e-3 renormalised (and counted); beyond rejected;
+* thrust setpoint 0 <= T0 <= 40 f_max N; rotor thrust commands: exactly 4, 0 <= f_i <= 2 f_max N
+  (the plant's saturation clips to f_max);
+* fault: exactly 4 values 0 <= v_i < 1; wind: |w_i| <= 50 m/s (the scenario loader's limit);
+* external reference: |p0| <= 1e4 m, |p0'| <= 100 m/s, |p0''_i| < g (Assumption 1);
+* stamps: ``nanosec`` < 1e9; odometry stamps must increase strictly; rotor commands, setpoints, wind
+  and reference must not go backwards (older than the value in force).
+
+:class:`InputGuard` counts rejections per topic (total and since the last diagnostics period),
+logs a warning naming the topic and the value, throttled per topic (2 s), and renders the counters
+as diagnostics KeyValues with level WARN while rejections occurred in the last period.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from ..core.quaternion import rotate
+
+POS_LIMIT = 1e4      # m
+VEL_LIMIT = 1e3      # m/s
+RATE_LIMIT = 1e3     # rad/s
+QUAT_TOL = 1e-3      # | |q| - 1 | beyond which a quaternion is rejected
+QUAT_EXACT = 1e-9    # | |q| - 1 | up to which it is used unchanged
+WIND_LIMIT = 50.0    # m/s, as core.schedule.validate_wind
+REF_POS_LIMIT = 1e4
+REF_VEL_LIMIT = 100.0
+THROTTLE_S = 2.0
+
+OK, WARN, ERROR = 0, 1, 2
+
+
+class Rejected(Exception):
+    """An input message failed validation; ``str(exc)`` is the reason (field, value, rule)."""
+
+
+def _fmt(v) -> str:
+    try:
+        return f"{v:.6g}"
+    except (TypeError, ValueError):
+        return repr(v)
+
+
+def _first_bad(names, values, lim, unit):
+    for n, x in zip(names, values):
+        if not -lim <= x <= lim:
+            if math.isfinite(x):
+                return Rejected(f"{n} = {_fmt(x)} {unit}: beyond the plausible limit {lim:g} {unit}")
+            return Rejected(f"{n} = {_fmt(x)}: not a finite number")
+    return None
+
+
+def check_stamp(s, name="header.stamp") -> int:
+    """Stamp -> integer ns; rejects an invalid nanosec field."""
+    ns = s.nanosec
+    if ns >= 1_000_000_000:
+        raise Rejected(f"{name}.nanosec = {ns}: must be < 1e9")
+    return s.sec * 1_000_000_000 + ns
+
+
+def check_quaternion(w, x, y, z, name="quaternion"):
+    """(q, renormalised) for a scalar-first quaternion; see the module docstring for the rule."""
+    n2 = w * w + x * x + y * y + z * z
+    if -2 * QUAT_EXACT <= n2 - 1.0 <= 2 * QUAT_EXACT:
+        return (w, x, y, z), False
+    bad = _first_bad((f"{name}.w", f"{name}.x", f"{name}.y", f"{name}.z"), (w, x, y, z), 1e300, "")
+    if bad is not None:
+        raise bad
+    n = math.sqrt(n2) if math.isfinite(n2) else math.inf
+    if not abs(n - 1.0) <= QUAT_TOL:
+        raise Rejected(f"{name} = ({_fmt(w)}, {_fmt(x)}, {_fmt(y)}, {_fmt(z)}) has norm {_fmt(n)}: not a unit "
+                       f"quaternion (renormalised only within {QUAT_TOL:g} of 1)")
+    return (w / n, x / n, y / n, z / n), True
+
+
+def check_odometry(m):
+    """(p, v_world, q, w_body, renormalised) from Odometry, as convert.from_odometry, or Rejected."""
+    pp = m.pose.pose.position
+    tl = m.twist.twist.linear
+    ta = m.twist.twist.angular
+    px, py, pz = pp.x, pp.y, pp.z
+    vx, vy, vz = tl.x, tl.y, tl.z
+    wx, wy, wz = ta.x, ta.y, ta.z
+    P, V, R = POS_LIMIT, VEL_LIMIT, RATE_LIMIT
+    if not (-P <= px <= P and -P <= py <= P and -P <= pz <= P):
+        raise _first_bad(("pose.position.x", "pose.position.y", "pose.position.z"), (px, py, pz), P, "m")
+    if not (-V <= vx <= V and -V <= vy <= V and -V <= vz <= V):
+        raise _first_bad(("twist.linear.x", "twist.linear.y", "twist.linear.z"), (vx, vy, vz), V, "m/s")
+    if not (-R <= wx <= R and -R <= wy <= R and -R <= wz <= R):
+        raise _first_bad(("twist.angular.x", "twist.angular.y", "twist.angular.z"), (wx, wy, wz), R, "rad/s")
+    o = m.pose.pose.orientation
+    q, renorm = check_quaternion(o.w, o.x, o.y, o.z, "pose.orientation")
+    return (px, py, pz), rotate(q, (vx, vy, vz)), q, (wx, wy, wz), renorm
+
+
+def check_thrust_setpoint(m, t_max: float) -> float:
+    v = m.vector
+    x, y, z = v.x, v.y, v.z
+    if not (-t_max <= x <= t_max and -t_max <= y <= t_max):
+        raise _first_bad(("vector.x", "vector.y"), (x, y), t_max, "N")
+    if not 0.0 <= z <= t_max:
+        if math.isfinite(z):
+            raise Rejected(f"vector.z (collective thrust T0) = {_fmt(z)} N: must be in [0, {t_max:g}] N")
+        raise Rejected(f"vector.z (collective thrust T0) = {_fmt(z)}: not a finite number")
+    return z
+
+
+def check_rotor_cmd(effort, f_max: float):
+    """The 4 rotor thrust commands (N) as a tuple, or Rejected."""
+    if len(effort) != 4:
+        raise Rejected(f"effort has {len(effort)} values: expected 4 rotor thrusts (N), rotor_1..rotor_4")
+    a, b, c, d = effort
+    hi = 2.0 * f_max
+    if not (0.0 <= a <= hi and 0.0 <= b <= hi and 0.0 <= c <= hi and 0.0 <= d <= hi):
+        for i, f in enumerate((a, b, c, d)):
+            if not 0.0 <= f <= hi:
+                if math.isfinite(f):
+                    raise Rejected(f"effort[{i}] = {_fmt(f)} N: rotor thrust must be in [0, {hi:g}] N "
+                                   f"(2 x rotor_thrust_max)")
+                raise Rejected(f"effort[{i}] = {_fmt(f)}: not a finite number")
+    return (float(a), float(b), float(c), float(d))
+
+
+def check_fault(data):
+    if len(data) != 4:
+        raise Rejected(f"data has {len(data)} values: expected 4 loss-of-effectiveness values v_i in [0, 1)")
+    a, b, c, d = data
+    if not (0.0 <= a < 1.0 and 0.0 <= b < 1.0 and 0.0 <= c < 1.0 and 0.0 <= d < 1.0):
+        for i, v in enumerate((a, b, c, d)):
+            if not 0.0 <= v < 1.0:
+                raise Rejected(f"data[{i}] = {_fmt(v)}: loss of effectiveness must be a number in [0, 1) "
+                               "(0 = healthy, 1 = dead rotor, outside the paper's scope)")
+    return (float(a), float(b), float(c), float(d))
+
+
+def check_wind(m):
+    v = m.vector
+    x, y, z = v.x, v.y, v.z
+    L = WIND_LIMIT
+    if not (-L <= x <= L and -L <= y <= L and -L <= z <= L):
+        raise _first_bad(("vector.x", "vector.y", "vector.z"), (x, y, z), L, "m/s")
+    return (x, y, z)
+
+
+def check_reference(m, g: float):
+    """(p0, p0', p0'') from the first point of a MultiDOFJointTrajectory, or Rejected."""
+    if not m.points or not m.points[0].transforms:
+        raise Rejected("no point with a transform: expected points[0].transforms[0] (p0), optional "
+                       "velocities[0] (p0') and accelerations[0] (p0'')")
+    pt = m.points[0]
+    t = pt.transforms[0].translation
+    p0 = (t.x, t.y, t.z)
+    bad = _first_bad(("translation.x", "translation.y", "translation.z"), p0, REF_POS_LIMIT, "m")
+    if bad is not None:
+        raise bad
+    v0 = a0 = (0.0, 0.0, 0.0)
+    if pt.velocities:
+        v = pt.velocities[0].linear
+        v0 = (v.x, v.y, v.z)
+        bad = _first_bad(("velocities[0].linear.x", "velocities[0].linear.y", "velocities[0].linear.z"), v0,
+                         REF_VEL_LIMIT, "m/s")
+        if bad is not None:
+            raise bad
+    if pt.accelerations:
+        a = pt.accelerations[0].linear
+        a0 = (a.x, a.y, a.z)
+        for n, x in zip(("x", "y", "z"), a0):
+            if not -g < x < g:
+                if math.isfinite(x):
+                    raise Rejected(f"accelerations[0].linear.{n} = {_fmt(x)} m/s^2: |p0''| must be < g = {g:g} "
+                                   "(Assumption 1)")
+                raise Rejected(f"accelerations[0].linear.{n} = {_fmt(x)}: not a finite number")
+    return p0, v0, a0
+
+
+def all_finite(*values) -> bool:
+    """True if every float in ``values`` (floats or flat tuples of floats) is finite (O(n), n small)."""
+    s = 0.0
+    for v in values:
+        if isinstance(v, (tuple, list)):
+            for x in v:
+                s += x * 0.0
+        else:
+            s += v * 0.0
+    return s == 0.0   # x * 0.0 is nan for nan and +-inf
+
+
+class InputGuard:
+    """Per-topic rejection counters, throttled warnings, diagnostics values."""
+
+    def __init__(self, node, topics, throttle_s: float = THROTTLE_S):
+        self._log = node.get_logger()
+        self.topics = tuple(topics)
+        self.total = {t: 0 for t in self.topics}
+        self.period = {t: 0 for t in self.topics}
+        self.last_reason = {}
+        self.renormalised = 0
+        self.nonfinite_outputs = 0
+        self._throttle = throttle_s
+        self._last_log = {}
+        self._suppressed = {}
+
+    def reject(self, topic: str, reason: str, extra: str = "") -> None:
+        self.total[topic] = self.total.get(topic, 0) + 1
+        self.period[topic] = self.period.get(topic, 0) + 1
+        self.last_reason[topic] = reason
+        now = time.monotonic()
+        if now - self._last_log.get(topic, -math.inf) >= self._throttle:
+            sup = self._suppressed.pop(topic, 0)
+            more = f"; {sup} more rejected since the last warning" if sup else ""
+            self._log.warning(f"{topic} rejected: {reason}; the last good value stays in force "
+                              f"({self.total[topic]} rejected so far{more}){extra}")
+            self._last_log[topic] = now
+        else:
+            self._suppressed[topic] = self._suppressed.get(topic, 0) + 1
+
+    def any_in_period(self) -> bool:
+        for n in self.period.values():
+            if n:
+                return True
+        return False
+
+    def diag(self, values: dict, level: int = OK, message: str = "running"):
+        """Add the counters to ``values``; returns (level, message) and starts a new period."""
+        recent = [f"{t} {n}" for t, n in self.period.items() if n]
+        for t in self.topics:
+            values[f"rejected.{t}"] = self.total[t]
+        values["rejected_total"] = sum(self.total.values())
+        values["rejected_last_period"] = sum(self.period.values())
+        if self.renormalised:
+            values["quaternions_renormalised"] = self.renormalised
+        values["nonfinite_outputs"] = self.nonfinite_outputs
+        if recent:
+            level = max(level, WARN)
+            last = "; ".join(f"{t}: {self.last_reason[t]}" for t, n in self.period.items() if n)
+            message = f"{message}; rejected in the last period: {', '.join(recent)} ({last})"
+            for t in self.period:
+                self.period[t] = 0
+        return level, message
