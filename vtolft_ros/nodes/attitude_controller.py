@@ -38,7 +38,7 @@ from ..core.controllers import make_attitude_controller
 from . import convert as C
 from . import guard as G
 from .common import LOOP_QOS, StepTimer, VtolftNode, run_node
-from .failsafe import LEVEL, failsafe_phase, failsafe_thrust, hover_rotor_thrusts
+from ..core.failsafe import LEVEL, failsafe_phase, failsafe_thrust, hover_rotor_thrusts
 from .position_controller import is_tick
 
 #: setpoints waiting for their partner (attitude or thrust) are bounded: a publisher of only one

@@ -34,7 +34,7 @@ from ..core.trajectory import make_trajectory
 from . import convert as C
 from . import guard as G
 from .common import LOOP_QOS, StepTimer, VtolftNode, run_node
-from .failsafe import LEVEL
+from ..core.failsafe import LEVEL
 
 
 def is_tick(t_ns: int, rate_hz: float) -> bool:
