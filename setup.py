@@ -37,6 +37,7 @@ EXECUTABLES = {
     "attitude_controller": "vtolft_ros.nodes.attitude_controller",
     "plant_simulator": "vtolft_ros.nodes.plant_simulator",
     "recorder": "vtolft_ros.bag.recorder",
+    "loop": "vtolft_ros.nodes.loop",
 }
 
 WHEEL_COMMANDS = {"bdist_wheel", "editable_wheel"}

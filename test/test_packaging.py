@@ -38,7 +38,7 @@ def _executables():
 
 
 EXECUTABLES = _executables()
-NODES = ("position_controller", "attitude_controller", "plant_simulator", "recorder")
+NODES = ("position_controller", "attitude_controller", "plant_simulator", "recorder", "loop")
 
 
 def _module_exists(module):

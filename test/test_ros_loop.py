@@ -200,3 +200,19 @@ def test_realtime_mode_runs_on_timers_and_reports_periods(tmp_path):
     assert 0.5 < s["real_time_factor"] < 1.5
     att = rd.diagnostics["vtolft/attitude_controller"]
     assert int(att["periods"]) > 100 and float(att["period_p50_ms"]) == pytest.approx(5.0, abs=1.0)
+
+
+def test_composed_loop_equals_in_process_and_writes_report(tmp_path):
+    out = tmp_path / "composed"
+    r = vtolft("run", "case1", "--composed", "--duration", "12", "--out", str(out), "--json", "--no-progress")
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert s["composed"] is True and (out / "logs" / "loop.log").is_file()
+    assert not (out / "logs" / "plant_simulator.log").exists()
+    res = simulate(load_scenario("case1"), duration=12.0)
+    rd = load_run(out / "bag")
+    assert len(rd.pos["t"]) == len(res.pos["t"]) == 1440
+    assert np.abs(rd.pos["p"] - res.pos["p"]).max() < 1e-6
+    for key in ("md_m", "sd_m", "rmse_m", "ec_n"):
+        assert s[key] == pytest.approx(res.summary()[key], rel=1e-6, abs=1e-7), key
+    assert Path(s["report"]).is_file() and (out / "report" / "error.png").is_file()

@@ -42,7 +42,8 @@ NODES = ("position_controller", "attitude_controller", "plant_simulator")
 MODULES = {"position_controller": "vtolft_ros.nodes.position_controller",
            "attitude_controller": "vtolft_ros.nodes.attitude_controller",
            "plant_simulator": "vtolft_ros.nodes.plant_simulator",
-           "recorder": "vtolft_ros.bag.recorder"}
+           "recorder": "vtolft_ros.bag.recorder",
+           "loop": "vtolft_ros.nodes.loop"}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -230,8 +231,11 @@ def write_params(path: Path, node: str, params, extra: dict):
 class Run:
     def __init__(self, scenario, controller: str, mode: str, out: Path, *, namespace=DEFAULT_NAMESPACE,
                  domain_id=None, duration=None, time_scale=1.0, progress=True, stall_timeout=10.0,
-                 allow_violations=False):
+                 allow_violations=False, composed=False):
         self.sc, self.controller, self.mode, self.out = scenario, controller, mode, Path(out)
+        self.composed = bool(composed)
+        #: the process whose exit ends the run: the plant, or the composed loop holding it
+        self.plant_proc = "loop" if self.composed else "plant_simulator"
         self.ns = namespace
         self.domain_id = domain_id
         self.duration = scenario.duration if duration is None else float(duration)
@@ -320,12 +324,26 @@ class Run:
                              input_barriers=[float(t) for t, _ in barriers] if self.mode == "lockstep" else [-1.0],
                              input_barrier_counts=[int(c) for _, c in barriers] if self.mode == "lockstep" else [0])
             write_params(out / "params" / f"{n}.yaml", n, sc.params, extra)
+        if self.composed:
+            # one file: the shared groups under /**, each node's own parameters in its section
+            sections = {}
+            for n in NODES:
+                data = yaml.safe_load((out / "params" / f"{n}.yaml").read_text())["/**"]["ros__parameters"]
+                sections[n] = data
+            shared = {k: v for k, v in sections["position_controller"].items()}
+            doc = {"/**": {"ros__parameters": shared}}
+            for n in NODES:
+                own = {k: v for k, v in sections[n].items() if k not in shared or shared[k] != v}
+                if own:
+                    doc[f"{self.ns.rstrip('/')}/{n}"] = {"ros__parameters": own}
+            (out / "params" / "loop.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
         topics = [resolve(t, self.ns) for t in ALL_TOPICS]
         types = [t.type for t in ALL_TOPICS]
         rec_params = out / "params" / "recorder.yaml"
         rec_params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
             "output": str(bag), "topics": topics, "types": types, "use_sim_time": True, "qos_depth": 0}}}))
-        info = {"scenario": sc.name, "controller": self.controller, "mode": self.mode, "duration_s": self.duration,
+        info = {"scenario": sc.name, "controller": self.controller, "mode": self.mode, "composed": self.composed,
+                "duration_s": self.duration,
                 "steady_state_start": sc.steady_state_start, "ct_threshold": sc.ct_threshold, "ct_hold": sc.ct_hold,
                 "namespace": self.ns, "domain_id": domain, "preset": sc.preset, "source": "vtolft run"}
 
@@ -356,9 +374,12 @@ class Run:
                 if self.interrupted:
                     raise self._interrupted("while starting")
                 raise RunError(self._died("recorder", "did not become ready"))
-            self._start("position_controller", out / "params" / "position_controller.yaml", env)
-            self._start("attitude_controller", out / "params" / "attitude_controller.yaml", env)
-            self._start("plant_simulator", out / "params" / "plant_simulator.yaml", env)
+            if self.composed:
+                self._start("loop", out / "params" / "loop.yaml", env)
+            else:
+                self._start("position_controller", out / "params" / "position_controller.yaml", env)
+                self._start("attitude_controller", out / "params" / "attitude_controller.yaml", env)
+                self._start("plant_simulator", out / "params" / "plant_simulator.yaml", env)
             # wait until the plant and the recorder hear our inputs
             t_end = time.monotonic() + 30.0
             while pub_fault.get_subscription_count() < 2 or pub_wind.get_subscription_count() < 2:
@@ -376,6 +397,7 @@ class Run:
                            "[{elapsed}<{remaining}{postfix}]")
                 self._bar = bar
             ei = 0
+            clock_wall = None
             last_t, last_change = -1.0, time.monotonic()
             while True:
                 spin(0.02)
@@ -397,13 +419,16 @@ class Run:
                                             refresh=False)
                 if t != last_t:
                     last_t, last_change = t, time.monotonic()
-                plant = self.procs["plant_simulator"]
+                if t >= 0:
+                    clock_wall = time.monotonic()
+                plant = self.procs[self.plant_proc]
                 if not plant.alive():
-                    wall_end = time.monotonic()
+                    # the loop proper ended with the last /clock (not counting the plant's shutdown)
+                    wall_end = clock_wall if wall_start else time.monotonic()
                     end_info = _end_line(plant.text())
                     if plant.p.returncode != 0 or not end_info:
                         reason = end_info.get("end_reason") or _exit_text(plant.p.returncode)
-                        raise RunError(self._died("plant_simulator", reason) + self._rejection_hints())
+                        raise RunError(self._died(self.plant_proc, reason) + self._rejection_hints())
                     break
                 self._check_alive(t)
                 if self.interrupted:
@@ -444,6 +469,7 @@ class Run:
         summary["real_time_factor"] = (end_info.get("t", 0.0) / (wall_end - wall_start)
                                        if wall_start and wall_end and wall_end > wall_start else None)
         summary["mode"] = self.mode
+        summary["composed"] = self.composed
         summary["domain_id"] = domain
         summary["inputs_rejected"] = info["inputs_rejected"]
         summary["bag"] = str(bag)
@@ -452,7 +478,7 @@ class Run:
 
     def _check_alive(self, t: float | None = None):
         for name, p in self.procs.items():
-            if name == "plant_simulator" and not p.alive() and p.p.returncode == 0:
+            if name == self.plant_proc and not p.alive() and p.p.returncode == 0:
                 continue
             if not p.alive():
                 at = f" at sim time {t:.2f} s" if t is not None and t >= 0 else ""
@@ -505,7 +531,7 @@ class Run:
     def _rejection_hints(self) -> str:
         """The last input rejection each node logged (a rejected input stalls the lockstep loop)."""
         hints = []
-        for name in NODES:
+        for name in (*NODES, "loop"):
             p = self.procs.get(name)
             if p is None:
                 continue
@@ -531,7 +557,7 @@ class Run:
         """
         rec = self.procs.get("recorder")
         grace = 15.0 if rec is not None and rec.alive() else 3.0
-        nodes = [self.procs[n] for n in ("plant_simulator", "position_controller", "attitude_controller")
+        nodes = [self.procs[n] for n in ("plant_simulator", "position_controller", "attitude_controller", "loop")
                  if n in self.procs]
         for p in nodes:
             if p.alive():
@@ -622,6 +648,10 @@ def add_run_parser(sub):
     r.add_argument("--domain-id", type=int, help="ROS domain id (default: a free one reserved for this run)")
     r.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="vehicle namespace (default /vtol)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--composed", action="store_true",
+                   help="run the three nodes composed in one process (the `loop` executable): same results, "
+                        "about twice as fast in lockstep; the recorder stays a process of its own")
+    r.add_argument("--no-report", action="store_true", help="do not write OUT/report (report.md and figures)")
     r.add_argument("--stall-timeout", type=float, default=10.0, help="wall seconds without progress that end the run")
     r.add_argument("-p", "--param", action="append", default=[], metavar="GROUP.NAME=VALUE",
                    help="override one parameter of the scenario's set (value as YAML), e.g. -p position.alpha_p=0.3; "
@@ -672,13 +702,21 @@ def cmd_run(args) -> int:
     progress = not args.no_progress and sys.stderr.isatty()
     run = Run(sc, controller, args.mode, out, namespace=args.namespace, domain_id=args.domain_id,
               duration=args.duration, time_scale=args.time_scale, progress=progress, stall_timeout=args.stall_timeout,
-              allow_violations=args.allow_violations)
+              allow_violations=args.allow_violations, composed=args.composed)
     try:
         summary = run.execute()
     except RunInterrupted as exc:
         print(f"vtolft: {exc}", file=sys.stderr, flush=True)
         return 128 + int(exc.signum or signal.SIGINT)
+    if not args.no_report:
+        from .analysis import write_report
+        try:
+            summary["report"] = str(write_report(summary["bag"], out / "report"))
+        except VtolftError as exc:   # the run and its bag stand; say why there is no report
+            print(f"vtolft: warning: no report: {exc}", file=sys.stderr)
     print_summary(summary, args.json)
     if not args.json:
         print(f"bag written to {summary['bag']}")
+        if summary.get("report"):
+            print(f"report written to {summary['report']}")
     return 0

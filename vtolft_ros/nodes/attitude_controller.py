@@ -37,7 +37,7 @@ from sensor_msgs.msg import JointState
 from ..core.controllers import make_attitude_controller
 from . import convert as C
 from . import guard as G
-from .common import LOOP_QOS, StepTimer, VtolftNode, run_node
+from .common import subscribe_odometry, LOOP_QOS, StepTimer, VtolftNode, run_node
 from ..core.failsafe import LEVEL, failsafe_phase, failsafe_thrust, hover_rotor_thrusts
 from .position_controller import is_tick
 
@@ -89,7 +89,7 @@ class AttitudeControllerNode(VtolftNode):
                                   self._start)
 
     def _start(self):
-        self.create_subscription(Odometry, "odometry", self.on_odometry, LOOP_QOS)
+        subscribe_odometry(self, self.on_odometry, self.rate)
         if self.mode == "realtime":
             self.started_at = self.wall_sim_s()
             self.create_loop_timer(self.rate, self.on_timer)

@@ -293,32 +293,50 @@ def run_node(factory, args=None, *, poll=0.05) -> int:
     2 if it could not start (the reason is printed on stderr, nothing half-started stays): bad or
     unknown parameters, a bad scenario.
     """
+    return run_nodes([factory], args, poll=poll)
+
+
+def run_nodes(factories, args=None, *, poll=0.05) -> int:
+    """Several nodes in one process on one executor (a composed loop); as :func:`run_node`.
+
+    The run ends when any node completes the shared ``finish_future`` (the plant does at the end of
+    its run) or on SIGINT/SIGTERM; the exit status is the first non-zero ``exit_code``.
+    """
     from rclpy.signals import SignalHandlerOptions
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     stopper = Stopper()
-    node = None
+    nodes = []
     try:
         try:
-            node = factory()
-            if hasattr(node, "check_unknown_parameters"):
-                node.check_unknown_parameters()
+            for factory in factories:
+                node = factory()
+                nodes.append(node)
+                if hasattr(node, "check_unknown_parameters"):
+                    node.check_unknown_parameters()
         except (StartupError, VtolftError) as exc:
             print(f"[vtolft] cannot start: {exc}", file=sys.stderr, flush=True)
             return 2
         ex = make_executor()
-        ex.add_node(node)
         future = rclpy.task.Future()
-        node.finish_future = future
+        for node in nodes:
+            ex.add_node(node)
+            node.finish_future = future
         while not stopper.stop and not future.done():
             ex.spin_until_future_complete(future, timeout_sec=poll)
-        code = getattr(node, "exit_code", 0)
-        if hasattr(node, "on_shutdown"):
-            node.on_shutdown()
-        drain_publishers(node, DRAIN_TIMEOUT_S)
-        return int(code)
+        code = next((int(getattr(n, "exit_code", 0)) for n in nodes if getattr(n, "exit_code", 0)), 0)
+        for node in nodes:
+            if hasattr(node, "on_shutdown"):
+                node.on_shutdown()
+        end = time.monotonic() + DRAIN_TIMEOUT_S
+        for node in nodes:
+            drain_publishers(node, max(0.1, end - time.monotonic()))
+        return code
     finally:
-        if node is not None:
-            node.destroy_node()
+        for node in nodes:
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
         try:
             rclpy.shutdown()
         except Exception:
@@ -358,3 +376,63 @@ class StepTimer:
                        period_p99_ms=f"{np.percentile(a, 99):.4f}", period_max_ms=f"{a.max():.4f}",
                        periods=len(a))
         return out
+
+
+# ------------------------------------------------------------------------------------------------
+# odometry without the deserialisation cost
+
+class _NS:
+    """A plain attribute holder (cheaper than a message object)."""
+    __slots__ = ("__dict__",)
+
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+
+def _fast_odometry(data):
+    """An object with Odometry's attribute layout for the fields the controllers read, straight from
+    the CDR bytes (~3 us instead of ~36 us for rclpy's deserialisation); None if the bytes are not
+    the expected layout (the caller then deserialises normally)."""
+    from ..analysis._cdr import CdrError, parse_odometry
+    try:
+        t_ns, (p, q, vb, w) = parse_odometry(data)
+    except (CdrError, Exception):
+        return None
+    if t_ns < 0:
+        return None
+    stamp = _NS(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+    return _NS(header=_NS(stamp=stamp),
+               pose=_NS(pose=_NS(position=_NS(x=p[0], y=p[1], z=p[2]),
+                                 orientation=_NS(w=q[0], x=q[1], y=q[2], z=q[3]))),
+               twist=_NS(twist=_NS(linear=_NS(x=vb[0], y=vb[1], z=vb[2]), angular=_NS(x=w[0], y=w[1], z=w[2]))))
+
+
+def subscribe_odometry(node, callback, rate_hz: float, qos=None):
+    """Subscribe to ``odometry`` serialized; in lockstep skip, undecoded, the stamps that are not one
+    of this node's ticks (the plant publishes odometry at 280 Hz for a 120 Hz and a 200 Hz loop),
+    and decode the rest with the fast CDR reader. ``callback`` gets an Odometry-like object."""
+    import struct
+
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import deserialize_message
+    stamp_struct = struct.Struct("<iI")
+    lockstep = node.mode == "lockstep"
+
+    def on_raw(data):
+        if lockstep and len(data) >= 12:
+            sec, nsec = stamp_struct.unpack_from(data, 4)
+            x = (sec * 1_000_000_000 + nsec) * 1e-9 * rate_hz
+            if abs(x - round(x)) * 1e9 / rate_hz >= 1000.0:
+                return
+        msg = _fast_odometry(data)
+        if msg is None:
+            try:
+                msg = deserialize_message(data, Odometry)
+            except Exception as exc:  # undecodable bytes: count and keep the last good state
+                guard = getattr(node, "guard", None)
+                if guard is not None:
+                    guard.reject("odometry", f"undecodable message ({exc})", "")
+                return
+        callback(msg)
+
+    return node.create_subscription(Odometry, "odometry", on_raw, qos or LOOP_QOS, raw=True)

@@ -33,7 +33,7 @@ from ..core.controllers import make_position_controller
 from ..core.trajectory import make_trajectory
 from . import convert as C
 from . import guard as G
-from .common import LOOP_QOS, StepTimer, VtolftNode, run_node
+from .common import subscribe_odometry, LOOP_QOS, StepTimer, VtolftNode, run_node
 from ..core.failsafe import LEVEL
 
 
@@ -73,7 +73,7 @@ class PositionControllerNode(VtolftNode):
                                    (self.pub_diag, 0)], self._start)
 
     def _start(self):
-        self.create_subscription(Odometry, "odometry", self.on_odometry, LOOP_QOS)
+        subscribe_odometry(self, self.on_odometry, self.rate)
         if self.mode == "realtime":
             self.started_at = self.wall_sim_s()
             self.create_loop_timer(self.rate, self.on_timer)
