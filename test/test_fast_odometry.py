@@ -1,4 +1,5 @@
 """The controllers' fast odometry path reads the same values rclpy's deserialisation does."""
+
 from hypothesis import given, settings, strategies as st
 
 from vtolft_ros.nodes.common import _fast_odometry
