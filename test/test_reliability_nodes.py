@@ -225,17 +225,20 @@ def test_position_realtime_without_odometry_stops_commanding_and_reports(nodes):
     n.started_at = 100.0
     n.on_timer()                              # starting: waits quietly
     assert not n.pub_att.msgs and not n.pub_diag.msgs
-    clock["t"] = 100.6
+    clock["t"] = 103.0                        # the plant has not started yet: still waiting, no alarm
     n.on_timer()
-    assert not n.pub_att.msgs and n.stale
-    level, message, vals = last_status(n.pub_diag)
-    assert level == G.WARN and "odometry stale" in message and vals["odometry_stale"] == "True"
+    assert not n.pub_att.msgs and not n.stale and not n.pub_diag.msgs
     n.on_odometry(odom(pos_tick(1)))
     n.on_timer()
     assert len(n.pub_att.msgs) == 1 and not n.stale
-    clock["t"] = 101.2                        # odometry stops again
+    clock["t"] = 103.6                        # odometry stops
     n.on_timer()
     assert len(n.pub_att.msgs) == 1 and n.stale
+    level, message, vals = last_status(n.pub_diag)
+    assert level == G.WARN and "odometry stale" in message and vals["odometry_stale"] == "True"
+    n.on_odometry(odom(pos_tick(2)))
+    n.on_timer()
+    assert len(n.pub_att.msgs) == 2 and not n.stale
 
 
 # ------------------------------------------------------------------------------------------------
@@ -327,9 +330,15 @@ def test_attitude_realtime_without_odometry_stops_commanding(nodes):
     n.started_at = 0.0
     n.on_att_sp(att_sp(0))
     n.on_thr_sp(vec(0, (0.0, 0.0, 10.0)))
-    clock["t"] = 0.8
+    clock["t"] = 0.8                          # no odometry yet: the plant has not started, no alarm
     n.on_timer()
-    assert not n.pub_cmd.msgs and n.odom_stale
+    assert not n.pub_cmd.msgs and not n.odom_stale
+    n.on_odometry(odom(0))
+    n.on_timer()
+    assert len(n.pub_cmd.msgs) == 1
+    clock["t"] = 1.4                          # odometry stops
+    n.on_timer()
+    assert len(n.pub_cmd.msgs) == 1 and n.odom_stale
     level, message, _ = last_status(n.pub_diag)
     assert level == G.WARN and "odometry stale" in message
 

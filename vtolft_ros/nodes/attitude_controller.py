@@ -195,7 +195,9 @@ class AttitudeControllerNode(VtolftNode):
         t_ns = self.get_clock().now().nanoseconds
         st = self.state
         if st is None or now - self.state_rx > self.odometry_timeout:
-            since = now - (self.state_rx if self.state_rx is not None else self.started_at)
+            if self.state_rx is None:
+                return   # the plant has not started yet (it waits for every node and the recorder)
+            since = now - self.state_rx
             if since <= self.odometry_timeout:
                 return
             if not self.odom_stale:

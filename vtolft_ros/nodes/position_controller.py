@@ -119,7 +119,9 @@ class PositionControllerNode(VtolftNode):
     def on_timer(self):
         now = self.wall_sim_s()
         if self.state is None or now - self.state_rx > self.odometry_timeout:
-            since = now - (self.state_rx if self.state_rx is not None else self.started_at)
+            if self.state_rx is None:
+                return   # the plant has not started yet (it waits for every node and the recorder)
+            since = now - self.state_rx
             if since <= self.odometry_timeout:
                 return   # starting: the first odometry is on its way
             if not self.stale:
