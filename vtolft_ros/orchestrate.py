@@ -608,28 +608,17 @@ def _jsonable(obj):
     return _clean(obj)
 
 
-def summarize_bag(bag: Path, info: dict) -> dict:
-    """The `vtolft sim` summary computed from a bag (used by `vtolft run` and `vtolft analyze`)."""
-    from .analysis.rundata import load_run
-    from .core.simulation import run_metrics
-    rd = load_run(bag, info.get("namespace", DEFAULT_NAMESPACE))
-    m = run_metrics(rd.pos, rd.att, info.get("steady_state_start", 10.0), info.get("ct_threshold", 0.1),
-                    info.get("ct_hold", 1.0))
-    dpos = rd.diagnostics.get("vtolft/position_controller", {})
-    datt = rd.diagnostics.get("vtolft/attitude_controller", {})
+#: the keys `vtolft sim --json` prints, which `vtolft run` prints too (plus its own)
+SUMMARY_KEYS = ("scenario", "controller", "duration_s", "md_m", "sd_m", "rmse_m", "max_error_m", "ec_n", "ct_s",
+                "crashed", "crash_reason", "end_reason", "per_axis", "mt_position_us", "mt_attitude_us")
 
-    def fnum(d, k):
-        try:
-            return float(d[k])
-        except (KeyError, ValueError):
-            return None
-    t_end = float(rd.pos["t"][-1]) + 1.0 / 120.0 if len(rd.pos["t"]) else 0.0
-    return {"scenario": info.get("scenario"), "controller": info.get("controller"),
-            "duration_s": round(t_end, 6), "md_m": m.get("md_m"), "sd_m": m.get("sd_m"), "rmse_m": m.get("rmse_m"),
-            "max_error_m": m.get("max_error_m"), "ec_n": m.get("ec_n"), "ct_s": m.get("ct_s"),
-            "crashed": bool(info.get("crashed")), "crash_reason": None, "end_reason": info.get("end_reason"),
-            "per_axis": m.get("per_axis"), "mt_position_us": fnum(dpos, "compute_time_mean_us"),
-            "mt_attitude_us": fnum(datt, "compute_time_mean_us")}
+
+def summarize_bag(bag: Path, info: dict) -> dict:
+    """The `vtolft sim` summary of a recorded run: the numbers `vtolft analyze` computes from the same
+    bag (one implementation; ``info`` is the run description already written beside the bag)."""
+    from .analysis.analyze import Options, analyze_bag
+    result, _rd = analyze_bag(bag, Options(namespace=info.get("namespace", DEFAULT_NAMESPACE)))
+    return {k: result.get(k) for k in SUMMARY_KEYS}
 
 
 # ------------------------------------------------------------------------------------------------

@@ -70,11 +70,3 @@ def energy_consumption(t, thrusts, end_time=None) -> float:
     last = (end_time - t[-1]) if end_time is not None else float(np.median(dt))
     w = np.append(dt, last)
     return float(np.sum(f * w) / np.sum(w))
-
-
-def summary(t, p, p0, thrusts, t_ss, ct_threshold, ct_hold) -> dict:
-    m = tracking_metrics(t, p, p0, t_ss)
-    en = np.linalg.norm(np.asarray(p, float) - np.asarray(p0, float), axis=1)
-    m["ct_s"] = convergence_time(t, en, ct_threshold, ct_hold)
-    m["ec_n"] = energy_consumption(t, thrusts)
-    return m
