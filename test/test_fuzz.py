@@ -18,14 +18,12 @@ import struct
 from pathlib import Path
 
 import pytest
-import rclpy
 import yaml
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import QuaternionStamped, Transform, Twist, Vector3Stamped
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import Odometry
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
@@ -34,6 +32,7 @@ from vtolft_ros.bag.reader import BagReader
 from vtolft_ros.core import params as P
 from vtolft_ros.core.scenario import load_scenario, scenario_from_dict
 from vtolft_ros.errors import BagError, ConfigError
+from nodekit import FakePub, ctx, make  # noqa: F401  (ctx is a fixture)
 from vtolft_ros.nodes import guard as G
 from vtolft_ros.nodes.attitude_controller import AttitudeControllerNode
 from vtolft_ros.nodes.plant_simulator import PlantSimulatorNode
@@ -137,31 +136,6 @@ LIST = st.lists(st.one_of(st.floats(0.0, 6.0), FLOAT), max_size=7)
 # node fixtures and checks
 
 
-class FakePub:
-    def __init__(self):
-        self.msgs = []
-
-    def publish(self, msg):
-        self.msgs.append(msg)
-
-    def get_subscription_count(self):
-        return 1
-
-
-@pytest.fixture(scope="module")
-def ctx():
-    c = rclpy.Context()
-    rclpy.init(context=c)
-    yield c
-    rclpy.shutdown(context=c)
-
-
-def make(cls, ctx, **params):
-    node = cls(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
-    for name in list(vars(node)):
-        if name.startswith("pub_"):
-            setattr(node, name, FakePub())
-    return node
 
 
 def finite(*vals) -> bool:

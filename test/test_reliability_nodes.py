@@ -13,7 +13,6 @@ import subprocess
 import sys
 
 import pytest
-import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import QuaternionStamped, Transform, Twist, Vector3Stamped
 from nav_msgs.msg import Odometry
@@ -22,6 +21,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
+from nodekit import ctx, make  # noqa: F401  (ctx is a fixture)
 from vtolft_ros.nodes import guard as G
 from vtolft_ros.nodes.attitude_controller import AttitudeControllerNode
 from vtolft_ros.nodes.common import StartupError
@@ -32,36 +32,6 @@ PY = sys.executable
 NAN, INF = math.nan, math.inf
 
 
-class FakePub:
-    """Stands in for a publisher: keeps what would have been published."""
-
-    def __init__(self):
-        self.msgs = []
-
-    def publish(self, msg):
-        self.msgs.append(msg)
-
-    def get_subscription_count(self):
-        return 1
-
-    def clear(self):
-        self.msgs.clear()
-
-
-@pytest.fixture(scope="module")
-def ctx():
-    c = rclpy.Context()
-    rclpy.init(context=c)
-    yield c
-    rclpy.shutdown(context=c)
-
-
-def make(cls, ctx, **params):
-    node = cls(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
-    for name in list(vars(node)):
-        if name.startswith("pub_"):
-            setattr(node, name, FakePub())
-    return node
 
 
 @pytest.fixture

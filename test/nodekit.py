@@ -1,0 +1,41 @@
+"""Node objects under test without DDS publishing: a private rclpy context and recording publishers.
+
+Shared by the handler tests (test_reliability_nodes.py) and the fuzz tests (test_fuzz.py).
+"""
+
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+
+
+class FakePub:
+    """Stands in for a node's publisher: keeps what was published, claims one matched reader."""
+
+    def __init__(self):
+        self.msgs = []
+
+    def publish(self, msg):
+        self.msgs.append(msg)
+
+    def get_subscription_count(self):
+        return 1
+
+    def clear(self):
+        self.msgs.clear()
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    c = rclpy.Context()
+    rclpy.init(context=c)
+    yield c
+    rclpy.shutdown(context=c)
+
+
+def make(cls, ctx, **params):
+    """A node of ``cls`` with parameter overrides, every ``pub_*`` replaced by a FakePub."""
+    node = cls(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    for name in list(vars(node)):
+        if name.startswith("pub_"):
+            setattr(node, name, FakePub())
+    return node
