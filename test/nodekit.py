@@ -6,15 +6,22 @@ Shared by the handler tests (test_reliability_nodes.py) and the fuzz tests (test
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 
 
 class FakePub:
-    """Stands in for a node's publisher: keeps what was published, claims one matched reader."""
+    """Stands in for a node's publisher: keeps what was published (serialized bytes, as the nodes
+    publish most messages, are deserialized with the publisher's type), claims one matched reader."""
 
-    def __init__(self):
+    def __init__(self, msg_type=None):
         self.msgs = []
+        self.msg_type = msg_type
 
     def publish(self, msg):
+        if isinstance(msg, bytes):
+            msg = deserialize_message(msg, self.msg_type)
+        elif self.msg_type is not None:
+            assert isinstance(msg, self.msg_type), f"published {type(msg).__name__}, expected {self.msg_type.__name__}"
         self.msgs.append(msg)
 
     def get_subscription_count(self):
@@ -37,5 +44,5 @@ def make(cls, ctx, **params):
     node = cls(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     for name in list(vars(node)):
         if name.startswith("pub_"):
-            setattr(node, name, FakePub())
+            setattr(node, name, FakePub(getattr(node, name).msg_type))
     return node

@@ -3,6 +3,7 @@
 import json
 import os
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -78,6 +79,30 @@ def test_recorder_lost_nothing(case3_run):
         assert counts[topic] == 8000, topic
     assert counts["/vtol/fault_active"] == 3
     assert counts["/vtol/fault"] == 3 and counts["/vtol/wind"] == 1
+
+
+def test_clock_at_40_hz_and_log_times_follow_the_stamps(case3_run):
+    """lockstep /clock runs at clock_rate (40 Hz) plus the barriers and the end; the recorder logs a
+    stamped message at its stamp when that is ahead of the last /clock (never before its stamp)."""
+    out, _ = case3_run
+    from mcap.reader import make_reader
+    from vtolft_ros.analysis._cdr import _header
+    clock, ahead, exact, total = [], 0, 0, 0
+    with open(next((out / "bag").glob("*.mcap")), "rb") as f:
+        for _s, ch, m in make_reader(f).iter_messages():
+            if ch.topic == "/clock":
+                sec, nsec = struct.unpack_from("<iI", m.data, 4)
+                clock.append(sec * 1_000_000_000 + nsec)
+            elif ch.topic == "/vtol/rotor_thrust_cmd":
+                stamp, _ = _header(m.data)
+                total += 1
+                ahead += m.log_time < stamp
+                exact += m.log_time == stamp
+    grid = {int(round(k * 1e9 / 40)) for k in range(40 * 40 + 1)}
+    assert set(clock) == grid                       # every 25 ms from 0 to 40 s, and nothing else
+    assert len(clock) <= len(grid) + 3              # + the two scheduled-input barriers and the end
+    assert total == 8000 and ahead == 0
+    assert exact > 0.5 * total      # quantised to the 40 Hz /clock only 1 in 5 (those on its grid) would be
 
 
 def test_bag_decodes_with_rosbags_and_mcap_ros2(case3_run):
@@ -216,3 +241,9 @@ def test_composed_loop_equals_in_process_and_writes_report(tmp_path):
     for key in ("md_m", "sd_m", "rmse_m", "ec_n"):
         assert s[key] == pytest.approx(res.summary()[key], rel=1e-6, abs=1e-7), key
     assert Path(s["report"]).is_file() and (out / "report" / "error.png").is_file()
+
+
+def test_plant_refuses_a_clock_rate_off_the_position_ticks():
+    r = _node("plant_simulator", "-p", "scenario:=case2", "-p", "clock_rate:=50.0")
+    assert r.returncode == 2
+    assert "clock_rate = 50.0 Hz" in r.stderr and "40" in r.stderr

@@ -466,8 +466,10 @@ class Run:
                 raise RunInterrupted(msg, failure.signum)
             raise RunError(msg)
         summary = summarize_bag(bag, info)
-        summary["real_time_factor"] = (end_info.get("t", 0.0) / (wall_end - wall_start)
-                                       if wall_start and wall_end and wall_end > wall_start else None)
+        loop_wall = end_info.get("loop_wall_s")     # the plant's own measure of its loop (start to end)
+        if not loop_wall and wall_start and wall_end and wall_end > wall_start:
+            loop_wall = wall_end - wall_start
+        summary["real_time_factor"] = end_info.get("t", 0.0) / loop_wall if loop_wall else None
         summary["mode"] = self.mode
         summary["composed"] = self.composed
         summary["domain_id"] = domain

@@ -22,7 +22,7 @@ class Topic:
 ODOMETRY = Topic("odometry", "nav_msgs/msg/Odometry", "plant_simulator", "280 Hz (every 120 Hz and 200 Hz tick)",
                  "pose of base_link in world (m, quaternion); twist in base_link (m/s, rad/s), REP 105")
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", "plant_simulator",
-              "lockstep: 120 Hz (position ticks) and at input barriers; realtime: with odometry", "sim time")
+              "lockstep: `clock_rate` (40 Hz), at input barriers and at the end; realtime: with odometry", "sim time")
 ATTITUDE_SETPOINT = Topic("attitude_setpoint", "geometry_msgs/msg/QuaternionStamped", "position_controller", "120 Hz",
                           "commanded attitude q_c (eq. 17), world <- base_link, zero yaw")
 THRUST_SETPOINT = Topic("thrust_setpoint", "geometry_msgs/msg/Vector3Stamped", "position_controller", "120 Hz",

@@ -26,7 +26,11 @@ Parameters:
 
 Messages are taken as serialized bytes (``raw=True``, never deserialized). Log (receive) time is the
 node clock: with ``use_sim_time:=true`` that is ``/clock`` time, which is 0 until the first
-``/clock`` message arrives (messages received before that are logged at 0). Publish time is set
+``/clock`` message arrives (messages received before that are logged at 0). With sim time, a
+message that starts with a ``std_msgs/Header`` whose stamp is ahead of that ``/clock`` time by less
+than 1 s is logged at its stamp instead: the lockstep plant sends ``/clock`` at 40 Hz (as ``ros2 bag
+play`` does) and the sim runs on between two of them, so this keeps 200 Hz messages apart on the
+bag's timeline. Older stamps, and unstamped messages, keep the receive time. Publish time is set
 equal to the log time: rclpy's EventsExecutor fails (``SystemError``) on raw subscriptions whose
 callback takes the message info, so the DDS source timestamp is not available.
 
@@ -44,6 +48,7 @@ from __future__ import annotations
 
 import importlib
 import signal
+import struct
 import sys
 import traceback
 from typing import Any
@@ -55,6 +60,20 @@ from vtolft_ros.errors import BagError, VtolftError
 __all__ = ["main", "RecorderNode", "qos_profiles_yaml_from_endpoints"]
 
 _SPIN_TIMEOUT_S = 0.1
+_STAMP = struct.Struct("<iI")
+#: with sim time, a stamped message whose header stamp is ahead of the last /clock by less than this is
+#: logged at its stamp (the sim advanced between two /clock messages; lockstep sends /clock at 40 Hz)
+REFINE_WINDOW_NS = 1_000_000_000
+
+
+def _has_header(cls: Any) -> bool:
+    """True if the message type starts with a ``std_msgs/Header`` (its stamp is the first CDR field)."""
+    try:
+        fields = cls.get_fields_and_field_types()
+    except AttributeError:
+        return False
+    first = next(iter(fields.items()), (None, None))
+    return first == ("header", "std_msgs/Header")
 
 
 def _msg_class(type_name: str) -> Any:
@@ -166,9 +185,10 @@ class RecorderNode:
         classes = {topic: _msg_class(ty) for topic, ty in self.topic_types.items()}
         self.writer = BagWriter(output, flush_interval_s=flush)
         self._clock = n.get_clock()
+        self._sim_time = bool(n.get_parameter("use_sim_time").value)
         self._subs = []
         for topic, cls in classes.items():
-            self._subs.append(n.create_subscription(cls, topic, self._callback_for(topic), qos, raw=True))
+            self._subs.append(n.create_subscription(cls, topic, self._callback_for(topic, cls), qos, raw=True))
 
     def _string_array(self, name: str) -> list[str] | None:
         from rclpy.exceptions import ParameterUninitializedException
@@ -181,11 +201,20 @@ class RecorderNode:
             return None
         return [str(v) for v in value]
 
-    def _callback_for(self, topic: str):
-        writer, clock, type_name = self.writer, self._clock, self.topic_types[topic]
+    def _callback_for(self, topic: str, cls: Any = None):
+        writer, type_name = self.writer, self.topic_types[topic]
+        handle = self._clock.handle           # Clock.now() without building a Time object per message
+        refine = self._sim_time and cls is not None and _has_header(cls)
+        unpack_stamp = _STAMP.unpack_from
 
         def callback(data: bytes) -> None:
-            now = clock.now().nanoseconds
+            with handle:
+                now = handle.get_now().nanoseconds
+            if refine and len(data) >= 12 and data[1] == 1:   # little-endian CDR: the header stamp at byte 4
+                sec, nsec = unpack_stamp(data, 4)
+                ahead = sec * 1_000_000_000 + nsec - now
+                if 0 < ahead < REFINE_WINDOW_NS:
+                    now += ahead
             if not writer.has_topic(topic):
                 try:
                     qos = qos_profiles_yaml_from_endpoints(self.node.get_publishers_info_by_topic(topic))

@@ -5,8 +5,8 @@ one ROS domain):
 
 ``plant``
     Ticks at the plant rate (600 Hz sim). On every position (120 Hz) or attitude (200 Hz) tick it
-    publishes a stamped ``nav_msgs/Odometry`` on ``odometry`` (and ``/clock`` on position ticks, as
-    the lockstep plant does); on attitude ticks it waits for the ``rotor_thrust_cmd`` JointState
+    publishes a stamped ``nav_msgs/Odometry`` on ``odometry`` (and ``/clock`` every ``--clock-div``
+    ticks, 15 = 40 Hz as the lockstep plant does); on attitude ticks it waits for the ``rotor_thrust_cmd`` JointState
     stamped with that tick before going on. Prints ``PING_END {json}`` (sim time, wall time of the
     loop proper, real-time factor) and exits.
 ``pos``
@@ -29,7 +29,8 @@ after the next odometry; position: reference and estimate; attitude: estimate an
 so ``critical`` vs ``full`` separates the cost of the round trips from that of the extra messages.
 
 Same QoS (:data:`vtolft_ros.nodes.common.LOOP_QOS`), same executor (:func:`make_executor`), same
-message builders (:mod:`vtolft_ros.nodes.convert`) and the same start handshake (a process takes
+message serializers (:mod:`vtolft_ros.nodes.cdr_out`), the same odometry reader
+(:func:`vtolft_ros.nodes.common.subscribe_odometry`) and the same start handshake (a process takes
 inputs only once its outputs are matched) as the nodes; the values are constants.
 """
 
@@ -41,6 +42,8 @@ import math
 import signal
 import sys
 import time
+
+from ..nodes import cdr_out as O
 
 PLANT_HZ, POS_HZ, ATT_HZ = 600.0, 120.0, 200.0
 
@@ -71,7 +74,7 @@ class _Base:
 
 
 class PlantLike(_Base):
-    def __init__(self, ns, duration, full):
+    def __init__(self, ns, duration, full, clock_div=15):
         super().__init__("bench_plant", ns)
         from geometry_msgs.msg import Vector3Stamped
         from nav_msgs.msg import Odometry
@@ -92,6 +95,7 @@ class PlantLike(_Base):
         self.dt = 1.0 / PLANT_HZ
         self.pos_div, self.att_div = int(PLANT_HZ / POS_HZ), int(PLANT_HZ / ATT_HZ)
         self.n_ticks = int(round(duration / self.dt))
+        self.clock_div = int(clock_div)
         self.k = 0
         self.waiting = None
         self.cmd_stamp = None
@@ -136,20 +140,20 @@ class PlantLike(_Base):
             pos_due = k % pos_div == 0
             att_due = k % att_div == 0
             if pos_due or att_due:
-                if pos_due:
-                    self.pub_clock.publish(self.ClockMsg(clock=C.stamp(t_ns)))
-                self.pub_odom.publish(C.odometry(t_ns, x))
+                if k % self.clock_div == 0:
+                    self.pub_clock.publish(O.clock(t_ns))
+                self.pub_odom.publish(O.odometry(t_ns, x))
             if self.deferred:
                 for pub, msg in self.deferred:
                     pub.publish(msg)
                 self.deferred.clear()
             if self.full:
                 if att_due:
-                    self.deferred += [(self.pub_thrust, C.joint_state(t_ns, effort=(4.0, 4.0, 4.0, 4.0))),
-                                      (self.pub_df, C.vector3_stamped(t_ns, (0.0, 0.0, 0.1), C.WORLD)),
-                                      (self.pub_dt, C.vector3_stamped(t_ns, (0.0, 0.0, 0.01), C.BODY))]
+                    self.deferred += [(self.pub_thrust, O.joint_state(t_ns, effort=(4.0, 4.0, 4.0, 4.0))),
+                                      (self.pub_df, O.vector3_stamped(t_ns, (0.0, 0.0, 0.1), C.WORLD)),
+                                      (self.pub_dt, O.vector3_stamped(t_ns, (0.0, 0.0, 0.01), C.BODY))]
                 if pos_due:
-                    self.deferred.append((self.pub_wind, C.vector3_stamped(t_ns, (2.0, 0.0, 0.0), C.WORLD)))
+                    self.deferred.append((self.pub_wind, O.vector3_stamped(t_ns, (2.0, 0.0, 0.0), C.WORLD)))
             if att_due and self.cmd_stamp != t_ns:
                 self.waiting = t_ns
                 return
@@ -181,8 +185,9 @@ class PosLike(_Base):
         self.ref = ((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
     def _start(self):
-        from nav_msgs.msg import Odometry
-        self.node.create_subscription(Odometry, "odometry", self.on_odom, self.qos)
+        from ..nodes.common import subscribe_odometry
+        self.node.mode = "lockstep"
+        subscribe_odometry(self.node, self.on_odom, POS_HZ, self.qos)
 
     def on_odom(self, msg):
         C = self.C
@@ -190,11 +195,11 @@ class PosLike(_Base):
         if not _is_tick(t_ns, POS_HZ):
             return
         C.from_odometry(msg)
-        self.pub_att.publish(C.quaternion_stamped(t_ns, (1.0, 0.0, 0.0, 0.0)))
-        self.pub_thr.publish(C.vector3_stamped(t_ns, (0.0, 0.0, 16.0), C.BODY))
+        self.pub_att.publish(O.quaternion_stamped(t_ns, (1.0, 0.0, 0.0, 0.0)))
+        self.pub_thr.publish(O.vector3_stamped(t_ns, (0.0, 0.0, 16.0), C.BODY))
         if self.full:
-            self.pub_ref.publish(C.reference(t_ns, self.ref))
-            self.pub_est.publish(C.vector3_stamped(t_ns, (0.0, 0.0, 0.0), C.WORLD))
+            self.pub_ref.publish(O.reference(t_ns, self.ref))
+            self.pub_est.publish(O.vector3_stamped(t_ns, (0.0, 0.0, 0.0), C.WORLD))
 
 
 class AttLike(_Base):
@@ -218,8 +223,9 @@ class AttLike(_Base):
         self.when_matched([self.pub_cmd], self._start)
 
     def _start(self):
-        from nav_msgs.msg import Odometry
-        self.node.create_subscription(Odometry, "odometry", self.on_odom, self.qos)
+        from ..nodes.common import subscribe_odometry
+        self.node.mode = "lockstep"
+        subscribe_odometry(self.node, self.on_odom, ATT_HZ, self.qos)
 
     def on_q(self, msg):
         s = self.C.stamp_ns(msg.header.stamp)
@@ -257,10 +263,10 @@ class AttLike(_Base):
         self.pending = None
         C = self.C
         C.from_odometry(msg)
-        self.pub_cmd.publish(C.joint_state(t_ns, effort=(4.0, 4.0, 4.0, 4.0)))
+        self.pub_cmd.publish(O.joint_state(t_ns, effort=(4.0, 4.0, 4.0, 4.0)))
         if self.full:
-            self.pub_est.publish(C.vector3_stamped(t_ns, (0.0, 0.0, 0.0), C.BODY))
-            self.pub_qcf.publish(C.quaternion_stamped(t_ns, sp[1]))
+            self.pub_est.publish(O.vector3_stamped(t_ns, (0.0, 0.0, 0.0), C.BODY))
+            self.pub_qcf.publish(O.quaternion_stamped(t_ns, sp[1]))
 
 
 class Observer(_Base):
@@ -316,6 +322,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, action="append", default=[], help="timers: rate in Hz (repeatable)")
     ap.add_argument("--ns", default="/vtol")
     ap.add_argument("--duration", type=float, default=5.0, help="plant: sim seconds to run")
+    ap.add_argument("--clock-div", type=int, default=15, help="plant: ticks per /clock (15 = 40 Hz, the plant's default)")
     ap.add_argument("--pattern", choices=("critical", "full"), default="critical")
     ap.add_argument("--topic", action="append", default=[], help="observe: TOPIC:pkg/msg/Type (repeatable)")
     ap.add_argument("--result", help="observe: JSON file to write the arrival times to")
@@ -333,7 +340,7 @@ def main(argv=None) -> int:
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, on_signal)
     full = a.pattern == "full"
-    obj = {"plant": lambda: PlantLike(a.ns, a.duration, full), "pos": lambda: PosLike(a.ns, full),
+    obj = {"plant": lambda: PlantLike(a.ns, a.duration, full, a.clock_div), "pos": lambda: PosLike(a.ns, full),
            "att": lambda: AttLike(a.ns, full), "observe": lambda: Observer(a.ns, a.topic),
            "timers": lambda: Timers(a.ns, a.rate or [POS_HZ, ATT_HZ], a.duration)}[a.role]()
     ex = make_executor()

@@ -211,12 +211,12 @@ def rows(res: dict) -> list:
             row("messages", "per-message cost", "error: " + r["error"][:80])
         else:
             o = r["per_message_us"].get("odometry", {})
-            row("messages", "odometry build/ser/deser us",
-                f"{o.get('build_us', 0):.1f} / {o.get('serialize_us', 0):.1f} / {o.get('deserialize_us', 0):.1f}",
+            row("messages", "odometry build / read us", f"{o.get('build_us', 0):.1f} / {o.get('read_us', 0):.1f}",
+                f"rclpy {o.get('rclpy_build_serialize_us', 0):.1f} / {o.get('rclpy_deserialize_us', 0):.1f}; "
                 f"{o.get('bytes')} B")
             row("messages", "Python msg work, ms per sim s", f"{r['loop_ms_per_sim_s']:.1f}",
-                f"{r['messages_per_sim_s']} msgs/sim s published, {r['critical_path_messages_per_sim_s']} on the "
-                "critical path")
+                f"rclpy messages {r.get('rclpy_loop_ms_per_sim_s', 0):.1f}; {r['messages_per_sim_s']} msgs/sim s "
+                f"published, {r['critical_path_messages_per_sim_s']} on the critical path")
     r = res.get("realtime")
     if r:
         if "error" in r:

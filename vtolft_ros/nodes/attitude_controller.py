@@ -35,9 +35,10 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
 from ..core.controllers import make_attitude_controller
+from . import cdr_out as O
 from . import convert as C
 from . import guard as G
-from .common import subscribe_odometry, LOOP_QOS, StepTimer, VtolftNode, run_node
+from .common import LOOP_QOS, StepTimer, VtolftNode, run_node, subscribe_fast, subscribe_odometry
 from ..core.failsafe import LEVEL, failsafe_phase, failsafe_thrust, hover_rotor_thrusts
 from .position_controller import is_tick
 
@@ -83,8 +84,8 @@ class AttitudeControllerNode(VtolftNode):
         self.pub_est = self.create_publisher(Vector3Stamped, "attitude_controller/estimate", LOOP_QOS)
         self.pub_qcf = self.create_publisher(QuaternionStamped, "attitude_controller/q_c_filtered", LOOP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", LOOP_QOS)
-        self.create_subscription(QuaternionStamped, "attitude_setpoint", self.on_att_sp, LOOP_QOS)
-        self.create_subscription(Vector3Stamped, "thrust_setpoint", self.on_thr_sp, LOOP_QOS)
+        subscribe_fast(self, QuaternionStamped, "attitude_setpoint", self.on_att_sp)
+        subscribe_fast(self, Vector3Stamped, "thrust_setpoint", self.on_thr_sp)
         self.when_outputs_matched([(self.pub_cmd, 1), (self.pub_est, 0), (self.pub_qcf, 0), (self.pub_diag, 0)],
                                   self._start)
 
@@ -263,10 +264,10 @@ class AttitudeControllerNode(VtolftNode):
                 f"non-finite controller output at t = {t_ns * 1e-9:.4f} s: controller rebuilt (estimator and filter "
                 f"reset), published the level-hover command {tuple(round(f, 4) for f in cmd)} N instead",
                 throttle_duration_sec=2.0)
-        self.pub_cmd.publish(C.joint_state(t_ns, effort=cmd))
+        self.pub_cmd.publish(O.joint_state(t_ns, effort=cmd))
         if tau_hat is not None:
-            self.pub_est.publish(C.vector3_stamped(t_ns, tau_hat, C.BODY))
-            self.pub_qcf.publish(C.quaternion_stamped(t_ns, qcf))
+            self.pub_est.publish(O.vector3_stamped(t_ns, tau_hat, C.BODY))
+            self.pub_qcf.publish(O.quaternion_stamped(t_ns, qcf))
         if t_ns >= self.next_diag_ns:
             if self.failsafe is not None:
                 self.publish_diagnostics(t_ns, G.WARN, f"failsafe ({self.failsafe[1]}): no fresh setpoint for "

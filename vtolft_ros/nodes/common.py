@@ -436,3 +436,61 @@ def subscribe_odometry(node, callback, rate_hz: float, qos=None):
         callback(msg)
 
     return node.create_subscription(Odometry, "odometry", on_raw, qos or LOOP_QOS, raw=True)
+
+
+# ------------------------------------------------------------------------------------------------
+# the other loop inputs without the deserialisation cost
+
+def _stamp_ns_obj(t_ns):
+    return _NS(stamp=_NS(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000))
+
+
+def _fast_quaternion_stamped(data):
+    from ..analysis._cdr import parse_quaternion_stamped
+    t_ns, (w, x, y, z) = parse_quaternion_stamped(data)
+    return _NS(header=_stamp_ns_obj(t_ns), quaternion=_NS(w=w, x=x, y=y, z=z))
+
+
+def _fast_vector3_stamped(data):
+    from ..analysis._cdr import parse_vector3_stamped
+    t_ns, (x, y, z) = parse_vector3_stamped(data)
+    return _NS(header=_stamp_ns_obj(t_ns), vector=_NS(x=x, y=y, z=z))
+
+
+def _fast_joint_state_effort(data):
+    from ..analysis._cdr import parse_joint_state_effort
+    t_ns, effort = parse_joint_state_effort(data)
+    return _NS(header=_stamp_ns_obj(t_ns), effort=effort)
+
+
+#: fast readers of the loop's critical-path inputs (the fields their handlers read)
+FAST_READERS = {"geometry_msgs/msg/QuaternionStamped": _fast_quaternion_stamped,
+                "geometry_msgs/msg/Vector3Stamped": _fast_vector3_stamped,
+                "sensor_msgs/msg/JointState": _fast_joint_state_effort}
+
+
+def subscribe_fast(node, msg_type, topic: str, callback, qos=None):
+    """Subscribe serialized and hand ``callback`` an object with the message's attribute layout for
+    the fields the loop's handlers read (stamp, quaternion / vector / effort), parsed straight from
+    the CDR bytes (1-2 us instead of 10-15 us for rclpy's conversion). Bytes of another layout
+    (big-endian, corrupt) are deserialized normally; undecodable ones are counted as rejected input."""
+    from rclpy.serialization import deserialize_message
+
+    from ..analysis._cdr import CdrError
+    name = f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+    fast = FAST_READERS[name]
+
+    def on_raw(data):
+        try:
+            msg = fast(data)
+        except (CdrError, ValueError, TypeError):
+            try:
+                msg = deserialize_message(data, msg_type)
+            except Exception as exc:
+                guard = getattr(node, "guard", None)
+                if guard is not None:
+                    guard.reject(topic, f"undecodable message ({exc})", "")
+                return
+        callback(msg)
+
+    return node.create_subscription(msg_type, topic, on_raw, qos or LOOP_QOS, raw=True)

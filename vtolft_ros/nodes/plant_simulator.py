@@ -3,10 +3,11 @@
 Subscribes: ``rotor_thrust_cmd`` (JointState effort, N), ``fault`` (Float64MultiArray, 4 values
 v_i in [0, 1)), ``wind`` (Vector3Stamped, mean wind m/s, world). Inputs take effect at the next
 plant step.
-Publishes: ``/clock``, ``odometry`` (at every position and attitude tick), ``rotor_thrust`` (actual
-f_i, at attitude ticks), ``disturbance/force`` and ``disturbance/torque`` (the true lumped
-disturbances, attitude ticks), ``fault_active`` (on change), ``wind_active`` (position ticks),
-``/diagnostics``.
+Publishes: ``/clock`` (lockstep: at ``clock_rate``, 40 Hz by default as ``ros2 bag play`` does, and at
+input barriers and the end; realtime: with every odometry), ``odometry`` (at every position and
+attitude tick), ``rotor_thrust`` (actual f_i, at attitude ticks), ``disturbance/force`` and
+``disturbance/torque`` (the true lumped disturbances, attitude ticks), ``fault_active`` (on change),
+``wind_active`` (position ticks), ``/diagnostics``.
 
 lockstep: the plant advances only after the rotor commands stamped with the current attitude
 tick have arrived. Optional input barriers (``input_barriers`` times with cumulative
@@ -47,9 +48,10 @@ from ..core.plant import Plant, initial_state
 from ..core.simulation import check_envelope, loop_divisors
 from ..core.wind import WindField
 from ..errors import ConfigError
+from . import cdr_out as O
 from . import convert as C
 from . import guard as G
-from .common import LOOP_QOS, StartupError, VtolftNode, run_node
+from .common import LOOP_QOS, StartupError, VtolftNode, run_node, subscribe_fast
 
 
 class PlantSimulatorNode(VtolftNode):
@@ -65,6 +67,9 @@ class PlantSimulatorNode(VtolftNode):
             description="cumulative number of fault/wind messages required at each barrier", read_only=True))
         d("wait_subscribers", 2, ParameterDescriptor(
             description="lockstep: start once odometry has this many subscribers", read_only=True))
+        d("clock_rate", 40.0, ParameterDescriptor(
+            description="lockstep: /clock rate (Hz), a divisor of the plant rate that falls on position ticks; "
+                        "realtime publishes /clock with every odometry", read_only=True))
         d("start_delay", 0.2, ParameterDescriptor(description="s of wall time to wait after discovery", read_only=True))
         self.stall_timeout = self.declare_duration(
             "stall_timeout", 10.0, "lockstep: end the run with an error if no progress for this many wall seconds")
@@ -90,6 +95,7 @@ class PlantSimulatorNode(VtolftNode):
         except ConfigError as exc:
             raise StartupError(str(exc)) from None
         self.dt = 1.0 / prm.plant.rate_hz
+        self.clock_div = self._clock_divisor(float(gp("clock_rate").value), prm.plant.rate_hz, self.pos_div)
         sc = self.scenario
         x0 = initial_state(sc.initial_position, tuple(math.radians(a) for a in sc.initial_euler_deg))
         self.plant = Plant(prm.vehicle, prm.plant, x0)
@@ -109,6 +115,7 @@ class PlantSimulatorNode(VtolftNode):
         self.f_max = prm.vehicle.rotor_thrust_max
         self.guard = G.InputGuard(self, ("rotor_thrust_cmd", "fault", "wind"))
         self.started = False
+        self.loop_wall0 = None      # perf_counter at the start of the loop (for its real-time factor)
         self.finished = False
         self.exit_code = 0
         self.fault_published = None
@@ -122,7 +129,7 @@ class PlantSimulatorNode(VtolftNode):
         self.pub_fault = self.create_publisher(JointState, "fault_active", LOOP_QOS)
         self.pub_wind = self.create_publisher(Vector3Stamped, "wind_active", LOOP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", LOOP_QOS)
-        self.create_subscription(JointState, "rotor_thrust_cmd", self.on_cmd, LOOP_QOS)
+        subscribe_fast(self, JointState, "rotor_thrust_cmd", self.on_cmd)
         self.create_subscription(Float64MultiArray, "fault", self.on_fault, LOOP_QOS)
         self.create_subscription(Vector3Stamped, "wind", self.on_wind, LOOP_QOS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -132,6 +139,17 @@ class PlantSimulatorNode(VtolftNode):
         self.traj = sc.trajectory()
         self.get_logger().info(f"plant at {prm.plant.rate_hz:g} Hz, mode {self.mode}, scenario {sc.name}, "
                                f"duration {self.duration:g} s")
+
+    @staticmethod
+    def _clock_divisor(rate: float, plant_hz: float, pos_div: int) -> int:
+        """Plant ticks per lockstep /clock message; the rate must divide the plant rate on position ticks."""
+        div = plant_hz / rate if math.isfinite(rate) and rate > 0 else 0.0
+        if div < 1 - 1e-9 or abs(div - round(div)) > 1e-9 or round(div) % pos_div:
+            raise StartupError(
+                f"parameter clock_rate = {rate!r} Hz: must be > 0 and the plant rate ({plant_hz:g} Hz) divided by a "
+                f"whole multiple of {pos_div} (a /clock on position ticks), e.g. "
+                f"{', '.join(f'{plant_hz / (pos_div * m):g}' for m in (1, 3, 6, 12))} Hz")
+        return int(round(div))
 
     # -- inputs ---------------------------------------------------------------------------------
     def on_cmd(self, msg):
@@ -195,6 +213,7 @@ class PlantSimulatorNode(VtolftNode):
         if time.monotonic() - self._discovered_at < self.start_delay:
             return
         self.started = True
+        self.loop_wall0 = time.perf_counter()
         self._start_timer.cancel()
         self._last_progress = (time.monotonic(), 0)
         self.get_logger().info("starting")
@@ -247,7 +266,7 @@ class PlantSimulatorNode(VtolftNode):
                     if self.inputs_received < self.barriers[0][1]:
                         if self.phase != "barrier":
                             self.phase = "barrier"
-                            self.pub_clock.publish(ClockMsg(clock=C.stamp(t_ns)))
+                            self.pub_clock.publish(O.clock(t_ns))
                         return
                     self.barriers.pop(0)
                     continue
@@ -276,12 +295,12 @@ class PlantSimulatorNode(VtolftNode):
         pos_due = k % self.pos_div == 0
         if pos_due or k % self.att_div == 0:
             # the controllers' input first (the critical path), then what only the bag needs
-            if pos_due or self.mode == "realtime":
-                self.pub_clock.publish(ClockMsg(clock=C.stamp(t_ns)))
-            self.pub_odom.publish(C.odometry(t_ns, self.plant.state))
+            if self.mode == "realtime" or k % self.clock_div == 0:
+                self.pub_clock.publish(O.clock(t_ns))
+            self.pub_odom.publish(O.odometry(t_ns, self.plant.state))
         self.flush_outputs()
         if self.fault != self.fault_published:
-            self.pub_fault.publish(C.joint_state(t_ns, position=self.fault))
+            self.pub_fault.publish(O.joint_state(t_ns, position=self.fault))
             self.fault_published = self.fault
 
     def step_tick(self, k, t_ns):
@@ -290,11 +309,11 @@ class PlantSimulatorNode(VtolftNode):
         plant.step(self.rotor_cmd, self.fault, w)
         out = self.deferred
         if k % self.att_div == 0:
-            out.append((self.pub_thrust, C.joint_state(t_ns, effort=plant.thrust_actual)))
-            out.append((self.pub_df, C.vector3_stamped(t_ns, plant.disturbance_force, C.WORLD)))
-            out.append((self.pub_dt, C.vector3_stamped(t_ns, plant.disturbance_torque, C.BODY)))
+            out.append((self.pub_thrust, O.joint_state(t_ns, effort=plant.thrust_actual)))
+            out.append((self.pub_df, O.vector3_stamped(t_ns, plant.disturbance_force, C.WORLD)))
+            out.append((self.pub_dt, O.vector3_stamped(t_ns, plant.disturbance_torque, C.BODY)))
         if k % self.pos_div == 0:
-            out.append((self.pub_wind, C.vector3_stamped(t_ns, w, C.WORLD)))
+            out.append((self.pub_wind, O.vector3_stamped(t_ns, w, C.WORLD)))
         if k % 600 == 0 and plant.crashed is None:
             reason = check_envelope(plant, self.traj(k * self.dt)[0])
             if reason:
@@ -359,11 +378,15 @@ class PlantSimulatorNode(VtolftNode):
         self.exit_code = code
         self.flush_outputs()
         t = self.k * self.dt
+        if self.started and self.mode == "lockstep":
+            self.pub_clock.publish(O.clock(int(round(t * 1e9))))   # where the sim time ended
         level = 0 if code == 0 and not reason.startswith("crashed") else 2
         vals = {"t": f"{t:.3f}", "end_reason": reason, "inputs_received": self.inputs_received}
         level, _msg = self.guard.diag(vals, level, reason)
         self.pub_diag.publish(C.diagnostics(int(round(t * 1e9)), "vtolft/plant_simulator", level, reason, vals))
-        print("VTOLFT_END " + json.dumps({"end_reason": reason, "t": t, "crashed": self.plant.crashed}), flush=True)
+        wall = time.perf_counter() - self.loop_wall0 if self.loop_wall0 is not None else None
+        print("VTOLFT_END " + json.dumps({"end_reason": reason, "t": t, "crashed": self.plant.crashed,
+                                          "loop_wall_s": wall}), flush=True)
         if code:
             self.get_logger().error(reason)
         fut = getattr(self, "finish_future", None)

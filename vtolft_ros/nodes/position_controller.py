@@ -31,6 +31,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ..core.controllers import make_position_controller
 from ..core.trajectory import make_trajectory
+from . import cdr_out as O
 from . import convert as C
 from . import guard as G
 from .common import subscribe_odometry, LOOP_QOS, StepTimer, VtolftNode, run_node
@@ -157,11 +158,11 @@ class PositionControllerNode(VtolftNode):
                 throttle_duration_sec=2.0)
             self.ctrl = make_position_controller(self.controller_name, self.params)
             q_c, thrust, u_hat = LEVEL, self.hover_thrust, None
-        self.pub_att.publish(C.quaternion_stamped(t_ns, q_c))
-        self.pub_thr.publish(C.vector3_stamped(t_ns, (0.0, 0.0, thrust), C.BODY))
-        self.pub_ref.publish(C.reference(t_ns, ref))
+        self.pub_att.publish(O.quaternion_stamped(t_ns, q_c))
+        self.pub_thr.publish(O.vector3_stamped(t_ns, (0.0, 0.0, thrust), C.BODY))
+        self.pub_ref.publish(O.reference(t_ns, ref))
         if u_hat is not None:
-            self.pub_est.publish(C.vector3_stamped(t_ns, u_hat, C.WORLD))
+            self.pub_est.publish(O.vector3_stamped(t_ns, u_hat, C.WORLD))
         if t_ns >= self.next_diag_ns:
             self.publish_diagnostics(t_ns)
             self.next_diag_ns = t_ns + 1_000_000_000
