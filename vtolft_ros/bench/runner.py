@@ -12,6 +12,9 @@ import traceback
 from pathlib import Path
 
 from . import PARTS, TARGETS
+from .messages import RATES as _LOOP_RATES
+
+LOOP_MSGS = sum(r for r, _ in _LOOP_RATES.values())   # messages per sim s the lockstep loop publishes
 
 
 def meta(quick: bool, parts) -> dict:
@@ -250,8 +253,8 @@ def rows(res: dict) -> list:
             tried = ", ".join(f"{s['rate_target']:.0f}{'' if s['lossless'] else ' LOSS'}"
                               f"{'' if s['publisher_sustained'] else ' (pub ' + _f(s['rate_achieved'], '{:.0f}') + ')'}"
                               for s in r["steps"])
-            row("recorder", "highest lossless msg/s", _f(hl, "{:.0f}"), f"tried {tried}; the loop makes 2200 "
-                "msgs per sim s (11000/s at 5x)", None,
+            row("recorder", "highest lossless msg/s", _f(hl, "{:.0f}"), f"tried {tried}; the loop makes {LOOP_MSGS} "
+                f"msgs per sim s ({5 * LOOP_MSGS}/s at 5x)", None,
                 f">= {TARGETS['recorder_msgs']:g}", None if hl is None else hl >= TARGETS["recorder_msgs"])
     r = res.get("sweep")
     if r:
