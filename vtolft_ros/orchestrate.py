@@ -419,8 +419,8 @@ class Run:
                                             refresh=False)
                 if t != last_t:
                     last_t, last_change = t, time.monotonic()
-                if t >= 0:
-                    clock_wall = time.monotonic()
+                    if t >= 0:
+                        clock_wall = last_change     # when the sim time last moved
                 plant = self.procs[self.plant_proc]
                 if not plant.alive():
                     # the loop proper ended with the last /clock (not counting the plant's shutdown)
