@@ -1,5 +1,6 @@
 """Reliability of `vtolft run` on real processes and real DDS: garbage inputs, signals, killed
-processes (nodes and the recorder), isolation of concurrent runs, validation before anything
+processes (nodes and the recorder), a frozen position controller in realtime (the failsafe and its
+recovery), isolation of concurrent runs, validation before anything
 starts, a stalled lockstep loop.
 
 Runs are short and several are started concurrently to keep the file's wall time low; nothing
@@ -424,3 +425,49 @@ def test_a_rejected_input_in_lockstep_ends_the_run_with_a_clear_stall_reason(tmp
     assert "inputs rejected by the nodes" in stderr
     assert "rotor_thrust_cmd rejected: stamp 1000.000000 s is ahead of the plant's sim time" in stderr
     assert_finalised(out / "bag", min_samples=1)
+
+
+def test_realtime_setpoint_loss_failsafe_and_recovery_on_real_processes(tmp_path):
+    """realtime `vtolft run`: the position controller frozen (SIGSTOP) for 3.5 s -> the attitude
+    controller keeps commanding, enters the failsafe (level hover at hover thrust, then descent),
+    and leaves it when the setpoints return (SIGCONT); the vehicle stays up and the run completes."""
+    out = tmp_path / "rt"
+    proc = start_run(out, "hover", "--mode", "realtime", "--duration", "14")
+    wait_started(out, proc)
+    time.sleep(5.0)                       # climbed to 1 m (0.5 m/s) and holding
+    pid = pid_of(out, "position_controller")
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        time.sleep(3.3)                   # > setpoint_timeout 1 s + failsafe_hold 2 s: the descent begins
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    code, stdout, stderr = finish(proc, 180)
+    assert code == 0, stderr[-3000:]
+    summary = summary_of(stdout)
+    assert summary["crashed"] is False and summary["end_reason"] == "completed"
+
+    bag = out / "bag"
+    reader = BagReader(bag)
+    sp = sorted(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                for _t, _l, m in reader.messages("/vtol/attitude_setpoint"))
+    gaps = [(b - a, a, b) for a, b in zip(sp, sp[1:])]
+    gap, g0, g1 = max(gaps)
+    assert 3.0 < gap < 5.0, gaps[-5:]     # the freeze, in sim time (realtime at 1x)
+    cmd_t = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+             for _t, _l, m in reader.messages("/vtol/rotor_thrust_cmd")]
+    in_gap = [t for t in cmd_t if g0 < t < g1]
+    assert len(in_gap) > 0.8 * 200 * gap  # the attitude loop kept commanding at ~200 Hz
+    odom = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position.z)
+            for _t, _l, m in reader.messages("/vtol/odometry")]
+    t, z = [o[0] for o in odom], [o[1] for o in odom]
+    zs_gap = [zz for tt, zz in zip(t, z) if g0 < tt < g1]
+    assert zs_gap and min(zs_gap) > 0.3   # level hover, then < 1 s of the 0.7 m/s descent (no fall)
+    z_end = [zz for tt, zz in zip(t, z) if tt > t[-1] - 0.5]
+    assert abs(sum(z_end) / len(z_end) - 1.0) < 0.25   # back to the 1 m reference after recovery
+
+    log = (out / "logs" / "attitude_controller.log").read_text(errors="replace")
+    assert "no fresh setpoint" in log and "failsafe" in log
+    assert "fresh setpoints again: leaving the failsafe" in log
+    diag = statuses(bag, "vtolft/attitude_controller")
+    assert any(v.get("failsafe") in ("hold", "descend") for _lvl, _msg, v in diag)
+    assert diag[-1][2]["failsafe"] == "off" and int(diag[-1][2]["failsafe_entries"]) >= 1
