@@ -182,6 +182,43 @@ def schedule_plan(scenario):
     return ev, barriers
 
 
+class SchedulePlayer:
+    """Plays a scenario's fault/wind events (``schedule_plan``) on the real ``fault`` and ``wind``
+    topics of ``node``: each event once the sim time reaches it, the t = 0 ones as soon as called
+    (the plant holds at each event's time until they arrive: its input barriers)."""
+
+    def __init__(self, node, events, qos=None):
+        from geometry_msgs.msg import Vector3Stamped
+        from std_msgs.msg import Float64MultiArray
+
+        from .nodes.common import LOOP_QOS
+        self._fault_msg = Float64MultiArray
+        self.pub_fault = node.create_publisher(Float64MultiArray, "fault", qos or LOOP_QOS)
+        self.pub_wind = node.create_publisher(Vector3Stamped, "wind", qos or LOOP_QOS)
+        self.events = list(events)
+        self.next = 0
+
+    def matched(self, readers: int = 1) -> bool:
+        """Both topics have at least ``readers`` subscribers (the plant, and the recorder if any)."""
+        return (self.pub_fault.get_subscription_count() >= readers
+                and self.pub_wind.get_subscription_count() >= readers)
+
+    def play(self, t: float) -> int:
+        """Publish every event due at sim time ``t`` (s; < 0 before the first /clock); returns how many."""
+        from .nodes.cdr_out import vector3_stamped
+        n = 0
+        ev = self.events
+        while self.next < len(ev) and (ev[self.next][0] <= t + 1e-9 or ev[self.next][0] == 0.0):
+            _te, kind, val = ev[self.next]
+            if kind == "fault":
+                self.pub_fault.publish(self._fault_msg(data=[float(v) for v in val]))
+            else:
+                self.pub_wind.publish(vector3_stamped(int(round(max(t, 0.0) * 1e9)), val, "world"))
+            self.next += 1
+            n += 1
+        return n
+
+
 def apply_param_overrides(params, items, where: str = "--param"):
     """Params with ``group.name=value`` overrides (values parsed as YAML) applied and validated."""
     from .core import params as P
@@ -302,9 +339,7 @@ class Run:
         import rclpy
         from rclpy.signals import SignalHandlerOptions
         from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import Vector3Stamped
         from rosgraph_msgs.msg import Clock
-        from std_msgs.msg import Float64MultiArray
         from .nodes.common import LOOP_QOS, make_executor
 
         env = self._env(domain)
@@ -355,8 +390,7 @@ class Run:
         node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__(
             "t", m.clock.sec + m.clock.nanosec * 1e-9), LOOP_QOS)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, LOOP_QOS)
-        pub_fault = node.create_publisher(Float64MultiArray, "fault", LOOP_QOS)
-        pub_wind = node.create_publisher(Vector3Stamped, "wind", LOOP_QOS)
+        player = SchedulePlayer(node, events)
         future = rclpy.task.Future()
 
         def spin(seconds):
@@ -382,7 +416,7 @@ class Run:
                 self._start("plant_simulator", out / "params" / "plant_simulator.yaml", env)
             # wait until the plant and the recorder hear our inputs
             t_end = time.monotonic() + 30.0
-            while pub_fault.get_subscription_count() < 2 or pub_wind.get_subscription_count() < 2:
+            while not player.matched(2):
                 self._check_alive()
                 if self.interrupted:
                     raise self._interrupted("while starting")
@@ -396,7 +430,6 @@ class Run:
                            file=sys.stderr, mininterval=0.5, bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s "
                            "[{elapsed}<{remaining}{postfix}]")
                 self._bar = bar
-            ei = 0
             clock_wall = None
             last_t, last_change = -1.0, time.monotonic()
             while True:
@@ -404,14 +437,7 @@ class Run:
                 t = clock["t"]
                 if t >= 0 and wall_start is None:
                     wall_start = time.monotonic()
-                while ei < len(events) and (events[ei][0] <= t + 1e-9 or events[ei][0] == 0.0):
-                    _te, kind, val = events[ei]
-                    if kind == "fault":
-                        pub_fault.publish(Float64MultiArray(data=list(val)))
-                    else:
-                        from .nodes.convert import vector3_stamped
-                        pub_wind.publish(vector3_stamped(int(round(max(t, 0) * 1e9)), val, "world"))
-                    ei += 1
+                player.play(t)
                 if bar is not None and t > bar.n:
                     bar.update(round(t - bar.n, 3))
                     if wall_start:

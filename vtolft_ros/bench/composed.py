@@ -35,16 +35,14 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     import rclpy
-    from geometry_msgs.msg import Vector3Stamped
     from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64MultiArray
 
     from ..nodes.attitude_controller import AttitudeControllerNode
     from ..nodes.common import LOOP_QOS, make_executor
-    from ..nodes.convert import vector3_stamped
     from ..nodes.plant_simulator import PlantSimulatorNode
     from ..nodes.position_controller import PositionControllerNode
+    from ..orchestrate import SchedulePlayer
 
     with open(a.events) as fh:
         events = [tuple(e) for e in json.load(fh)]
@@ -56,22 +54,13 @@ def main(argv=None) -> int:
         orch = rclpy.create_node("bench_orchestrator", namespace=a.ns, enable_rosout=False,
                                  start_parameter_services=False)
         nodes.append(orch)
-        pub_fault = orch.create_publisher(Float64MultiArray, "fault", LOOP_QOS)
-        pub_wind = orch.create_publisher(Vector3Stamped, "wind", LOOP_QOS)
-        st = {"ei": 0, "t": -1.0, "first": None, "last": None}
+        player = SchedulePlayer(orch, events)
+        st = {"t": -1.0, "first": None, "last": None}
 
         def pump():
             # the t = 0 inputs go out as soon as the plant hears us, /clock or not (as vtolft run)
-            t = st["t"]
-            if pub_fault.get_subscription_count() < 1 or pub_wind.get_subscription_count() < 1:
-                return
-            while st["ei"] < len(events) and (events[st["ei"]][0] <= t + 1e-9 or events[st["ei"]][0] == 0.0):
-                _te, kind, val = events[st["ei"]]
-                if kind == "fault":
-                    pub_fault.publish(Float64MultiArray(data=[float(v) for v in val]))
-                else:
-                    pub_wind.publish(vector3_stamped(int(round(max(t, 0) * 1e9)), val, "world"))
-                st["ei"] += 1
+            if player.matched():
+                player.play(st["t"])
 
         def on_clock(m):
             t = m.clock.sec + m.clock.nanosec * 1e-9

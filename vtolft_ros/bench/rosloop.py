@@ -145,13 +145,11 @@ def _write_node_params(sc, controller, duration, pdir: Path, recorder: bool) -> 
 def lockstep_no_recorder(work: Path, duration: float, controller: str = "proposed",
                          scenario: str = LOCKSTEP_SCENARIO) -> dict:
     import rclpy
-    from geometry_msgs.msg import Vector3Stamped
     from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64MultiArray
     from ..core.scenario import load_scenario
     from ..nodes.common import LOOP_QOS, make_executor
-    from ..nodes.convert import vector3_stamped
+    from ..orchestrate import SchedulePlayer
 
     sc = load_scenario(scenario)
     events, _ = schedule_plan(sc)
@@ -164,27 +162,18 @@ def lockstep_no_recorder(work: Path, duration: float, controller: str = "propose
         os.environ[k] = env[k]
     rclpy.init(domain_id=lease.id, signal_handler_options=SignalHandlerOptions.NO)
     procs = {}
-    st = {"ei": 0, "t": -1.0, "first": None, "last": None}
+    st = {"t": -1.0, "first": None, "last": None}
     try:
         node = rclpy.create_node("bench_orchestrator", namespace=NS, enable_rosout=False)
         ex = make_executor()
         ex.add_node(node)
-        pub_fault = node.create_publisher(Float64MultiArray, "fault", LOOP_QOS)
-        pub_wind = node.create_publisher(Vector3Stamped, "wind", LOOP_QOS)
+        player = SchedulePlayer(node, events)
 
         def pump():
             # as vtolft run: the t = 0 inputs go out as soon as the plant hears us (no /clock needed:
             # the plant's one /clock at a barrier may precede our subscription's match)
-            t = st["t"]
-            if pub_fault.get_subscription_count() < 1 or pub_wind.get_subscription_count() < 1:
-                return
-            while st["ei"] < len(events) and (events[st["ei"]][0] <= t + 1e-9 or events[st["ei"]][0] == 0.0):
-                _te, kind, val = events[st["ei"]]
-                if kind == "fault":
-                    pub_fault.publish(Float64MultiArray(data=[float(v) for v in val]))
-                else:
-                    pub_wind.publish(vector3_stamped(int(round(max(t, 0) * 1e9)), val, "world"))
-                st["ei"] += 1
+            if player.matched():
+                player.play(st["t"])
 
         def on_clock(m):
             now = time.perf_counter()
@@ -200,7 +189,7 @@ def lockstep_no_recorder(work: Path, duration: float, controller: str = "propose
             cmd = node_command(n) + ["--ros-args", "--params-file", str(files[n]), "-r", f"__ns:={NS}"]
             procs[n] = Proc(n, cmd, work / "logs" / f"{n}.log", env)
         end = time.monotonic() + 30.0
-        while pub_fault.get_subscription_count() < 1 or pub_wind.get_subscription_count() < 1:
+        while not player.matched():
             ex.spin_until_future_complete(fut, timeout_sec=0.05)
             if time.monotonic() > end or any(not p.alive() for p in procs.values()):
                 raise RunError("lockstep (no recorder): nodes did not connect; logs in " + str(work / "logs"))
