@@ -387,10 +387,14 @@ class Run:
         ex = make_executor()
         ex.add_node(node)
         clock = {"t": -1.0, "wall": None}
-        node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__(
-            "t", m.clock.sec + m.clock.nanosec * 1e-9), LOOP_QOS)
-        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, LOOP_QOS)
         player = SchedulePlayer(node, events)
+
+        def on_clock(m):
+            # play what is due at once: in lockstep the plant holds at each scheduled time until it arrives
+            clock["t"] = t = m.clock.sec + m.clock.nanosec * 1e-9
+            player.play(t)
+        node.create_subscription(Clock, "/clock", on_clock, LOOP_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, LOOP_QOS)
         future = rclpy.task.Future()
 
         def spin(seconds):
