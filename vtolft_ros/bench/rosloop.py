@@ -333,7 +333,7 @@ def composed(work: Path, duration: float, controller: str = "proposed", scenario
 
 
 def bench_lockstep(work: Path, quick: bool) -> dict:
-    dur = 5.0 if quick else 30.0
+    dur = 10.0 if quick else 30.0   # shorter runs are dominated by the start
     out = {"duration_s": dur, "scenario": LOCKSTEP_SCENARIO, "executor": _executor_name(), "notes": [
         "bare: the three-process ping loop (vtolft_ros.bench.pingloop), critical-path messages only; bare_full: the "
         "same with every side output the nodes publish; ros: vtolft run (vtolft_ros.orchestrate.Run, recorder "
