@@ -6,13 +6,24 @@ of MIL-F-8785C applied independently per axis, H(s) = sigma sqrt(2 L/(pi V)) / (
 discretised exactly: x+ = a x + sigma sqrt(1 - a^2) n, a = exp(-V dt / L), n ~ N(0, 1). This keeps
 each axis's variance sigma^2 and correlation length L at airspeed V. The lateral/vertical Dryden
 forms are second order; using the first-order form for all axes is a documented simplification.
+
+Gusts (deterministic functions of sim time t, added to the mean and the turbulence):
+
+- :class:`SineGust`: w_i(t) = a_i + b_i sin(2 pi (t - start) / T_i + phi_i) per world axis i, for
+  start <= t < end;
+- :class:`OneCosineGust`: the standard discrete "1-cosine" gust (CS-25.341 / FAR 25.341 shape,
+  MIL-F-8785C discrete gust): w(t) = (A / 2) (1 - cos(2 pi s / L)) for 0 <= s <= L, s = V (t - start)
+  the distance the gust front has travelled past the vehicle at speed V, so it lasts L / V seconds
+  and peaks at A (m/s, a world vector) half-way.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import math
 from dataclasses import dataclass
 from math import exp, sqrt
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -61,17 +72,68 @@ class Turbulence:
         return x
 
 
-class WindField:
-    """Mean wind (settable) + turbulence: ``step()`` gives the wind for the next plant step."""
+@dataclass(frozen=True)
+class SineGust:
+    """a + b sin(2 pi (t - start) / T + phi) per world axis (m/s), active for start <= t < end (s)."""
+    amplitude: tuple = (0.0, 0.0, 0.0)     #: b, m/s
+    period: tuple = (10.0, 10.0, 10.0)     #: T, s (> 0)
+    phase: tuple = (0.0, 0.0, 0.0)         #: phi, rad
+    offset: tuple = (0.0, 0.0, 0.0)        #: a, m/s
+    start: float = 0.0                     #: s
+    end: float = float("inf")              #: s
 
-    def __init__(self, turbulence: TurbulenceParams, dt: float, mean=(0.0, 0.0, 0.0)):
+    def __call__(self, t: float):
+        if not self.start <= t < self.end:
+            return (0.0, 0.0, 0.0)
+        s = t - self.start
+        a, b, T, ph = self.offset, self.amplitude, self.period, self.phase
+        return tuple(a[i] + b[i] * math.sin(2.0 * math.pi * s / T[i] + ph[i]) for i in range(3))
+
+
+@dataclass(frozen=True)
+class OneCosineGust:
+    """Discrete 1-cosine gust: peak ``amplitude`` (m/s, world), gust length ``length`` (m) passing at ``speed`` (m/s)."""
+    amplitude: tuple = (0.0, 0.0, 0.0)
+    length: float = 10.0
+    speed: float = 4.0
+    start: float = 0.0
+
+    @property
+    def duration(self) -> float:
+        return self.length / self.speed
+
+    def __call__(self, t: float):
+        s = (t - self.start) * self.speed
+        if not 0.0 <= s <= self.length:
+            return (0.0, 0.0, 0.0)
+        f = 0.5 * (1.0 - math.cos(2.0 * math.pi * s / self.length))
+        return tuple(f * a for a in self.amplitude)
+
+
+def gust_at(gusts, t: float):
+    """Sum of the gusts at time t (m/s, world)."""
+    gx = gy = gz = 0.0
+    for g in gusts:
+        x, y, z = g(t)
+        gx, gy, gz = gx + x, gy + y, gz + z
+    return (gx, gy, gz)
+
+
+class WindField:
+    """Mean wind (settable) + turbulence + gusts: ``step(t)`` gives the wind for the plant step starting at t."""
+
+    def __init__(self, turbulence: TurbulenceParams, dt: float, mean=(0.0, 0.0, 0.0), gusts=()):
         self.mean = tuple(mean)
         self.turbulence = Turbulence(turbulence, dt)
+        self.gusts = tuple(gusts)
 
     def set_mean(self, mean):
         self.mean = tuple(float(x) for x in mean)
 
-    def step(self):
-        t = self.turbulence.sample()
+    def step(self, t: float = 0.0):
+        tb = self.turbulence.sample()
         m = self.mean
-        return (m[0] + t[0], m[1] + t[1], m[2] + t[2])
+        if self.gusts:
+            g = gust_at(self.gusts, t)
+            return (m[0] + tb[0] + g[0], m[1] + tb[1] + g[1], m[2] + tb[2] + g[2])
+        return (m[0] + tb[0], m[1] + tb[1], m[2] + tb[2])
