@@ -53,6 +53,9 @@ def print_summary(summary: dict, as_json: bool, stream=None):
     if summary.get("mt_position_us") is not None:
         lines.append(f"MT           position {f(summary['mt_position_us'], ' us', '{:.1f}')}, attitude "
                      f"{f(summary.get('mt_attitude_us'), ' us', '{:.1f}')}")
+    if summary.get("sensors") or summary.get("model_error", "none") != "none":
+        lines.append(f"realism      sensors: {summary.get('sensors') or 'off (true state)'}; controller model "
+                     f"error: {summary.get('model_error', 'none')}")
     if summary.get("real_time_factor"):
         lines.append(f"speed        {summary['real_time_factor']:.1f}x real time")
     if summary.get("bag"):
@@ -60,14 +63,29 @@ def print_summary(summary: dict, as_json: bool, stream=None):
     stream.write("\n".join(lines) + "\n")
 
 
+def realism_summary(sc) -> dict:
+    """The summary lines about the measured state and the controllers' model error."""
+    return {"sensors": sc.sensors.describe() if sc.sensors is not None else None,
+            "model_error": sc.describe_model_error()}
+
+
+def sensors_argument(parser):
+    parser.add_argument("--sensors", metavar="PROFILE", help="measured state for the controllers: off, mocap or "
+                        "onboard (vtolft_ros/core/sensors.py; default: the scenario's sensors section, usually off)")
+
+
 def cmd_sim(args) -> int:
     from .core.scenario import load_scenario
     from .core.simulation import simulate
     sc = load_scenario(args.scenario)
+    if args.sensors is not None:
+        from .core.sensors import sensors_from_spec
+        sc = sc.with_sensors(sensors_from_spec(args.sensors, "--sensors"))
     controller = args.controller or sc.controller
     _check_conditions(sc, controller, args.allow_violations)
     res = simulate(sc, controller=controller, duration=args.duration)
     summary = res.summary()
+    summary.update(realism_summary(sc))
     if args.out:
         from .bag.sim_bag import write_sim_bag
         summary["bag"] = str(write_sim_bag(res, sc, Path(args.out)))
@@ -133,6 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--out", help="also write a rosbag2-compatible MCAP bag directory here")
     s.add_argument("--duration", type=float, help="override the scenario duration (s)")
+    sensors_argument(s)
     s.add_argument("--allow-violations", action="store_true",
                    help="run even if the parameters violate the paper's conditions (warn instead)")
     s.set_defaults(func=cmd_sim)

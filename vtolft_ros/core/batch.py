@@ -13,7 +13,9 @@ fault onset (the pre-fault flight is simulated once per wind/seed and copied) an
 that have lost tracking (:meth:`Batch.compact`).
 
 Not covered: the scalar loop's per-step timing (MT) and its full series recording (the batch records p, p0 at
-position ticks and the rotor thrusts at attitude ticks only on request).
+position ticks and the rotor thrusts at attitude ticks only on request). Intermittent and periodic faults are
+fault events like any other and are supported; a scenario with measured state (``sensors``), gusts or a
+controller ``model_error`` is refused (:func:`check_supported`): run those with ``simulate()``.
 """
 
 from __future__ import annotations
@@ -528,8 +530,18 @@ class RowSpec:
 
     @classmethod
     def from_scenario(cls, sc, tag=None):
+        check_supported(sc)
         x0 = initial_state(sc.initial_position, tuple(math.radians(a) for a in sc.initial_euler_deg))
         return cls(sc.trajectory(), x0, sc.fault_events(), sc.wind_events(), sc.turbulence, tag)
+
+
+def check_supported(sc):
+    """Refuse what the batch does not model (it would silently fly the perfect-state, gust-free, exact-model loop)."""
+    what = [w for w, on in (("sensors (measured state)", sc.sensors is not None), ("wind gusts", bool(sc.gusts)),
+                            ("model_error (controller model vs vehicle)", sc.has_model_error)) if on]
+    if what:
+        raise ConfigError(f"scenario {sc.name}: the batched sweep simulator (vtolft sweep, core/batch.py) does not "
+                          f"model {', '.join(what)}; run it with `vtolft sim` / simulate(), or remove those sections")
 
 
 def _event_table(lists, width, default):

@@ -16,6 +16,13 @@ A scenario file (``config/scenarios/<name>.yaml``, or any path) looks like::
     wind:
       schedule: [{t: 0, value: [4, 0, 0]}]          # mean wind, m/s, world
       turbulence: {sigma: [0.3, 0.3, 0.15], length_scale: [200, 200, 50], airspeed: 4, seed: 1}
+      gusts:                                         # optional, added to the mean and the turbulence
+        - {type: sine, amplitude: [1, 0, 0], period: 4, phase: 0, offset: [0, 0, 0], start: 10, end: 30}
+        - {type: 1-cosine, amplitude: [3, 0, 0], length: 20, speed: 4, start: 15}   # m/s, m, m/s, s
+    sensors: mocap                    # measured state (core/sensors.py): off (default), mocap, onboard,
+                                      # or {profile: mocap, seed: 2, latency_steps: 6, position_std: 0.001, ...}
+    model_error: {mass: 1.2, inertia: [1.1, 1.1, 1.0], arm_length: 0.95, yaw_coefficient: 1.0}
+                                      # the controllers' nominal model = the vehicle (truth) x these factors
     params: {position: {alpha_p: 0.3}}               # overrides on the preset
     metrics: {ct_threshold: 0.1, ct_hold: 1.0}       # m, s (convergence time definition)
 """
@@ -31,7 +38,12 @@ from ..errors import ConfigError
 from . import params as P
 from .schedule import Schedule, validate_fault, validate_wind
 from .trajectory import Trajectory, make_trajectory
-from .wind import TurbulenceParams
+from .sensors import SensorParams, sensors_from_spec
+from .wind import OneCosineGust, SineGust, TurbulenceParams
+
+#: model_error factors (scenario key -> VehicleParams field); 1.0 = the controllers' model is exact
+MODEL_ERROR_KEYS = {"mass": "mass", "inertia": "inertia", "arm_length": "arm_length",
+                    "yaw_coefficient": "yaw_moment_coeff"}
 
 
 def config_dir() -> Path:
@@ -92,6 +104,22 @@ class Scenario:
     ct_hold: float = 1.0
     source: str = ""
     overrides: dict = field(default_factory=dict)
+    gusts: tuple = ()                              #: SineGust / OneCosineGust, added to the wind
+    sensors: SensorParams | None = None            #: measured state; None = the controllers see the true state
+    model_error: dict = field(default_factory=dict)  #: factors on the vehicle for the controllers' model
+
+    @property
+    def has_model_error(self) -> bool:
+        return any(v != 1.0 and v != (1.0, 1.0, 1.0) for v in self.model_error.values())
+
+    def model_params(self) -> P.Params:
+        """The controllers' parameters: ``params`` with the vehicle replaced by the nominal model
+        (the true vehicle times the ``model_error`` factors); ``params`` itself is the plant's truth."""
+        return apply_model_error(self.params, self.model_error)
+
+    def describe_model_error(self) -> str:
+        """'mass x1.2 (+20 %), ...' or 'none'."""
+        return describe_model_error(self.model_error)
 
     def trajectory(self) -> Trajectory:
         return make_trajectory(self.trajectory_spec)
@@ -113,6 +141,100 @@ class Scenario:
     def with_params(self, params: P.Params) -> "Scenario":
         return dataclasses.replace(self, params=params)
 
+    def with_sensors(self, sensors: SensorParams | None) -> "Scenario":
+        return dataclasses.replace(self, sensors=sensors)
+
+    def with_model_error(self, model_error: dict) -> "Scenario":
+        return dataclasses.replace(self, model_error=parse_model_error(model_error, "model_error"))
+
+
+def apply_model_error(params: P.Params, factors: dict) -> P.Params:
+    """``params`` with its vehicle scaled by the model-error factors (see MODEL_ERROR_KEYS)."""
+    if not factors:
+        return params
+    v = params.vehicle
+    over = {}
+    for key, f in factors.items():
+        name = MODEL_ERROR_KEYS[key]
+        cur = getattr(v, name)
+        over[name] = tuple(c * x for c, x in zip(cur, f)) if isinstance(cur, tuple) else cur * f
+    return P.replace(params, vehicle=over)
+
+
+def describe_model_error(factors: dict) -> str:
+    parts = []
+    for key, f in factors.items():
+        fs = f if isinstance(f, tuple) else (f,)
+        if all(x == 1.0 for x in fs):
+            continue
+        txt = ", ".join(f"x{x:g} ({(x - 1) * 100:+.0f} %)" for x in fs)
+        parts.append(f"{key} {txt}" if len(fs) == 1 else f"{key} [{txt}]")
+    return "; ".join(parts) or "none"
+
+
+def parse_model_error(spec, where: str) -> dict:
+    if spec is None:
+        return {}
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where}: expected a mapping of factors {{{', '.join(MODEL_ERROR_KEYS)}}}, got {spec!r}")
+    unknown = sorted(map(str, set(spec) - set(MODEL_ERROR_KEYS)))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(MODEL_ERROR_KEYS)}")
+    out = {}
+    for k, v in spec.items():
+        vals = v if k == "inertia" else [v]
+        if k == "inertia" and isinstance(v, (int, float)) and not isinstance(v, bool):
+            vals = [v, v, v]
+        if not isinstance(vals, (list, tuple)) or len(vals) != (3 if k == "inertia" else 1):
+            raise ConfigError(f"{where}.{k}: expected {'3 factors [x, y, z]' if k == 'inertia' else 'a factor'}, got {v!r}")
+        fs = []
+        for x in vals:
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or not 0.1 <= x <= 10:
+                raise ConfigError(f"{where}.{k}: factors must be numbers in [0.1, 10] (1 = exact), got {x!r}")
+            fs.append(float(x))
+        out[k] = tuple(fs) if k == "inertia" else fs[0]
+    return out
+
+
+def _vec3(d, key, where, default, limit=1e3, positive=False):
+    v = d.get(key, default)
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        v = [v, v, v]
+    out = validate_wind(v, f"{where}.{key}", limit=limit)
+    if positive and any(x <= 0 for x in out):
+        raise ConfigError(f"{where}.{key}: must be > 0, got {list(out)}")
+    return out
+
+
+def parse_gusts(spec, where: str, duration: float) -> tuple:
+    if spec is None:
+        return ()
+    if not isinstance(spec, list):
+        raise ConfigError(f"{where}: expected a list of gusts ({{type: sine, ...}} or {{type: 1-cosine, ...}})")
+    out = []
+    keys = {"sine": {"type", "amplitude", "period", "phase", "offset", "start", "end"},
+            "1-cosine": {"type", "amplitude", "length", "speed", "start"}}
+    for i, g in enumerate(spec):
+        w = f"{where}[{i}]"
+        if not isinstance(g, dict) or g.get("type") not in keys:
+            raise ConfigError(f"{w}: expected a mapping with type: sine or type: 1-cosine, got {g!r}")
+        unknown = sorted(map(str, set(g) - keys[g["type"]]))
+        if unknown:
+            raise ConfigError(f"{w}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(keys[g['type']]))}")
+        start = _num(g, "start", w, default=0.0, lo=0.0)
+        if g["type"] == "sine":
+            end = _num(g, "end", w, default=duration, lo=0.0)
+            if end <= start:
+                raise ConfigError(f"{w}.end = {end}: must be after start = {start}")
+            out.append(SineGust(amplitude=_vec3(g, "amplitude", w, 0.0, 30.0), period=_vec3(g, "period", w, 10.0,
+                                1e5, positive=True), phase=_vec3(g, "phase", w, 0.0, 1e3),
+                                offset=_vec3(g, "offset", w, 0.0, 30.0), start=start, end=end))
+        else:
+            out.append(OneCosineGust(amplitude=_vec3(g, "amplitude", w, 0.0, 30.0),
+                                     length=_num(g, "length", w, lo=0.0, lo_open=True),
+                                     speed=_num(g, "speed", w, default=4.0, lo=0.0, lo_open=True), start=start))
+    return tuple(out)
+
 
 #: plausibility limits of the trajectory parameters (beyond them the reference or its derivatives
 #: overflow or leave any simulated airspace)
@@ -123,7 +245,7 @@ MAX_DURATION_S = 1e6
 MAX_RAMP_EVENTS = 100_000
 
 _KEYS = {"name", "description", "preset", "controller", "duration", "steady_state_start", "trajectory", "initial",
-         "faults", "wind", "params", "metrics"}
+         "faults", "wind", "params", "metrics", "sensors", "model_error"}
 
 
 def _finite_numbers(value, where, depth=0):
@@ -194,11 +316,14 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
         raise ConfigError(f"{where}.initial: expected {{position: [x, y, z] m, euler_deg: [roll, pitch, yaw]}}")
     pos = validate_wind(init.get("position", [0, 0, 0]), f"{where}.initial.position", limit=1e4)
     eul = validate_wind(init.get("euler_deg", [0, 0, 0]), f"{where}.initial.euler_deg", limit=180.0)
-    faults = _schedule(data.get("faults"), (0, 0, 0, 0), validate_fault, f"{where}.faults")
+    faults = _schedule(data.get("faults"), (0, 0, 0, 0), validate_fault, f"{where}.faults", duration)
     wind = data.get("wind", {}) or {}
-    if not isinstance(wind, dict) or set(wind) - {"schedule", "turbulence"}:
-        raise ConfigError(f"{where}.wind: expected {{schedule: [...], turbulence: {{...}}}}")
-    wind_s = _schedule(wind.get("schedule"), (0, 0, 0), validate_wind, f"{where}.wind.schedule")
+    if not isinstance(wind, dict) or set(wind) - {"schedule", "turbulence", "gusts"}:
+        raise ConfigError(f"{where}.wind: expected {{schedule: [...], turbulence: {{...}}, gusts: [...]}}")
+    wind_s = _schedule(wind.get("schedule"), (0, 0, 0), validate_wind, f"{where}.wind.schedule", duration)
+    gusts = parse_gusts(wind.get("gusts"), f"{where}.wind.gusts", duration)
+    sensors = sensors_from_spec(data.get("sensors"), f"{where}.sensors")
+    model_error = parse_model_error(data.get("model_error"), f"{where}.model_error")
     n_ramp = 0
     for sched in (faults, wind_s):
         for i, (_t, _v, ramp) in enumerate(sched.entries):
@@ -242,6 +367,17 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
         params = P.replace(base, **overrides) if overrides else base
     except ConfigError as exc:
         raise ConfigError(f"{where}.params.{exc}") from None
+    if sensors is not None:
+        from .sensors import sample_divisor
+        try:
+            sample_divisor(sensors, params.plant.rate_hz)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}.{exc}") from None
+    if model_error:
+        try:
+            apply_model_error(params, model_error)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}.model_error: the controllers' model would be invalid: {exc}") from None
     metrics = data.get("metrics", {}) or {}
     if not isinstance(metrics, dict) or set(metrics) - {"ct_threshold", "ct_hold"}:
         raise ConfigError(f"{where}.metrics: known keys are ct_threshold (m) and ct_hold (s)")
@@ -251,17 +387,17 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
                     turbulence=turb, params=params,
                     ct_threshold=_num(metrics, "ct_threshold", f"{where}.metrics", default=0.1, lo=0.0, lo_open=True),
                     ct_hold=_num(metrics, "ct_hold", f"{where}.metrics", default=1.0, lo=0.0),
-                    source=where, overrides=overrides)
+                    source=where, overrides=overrides, gusts=gusts, sensors=sensors, model_error=model_error)
 
 
-def _schedule(entries, initial, validate, where):
+def _schedule(entries, initial, validate, where, horizon=math.inf):
     if entries is not None and not isinstance(entries, list):
         raise ConfigError(f"{where}: expected a list of {{t: seconds, value: [...], ramp: seconds}}, got {entries!r}")
     for i, e in enumerate(entries or []):
         if isinstance(e, dict) and any(not isinstance(k, str) for k in e):
             raise ConfigError(f"{where}[{i}]: keys must be t, value, ramp; got {sorted(map(str, e))}")
     try:
-        return Schedule(entries, initial, validate, where)
+        return Schedule(entries, initial, validate, where, horizon=horizon)
     except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
 

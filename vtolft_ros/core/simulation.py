@@ -6,7 +6,14 @@ if the attitude loop is due, it computes on the same state with the newest attit
 then the plant advances one RK4 step with the rotor commands held (zero-order hold). The ROS 2
 lockstep loop (vtolft_ros.nodes) reproduces this order, so both runs agree to rounding.
 
-Samples are recorded at every attitude tick (200 Hz).
+"The state" the controllers compute on is the true state, or with a scenario's ``sensors`` the
+measurement of :mod:`vtolft_ros.core.sensors` (noisy, delayed, sampled), taken on the plant side
+exactly as the plant node does before publishing ``odometry``. The controllers are built on
+``scenario.model_params()`` (their nominal model, with the scenario's ``model_error``), the plant
+on ``params`` (the truth).
+
+Samples are recorded at every position tick (120 Hz) and attitude tick (200 Hz); the recorded
+state is the true one (the metrics use it), the measured one is in ``*_meas`` when sensors are on.
 """
 
 from __future__ import annotations
@@ -22,7 +29,8 @@ from .controllers import make_attitude_controller, make_position_controller
 from .metrics import convergence_time, energy_consumption, tracking_metrics
 from .plant import Plant, initial_state
 from .quaternion import tilt_angle
-from .scenario import Scenario
+from .scenario import Scenario, apply_model_error
+from .sensors import SensorModel
 from .wind import WindField
 
 DIVERGENCE_M = 50.0       #: |p - p0| beyond which a run is ended as diverged (m)
@@ -43,6 +51,8 @@ def loop_divisors(params):
 
 POS_SERIES = ("t", "p", "v", "q", "w", "wind", "p0", "p0d", "p0dd", "q_c_raw", "thrust", "u_hat")
 ATT_SERIES = ("t", "p", "v", "q", "w", "q_c", "rotor_cmd", "rotor_thrust", "tau_hat", "dist_force", "dist_torque", "wind")
+#: with sensors on: the measured state the controllers used (and its sample time), at the same ticks
+MEAS_SERIES = ("t_sample", "p_meas", "v_meas", "q_meas", "w_meas")
 
 
 @dataclass
@@ -88,14 +98,19 @@ class ClosedLoop:
         self.controller = controller or scenario.controller
         self.params = params or scenario.params
         prm = self.params
+        #: the controllers' nominal model (the truth x the scenario's model_error factors)
+        self.model_params = apply_model_error(prm, scenario.model_error)
         self.pos_div, self.att_div = loop_divisors(prm)
         self.dt = 1.0 / prm.plant.rate_hz
         self.traj = scenario.trajectory()
         x0 = initial_state(scenario.initial_position, tuple(math.radians(a) for a in scenario.initial_euler_deg))
         self.plant = Plant(prm.vehicle, prm.plant, x0)
-        self.wind = WindField(scenario.turbulence, self.dt)
-        self.pos = make_position_controller(self.controller, prm)
-        self.att = make_attitude_controller(self.controller, prm)
+        self.wind = WindField(scenario.turbulence, self.dt, gusts=scenario.gusts)
+        self.sensors = SensorModel(scenario.sensors, prm.plant.rate_hz) if scenario.sensors is not None else None
+        self.meas = x0           #: the state the controllers computed on at the latest loop tick
+        self.meas_tick = 0       #: the plant tick of its sample (stamp meas_tick * dt)
+        self.pos = make_position_controller(self.controller, self.model_params)
+        self.att = make_attitude_controller(self.controller, self.model_params)
         self.fault_events = scenario.fault_events()
         self.wind_events = scenario.wind_events()
         self.fault = (0.0, 0.0, 0.0, 0.0)
@@ -129,7 +144,14 @@ class ClosedLoop:
         self.apply_events(t)
         x = self.plant.state
         att_due = k % self.att_div == 0
-        if k % self.pos_div == 0:
+        pos_due = k % self.pos_div == 0
+        sens = self.sensors
+        if sens is not None:
+            sens.record(k, x)
+            if pos_due or att_due:
+                self.meas_tick, x = sens.measured(k)
+                self.meas = x
+        if pos_due:
             ref = self.ref = self.traj(t)
             c0 = time.perf_counter()
             out = self.pos.step(x[0:3], x[3:6], ref[0], ref[1], ref[2])
@@ -142,7 +164,7 @@ class ClosedLoop:
             self.t_att += time.perf_counter() - c0
             self.n_att += 1
             self.rotor_cmd, self.tau_hat, self.q_c_f = out[0], out[2], out[3]
-        self.plant.step(self.rotor_cmd, self.fault, self.wind.step())
+        self.plant.step(self.rotor_cmd, self.fault, self.wind.step(t))
         self.k = k + 1
         return att_due
 
@@ -153,8 +175,9 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     loop = ClosedLoop(scenario, controller, params)
     dur = scenario.duration if duration is None else duration
     n = int(round(dur / loop.dt))
-    pos = {k: [] for k in POS_SERIES}
-    att = {k: [] for k in ATT_SERIES}
+    meas = loop.sensors is not None
+    pos = {k: [] for k in POS_SERIES + (MEAS_SERIES if meas else ())}
+    att = {k: [] for k in ATT_SERIES + (MEAS_SERIES if meas else ())}
     faults = []
     plant = loop.plant
     end_reason = "completed"
@@ -184,6 +207,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                 pos["q_c_raw"].append(loop.q_c)
                 pos["thrust"].append(loop.thrust)
                 pos["u_hat"].append(loop.u_hat)
+                if meas:
+                    _add_meas(pos, loop)
             if k % att_div == 0:
                 att["t"].append(t)
                 att["p"].append(x[0:3])
@@ -197,6 +222,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                 att["dist_force"].append(plant.disturbance_force)
                 att["dist_torque"].append(plant.disturbance_torque)
                 att["wind"].append(plant.last_wind)
+                if meas:
+                    _add_meas(att, loop)
         if progress is not None and k % every == 0:
             progress(t)
         if plant.crashed is not None:
@@ -220,6 +247,15 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
         res.metrics = run_metrics(res.pos, res.att, scenario.steady_state_start, scenario.ct_threshold,
                                   scenario.ct_hold)
     return res
+
+
+def _add_meas(series, loop):
+    m = loop.meas
+    series["t_sample"].append(loop.meas_tick * loop.dt)
+    series["p_meas"].append(m[0:3])
+    series["v_meas"].append(m[3:6])
+    series["q_meas"].append(m[6:10])
+    series["w_meas"].append(m[10:13])
 
 
 def check_envelope(plant, p0) -> str | None:

@@ -443,8 +443,10 @@ def derived_scenario(base, fault_label: str, v: float, wind: float, onset: float
 
 def make_specs(controllers, fault_sets, winds, onsets, seeds, n_workers, crit: LossCriterion, scenario="case2",
                tol=0.01, hi=0.99, base_seed=None, probes=1):
+    from ..core.batch import check_supported
     from ..core.scenario import load_scenario
     base = load_scenario(scenario)
+    check_supported(base)
     s0 = base.turbulence.seed if base_seed is None else base_seed
     seed_list = [s0 + i for i in range(seeds)]
     specs = []
