@@ -219,6 +219,16 @@ class SchedulePlayer:
         return n
 
 
+def _sensors_param(sens) -> str:
+    """The plant's ``sensors`` parameter for a scenario's measured state: a profile or a scenario file's own."""
+    if sens is None:
+        return "off"
+    from .core.sensors import PROFILES
+    if sens == PROFILES.get(sens.profile):
+        return sens.profile
+    return ""    # the scenario file's own sensors section (the plant reads the same file)
+
+
 def apply_param_overrides(params, items, where: str = "--param"):
     """Params with ``group.name=value`` overrides (values parsed as YAML) applied and validated."""
     from .core import params as P
@@ -255,11 +265,14 @@ def check_namespace(ns: str) -> str:
     return ns
 
 
-def write_params(path: Path, node: str, params, extra: dict):
+def write_params(path: Path, node: str, params, extra: dict, vehicle_as: str = "vehicle"):
+    """A node's params file; ``vehicle_as="model"``: the vehicle group is written as the controller's ``model``."""
     from .core import params as P
     nested: dict = {}
     for k, v in P.flatten(params).items():
         g, _, n = k.partition(".")
+        if g == "vehicle":
+            g = vehicle_as
         nested.setdefault(g, {})[n] = v
     nested.update(extra)
     path.write_text(yaml.safe_dump({f"/**": {"ros__parameters": nested}}, sort_keys=False))
@@ -351,21 +364,26 @@ class Run:
         common = {"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name, "controller": self.controller,
                   "mode": self.mode, "use_sim_time": True, "recorder_present": True,
                   "allow_violations": self.allow_violations}
+        from .bag.sim_bag import realism_info
         for n in NODES:
             extra = dict(common)
             if n == "plant_simulator":
                 extra.update(duration=self.duration, wait_subscribers=3, stall_timeout=float(self.stall_timeout),
                              time_scale=float(self.time_scale),
                              input_barriers=[float(t) for t, _ in barriers] if self.mode == "lockstep" else [-1.0],
-                             input_barrier_counts=[int(c) for _, c in barriers] if self.mode == "lockstep" else [0])
-            write_params(out / "params" / f"{n}.yaml", n, sc.params, extra)
+                             input_barrier_counts=[int(c) for _, c in barriers] if self.mode == "lockstep" else [0],
+                             sensors=_sensors_param(sc.sensors))
+                write_params(out / "params" / f"{n}.yaml", n, sc.params, extra)
+            else:   # the controllers: their nominal model (the vehicle x the scenario's model_error)
+                write_params(out / "params" / f"{n}.yaml", n, sc.model_params(), extra, vehicle_as="model")
         if self.composed:
             # one file: the shared groups under /**, each node's own parameters in its section
             sections = {}
             for n in NODES:
                 data = yaml.safe_load((out / "params" / f"{n}.yaml").read_text())["/**"]["ros__parameters"]
                 sections[n] = data
-            shared = {k: v for k, v in sections["position_controller"].items()}
+            shared = {k: v for k, v in sections["position_controller"].items()
+                      if all(sections[n].get(k) == v for n in NODES)}
             doc = {"/**": {"ros__parameters": shared}}
             for n in NODES:
                 own = {k: v for k, v in sections[n].items() if k not in shared or shared[k] != v}
@@ -380,7 +398,8 @@ class Run:
         info = {"scenario": sc.name, "controller": self.controller, "mode": self.mode, "composed": self.composed,
                 "duration_s": self.duration,
                 "steady_state_start": sc.steady_state_start, "ct_threshold": sc.ct_threshold, "ct_hold": sc.ct_hold,
-                "namespace": self.ns, "domain_id": domain, "preset": sc.preset, "source": "vtolft run"}
+                "namespace": self.ns, "domain_id": domain, "preset": sc.preset, "source": "vtolft run",
+                **realism_info(sc)}
 
         rclpy.init(domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("vtolft_orchestrator", namespace=self.ns)
@@ -679,6 +698,8 @@ def add_run_parser(sub):
                    "repeatable; validated with the scenario before anything starts")
     r.add_argument("--allow-violations", action="store_true", help="run even if the parameters violate the "
                    "paper's conditions")
+    from .cli import sensors_argument
+    sensors_argument(r)
     r.set_defaults(func=cmd_run)
 
 
@@ -698,6 +719,12 @@ def validate_run_args(args):
     controller = args.controller or sc.controller
     if args.param:
         sc = sc.with_params(apply_param_overrides(sc.params, args.param))
+    if getattr(args, "sensors", None) is not None:
+        from .core.sensors import sample_divisor, sensors_from_spec
+        sens = sensors_from_spec(args.sensors, "--sensors")
+        if sens is not None:
+            sample_divisor(sens, sc.params.plant.rate_hz)
+        sc = sc.with_sensors(sens)
     _positive(args.duration, "--duration", allow_none=True)
     _positive(args.time_scale, "--time-scale")
     _positive(args.stall_timeout, "--stall-timeout")

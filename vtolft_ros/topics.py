@@ -20,7 +20,12 @@ class Topic:
 
 
 ODOMETRY = Topic("odometry", "nav_msgs/msg/Odometry", "plant_simulator", "280 Hz (every 120 Hz and 200 Hz tick)",
-                 "pose of base_link in world (m, quaternion); twist in base_link (m/s, rad/s), REP 105")
+                 "the state the controllers use: pose of base_link in world (m, quaternion); twist in base_link "
+                 "(m/s, rad/s), REP 105; with `sensors` on, the measurement (noise, latency, sample-and-hold; "
+                 "stamped with the tick it is delivered at), else the true state")
+GROUND_TRUTH = Topic("ground_truth/odometry", "nav_msgs/msg/Odometry", "plant_simulator",
+                     "280 Hz, with `sensors` on", "the true state (as odometry) when odometry carries a measurement; "
+                     "the metrics and the analysis use it")
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", "plant_simulator",
               "lockstep: `clock_rate` (40 Hz), at input barriers and at the end; realtime: with odometry", "sim time")
 ATTITUDE_SETPOINT = Topic("attitude_setpoint", "geometry_msgs/msg/QuaternionStamped", "position_controller", "120 Hz",
@@ -52,11 +57,11 @@ WIND_IN = Topic("wind", "geometry_msgs/msg/Vector3Stamped", "orchestrator/user",
 FAULT_ACTIVE = Topic("fault_active", "sensor_msgs/msg/JointState", "plant_simulator", "on change",
                      "fault vector in force: position[i] = v_i")
 WIND_ACTIVE = Topic("wind_active", "geometry_msgs/msg/Vector3Stamped", "plant_simulator", "120 Hz",
-                    "total wind (mean + turbulence) acting on the vehicle, m/s, world")
+                    "total wind (mean + turbulence + gusts) acting on the vehicle, m/s, world")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "all nodes", "1 Hz sim",
                     "status, input rejection counters, controller step compute time")
 
-ALL_TOPICS = (ODOMETRY, CLOCK, ATTITUDE_SETPOINT, THRUST_SETPOINT, REFERENCE_USED, REFERENCE_IN, POSITION_ESTIMATE,
+ALL_TOPICS = (ODOMETRY, GROUND_TRUTH, CLOCK, ATTITUDE_SETPOINT, THRUST_SETPOINT, REFERENCE_USED, REFERENCE_IN, POSITION_ESTIMATE,
               ATTITUDE_ESTIMATE, Q_C_FILTERED, ROTOR_COMMAND, ROTOR_THRUST, DISTURBANCE_FORCE, DISTURBANCE_TORQUE, FAULT_IN, WIND_IN,
               FAULT_ACTIVE, WIND_ACTIVE, DIAGNOSTICS)
 

@@ -297,6 +297,7 @@ def analyze_run(rd, options: Options | None = None) -> dict:
         "disturbance/torque", "fault_active", "attitude_controller/q_c_filtered")))
     if missing:
         warnings.append("topics missing from the bag: " + ", ".join(sorted(missing)))
+    out["realism"] = _realism(info, pos, att, t_ss)
     out.update(fault_phases=phases, saturation={"f_max_n": f_max, "per_rotor": sat_all}, estimator=est,
                settings={"steady_state_start_s": t_ss, "ct_threshold_m": ct_thr, "ct_hold_s": ct_hold,
                          "recovery_factor": opts.recovery_factor, "recovery_floor_m": opts.recovery_floor_m,
@@ -307,6 +308,29 @@ def analyze_run(rd, options: Options | None = None) -> dict:
                      "attitude_ticks": int(len(att["t"])), "truncated": bool(rd.truncated),
                      "topics_missing": sorted(missing)},
                partial=partial, warnings=warnings)
+    return out
+
+
+def _realism(info: dict, pos: dict, att: dict, t_ss: float) -> dict:
+    """Measured state vs truth, the controllers' model vs the vehicle, gusts (from the run description)."""
+    sens = info.get("sensors")
+    out = {"sensors": (sens or {}).get("description") if sens else "off (the controllers got the true state)",
+           "state_source": "ground_truth/odometry" if "p_meas" in pos else "odometry",
+           "model_error": info.get("model_error_text", "none"),
+           "vehicle_truth": info.get("vehicle_truth"), "vehicle_model": info.get("vehicle_model"),
+           "gusts": info.get("gusts") or []}
+    if "p_meas" in pos and len(pos["t"]):
+        from ..core.quaternion import quat_conj, quat_mul
+        win = pos["t"] >= t_ss - 1e-9
+        e_meas = np.linalg.norm(pos["p_meas"] - pos["p0"], axis=1)
+        dq = [quat_mul(quat_conj(a), b) for a, b in zip(att["q"], att["q_meas"])]
+        ang = np.array([2.0 * math.atan2(math.sqrt(x[1] ** 2 + x[2] ** 2 + x[3] ** 2), abs(x[0])) for x in dq])
+        out["measurement_error"] = {
+            "position_rms_m": S.rms(np.linalg.norm(pos["p_meas"] - pos["p"], axis=1)),
+            "velocity_rms_m_s": S.rms(np.linalg.norm(pos["v_meas"] - pos["v"], axis=1)),
+            "attitude_rms_deg": math.degrees(S.rms(ang)) if len(ang) else None,
+            "rate_rms_rad_s": S.rms(np.linalg.norm(att["w_meas"] - att["w"], axis=1))}
+        out["rmse_measured_m"] = S.rms(e_meas[win]) if win.any() else None
     return out
 
 

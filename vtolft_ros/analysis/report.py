@@ -13,7 +13,8 @@ from pathlib import Path
 from ..errors import BagError
 
 DEFINITIONS = """\
-- **Tracking error** e = p - p0 at each position tick (120 Hz): odometry p and the reference p0 the
+- **Tracking error** e = p - p0 at each position tick (120 Hz): the true position p (odometry, or
+  ground_truth/odometry when the controllers got a measured state) and the reference p0 the
   position controller used at that tick (same stamp).
 - **MD / SD** (paper Tables 2, 4, 6): mean and standard deviation (population) of the signed error
   components of all three axes pooled, over the steady-state window t >= {tss:g} s.
@@ -102,6 +103,27 @@ def render_markdown(result: dict, figures: list) -> str:
         for ax in "xyz":
             a = pa.get(ax, {})
             L.append(f"| {ax} | {_v(a.get('mean_m'))} | {_v(a.get('std_m'))} | {_v(a.get('max_abs_m'))} |")
+        L.append("")
+    rz = r.get("realism") or {}
+    if rz:
+        L += ["## Measured state and controller model", ""]
+        L.append(f"- Controllers' input: {rz.get('sensors')}; the metrics use the true state "
+                 f"(`{rz.get('state_source')}`).")
+        me = rz.get("measurement_error")
+        if me:
+            L.append(f"- Measurement error (measured - true, RMS over the run): position "
+                     f"{_v(me.get('position_rms_m'), '{:.5f}', ' m')}, velocity {_v(me.get('velocity_rms_m_s'), '{:.4f}', ' m/s')}, "
+                     f"attitude {_v(me.get('attitude_rms_deg'), '{:.3f}', ' deg')}, rate "
+                     f"{_v(me.get('rate_rms_rad_s'), '{:.4f}', ' rad/s')} (includes the latency and the hold).")
+            L.append(f"- RMSE of the measured position against p0 (what the controllers saw): "
+                     f"{_v(rz.get('rmse_measured_m'), unit=' m')}; of the true position: {_v(r.get('rmse_m'), unit=' m')}.")
+        L.append(f"- Controller model error (model = vehicle x factors): **{rz.get('model_error')}**"
+                 + ("" if rz.get("model_error") in (None, "none") else
+                    f"; vehicle (truth) mass {rz['vehicle_truth']['mass']:g} kg, inertia {_vec(rz['vehicle_truth']['inertia'])}; "
+                    f"controllers' model mass {rz['vehicle_model']['mass']:g} kg, inertia "
+                    f"{_vec(rz['vehicle_model']['inertia'])}" if rz.get("vehicle_truth") and rz.get("vehicle_model") else "") + ".")
+        for g in rz.get("gusts") or []:
+            L.append(f"- Gust: {g.get('type')} " + ", ".join(f"{k} {v}" for k, v in g.items() if k != "type"))
         L.append("")
     L += ["## Fault phases", ""]
     phases = r.get("fault_phases") or []

@@ -51,7 +51,7 @@ class RunData:
 
 
 REQUIRED = ("odometry", "reference", "rotor_thrust")
-OPTIONAL = ("rotor_thrust_cmd", "position_controller/estimate", "attitude_controller/estimate",
+OPTIONAL = ("ground_truth/odometry", "rotor_thrust_cmd", "position_controller/estimate", "attitude_controller/estimate",
             "attitude_controller/q_c_filtered", "attitude_setpoint", "thrust_setpoint", "disturbance/force",
             "disturbance/torque", "fault_active", "wind_active")
 
@@ -87,6 +87,7 @@ def _g_diag(m):
 
 _KINDS = {
     "odometry": (_cdr.parse_odometry, _g_odometry, 13),
+    "ground_truth/odometry": (_cdr.parse_odometry, _g_odometry, 13),
     "reference": (_cdr.parse_reference, _g_reference, 9),
     "rotor_thrust": (_cdr.parse_joint_state_effort, lambda m: (_ns(m.header), tuple(m.effort)), 4),
     "rotor_thrust_cmd": (_cdr.parse_joint_state_effort, lambda m: (_ns(m.header), tuple(m.effort)), 4),
@@ -105,7 +106,7 @@ _KINDS = {
 
 def _flat(key, vals):
     """Row of floats for the buffers (odometry and reference are nested tuples)."""
-    if key == "odometry":
+    if key in ("odometry", "ground_truth/odometry"):
         return (*vals[0], *vals[1], *vals[2], *vals[3])
     if key == "reference":
         return (*vals[0], *vals[1], *vals[2])
@@ -305,21 +306,30 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
 
     empty = _Topic(1)
     tab = {k: b.table() for k, b in bufs.items()}
-    odom = tab["odometry"]
+    # with sensors on, odometry is the measurement: the state series are the true state
+    truth = "ground_truth/odometry" in tab and len(tab["ground_truth/odometry"][0]) > 0
+    odom = tab["ground_truth/odometry"] if truth else tab["odometry"]
+    meas = tab["odometry"] if truth else None
     ref = tab["reference"]
 
     def opt(key, width, stamps):
         return _lookup(tab[key], stamps, width) if key in tab else np.full((len(stamps), width), np.nan)
 
     pos_ns = np.intersect1d(ref[0], odom[0])
+    if meas is not None:
+        pos_ns = np.intersect1d(pos_ns, meas[0])
     pos = {"t": pos_ns * 1e-9,
            "p": _lookup(odom, pos_ns, 3, slice(0, 3)),
            "v": _rotate(_lookup(odom, pos_ns, 4, slice(3, 7)), _lookup(odom, pos_ns, 3, slice(7, 10))),
            "p0": _lookup(ref, pos_ns, 3, slice(0, 3)), "p0d": _lookup(ref, pos_ns, 3, slice(3, 6)),
            "p0dd": _lookup(ref, pos_ns, 3, slice(6, 9)),
            "u_hat": opt("position_controller/estimate", 3, pos_ns)}
+    if meas is not None:
+        _add_meas(pos, meas, pos_ns)
     th = tab["rotor_thrust"]
     att_ns = np.intersect1d(th[0], odom[0])
+    if meas is not None:
+        att_ns = np.intersect1d(att_ns, meas[0])
     att = {"t": att_ns * 1e-9,
            "p": _lookup(odom, att_ns, 3, slice(0, 3)),
            "q": _lookup(odom, att_ns, 4, slice(3, 7)),
@@ -330,16 +340,28 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
            "tau_hat": opt("attitude_controller/estimate", 3, att_ns),
            "dist_force": opt("disturbance/force", 3, att_ns),
            "dist_torque": opt("disturbance/torque", 3, att_ns)}
+    if meas is not None:
+        _add_meas(att, meas, att_ns)
     wst, wv = tab.get("wind_active", empty.table())
     att["wind_t"] = wst * 1e-9
     att["wind"] = wv.reshape(-1, 3).copy() if len(wst) else np.zeros((0, 3))
     counts = {name[k]: len(b.stamps) for k, b in bufs.items()}
     del tab, odom, ref, th, bufs
     info = _bag_info(Path(bag_path))
-    optional_missing = [name[k] for k in name if name[k] not in present and k not in REQUIRED]
+    # (ground_truth/odometry exists only when the controllers got a measured state)
+    optional_missing = [name[k] for k in name if name[k] not in present and k not in REQUIRED
+                        and k != "ground_truth/odometry"]
     return RunData(pos=pos, att=att, faults=faults, info=info, diagnostics=diags, topics_missing=optional_missing,
                    truncated=bool(getattr(rd, "truncated", False)), problems=list(getattr(rd, "problems", [])),
                    warnings=warnings, namespace=namespace, bag_path=str(bag_path), message_counts=counts)
+
+
+def _add_meas(series, meas, stamps):
+    """The measured state (odometry when it is not the truth) at ``stamps``: p_meas, v_meas, q_meas, w_meas."""
+    series["p_meas"] = _lookup(meas, stamps, 3, slice(0, 3))
+    series["q_meas"] = _lookup(meas, stamps, 4, slice(3, 7))
+    series["v_meas"] = _rotate(series["q_meas"], _lookup(meas, stamps, 3, slice(7, 10)))
+    series["w_meas"] = _lookup(meas, stamps, 3, slice(10, 13))
 
 
 def _bag_info(path: Path) -> dict:

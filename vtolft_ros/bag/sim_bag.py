@@ -11,8 +11,22 @@ from pathlib import Path
 
 from ..errors import BagError
 from ..topics import (ATTITUDE_ESTIMATE, ATTITUDE_SETPOINT, CLOCK, DEFAULT_NAMESPACE, DIAGNOSTICS, DISTURBANCE_FORCE,
-                      DISTURBANCE_TORQUE, FAULT_ACTIVE, ODOMETRY, POSITION_ESTIMATE, Q_C_FILTERED, REFERENCE_USED,
+                      DISTURBANCE_TORQUE, FAULT_ACTIVE, GROUND_TRUTH, ODOMETRY, POSITION_ESTIMATE, Q_C_FILTERED, REFERENCE_USED,
                       ROTOR_COMMAND, ROTOR_THRUST, THRUST_SETPOINT, WIND_ACTIVE, resolve)
+
+
+def realism_info(scenario) -> dict:
+    """What a run's bag metadata (vtolft_run.json) says about its measured state, model and gusts."""
+    sens = scenario.sensors
+    return {"sensors": None if sens is None else {**sens.__dict__, "description": sens.describe()},
+            "model_error": {k: list(v) if isinstance(v, tuple) else v for k, v in scenario.model_error.items()},
+            "model_error_text": scenario.describe_model_error(),
+            "vehicle_truth": {k: list(v) if isinstance(v, tuple) else v
+                              for k, v in scenario.params.vehicle.__dict__.items()},
+            "vehicle_model": {k: list(v) if isinstance(v, tuple) else v
+                              for k, v in scenario.model_params().vehicle.__dict__.items()},
+            "gusts": [{"type": type(g).__name__, **{k: (list(v) if isinstance(v, tuple) else v)
+                                                    for k, v in g.__dict__.items()}} for g in scenario.gusts]}
 
 
 def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPACE) -> Path:
@@ -28,10 +42,14 @@ def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPAC
     pos, att = result.pos, result.att
     items = []  # (t_ns, order, topic, msg)
     state_at = {}
+    meas_at = {}      # with sensors on: what the controllers got (odometry); state_at is then ground truth
+    sensors = "p_meas" in pos
     for i, t in enumerate(pos["t"]):
         ns = C.to_ns(t)
         x = (*pos["p"][i], *pos["v"][i], *pos["q"][i], *pos["w"][i])
         state_at[ns] = x
+        if sensors:
+            meas_at[ns] = (*pos["p_meas"][i], *pos["v_meas"][i], *pos["q_meas"][i], *pos["w_meas"][i])
         items.append((ns, 2, r(ATTITUDE_SETPOINT), C.quaternion_stamped(ns, pos["q_c_raw"][i])))
         items.append((ns, 2, r(THRUST_SETPOINT), C.vector3_stamped(ns, (0.0, 0.0, pos["thrust"][i]), C.BODY)))
         items.append((ns, 2, r(REFERENCE_USED), C.reference(ns, (tuple(pos["p0"][i]), tuple(pos["p0d"][i]),
@@ -41,6 +59,8 @@ def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPAC
     for i, t in enumerate(att["t"]):
         ns = C.to_ns(t)
         state_at[ns] = (*att["p"][i], *att["v"][i], *att["q"][i], *att["w"][i])
+        if sensors:
+            meas_at[ns] = (*att["p_meas"][i], *att["v_meas"][i], *att["q_meas"][i], *att["w_meas"][i])
         items.append((ns, 3, r(ROTOR_COMMAND), C.joint_state(ns, effort=att["rotor_cmd"][i])))
         items.append((ns, 3, r(ATTITUDE_ESTIMATE), C.vector3_stamped(ns, att["tau_hat"][i], C.BODY)))
         items.append((ns, 3, r(Q_C_FILTERED), C.quaternion_stamped(ns, att["q_c"][i])))
@@ -49,7 +69,9 @@ def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPAC
         items.append((ns, 4, r(DISTURBANCE_TORQUE), C.vector3_stamped(ns, att["dist_torque"][i], C.BODY)))
     for ns, x in state_at.items():
         items.append((ns, 0, r(CLOCK), Clock(clock=C.stamp(ns))))
-        items.append((ns, 1, r(ODOMETRY), C.odometry(ns, x)))
+        items.append((ns, 1, r(ODOMETRY), C.odometry(ns, meas_at[ns] if sensors else x)))
+        if sensors:
+            items.append((ns, 1, r(GROUND_TRUTH), C.odometry(ns, x)))
     for t, v in result.faults:
         ns = C.to_ns(t)
         items.append((ns, 0, r(FAULT_ACTIVE), C.joint_state(ns, position=v)))
@@ -69,6 +91,6 @@ def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPAC
             "duration_s": result.duration_s, "steady_state_start": scenario.steady_state_start,
             "ct_threshold": scenario.ct_threshold, "ct_hold": scenario.ct_hold, "namespace": namespace,
             "preset": scenario.preset, "end_reason": result.end_reason, "crashed": result.crashed,
-            "source": "vtolft sim"}
+            "source": "vtolft sim", **realism_info(scenario)}
     (out / "vtolft_run.json").write_text(json.dumps(info, indent=2))
     return out

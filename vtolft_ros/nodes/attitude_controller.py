@@ -48,6 +48,8 @@ MAX_UNPAIRED = 64
 
 
 class AttitudeControllerNode(VtolftNode):
+    VEHICLE_AS = "model"     # its vehicle parameters are its nominal model (model.*)
+
     def __init__(self, **kw):
         super().__init__("attitude_controller", **kw)
         self.setpoint_timeout = self.declare_duration(

@@ -9,6 +9,13 @@ reason if they would break a rule (the old value stays). Parameters given to a n
 not declare (a typo such as ``position.k11`` in a params file) make it exit with status 2 naming
 them (checked by :func:`run_node` once the node has declared everything).
 
+Vehicle parameters: the plant declares ``vehicle.*``, the vehicle's truth; the controllers declare
+``model.*``, their nominal model of it (default: the scenario's vehicle times its ``model_error``
+factors). So ``ros2 param set /vtol/attitude_controller model.mass 1.2`` changes that controller's
+model only (and says so), while ``vehicle.mass`` on a controller is refused (not declared there):
+the nodes never disagree by accident. A params file with a ``vehicle`` group (the presets) still
+starts a controller: its values are the vehicle its model is built from.
+
 Every node validates each input message (:mod:`vtolft_ros.nodes.guard`), counts rejections per
 topic and reports them in its ``/diagnostics`` status.
 """
@@ -47,6 +54,9 @@ class VtolftNode(Node):
 
     #: which core parameter groups this node uses (all are declared; these are validated)
     GROUPS = tuple(P._GROUP_CLASSES)
+    #: the name the vehicle group is declared under: "vehicle" (the plant: the truth) or "model"
+    #: (a controller: its nominal model of the vehicle)
+    VEHICLE_AS = "vehicle"
 
     def __init__(self, name: str, **kw):
         super().__init__(name, **kw)
@@ -81,7 +91,8 @@ class VtolftNode(Node):
         """Refuse parameter overrides (params file, -p) for names this node never declared."""
         declared = set(self._parameters)
         overrides = getattr(self, "_parameter_overrides", {}) or {}
-        unknown = sorted(k for k in overrides if k not in declared and not k.startswith("qos_overrides."))
+        unknown = sorted(k for k in overrides if k not in declared and not k.startswith("qos_overrides.")
+                         and not (self.VEHICLE_AS == "model" and k.startswith("vehicle.")))
         if not unknown:
             return
         parts = []
@@ -135,13 +146,42 @@ class VtolftNode(Node):
         except VtolftError as exc:
             raise StartupError(f"parameter scenario: {exc}") from None
 
+    def _ros_name(self, key: str) -> str:
+        """Core name (vehicle.mass) -> this node's parameter name (model.mass on a controller)."""
+        if self.VEHICLE_AS != "vehicle" and key.startswith("vehicle."):
+            return self.VEHICLE_AS + key[7:]
+        return key
+
+    def _core_name(self, name: str) -> str:
+        if self.VEHICLE_AS != "vehicle" and name.startswith(self.VEHICLE_AS + "."):
+            return "vehicle" + name[len(self.VEHICLE_AS):]
+        return name
+
+    def _model_base(self, base: P.Params) -> P.Params:
+        """A controller's starting model: the vehicle (scenario, or a params file's vehicle.*) x model_error."""
+        from ..core.scenario import apply_model_error
+        overrides = getattr(self, "_parameter_overrides", {}) or {}
+        veh = {k[8:]: _plain(v.value) for k, v in overrides.items() if k.startswith("vehicle.")}
+        try:
+            if veh:
+                base = P.replace(base, vehicle=veh)
+            return apply_model_error(base, self.scenario.model_error)
+        except ConfigError as exc:
+            raise StartupError(f"vehicle parameters given to {self.get_name()}: {exc}") from None
+
     def _declare_core(self, base: P.Params) -> P.Params:
         meta = P.describe()
+        if self.VEHICLE_AS == "model":
+            base = self._model_base(base)
         flat = P.flatten(base)
         values = {}
-        for key, default in flat.items():
-            m = meta[key]
+        for core_key, default in flat.items():
+            m = meta[core_key]
+            key = self._ros_name(core_key)
             desc = f"{m['description']} [{m['unit'] or 'unitless'}]"
+            if key != core_key:
+                desc = (f"this controller's nominal model of the vehicle (the truth is the plant's {core_key}): "
+                        + desc)
             if m["min"] is not None or m["max"] is not None:
                 lo = "(" if m["lo_open"] else "["
                 desc += f"; range {lo}{m['min']}, {m['max']}]"
@@ -154,7 +194,7 @@ class VtolftNode(Node):
                 param = self.declare_parameter(key, default, pd)
             except Exception as exc:  # rclpy raises several types for bad overrides
                 raise StartupError(f"parameter {key}: {exc} (expected {type(default).__name__}, {desc})") from None
-            values[key] = _plain(param.value)
+            values[core_key] = _plain(param.value)
         try:
             return P.params_from_dict(P.unflatten(values), where=f"node {self.get_name()} parameters")
         except ConfigError as exc:
@@ -174,8 +214,9 @@ class VtolftNode(Node):
         flat = P.flatten(self.params)
         touched = False
         for p in changes:
-            if p.name in flat:
-                flat[p.name] = _plain(p.value)
+            core = self._core_name(p.name)
+            if core in flat and self._ros_name(core) == p.name:
+                flat[core] = _plain(p.value)
                 touched = True
             elif p.name in ("scenario", "controller", "mode", "allow_violations"):
                 return SetParametersResult(successful=False, reason=f"{p.name} is read-only; restart the node")
@@ -189,6 +230,12 @@ class VtolftNode(Node):
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self._pending_params = new
+        changed = [p.name for p in changes if p.name.startswith("model.")]
+        if changed:
+            self.get_logger().info(f"{', '.join(changed)} changed: only this controller's nominal model "
+                                   "changes (the vehicle, the plant's vehicle.*, does not)")
+            return SetParametersResult(successful=True, reason=f"{', '.join(changed)}: this controller's nominal "
+                                       "model only; the vehicle (plant_simulator vehicle.*) is unchanged")
         return SetParametersResult(successful=True)
 
     def when_outputs_matched(self, outputs, start):

@@ -45,6 +45,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.plant import Plant, initial_state
+from ..core.sensors import SensorModel, sensors_from_spec
 from ..core.simulation import check_envelope, loop_divisors
 from ..core.wind import WindField
 from ..errors import ConfigError
@@ -71,6 +72,10 @@ class PlantSimulatorNode(VtolftNode):
             description="lockstep: /clock rate (Hz), a divisor of the plant rate that falls on position ticks; "
                         "realtime publishes /clock with every odometry", read_only=True))
         d("start_delay", 0.2, ParameterDescriptor(description="s of wall time to wait after discovery", read_only=True))
+        d("sensors", "", ParameterDescriptor(
+            description="measured state published on odometry (vtolft_ros.core.sensors): '' = the scenario's "
+                        "sensors section, off, mocap, onboard; when on, the true state goes to ground_truth/odometry",
+            read_only=True))
         self.stall_timeout = self.declare_duration(
             "stall_timeout", 10.0, "lockstep: end the run with an error if no progress for this many wall seconds")
         self.cmd_timeout = self.declare_duration(
@@ -99,7 +104,13 @@ class PlantSimulatorNode(VtolftNode):
         sc = self.scenario
         x0 = initial_state(sc.initial_position, tuple(math.radians(a) for a in sc.initial_euler_deg))
         self.plant = Plant(prm.vehicle, prm.plant, x0)
-        self.wind = WindField(sc.turbulence, self.dt)
+        self.wind = WindField(sc.turbulence, self.dt, gusts=sc.gusts)
+        spec = gp("sensors").value
+        try:
+            sens = sc.sensors if spec == "" else sensors_from_spec(spec, "parameter sensors")
+            self.sensors = SensorModel(sens, prm.plant.rate_hz) if sens is not None else None
+        except ConfigError as exc:
+            raise StartupError(str(exc)) from None
         self.n_ticks = int(round(self.duration / self.dt)) if self.duration > 0 else None
         self.k = 0
         self.phase = "start"
@@ -123,6 +134,9 @@ class PlantSimulatorNode(VtolftNode):
         self.deferred = []
         self.pub_clock = self.create_publisher(ClockMsg, "/clock", LOOP_QOS)
         self.pub_odom = self.create_publisher(Odometry, "odometry", LOOP_QOS)
+        #: the true state, when odometry carries a measurement (sensors on)
+        self.truth_pub = (self.create_publisher(Odometry, "ground_truth/odometry", LOOP_QOS)
+                          if self.sensors is not None else None)
         self.pub_thrust = self.create_publisher(JointState, "rotor_thrust", LOOP_QOS)
         self.pub_df = self.create_publisher(Vector3Stamped, "disturbance/force", LOOP_QOS)
         self.pub_dt = self.create_publisher(Vector3Stamped, "disturbance/torque", LOOP_QOS)
@@ -205,7 +219,7 @@ class PlantSimulatorNode(VtolftNode):
                  and self.count_publishers(self.resolve_topic_name("rotor_thrust_cmd")) >= 1
                  and all(p.get_subscription_count() >= extra for p in (
                      self.pub_clock, self.pub_thrust, self.pub_df, self.pub_dt, self.pub_fault, self.pub_wind,
-                     self.pub_diag)))
+                     self.pub_diag) + ((self.truth_pub,) if self.truth_pub is not None else ())))
         if not ready:
             return
         if self._discovered_at is None:
@@ -293,11 +307,20 @@ class PlantSimulatorNode(VtolftNode):
             self.wind.set_mean(self.pending_wind)
             self.pending_wind = None
         pos_due = k % self.pos_div == 0
+        sens = self.sensors
+        if sens is not None:
+            sens.record(k, self.plant.state)
         if pos_due or k % self.att_div == 0:
             # the controllers' input first (the critical path), then what only the bag needs
             if self.mode == "realtime" or k % self.clock_div == 0:
                 self.pub_clock.publish(O.clock(t_ns))
-            self.pub_odom.publish(O.odometry(t_ns, self.plant.state))
+            if sens is None:
+                self.pub_odom.publish(O.odometry(t_ns, self.plant.state))
+            else:
+                # stamped with this tick (the controllers' lockstep key); the sample it holds was
+                # taken at tick floor((k - D) / S) S (S plant steps per sample, D latency steps)
+                self.pub_odom.publish(O.odometry(t_ns, sens.measured(k)[1]))
+                self.deferred.append((self.truth_pub, O.odometry(t_ns, self.plant.state)))
         self.flush_outputs()
         if self.fault != self.fault_published:
             self.pub_fault.publish(O.joint_state(t_ns, position=self.fault))
@@ -305,7 +328,7 @@ class PlantSimulatorNode(VtolftNode):
 
     def step_tick(self, k, t_ns):
         plant = self.plant
-        w = self.wind.step()
+        w = self.wind.step(k * self.dt)
         plant.step(self.rotor_cmd, self.fault, w)
         out = self.deferred
         if k % self.att_div == 0:

@@ -45,6 +45,8 @@ def is_tick(t_ns: int, rate_hz: float) -> bool:
 
 
 class PositionControllerNode(VtolftNode):
+    VEHICLE_AS = "model"     # its vehicle parameters are its nominal model (model.*)
+
     def __init__(self, **kw):
         super().__init__("position_controller", **kw)
         self.odometry_timeout = self.declare_duration(
