@@ -210,6 +210,18 @@ class VtolftNode(Node):
                 raise StartupError(f"parameters violate the paper's conditions: {msg} "
                                    "(fix them, or set allow_violations:=true to fly anyway)")
 
+    def set_parameters_atomically(self, parameter_list):
+        """As rclpy's (the set_parameters services call it), refusing vehicle.* on a controller with the reason."""
+        if self.VEHICLE_AS != "vehicle":
+            wrong = [p.name for p in parameter_list if p.name.startswith("vehicle.")]
+            if wrong:
+                model = ", ".join(self._ros_name(n) for n in wrong)
+                return SetParametersResult(successful=False, reason=(
+                    f"{', '.join(wrong)}: the vehicle (the truth) is a parameter of plant_simulator, not of "
+                    f"{self.get_name()}; this controller's nominal model of it is {model} (setting that changes "
+                    "only this controller's model)"))
+        return super().set_parameters_atomically(parameter_list)
+
     def _on_set_parameters(self, changes):
         flat = P.flatten(self.params)
         touched = False
@@ -234,8 +246,7 @@ class VtolftNode(Node):
         if changed:
             self.get_logger().info(f"{', '.join(changed)} changed: only this controller's nominal model "
                                    "changes (the vehicle, the plant's vehicle.*, does not)")
-            return SetParametersResult(successful=True, reason=f"{', '.join(changed)}: this controller's nominal "
-                                       "model only; the vehicle (plant_simulator vehicle.*) is unchanged")
+            return SetParametersResult(successful=True)
         return SetParametersResult(successful=True)
 
     def when_outputs_matched(self, outputs, start):
