@@ -317,3 +317,39 @@ def test_mass_error_report_says_so(tmp_path):
     info = json.loads((tmp_path / "bag" / "vtolft_run.json").read_text())
     assert info["model_error"] == {"mass": 1.2} and info["vehicle_model"]["mass"] == pytest.approx(1.254)
     assert info["vehicle_truth"]["mass"] == 1.045
+
+
+# ------------------------------------------------------------------------------------------------
+# the robustness study (its pieces; the full study is `vtolft robustness`)
+
+def test_robustness_study_points_are_the_named_variants():
+    from vtolft_ros.studies.robustness import GRID, jobs_for, scenario_for
+    mocap = PROFILES["mocap"]
+    s = scenario_for("noise", 10.0, 1)
+    assert s.sensors.position_std == pytest.approx(10 * mocap.position_std) and s.sensors.latency_steps == 0
+    assert s.sensors.seed == 1 and s.turbulence.seed == load_scenario("case2").turbulence.seed + 1
+    s = scenario_for("latency", 6, 0)
+    assert s.sensors.latency_steps == 6 and s.sensors.position_std == 0 and s.sensors.rate_hz == 600.0
+    assert scenario_for("mass", 1.3, 0).model_params().vehicle.mass == pytest.approx(1.3 * 1.045)
+    assert scenario_for("inertia", 2.0, 0).model_params().vehicle.inertia == pytest.approx((0.0128, 0.0128, 0.0256))
+    s = scenario_for("bandwidth", (3.0, 0.1), 0)
+    assert s.params.position.alpha_p == 0.1 == s.params.attitude.alpha_a
+    assert s.sensors.velocity_std == pytest.approx(3 * mocap.velocity_std)
+    jobs = jobs_for(GRID, 2, 40.0)
+    assert len(jobs) == 2 * (4 * 4 * 5 + 15)
+    assert {j[0] for j in jobs if j[1] == "bandwidth"} == {"proposed"}
+
+
+def test_robustness_aggregate_and_report_from_runs(tmp_path):
+    from vtolft_ros.studies.robustness import aggregate, figures, render, run_point
+    grid = {"latency": (0, 6)}
+    rows = [run_point(("proposed", "latency", d, s, 10.5)) for d, s in ((0, 0), (0, 1), (6, 0))]
+    assert all(r["rmse_m"] is not None for r in rows)
+    agg = aggregate(rows)
+    a0 = agg[("latency", "0", "proposed")]
+    assert a0["n"] == 2 and a0["mean"] == pytest.approx((rows[0]["rmse_m"] + rows[1]["rmse_m"]) / 2)
+    assert a0["spread"] == pytest.approx(abs(rows[0]["rmse_m"] - rows[1]["rmse_m"]))
+    md = render(agg, grid, {"command": "test", "date": "now", "runs": 3, "duration_s": 10.5, "seeds": 2,
+                            "wall_s": 1.0, "jobs": 1})
+    assert "| 6 (10 ms) |" in md and f"{a0['mean']:.3f}" in md
+    assert [p.name for p in figures(agg, grid, tmp_path)] == ["robustness.png"]

@@ -9,6 +9,11 @@ attitude tick), ``rotor_thrust`` (actual f_i, at attitude ticks), ``disturbance/
 ``disturbance/torque`` (the true lumped disturbances, attitude ticks), ``fault_active`` (on change),
 ``wind_active`` (position ticks), ``/diagnostics``.
 
+Measured state (parameter ``sensors``, or the scenario's ``sensors`` section; :mod:`vtolft_ros.core.sensors`):
+``odometry`` then carries the measurement (noise, latency, sample-and-hold; stamped with the tick it is
+delivered at) and ``ground_truth/odometry`` the true state at the same ticks. Gusts of the scenario are
+added to the wind at every step (:mod:`vtolft_ros.core.wind`).
+
 lockstep: the plant advances only after the rotor commands stamped with the current attitude
 tick have arrived. Optional input barriers (``input_barriers`` times with cumulative
 ``input_barrier_counts``) make it hold at scheduled times until the orchestrator's fault/wind

@@ -1,4 +1,4 @@
-"""``vtolft reproduce`` and ``vtolft sweep`` (picked up by vtolft_ros.cli through ``add_parsers``)."""
+"""``vtolft reproduce``, ``vtolft sweep`` and ``vtolft robustness`` (picked up by vtolft_ros.cli through ``add_parsers``)."""
 
 from __future__ import annotations
 
@@ -84,3 +84,6 @@ def add_parsers(sub):
     s.add_argument("--recover-span", type=float, default=2.0, help="s (default 2)")
     s.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     s.set_defaults(func=cmd_sweep)
+
+    from .robustness import add_parser as add_robustness
+    add_robustness(sub)

@@ -1,0 +1,329 @@
+"""Robustness study: tracking error vs measurement noise, latency and model error on Case II.
+
+For the proposed controller and the three baselines (nonsingular, observer, pid), in-process runs of
+the ``case2`` scenario (Section 6.2.2: circle, Table 3 faults, 4 m/s wind with turbulence) with:
+
+- **noise**: the ``mocap`` profile's noise (core/sensors.py: 0.5 mm, 0.01 m/s, 0.1 deg, 0.005 rad/s at
+  200 Hz) scaled by a factor, no latency;
+- **latency**: noise-free measurement at the plant rate delayed by D plant steps (1/600 s each);
+- **mass** and **inertia** model error: the controllers' nominal mass (or all three inertias) is the
+  vehicle's times a factor (``model_error``);
+- **bandwidth** (proposed only): the estimator time constants alpha_p = alpha_a = alpha against the
+  noise factor, the question behind the preset's choice of alpha (``paper-experiment``: 0.25 s).
+
+Every point is run for ``seeds`` seeds (the turbulence seed and the sensor-noise seed move
+together); the table gives the mean steady-state RMSE of the true tracking error (t >= 10 s) over the
+seeds that did not crash, its spread (max - min) and the number of crashed runs. A point whose
+verdict would change with the seed shows it in the spread and the crash count.
+
+``vtolft robustness --out DIR`` writes DIR/ROBUSTNESS.md, robustness.csv/.json and the figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+CONTROLLERS = ("proposed", "nonsingular", "observer", "pid")
+
+#: the study's grid: axis -> levels (the bandwidth axis: (noise factor, alpha) pairs)
+GRID = {
+    "noise": (0.0, 1.0, 3.0, 10.0, 30.0),
+    "latency": (0, 3, 6, 9, 12),
+    "mass": (0.7, 0.85, 1.0, 1.15, 1.3),
+    "inertia": (0.5, 0.75, 1.0, 1.5, 2.0),
+    "bandwidth": tuple((n, a) for n in (0.0, 3.0, 10.0) for a in (0.05, 0.1, 0.25, 0.5, 1.0)),
+}
+QUICK_GRID = {"noise": (0.0, 10.0), "latency": (0, 6), "mass": (1.0, 1.2), "inertia": (1.0, 1.5),
+              "bandwidth": ((3.0, 0.1), (3.0, 0.25))}
+AXIS_LABEL = {"noise": "noise factor on the mocap profile", "latency": "latency D (plant steps of 1/600 s)",
+              "mass": "model mass / true mass", "inertia": "model inertia / true inertia",
+              "bandwidth": "alpha_p = alpha_a (s)"}
+
+
+def scenario_for(axis: str, level, seed: int, base="case2"):
+    """The Case II variant of one study point (seed 0 = the scenario's own turbulence seed)."""
+    from ..core import params as P
+    from ..core.scenario import load_scenario
+    from ..core.sensors import PROFILES, SensorParams
+    sc = load_scenario(base)
+    sc = dataclasses.replace(sc, turbulence=dataclasses.replace(sc.turbulence, seed=sc.turbulence.seed + seed))
+    mocap = PROFILES["mocap"]
+    if axis == "noise":
+        return sc.with_sensors(mocap.scaled(float(level), latency_steps=0, seed=seed, profile=f"mocap noise x{level:g}"))
+    if axis == "latency":
+        return sc.with_sensors(SensorParams(rate_hz=sc.params.plant.rate_hz, latency_steps=int(level), seed=seed,
+                                            profile=f"delay {int(level)} steps"))
+    if axis == "mass":
+        return sc.with_model_error({"mass": float(level)})
+    if axis == "inertia":
+        return sc.with_model_error({"inertia": [float(level)] * 3})
+    if axis == "bandwidth":
+        noise, alpha = level
+        sc = sc.with_params(P.replace(sc.params, position={"alpha_p": float(alpha)}, attitude={"alpha_a": float(alpha)}))
+        return sc.with_sensors(mocap.scaled(float(noise), latency_steps=0, seed=seed, profile=f"mocap noise x{noise:g}"))
+    raise ValueError(axis)
+
+
+def run_point(job) -> dict:
+    """One run (a worker's unit): job = (controller, axis, level, seed, duration)."""
+    from ..core.params import check_conditions
+    from ..core.simulation import simulate
+    controller, axis, level, seed, duration = job
+    sc = scenario_for(axis, level, seed)
+    t0 = time.perf_counter()
+    res = simulate(sc, controller=controller, duration=duration)
+    s = res.summary()
+    cond = check_conditions(sc.model_params(), sc.a0_bar(), controller)
+    return {"controller": controller, "axis": axis, "level": list(level) if isinstance(level, tuple) else level,
+            "seed": seed, "rmse_m": s["rmse_m"], "max_error_m": s["max_error_m"], "crashed": res.crashed,
+            "end_reason": res.end_reason, "conditions_ok": cond.ok, "wall_s": time.perf_counter() - t0,
+            "sim_s": res.duration_s}
+
+
+def jobs_for(grid, seeds: int, duration: float):
+    out = []
+    for axis, levels in grid.items():
+        ctrls = ("proposed",) if axis == "bandwidth" else CONTROLLERS
+        for c in ctrls:
+            for lv in levels:
+                for s in range(seeds):
+                    out.append((c, axis, lv, s, duration))
+    return out
+
+
+def aggregate(rows):
+    """(axis, level key, controller) -> {mean, spread, n, crashed, conditions_ok}."""
+    groups: dict = {}
+    for r in rows:
+        key = (r["axis"], json.dumps(r["level"]), r["controller"])
+        groups.setdefault(key, []).append(r)
+    out = {}
+    for key, rs in groups.items():
+        ok = [r["rmse_m"] for r in rs if not r["crashed"] and r["rmse_m"] is not None]
+        out[key] = {"mean": sum(ok) / len(ok) if ok else None, "spread": (max(ok) - min(ok)) if len(ok) > 1 else 0.0,
+                    "n": len(rs), "crashed": sum(1 for r in rs if r["crashed"]),
+                    "conditions_ok": all(r["conditions_ok"] for r in rs)}
+    return out
+
+
+#: mean steady-state RMSE above which a point counts as lost (tracking is gone even without a crash), m
+LOST_RMSE_M = 1.0
+
+
+def _cell(a) -> str:
+    if a is None:
+        return "-"
+    if a["mean"] is None:
+        return f"crashed ({a['crashed']}/{a['n']})"
+    txt = f"{a['mean']:.3f}"
+    if a["n"] > 1:
+        txt += f" ± {a['spread'] / 2:.3f}"
+    if a["crashed"]:
+        txt += f" ({a['crashed']}/{a['n']} crashed)"
+    if a["mean"] > LOST_RMSE_M:
+        txt += " lost"
+    return txt
+
+
+def _level_text(axis, level):
+    if axis == "latency":
+        return f"{level} ({level / 0.6:.0f} ms)"
+    if axis == "bandwidth":
+        return f"noise x{level[0]:g}, alpha {level[1]:g} s"
+    return f"{level:g}"
+
+
+def measure_rtf_ratio(duration: float = 10.0, repeats: int = 3) -> dict:
+    """In-process real-time factor of case2 with the mocap sensors on vs off, best of ``repeats``
+    alternating runs in this process (a ratio: the absolute figures depend on the machine's load)."""
+    from ..core.scenario import load_scenario
+    from ..core.sensors import PROFILES
+    from ..core.simulation import simulate
+    sc = load_scenario("case2")
+    best = {"off": 0.0, "mocap": 0.0}
+    for _ in range(repeats):
+        for name, s in (("off", None), ("mocap", PROFILES["mocap"])):
+            r = simulate(sc.with_sensors(s), duration=duration)
+            best[name] = max(best[name], duration / r.wall_time_s)
+    return {"rtf_off": best["off"], "rtf_mocap": best["mocap"], "ratio": best["mocap"] / best["off"],
+            "duration_s": duration, "repeats": repeats, "load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
+
+
+def figures(agg, grid, out: Path) -> list:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    paths = []
+    axes_main = [a for a in ("noise", "latency", "mass", "inertia") if a in grid]
+    fig, axs = plt.subplots(1, len(axes_main), figsize=(4.2 * len(axes_main), 3.6), squeeze=False)
+    for ax, axis in zip(axs[0], axes_main):
+        levels = grid[axis]
+        xs = list(range(len(levels)))
+        for c in CONTROLLERS:
+            ys, crash_x = [], []
+            for i, lv in enumerate(levels):
+                a = agg.get((axis, json.dumps(lv), c))
+                ys.append(a["mean"] if a and a["mean"] is not None else float("nan"))
+                if a and a["crashed"]:
+                    crash_x.append(i)
+            line, = ax.plot(xs, ys, "o-", label=c)
+            if crash_x:
+                top = max([y for y in ys if y == y] or [1.0])
+                ax.plot(crash_x, [top * 1.15] * len(crash_x), "x", color=line.get_color(), ms=9)
+        ax.set_xticks(xs, [f"{lv:g}" for lv in levels])
+        ax.set_xlabel(AXIS_LABEL[axis])
+        ax.set_yscale("log")
+        ax.grid(True, alpha=0.3)
+    axs[0][0].set_ylabel("steady-state RMSE of |p - p0| (m)")
+    axs[0][-1].legend(fontsize=8)
+    fig.suptitle("Case II: tracking error vs measurement noise, latency and model error (x = a crashed seed)")
+    fig.tight_layout()
+    p = out / "robustness.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    if "bandwidth" in grid:
+        noises = sorted({lv[0] for lv in grid["bandwidth"]})
+        alphas = sorted({lv[1] for lv in grid["bandwidth"]})
+        fig, ax = plt.subplots(figsize=(5.5, 3.8))
+        for n in noises:
+            ys = []
+            for a in alphas:
+                g = agg.get(("bandwidth", json.dumps([n, a]), "proposed"))
+                ys.append(g["mean"] if g and g["mean"] is not None else float("nan"))
+            ax.plot(alphas, ys, "o-", label=f"noise x{n:g}")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("estimator time constant alpha_p = alpha_a (s)")
+        ax.set_ylabel("steady-state RMSE (m)")
+        ax.axvline(0.25, color="grey", ls=":", label="paper-experiment (0.25 s)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title("proposed: estimator bandwidth vs noise (Case II)")
+        fig.tight_layout()
+        p = out / "bandwidth.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def render(agg, grid, meta) -> str:
+    L = ["# Robustness study: measurement noise, latency and model error (Case II)", ""]
+    L.append(f"`{meta['command']}` on {meta['date']}: {meta['runs']} in-process runs of `case2` "
+             f"({meta['duration_s']:g} s each, {meta['seeds']} seed(s) per point), {meta['wall_s']:.0f} s wall on "
+             f"{meta['jobs']} process(es). Metric: steady-state RMSE of the true tracking error |p - p0| "
+             "(t >= 10 s, m): mean over the seeds that did not crash ± half their spread, and the crashed count; "
+             f"'lost' = a mean above {LOST_RMSE_M:g} m.")
+    L.append("")
+    L.append("![robustness](robustness.png)")
+    L.append("")
+    for axis in ("noise", "latency", "mass", "inertia"):
+        if axis not in grid:
+            continue
+        L += [f"## {axis}: {AXIS_LABEL[axis]}", "", "| level | " + " | ".join(CONTROLLERS) + " |",
+              "|---|" + "---|" * len(CONTROLLERS)]
+        for lv in grid[axis]:
+            L.append(f"| {_level_text(axis, lv)} | " + " | ".join(_cell(agg.get((axis, json.dumps(lv), c)))
+                                                          for c in CONTROLLERS) + " |")
+        L.append("")
+    if "bandwidth" in grid:
+        noises = sorted({lv[0] for lv in grid["bandwidth"]})
+        alphas = sorted({lv[1] for lv in grid["bandwidth"]})
+        L += ["## Estimator bandwidth against noise (proposed)", "", "![bandwidth](bandwidth.png)", "",
+              "| alpha_p = alpha_a (s) | " + " | ".join(f"noise x{n:g}" for n in noises) + " | paper's conditions |",
+              "|---|" + "---|" * (len(noises) + 1)]
+        for a in alphas:
+            cells = [agg.get(("bandwidth", json.dumps([n, a]), "proposed")) for n in noises]
+            cond = "hold" if all(c and c["conditions_ok"] for c in cells) else "**violated**"
+            L.append(f"| {a:g} | " + " | ".join(_cell(c) for c in cells) + f" | {cond} |")
+        L.append("")
+    rtf = meta.get("rtf")
+    if rtf:
+        L += ["## Cost of the sensor model", "",
+              f"In-process real-time factor of `case2` with the `mocap` sensors on / off, best of {rtf['repeats']} "
+              f"alternating {rtf['duration_s']:g} s runs in one process: {rtf['rtf_mocap']:.1f}x / {rtf['rtf_off']:.1f}x "
+              f"= **{rtf['ratio']:.2f}** (target >= 0.90). Measured on a shared machine ({rtf['cpus']} CPUs, load "
+              f"average {rtf['load_average']:.1f} at the time): the ratio is the figure to read, not the absolute "
+              "rates.", ""]
+    return "\n".join(L) + "\n"
+
+
+def robustness(out: Path, *, seeds: int = 2, duration: float | None = None, jobs: int | None = None,
+               quick: bool = False, bench: bool = True, progress=None) -> dict:
+    """Run the study and write its report; returns {'rows', 'agg', 'report', 'meta'}."""
+    from ..errors import ConfigError
+    if seeds < 1:
+        raise ConfigError(f"--seeds {seeds}: must be >= 1")
+    grid = QUICK_GRID if quick else GRID
+    dur = duration if duration is not None else (15.0 if quick else 40.0)
+    if not 10.0 < dur <= 40.0:
+        raise ConfigError(f"--duration {dur}: must be in (10, 40] s (the metric window starts at 10 s)")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    job_list = jobs_for(grid, seeds, dur)
+    n_jobs = jobs or min(os.cpu_count() or 1, 4)
+    t0 = time.perf_counter()
+    rows = []
+    if n_jobs == 1:
+        for i, j in enumerate(job_list):
+            rows.append(run_point(j))
+            if progress:
+                progress(i + 1, len(job_list))
+    else:
+        with ProcessPoolExecutor(max_workers=n_jobs) as ex:
+            for i, r in enumerate(ex.map(run_point, job_list, chunksize=2)):
+                rows.append(r)
+                if progress and ((i + 1) % 10 == 0 or i + 1 == len(job_list)):
+                    progress(i + 1, len(job_list))
+    wall = time.perf_counter() - t0
+    agg = aggregate(rows)
+    meta = {"command": f"vtolft robustness{' --quick' if quick else ''} --seeds {seeds}",
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "runs": len(rows), "duration_s": dur,
+            "seeds": seeds, "wall_s": wall, "jobs": n_jobs}
+    if bench:
+        meta["rtf"] = measure_rtf_ratio(duration=5.0 if quick else 10.0)
+    with open(out / "robustness.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: json.dumps(v) if isinstance(v, list) else v for k, v in r.items()})
+    (out / "robustness.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1, default=str))
+    figures(agg, grid, out)
+    report = out / "ROBUSTNESS.md"
+    report.write_text(render(agg, grid, meta))
+    return {"rows": rows, "agg": agg, "report": report, "meta": meta}
+
+
+def cmd_robustness(args) -> int:
+    import sys
+
+    def prog(done, total):
+        print(f"vtolft robustness: {done}/{total} runs", file=sys.stderr, flush=True)
+    res = robustness(Path(args.out), seeds=args.seeds, duration=args.duration, jobs=args.jobs, quick=args.quick,
+                     bench=not args.no_bench, progress=None if args.quiet else prog)
+    m = res["meta"]
+    print(f"wrote {res['report']} ({m['runs']} runs, {m['wall_s']:.1f} s wall)")
+    if "rtf" in m:
+        print(f"  sensors on/off in-process real-time factor: {m['rtf']['ratio']:.2f}")
+    return 0
+
+
+def add_parser(sub):
+    r = sub.add_parser("robustness", help="tracking error vs measurement noise, latency and model error (Case II), "
+                       "all four controllers; writes ROBUSTNESS.md")
+    r.add_argument("--out", default="robustness", help="output directory (default ./robustness)")
+    r.add_argument("--seeds", type=int, default=2, help="seeds per point (turbulence + noise; default 2)")
+    r.add_argument("--duration", type=float, help="s per run (default 40, the full Case II; --quick 15)")
+    r.add_argument("--jobs", type=int, help="parallel processes (default: the CPUs, at most 4)")
+    r.add_argument("--quick", action="store_true", help="two levels per axis, 15 s runs (a smoke test)")
+    r.add_argument("--no-bench", action="store_true", help="skip the sensors on/off real-time factor measurement")
+    r.add_argument("--quiet", action="store_true", help="no progress lines")
+    r.set_defaults(func=cmd_robustness)
