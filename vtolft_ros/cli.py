@@ -95,7 +95,8 @@ def cmd_sim(args) -> int:
 
 def _check_conditions(sc, controller, allow: bool):
     from .core.params import check_conditions
-    rep = check_conditions(sc.params, sc.a0_bar(), controller)
+    # the controllers' design (gains against their nominal model) is what the paper's conditions are about
+    rep = check_conditions(sc.model_params(), sc.a0_bar(), controller)
     if not rep.ok:
         if allow:
             for v in rep.violations:

@@ -731,7 +731,7 @@ def validate_run_args(args):
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232")
     check_namespace(args.namespace)
-    rep = check_conditions(sc.params, sc.a0_bar(), controller)
+    rep = check_conditions(sc.model_params(), sc.a0_bar(), controller)   # the controllers' gains and model
     if not rep.ok:
         where = f"scenario {sc.name} ({sc.source or 'built-in'}; preset {sc.preset}, controller {controller}" + \
             (f", --param {' '.join(args.param)}" if args.param else "") + ")"
