@@ -336,8 +336,10 @@ def test_robustness_study_points_are_the_named_variants():
     assert s.params.position.alpha_p == 0.1 == s.params.attitude.alpha_a
     assert s.sensors.velocity_std == pytest.approx(3 * mocap.velocity_std)
     jobs = jobs_for(GRID, 2, 40.0)
-    assert len(jobs) == 2 * (4 * 4 * 5 + 15)
-    assert {j[0] for j in jobs if j[1] == "bandwidth"} == {"proposed"}
+    assert len(jobs) == 2 * (4 * 4 * 5 + 15 + 12)
+    s = scenario_for("bandwidth_latency", (6, 0.1), 1)
+    assert s.sensors.latency_steps == 6 and s.params.attitude.alpha_a == 0.1 and s.sensors.position_std == 0
+    assert {j[0] for j in jobs if j[1].startswith("bandwidth")} == {"proposed"}
 
 
 def test_robustness_aggregate_and_report_from_runs(tmp_path):

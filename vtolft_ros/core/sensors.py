@@ -142,7 +142,8 @@ _BLOCK = 2048
 
 
 class SensorModel:
-    """The measurement of one run: :meth:`record` at every plant tick, :meth:`measured` at loop ticks."""
+    """The measurement of one run: :meth:`record` at every sample instant (plant ticks k with k % div == 0),
+    :meth:`measured` at the loop ticks."""
 
     def __init__(self, params: SensorParams, plant_rate_hz: float):
         self.params = params
@@ -150,15 +151,20 @@ class SensorModel:
         self.delay = int(params.latency_steps)
         self.ts = self.div / plant_rate_hz
         self.rng = np.random.default_rng(params.seed)
+        #: no noise at all: the measurement is the (delayed, held) true state itself
+        self.exact = not any((params.position_std, params.velocity_std, params.attitude_std, params.rate_std,
+                              params.rate_bias_walk))
         self._rows = []
         self._ri = 0
         self._bias = np.zeros(3)
-        self.buf = deque()          # [tick j, true state, noise row, measured state or None]
-        self.n_samples = 0
+        self.buf = deque()          # (tick j, true state, noise row) of the samples not yet superseded
+        self._last = self._last_out = None
 
     def _noise_block(self):
         """Per sample: [dp(3), dv(3), dq(4), dw + bias(3)] for the next _BLOCK samples."""
         p = self.params
+        if self.exact:
+            return [None] * _BLOCK
         e = self.rng.standard_normal((_BLOCK, 15))
         th = p.attitude_std * e[:, 6:9]
         ang = np.sqrt((th * th).sum(axis=1))
@@ -176,32 +182,38 @@ class SensorModel:
         return out.tolist()
 
     def record(self, k: int, x):
-        """Plant tick ``k`` with true state ``x`` (13 values): keep it if it is a sample instant."""
-        if k % self.div:
-            return
+        """Sample instant ``k`` (a multiple of ``div``; callers check, it is the hot path) with true state ``x``."""
+        rows = self._rows
         i = self._ri
-        if i >= len(self._rows):
-            self._rows = self._noise_block()
+        if i == len(rows):
+            rows = self._rows = self._noise_block()
             i = 0
         self._ri = i + 1
-        self.n_samples += 1
-        self.buf.append([k, x, self._rows[i], None])
+        self.buf.append((k, x, rows[i]))
 
     def measured(self, k: int):
         """(j, measured state) delivered at tick ``k``: the newest sample with j + D <= k (zero-order hold)."""
-        buf, d = self.buf, self.delay
-        while len(buf) > 1 and buf[1][0] + d <= k:
-            buf.popleft()
+        buf = self.buf
+        if len(buf) > 1:
+            lim = k - self.delay
+            while len(buf) > 1 and buf[1][0] <= lim:
+                buf.popleft()
         e = buf[0]
-        m = e[3]
-        if m is None:
-            x, r = e[1], e[2]
+        if e is self._last:
+            return self._last_out
+        x = e[1]
+        if self.exact:
+            m = x
+        else:
+            r = e[2]
             q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
             d0, d1, d2, d3 = r[6], r[7], r[8], r[9]
-            m = e[3] = (x[0] + r[0], x[1] + r[1], x[2] + r[2], x[3] + r[3], x[4] + r[4], x[5] + r[5],
-                        q0 * d0 - q1 * d1 - q2 * d2 - q3 * d3,
-                        q0 * d1 + q1 * d0 + q2 * d3 - q3 * d2,
-                        q0 * d2 - q1 * d3 + q2 * d0 + q3 * d1,
-                        q0 * d3 + q1 * d2 - q2 * d1 + q3 * d0,
-                        x[10] + r[10], x[11] + r[11], x[12] + r[12])
-        return e[0], m
+            m = (x[0] + r[0], x[1] + r[1], x[2] + r[2], x[3] + r[3], x[4] + r[4], x[5] + r[5],
+                 q0 * d0 - q1 * d1 - q2 * d2 - q3 * d3,
+                 q0 * d1 + q1 * d0 + q2 * d3 - q3 * d2,
+                 q0 * d2 - q1 * d3 + q2 * d0 + q3 * d1,
+                 q0 * d3 + q1 * d2 - q2 * d1 + q3 * d0,
+                 x[10] + r[10], x[11] + r[11], x[12] + r[12])
+        self._last = e
+        out = self._last_out = (e[0], m)
+        return out

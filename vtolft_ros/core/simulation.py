@@ -147,7 +147,8 @@ class ClosedLoop:
         pos_due = k % self.pos_div == 0
         sens = self.sensors
         if sens is not None:
-            sens.record(k, x)
+            if k % sens.div == 0:
+                sens.record(k, x)
             if pos_due or att_due:
                 self.meas_tick, x = sens.measured(k)
                 self.meas = x

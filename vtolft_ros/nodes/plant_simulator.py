@@ -313,7 +313,7 @@ class PlantSimulatorNode(VtolftNode):
             self.pending_wind = None
         pos_due = k % self.pos_div == 0
         sens = self.sensors
-        if sens is not None:
+        if sens is not None and k % sens.div == 0:
             sens.record(k, self.plant.state)
         if pos_due or k % self.att_div == 0:
             # the controllers' input first (the critical path), then what only the bag needs

@@ -9,7 +9,8 @@ the ``case2`` scenario (Section 6.2.2: circle, Table 3 faults, 4 m/s wind with t
 - **mass** and **inertia** model error: the controllers' nominal mass (or all three inertias) is the
   vehicle's times a factor (``model_error``);
 - **bandwidth** (proposed only): the estimator time constants alpha_p = alpha_a = alpha against the
-  noise factor, the question behind the preset's choice of alpha (``paper-experiment``: 0.25 s).
+  noise factor, and (**bandwidth_latency**) against the latency, the question behind the preset's
+  choice of alpha (``paper-experiment``: 0.25 s).
 
 Every point is run for ``seeds`` seeds (the turbulence seed and the sensor-noise seed move
 together); the table gives the mean steady-state RMSE of the true tracking error (t >= 10 s) over the
@@ -39,12 +40,13 @@ GRID = {
     "mass": (0.7, 0.85, 1.0, 1.15, 1.3),
     "inertia": (0.5, 0.75, 1.0, 1.5, 2.0),
     "bandwidth": tuple((n, a) for n in (0.0, 3.0, 10.0) for a in (0.05, 0.1, 0.25, 0.5, 1.0)),
+    "bandwidth_latency": tuple((d, a) for d in (3, 6, 9) for a in (0.05, 0.1, 0.25, 0.5)),
 }
 QUICK_GRID = {"noise": (0.0, 10.0), "latency": (0, 6), "mass": (1.0, 1.2), "inertia": (1.0, 1.5),
-              "bandwidth": ((3.0, 0.1), (3.0, 0.25))}
+              "bandwidth": ((3.0, 0.1), (3.0, 0.25)), "bandwidth_latency": ((6, 0.1),)}
 AXIS_LABEL = {"noise": "noise factor on the mocap profile", "latency": "latency D (plant steps of 1/600 s)",
               "mass": "model mass / true mass", "inertia": "model inertia / true inertia",
-              "bandwidth": "alpha_p = alpha_a (s)"}
+              "bandwidth": "alpha_p = alpha_a (s)", "bandwidth_latency": "alpha_p = alpha_a (s)"}
 
 
 def scenario_for(axis: str, level, seed: int, base="case2"):
@@ -64,10 +66,13 @@ def scenario_for(axis: str, level, seed: int, base="case2"):
         return sc.with_model_error({"mass": float(level)})
     if axis == "inertia":
         return sc.with_model_error({"inertia": [float(level)] * 3})
-    if axis == "bandwidth":
-        noise, alpha = level
+    if axis in ("bandwidth", "bandwidth_latency"):
+        x, alpha = level
         sc = sc.with_params(P.replace(sc.params, position={"alpha_p": float(alpha)}, attitude={"alpha_a": float(alpha)}))
-        return sc.with_sensors(mocap.scaled(float(noise), latency_steps=0, seed=seed, profile=f"mocap noise x{noise:g}"))
+        if axis == "bandwidth_latency":
+            return sc.with_sensors(SensorParams(rate_hz=sc.params.plant.rate_hz, latency_steps=int(x), seed=seed,
+                                                profile=f"delay {int(x)} steps"))
+        return sc.with_sensors(mocap.scaled(float(x), latency_steps=0, seed=seed, profile=f"mocap noise x{x:g}"))
     raise ValueError(axis)
 
 
@@ -90,7 +95,7 @@ def run_point(job) -> dict:
 def jobs_for(grid, seeds: int, duration: float):
     out = []
     for axis, levels in grid.items():
-        ctrls = ("proposed",) if axis == "bandwidth" else CONTROLLERS
+        ctrls = ("proposed",) if axis.startswith("bandwidth") else CONTROLLERS
         for c in ctrls:
             for lv in levels:
                 for s in range(seeds):
@@ -140,20 +145,39 @@ def _level_text(axis, level):
     return f"{level:g}"
 
 
-def measure_rtf_ratio(duration: float = 10.0, repeats: int = 3) -> dict:
-    """In-process real-time factor of case2 with the mocap sensors on vs off, best of ``repeats``
-    alternating runs in this process (a ratio: the absolute figures depend on the machine's load)."""
+def measure_rtf_ratio(duration: float = 10.0, repeats: int = 5) -> dict:
+    """In-process real-time factor of case2 (series recorded, as ``vtolft sim``) with the mocap sensors on vs
+    off: best of ``repeats`` alternating runs in this process, on the process's CPU time (on a shared machine
+    the wall time mostly measures the other processes) and on wall time; plus the sensor model's own CPU cost
+    per simulated second (record + measured at the loop's call pattern). The ratios are the figures to read."""
     from ..core.scenario import load_scenario
-    from ..core.sensors import PROFILES
+    from ..core.sensors import PROFILES, SensorModel
     from ..core.simulation import simulate
     sc = load_scenario("case2")
-    best = {"off": 0.0, "mocap": 0.0}
+    simulate(sc, duration=1.0)      # warm up (imports, caches)
+    cpu = {"off": math.inf, "mocap": math.inf}
+    wall = {"off": math.inf, "mocap": math.inf}
     for _ in range(repeats):
         for name, s in (("off", None), ("mocap", PROFILES["mocap"])):
-            r = simulate(sc.with_sensors(s), duration=duration)
-            best[name] = max(best[name], duration / r.wall_time_s)
-    return {"rtf_off": best["off"], "rtf_mocap": best["mocap"], "ratio": best["mocap"] / best["off"],
-            "duration_s": duration, "repeats": repeats, "load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
+            c0, w0 = time.process_time(), time.perf_counter()
+            simulate(sc.with_sensors(s), duration=duration)
+            cpu[name] = min(cpu[name], time.process_time() - c0)
+            wall[name] = min(wall[name], time.perf_counter() - w0)
+    x = tuple(float(i) for i in range(13))
+    own = math.inf
+    for _ in range(repeats):
+        m = SensorModel(PROFILES["mocap"], 600.0)
+        c0 = time.process_time()
+        for k in range(int(600 * duration)):
+            if k % m.div == 0:
+                m.record(k, x)
+            if k % 5 == 0 or k % 3 == 0:
+                m.measured(k)
+        own = min(own, time.process_time() - c0)
+    return {"rtf_off": duration / cpu["off"], "rtf_mocap": duration / cpu["mocap"], "ratio": cpu["off"] / cpu["mocap"],
+            "wall_ratio": wall["off"] / wall["mocap"], "sensor_ms_per_sim_s": 1e3 * own / duration,
+            "loop_ms_per_sim_s": 1e3 * cpu["off"] / duration, "duration_s": duration, "repeats": repeats,
+            "load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
 
 
 def figures(agg, grid, out: Path) -> list:
@@ -189,24 +213,27 @@ def figures(agg, grid, out: Path) -> list:
     fig.savefig(p, dpi=110)
     plt.close(fig)
     paths.append(p)
-    if "bandwidth" in grid:
-        noises = sorted({lv[0] for lv in grid["bandwidth"]})
-        alphas = sorted({lv[1] for lv in grid["bandwidth"]})
-        fig, ax = plt.subplots(figsize=(5.5, 3.8))
-        for n in noises:
-            ys = []
-            for a in alphas:
-                g = agg.get(("bandwidth", json.dumps([n, a]), "proposed"))
-                ys.append(g["mean"] if g and g["mean"] is not None else float("nan"))
-            ax.plot(alphas, ys, "o-", label=f"noise x{n:g}")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("estimator time constant alpha_p = alpha_a (s)")
-        ax.set_ylabel("steady-state RMSE (m)")
-        ax.axvline(0.25, color="grey", ls=":", label="paper-experiment (0.25 s)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-        ax.set_title("proposed: estimator bandwidth vs noise (Case II)")
+    panels = [a for a in ("bandwidth", "bandwidth_latency") if a in grid]
+    if panels:
+        fig, axs = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 3.8), squeeze=False)
+        for ax, axis in zip(axs[0], panels):
+            xs_ = sorted({lv[0] for lv in grid[axis]})
+            alphas = sorted({lv[1] for lv in grid[axis]})
+            for n in xs_:
+                ys = []
+                for a in alphas:
+                    g = agg.get((axis, json.dumps([n, a]), "proposed"))
+                    ys.append(g["mean"] if g and g["mean"] is not None else float("nan"))
+                ax.plot(alphas, ys, "o-", label=f"noise x{n:g}" if axis == "bandwidth" else f"latency {n} steps")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("estimator time constant alpha_p = alpha_a (s)")
+            ax.set_ylabel("steady-state RMSE (m)")
+            ax.axvline(0.25, color="grey", ls=":", label="paper-experiment (0.25 s)")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8)
+            ax.set_title("proposed: estimator bandwidth vs " + ("noise" if axis == "bandwidth" else "latency")
+                         + " (missing = crashed)")
         fig.tight_layout()
         p = out / "bandwidth.png"
         fig.savefig(p, dpi=110)
@@ -245,14 +272,26 @@ def render(agg, grid, meta) -> str:
             cond = "hold" if all(c and c["conditions_ok"] for c in cells) else "**violated**"
             L.append(f"| {a:g} | " + " | ".join(_cell(c) for c in cells) + f" | {cond} |")
         L.append("")
+    if "bandwidth_latency" in grid:
+        ds = sorted({lv[0] for lv in grid["bandwidth_latency"]})
+        alphas = sorted({lv[1] for lv in grid["bandwidth_latency"]})
+        L += ["## Estimator bandwidth against latency (proposed, no noise)", "",
+              "| alpha_p = alpha_a (s) | " + " | ".join(f"latency {d} ({d / 0.6:.0f} ms)" for d in ds) + " |",
+              "|---|" + "---|" * len(ds)]
+        for a in alphas:
+            L.append(f"| {a:g} | " + " | ".join(_cell(agg.get(("bandwidth_latency", json.dumps([d, a]), "proposed")))
+                                              for d in ds) + " |")
+        L.append("")
     rtf = meta.get("rtf")
     if rtf:
         L += ["## Cost of the sensor model", "",
-              f"In-process real-time factor of `case2` with the `mocap` sensors on / off, best of {rtf['repeats']} "
-              f"alternating {rtf['duration_s']:g} s runs in one process: {rtf['rtf_mocap']:.1f}x / {rtf['rtf_off']:.1f}x "
-              f"= **{rtf['ratio']:.2f}** (target >= 0.90). Measured on a shared machine ({rtf['cpus']} CPUs, load "
-              f"average {rtf['load_average']:.1f} at the time): the ratio is the figure to read, not the absolute "
-              "rates.", ""]
+              f"In-process real-time factor of `case2` (series recorded) with the `mocap` sensors on / off, best of "
+              f"{rtf['repeats']} alternating {rtf['duration_s']:g} s runs in one process, on CPU time: "
+              f"{rtf['rtf_mocap']:.0f}x / {rtf['rtf_off']:.0f}x = **{rtf['ratio']:.2f}** (target >= 0.90; on wall "
+              f"time {rtf['wall_ratio']:.2f}). The sensor model itself costs {rtf['sensor_ms_per_sim_s']:.2f} ms of CPU "
+              f"per simulated second against {rtf['loop_ms_per_sim_s']:.1f} ms for the whole loop without it. "
+              f"Measured on a shared machine ({rtf['cpus']} CPUs, load average {rtf['load_average']:.1f} at the "
+              "time): read the ratios, not the absolute rates.", ""]
     return "\n".join(L) + "\n"
 
 
