@@ -136,7 +136,7 @@ def cmd_list(args) -> int:
     print("scenarios:")
     for s in list_scenarios():
         sc = load_scenario(s)
-        print(f"  {s:14s} {sc.duration:6.0f} s  preset {sc.preset}")
+        print(f"  {s:20s} {sc.duration:6.0f} s  preset {sc.preset}")
     print("presets:", ", ".join(list_presets()))
     return 0
 

@@ -10,7 +10,7 @@ the ``case2`` scenario (Section 6.2.2: circle, Table 3 faults, 4 m/s wind with t
   vehicle's times a factor (``model_error``);
 - **bandwidth** (proposed only): the estimator time constants alpha_p = alpha_a = alpha against the
   noise factor, and (**bandwidth_latency**) against the latency, the question behind the preset's
-  choice of alpha (``paper-experiment``: 0.25 s).
+  choice of alpha (``paper-experiment``: alpha_p = 0.25 s, alpha_a = 0.2 s; the study moves both together).
 
 Every point is run for ``seeds`` seeds (the turbulence seed and the sensor-noise seed move
 together); the table gives the mean steady-state RMSE of the true tracking error (t >= 10 s) over the
@@ -186,6 +186,12 @@ def figures(agg, grid, out: Path) -> list:
     import matplotlib.pyplot as plt
     paths = []
     axes_main = [a for a in ("noise", "latency", "mass", "inertia") if a in grid]
+    if axes_main:
+        paths.append(_main_figure(plt, agg, grid, axes_main, out))
+    return paths + _bandwidth_figure(plt, agg, grid, out)
+
+
+def _main_figure(plt, agg, grid, axes_main, out):
     fig, axs = plt.subplots(1, len(axes_main), figsize=(4.2 * len(axes_main), 3.6), squeeze=False)
     for ax, axis in zip(axs[0], axes_main):
         levels = grid[axis]
@@ -212,7 +218,11 @@ def figures(agg, grid, out: Path) -> list:
     p = out / "robustness.png"
     fig.savefig(p, dpi=110)
     plt.close(fig)
-    paths.append(p)
+    return p
+
+
+def _bandwidth_figure(plt, agg, grid, out):
+    paths = []
     panels = [a for a in ("bandwidth", "bandwidth_latency") if a in grid]
     if panels:
         fig, axs = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 3.8), squeeze=False)
@@ -229,7 +239,7 @@ def figures(agg, grid, out: Path) -> list:
             ax.set_yscale("log")
             ax.set_xlabel("estimator time constant alpha_p = alpha_a (s)")
             ax.set_ylabel("steady-state RMSE (m)")
-            ax.axvline(0.25, color="grey", ls=":", label="paper-experiment (0.25 s)")
+            ax.axvline(0.25, color="grey", ls=":", label="paper-experiment alpha_p (0.25 s)")
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=8)
             ax.set_title("proposed: estimator bandwidth vs " + ("noise" if axis == "bandwidth" else "latency")
@@ -250,8 +260,8 @@ def render(agg, grid, meta) -> str:
              "(t >= 10 s, m): mean over the seeds that did not crash ± half their spread, and the crashed count; "
              f"'lost' = a mean above {LOST_RMSE_M:g} m.")
     L.append("")
-    L.append("![robustness](robustness.png)")
-    L.append("")
+    if any(a in grid for a in ("noise", "latency", "mass", "inertia")):
+        L += ["![robustness](robustness.png)", ""]
     for axis in ("noise", "latency", "mass", "inertia"):
         if axis not in grid:
             continue
@@ -275,7 +285,10 @@ def render(agg, grid, meta) -> str:
     if "bandwidth_latency" in grid:
         ds = sorted({lv[0] for lv in grid["bandwidth_latency"]})
         alphas = sorted({lv[1] for lv in grid["bandwidth_latency"]})
-        L += ["## Estimator bandwidth against latency (proposed, no noise)", "",
+        L += ["## Estimator bandwidth against latency (proposed, no noise)", ""]
+        if "bandwidth" not in grid:
+            L += ["![bandwidth](bandwidth.png)", ""]
+        L += [
               "| alpha_p = alpha_a (s) | " + " | ".join(f"latency {d} ({d / 0.6:.0f} ms)" for d in ds) + " |",
               "|---|" + "---|" * len(ds)]
         for a in alphas:
@@ -296,12 +309,17 @@ def render(agg, grid, meta) -> str:
 
 
 def robustness(out: Path, *, seeds: int = 2, duration: float | None = None, jobs: int | None = None,
-               quick: bool = False, bench: bool = True, progress=None) -> dict:
-    """Run the study and write its report; returns {'rows', 'agg', 'report', 'meta'}."""
+               quick: bool = False, bench: bool = True, axes=None, progress=None) -> dict:
+    """Run the study (``axes``: a subset of GRID's) and write its report; returns {'rows', 'agg', 'report', 'meta'}."""
     from ..errors import ConfigError
     if seeds < 1:
         raise ConfigError(f"--seeds {seeds}: must be >= 1")
     grid = QUICK_GRID if quick else GRID
+    if axes:
+        unknown = sorted(set(axes) - set(grid))
+        if unknown:
+            raise ConfigError(f"--axes: unknown axis {', '.join(unknown)}; known: {', '.join(grid)}")
+        grid = {a: grid[a] for a in grid if a in axes}
     dur = duration if duration is not None else (15.0 if quick else 40.0)
     if not 10.0 < dur <= 40.0:
         raise ConfigError(f"--duration {dur}: must be in (10, 40] s (the metric window starts at 10 s)")
@@ -324,7 +342,8 @@ def robustness(out: Path, *, seeds: int = 2, duration: float | None = None, jobs
                     progress(i + 1, len(job_list))
     wall = time.perf_counter() - t0
     agg = aggregate(rows)
-    meta = {"command": f"vtolft robustness{' --quick' if quick else ''} --seeds {seeds}",
+    meta = {"command": f"vtolft robustness{' --quick' if quick else ''} --seeds {seeds}"
+                       + (f" --axes {','.join(grid)}" if axes else ""),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "runs": len(rows), "duration_s": dur,
             "seeds": seeds, "wall_s": wall, "jobs": n_jobs}
     if bench:
@@ -347,7 +366,8 @@ def cmd_robustness(args) -> int:
     def prog(done, total):
         print(f"vtolft robustness: {done}/{total} runs", file=sys.stderr, flush=True)
     res = robustness(Path(args.out), seeds=args.seeds, duration=args.duration, jobs=args.jobs, quick=args.quick,
-                     bench=not args.no_bench, progress=None if args.quiet else prog)
+                     bench=not args.no_bench, axes=[a.strip() for a in args.axes.split(",")] if args.axes else None,
+                     progress=None if args.quiet else prog)
     m = res["meta"]
     print(f"wrote {res['report']} ({m['runs']} runs, {m['wall_s']:.1f} s wall)")
     if "rtf" in m:
@@ -363,6 +383,7 @@ def add_parser(sub):
     r.add_argument("--duration", type=float, help="s per run (default 40, the full Case II; --quick 15)")
     r.add_argument("--jobs", type=int, help="parallel processes (default: the CPUs, at most 4)")
     r.add_argument("--quick", action="store_true", help="two levels per axis, 15 s runs (a smoke test)")
+    r.add_argument("--axes", help=f"comma-separated subset of the axes: {', '.join(GRID)} (default: all)")
     r.add_argument("--no-bench", action="store_true", help="skip the sensors on/off real-time factor measurement")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.set_defaults(func=cmd_robustness)
