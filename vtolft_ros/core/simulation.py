@@ -64,7 +64,9 @@ class SimResult:
     ``att``: samples at each attitude tick (200 Hz): state, filtered q_c, rotor commands, actual
     rotor thrusts over the step that starts there, tau_u^, the true lumped disturbances and the
     total wind of that step. ``faults``: (t, v) at each change. The metrics use ``pos`` for the
-    tracking error (p and p0 at the same tick) and ``att`` for the energy.
+    tracking error (p and p0 at the same tick) and ``att`` for the energy. With sensors on, both
+    also hold ``p_meas``, ``v_meas``, ``q_meas``, ``w_meas`` (the measured state the controllers
+    computed on at that tick) and ``t_sample`` (its sample's time, s); p, v, q, w stay the truth.
     """
     scenario: str
     controller: str

@@ -12,7 +12,7 @@ them (checked by :func:`run_node` once the node has declared everything).
 Vehicle parameters: the plant declares ``vehicle.*``, the vehicle's truth; the controllers declare
 ``model.*``, their nominal model of it (default: the scenario's vehicle times its ``model_error``
 factors). So ``ros2 param set /vtol/attitude_controller model.mass 1.2`` changes that controller's
-model only (and says so), while ``vehicle.mass`` on a controller is refused (not declared there):
+model only (and logs so), while ``vehicle.mass`` on a controller is refused with the reason:
 the nodes never disagree by accident. A params file with a ``vehicle`` group (the presets) still
 starts a controller: its values are the vehicle its model is built from.
 
@@ -246,7 +246,6 @@ class VtolftNode(Node):
         if changed:
             self.get_logger().info(f"{', '.join(changed)} changed: only this controller's nominal model "
                                    "changes (the vehicle, the plant's vehicle.*, does not)")
-            return SetParametersResult(successful=True)
         return SetParametersResult(successful=True)
 
     def when_outputs_matched(self, outputs, start):
