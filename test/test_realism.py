@@ -355,3 +355,13 @@ def test_robustness_aggregate_and_report_from_runs(tmp_path):
                             "wall_s": 1.0, "jobs": 1})
     assert "| 6 (10 ms) |" in md and f"{a0['mean']:.3f}" in md
     assert [p.name for p in figures(agg, grid, tmp_path)] == ["robustness.png"]
+
+
+def test_turbulence_sequence_cache_returns_the_length_asked_for():
+    """Defect found by running the batch on a longer horizon first: the cache handed back its longer
+    sequence, and a batch mixing it with another turbulence failed to stack (test_studies after this file)."""
+    from vtolft_ros.core.batch import turbulence_sequence
+    tp = load_scenario("case2").turbulence
+    long = turbulence_sequence(tp, 1.0 / 600.0, 500)
+    short = turbulence_sequence(tp, 1.0 / 600.0, 200)
+    assert short.shape == (200, 3) and np.array_equal(short, long[:200])

@@ -505,7 +505,7 @@ def turbulence_sequence(tp, dt, n):
     key = (tp, dt)
     have = _TURB_CACHE.get(key)
     if have is not None and len(have) >= n:
-        return have
+        return have[:n]
     gen = Turbulence(tp, dt)
     if not gen.enabled:
         seq = np.zeros((n, 3))
