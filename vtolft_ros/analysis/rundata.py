@@ -12,7 +12,10 @@ objects kept); the per-stamp joins are then done on sorted numpy stamp arrays. A
 decoded with the bag's own schema and compared; a topic whose bytes do not match the expected
 layout is decoded with the schema decoder throughout (slower, same result).
 
-Joins: a stamp that occurs twice on a topic keeps its last message (as a dict would).
+Joins: a stamp that occurs twice on a topic keeps its **first** message (in recording order), as the
+nodes do (odometry stamps must increase strictly, rotor commands and setpoints must not go back): a
+publisher echoing a loop topic with the same stamps cannot change what the analysis sees, because the
+loop used the first one too.
 """
 
 from __future__ import annotations
@@ -134,17 +137,17 @@ class _Topic:
         self.skip_reason = ""
 
     def table(self):
-        """(unique sorted stamps, values rows) keeping the last message of a repeated stamp."""
+        """(unique sorted stamps, values rows) keeping the first message of a repeated stamp."""
         st = np.frombuffer(self.stamps, dtype=np.int64) if len(self.stamps) else np.zeros(0, np.int64)
         v = (np.frombuffer(self.values, dtype=np.float64) if len(self.values) else np.zeros(0)).reshape(-1, self.width)
         if len(st) == 0:
             return st, v
         if len(st) < 2 or bool(np.all(st[1:] > st[:-1])):   # the usual case: no copy
             return st, v
-        order = np.argsort(st, kind="stable")
+        order = np.argsort(st, kind="stable")      # stable: equal stamps stay in recording order
         st, v = st[order], v[order]
         keep = np.ones(len(st), bool)
-        keep[:-1] = st[1:] != st[:-1]
+        keep[1:] = st[1:] != st[:-1]
         return st[keep], v[keep]
 
 
@@ -370,16 +373,20 @@ def _bag_info(path: Path) -> dict:
     for cand in (d / "vtolft_run.json", d.parent / "run.json"):
         if cand.is_file():
             try:
-                return json.loads(cand.read_text())
-            except (OSError, ValueError):
-                pass
+                info = json.loads(cand.read_text())
+            except (OSError, ValueError, RecursionError):
+                continue
+            if isinstance(info, dict):
+                return info
     meta = d / "metadata.yaml"
     if meta.is_file():
         import yaml
         try:
             info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"].get("custom_data") or {}
             if "vtolft_run" in info:
-                return json.loads(info["vtolft_run"])
-        except Exception:
+                got = json.loads(info["vtolft_run"])
+                if isinstance(got, dict):
+                    return got
+        except Exception:  # noqa: BLE001 - RecursionError, bad types: no run description
             pass
     return {}
