@@ -313,10 +313,16 @@ def _resolve(path: Path) -> tuple[list[Path], dict | None, bool]:
         try:
             doc = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
             meta = doc["rosbag2_bagfile_information"]
-            rel = list(meta.get("relative_file_paths") or [])
-        except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError) as e:
-            raise BagError(f"{meta_path} is not a valid rosbag2 metadata file ({type(e).__name__}: {e}); "
-                           "delete it and rebuild it with vtolft_ros.bag.writer.write_metadata_from_mcap()") from e
+            rel = [str(r) for r in list(meta.get("relative_file_paths") or [])]
+        except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, ValueError, RecursionError) as e:
+            # ValueError: not UTF-8 (UnicodeDecodeError); RecursionError: absurdly deep nesting
+            why = " ".join(f"{type(e).__name__}: {e}".split())[:200] if not isinstance(e, RecursionError) else \
+                "RecursionError: nested too deeply"
+            raise BagError(f"{meta_path} is not a valid rosbag2 metadata file ({why}); delete it and rebuild it "
+                           "with vtolft_ros.bag.writer.write_metadata_from_mcap()") from None
+        if not isinstance(meta, dict):
+            raise BagError(f"{meta_path} is not a valid rosbag2 metadata file (rosbag2_bagfile_information is not "
+                           "a mapping); delete it and rebuild it with vtolft_ros.bag.writer.write_metadata_from_mcap()")
         storage = meta.get("storage_identifier")
         if storage not in (None, "mcap"):
             raise BagError(f"bag {path} uses storage {storage!r}; only MCAP bags are supported (convert with "
