@@ -360,7 +360,9 @@ def test_plant_rejects_bad_commands_faults_and_wind(nodes):
         n.on_fault(Float64MultiArray(data=[float(x) for x in data]))
     assert n.pending_fault is None and n.inputs_received == received    # not counted for the barriers
     n.on_fault(Float64MultiArray(data=[0.1, 0.0, 0.0, 0.2]))
-    assert n.pending_fault == (0.1, 0.0, 0.0, 0.2) and n.inputs_received == received + 1
+    # a valid user fault is applied; only the orchestrator's (marked) scheduled ones count for the barriers
+    assert n.pending_fault == (0.1, 0.0, 0.0, 0.2) and n.inputs_received == received and n.user_inputs == 1
+    n.k = 6000                                 # the plant at t = 10 s (wind stamps must not be ahead of it)
     for v in ((NAN, 0.0, 0.0), (0.0, 1e9, 0.0), (0.0, 0.0, -INF), (51.0, 0.0, 0.0)):
         n.on_wind(vec(0, v))
     assert n.pending_wind is None and n.guard.total["wind"] == 4

@@ -75,6 +75,7 @@ class AttitudeControllerNode(VtolftNode):
         self.pending = None   # (t_ns, state) waiting for its setpoint (lockstep)
         self.state = None     # (stamp_ns, p, v, q, w) of the latest accepted odometry
         self.state_rx = None
+        self.first_state_rx = None   # realtime: when the first odometry arrived (the setpoint age starts there)
         self.failsafe = None  # (entered at wall_sim_s, phase) while in failsafe
         self.failsafe_count = 0
         self.odom_stale = False
@@ -101,6 +102,7 @@ class AttitudeControllerNode(VtolftNode):
     # -- setpoint pairing -----------------------------------------------------------------------
     def _sp_stamp(self, msg, topic):
         s = G.check_stamp(msg.header.stamp)
+        self.check_stamp_not_ahead(s)
         sp = self.setpoint
         if sp is not None and s < sp[0]:
             raise G.Rejected(f"stamp {s * 1e-9:.6f} s is older than the setpoint in force ({sp[0] * 1e-9:.6f} s)")
@@ -158,6 +160,7 @@ class AttitudeControllerNode(VtolftNode):
     def on_odometry(self, msg):
         try:
             t_ns = G.check_stamp(msg.header.stamp)
+            self.check_stamp_not_ahead(t_ns)
             st = self.state
             if st is not None and t_ns <= st[0]:
                 raise G.Rejected(f"stamp {t_ns * 1e-9:.6f} s is not newer than the last accepted odometry "
@@ -173,6 +176,8 @@ class AttitudeControllerNode(VtolftNode):
         self.state = (t_ns, p, v, q, w)
         if self.mode != "lockstep":
             self.state_rx = self.wall_sim_s()
+            if self.first_state_rx is None:
+                self.first_state_rx = self.state_rx
             return
         if is_tick(t_ns, self.rate):
             if self.pending is not None:
@@ -216,7 +221,9 @@ class AttitudeControllerNode(VtolftNode):
             self.odom_stale = False
             self.get_logger().info("odometry is back: commanding again")
         sp = self.setpoint
-        age = now - (self.setpoint_rx if sp is not None else self.started_at)
+        # before the first setpoint, its age counts from the first odometry (the plant's start), not from
+        # when this node's outputs matched: the plant may start well after that (it waits for everyone)
+        age = now - (self.setpoint_rx if sp is not None else self.first_state_rx)
         self.stats.mark_period()
         if sp is not None and age <= self.setpoint_timeout:
             if self.failsafe is not None:
@@ -273,7 +280,7 @@ class AttitudeControllerNode(VtolftNode):
         if t_ns >= self.next_diag_ns:
             if self.failsafe is not None:
                 self.publish_diagnostics(t_ns, G.WARN, f"failsafe ({self.failsafe[1]}): no fresh setpoint for "
-                                         f"{self.wall_sim_s() - (self.setpoint_rx or self.started_at):.1f} s")
+                                         f"{self.wall_sim_s() - (self.setpoint_rx or self.first_state_rx or self.started_at):.1f} s")
             else:
                 self.publish_diagnostics(t_ns)
             self.next_diag_ns = t_ns + 1_000_000_000

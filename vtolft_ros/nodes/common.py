@@ -109,6 +109,17 @@ class VtolftNode(Node):
         raise StartupError(f"unknown parameter(s) {', '.join(parts)} given to {self.get_name()} ({src}); a typo? "
                            f"known: {known}")
 
+    def check_stamp_not_ahead(self, s_ns: int) -> None:
+        """Time sanity of an input stamp (:func:`guard.check_not_ahead`) against this node's sim clock
+        (the last /clock), with the controllers' tolerance for the mode; raises guard.Rejected. The clock
+        is only read when the stamp looks ahead of the last reading (it only moves forward)."""
+        from . import guard as G
+        tol = G.FUTURE_TOL_CONTROLLER_S[self.mode]
+        if s_ns - getattr(self, "_clock_seen_ns", 0) <= tol * 1e9:
+            return
+        self._clock_seen_ns = self.get_clock().now().nanoseconds
+        G.check_not_ahead(s_ns, self._clock_seen_ns, tol, "this node's sim clock (/clock)")
+
     def wall_sim_s(self) -> float:
         """Monotonic wall time in sim seconds (x time_scale): the clock of the realtime staleness checks."""
         return time.monotonic() * self.time_scale
@@ -128,6 +139,9 @@ class VtolftNode(Node):
         d("recorder_present", False, ParameterDescriptor(
             description="lockstep: a recorder subscribes to every output; wait for it before taking inputs, so "
                         "the bag holds every message", read_only=True))
+        d("recorder_pid", 0, ParameterDescriptor(
+            description="process id of the recorder (0 = unknown): a stopping node does not wait for the "
+                        "acknowledgements of a recorder that is gone", read_only=True))
         d("time_scale", 1.0, ParameterDescriptor(
             description="realtime mode: sim seconds per wall second (the loops' wall-clock timers are scaled)",
             read_only=True))
@@ -327,20 +341,115 @@ class Stopper:
 DRAIN_TIMEOUT_S = 10.0
 
 
-def drain_publishers(node, timeout_s: float) -> bool:
-    """Wait (bounded) until every reliable reader has acknowledged every sample of ``node``'s publishers."""
+def process_alive(pid: int) -> bool:
+    """False if process ``pid`` is gone or a zombie (True when ``pid`` <= 0: unknown)."""
+    if pid <= 0:
+        return True
+    try:
+        stat = open(f"/proc/{pid}/stat").read()
+    except OSError:
+        return False
+    fields = stat.rpartition(")")[2].split()
+    return not fields or fields[0] not in ("Z", "X")
+
+
+def drain_publishers(node, timeout_s: float, alive=None) -> bool:
+    """Wait (bounded) until every reliable reader has acknowledged every sample of ``node``'s publishers.
+
+    ``alive()`` (optional) says whether the readers worth waiting for (the recorder) still exist: a
+    recorder that was killed stays "matched" until its DDS lease expires, and waiting for its
+    acknowledgements would only delay the exit by the whole timeout.
+    """
     from rclpy.duration import Duration
     end = time.monotonic() + timeout_s
     ok = True
     for pub in list(node.publishers):
-        left = end - time.monotonic()
-        if left <= 0:
-            return False
-        try:
-            ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
-        except Exception:  # best effort: a publisher that cannot tell does not block the exit
-            pass
+        while True:
+            if alive is not None and not alive():
+                return False
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            try:
+                if pub.wait_for_all_acked(Duration(nanoseconds=int(min(left, 0.2) * 1e9))):
+                    break
+            except Exception:  # best effort: a publisher that cannot tell does not block the exit
+                ok = False
+                break
     return ok
+
+
+class PublishBlocked(VtolftError):
+    """Publishing failed for longer than the node's timeout: a reliable subscriber stopped taking messages."""
+
+
+#: longest wall time a controller retries a publication that a stalled subscriber blocks
+PUBLISH_BLOCK_TIMEOUT_S = 10.0
+
+
+class SafePublisher:
+    """A publisher whose ``publish`` survives a reliable subscriber that stops acknowledging.
+
+    With keep-all reliable QoS, a subscriber that stops taking messages (a stopped or overloaded
+    recorder) fills the writer's history; rclpy then raises ``RCLError: Failed to publish`` after
+    the middleware's blocking time. This retries (the loop just waits, as it does for a slow
+    subscriber) and, after ``timeout_s`` of failures, raises :class:`PublishBlocked` naming the
+    topic and its subscribers. On the normal path it costs one Python call.
+    """
+
+    def __init__(self, node, pub, timeout_s: float):
+        self._pub = pub
+        self._node = node
+        self.timeout_s = timeout_s
+        self.msg_type = pub.msg_type
+        raw = pub.publish
+        try:
+            from rclpy._rclpy_pybind11 import RCLError
+        except ImportError:  # pragma: no cover
+            RCLError = RuntimeError
+
+        def publish(msg):
+            try:
+                raw(msg)
+            except RCLError as exc:
+                self._blocked(raw, msg, exc, RCLError)
+        self.publish = publish
+
+    def __getattr__(self, name):
+        return getattr(self._pub, name)
+
+    def subscribers(self) -> str:
+        try:
+            infos = self._node.get_subscriptions_info_by_topic(self._pub.topic_name)
+            names = sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos})
+        except Exception:
+            names = []
+        return ", ".join(names) or "none known"
+
+    def _blocked(self, raw, msg, exc, err_type):
+        topic = getattr(self._pub, "topic_name", "?")
+        state = self._node.__dict__.setdefault("_publish_blocked", {"gave_up": False})
+        what = (f"publishing on {topic} failed ({str(exc).splitlines()[0]}): a reliable subscriber is not taking "
+                f"messages (subscribers: {self.subscribers()}; a stopped or overloaded process, e.g. the recorder?)")
+        if state["gave_up"]:
+            raise PublishBlocked(what) from None
+        self._node.get_logger().warning(f"{what}; retrying for up to {self.timeout_s:g} s")
+        end = time.monotonic() + self.timeout_s
+        while time.monotonic() < end:
+            time.sleep(0.05)
+            try:
+                raw(msg)
+            except err_type:
+                continue
+            self._node.get_logger().info(f"publishing on {topic} works again")
+            return
+        state["gave_up"] = True
+        raise PublishBlocked(f"{what}; gave up after {self.timeout_s:g} s") from None
+
+
+def safe_publisher(node, msg_type, topic, qos, timeout_s: float = PUBLISH_BLOCK_TIMEOUT_S) -> SafePublisher:
+    """``node.create_publisher`` wrapped in a :class:`SafePublisher`."""
+    return SafePublisher(node, node.create_publisher(msg_type, topic, qos), timeout_s)
 
 
 def run_node(factory, args=None, *, poll=0.05) -> int:
@@ -378,15 +487,29 @@ def run_nodes(factories, args=None, *, poll=0.05) -> int:
         for node in nodes:
             ex.add_node(node)
             node.finish_future = future
-        while not stopper.stop and not future.done():
-            ex.spin_until_future_complete(future, timeout_sec=poll)
+        blocked = None
+        try:
+            while not stopper.stop and not future.done():
+                ex.spin_until_future_complete(future, timeout_sec=poll)
+        except PublishBlocked as exc:   # a stalled subscriber: say so in one line instead of a traceback
+            blocked = exc
+            print(f"[vtolft] {nodes[0].get_name() if len(nodes) == 1 else 'loop'}: {exc}", file=sys.stderr,
+                  flush=True)
         code = next((int(getattr(n, "exit_code", 0)) for n in nodes if getattr(n, "exit_code", 0)), 0)
+        if blocked is not None and not code:
+            code = 4
         for node in nodes:
             if hasattr(node, "on_shutdown"):
                 node.on_shutdown()
         end = time.monotonic() + DRAIN_TIMEOUT_S
+        rec_pid = int(nodes[0].get_parameter("recorder_pid").value) if nodes and nodes[0].has_parameter(
+            "recorder_pid") else 0
         for node in nodes:
-            drain_publishers(node, max(0.1, end - time.monotonic()))
+            if not process_alive(rec_pid):
+                print(f"[vtolft] {node.get_name()}: the recorder (pid {rec_pid}) is gone: not waiting for its "
+                      "acknowledgements", file=sys.stderr, flush=True)
+                break
+            drain_publishers(node, max(0.1, end - time.monotonic()), lambda: process_alive(rec_pid))
         return code
     finally:
         for node in nodes:

@@ -16,7 +16,12 @@ Rules (also in docs/what_happens_when.md):
 * fault: exactly 4 values 0 <= v_i < 1; wind: |w_i| <= 50 m/s (the scenario loader's limit);
 * external reference: |p0| <= 1e4 m, |p0'| <= 100 m/s, |p0''_i| < g (Assumption 1);
 * stamps: ``nanosec`` < 1e9; odometry stamps must increase strictly; rotor commands, setpoints, wind
-  and reference must not go backwards (older than the value in force).
+  and reference must not go backwards (older than the value in force);
+* time sanity: a stamp more than a bounded tolerance ahead of the receiver's own sim clock is
+  rejected (:func:`check_not_ahead`): a publisher on another clock (``use_sim_time:=false``, wall-clock
+  stamps) or a spoofed far-future stamp can then never become "the value in force" and lock out the
+  real messages; the "not older than the value in force" rule only applies within that window, so a
+  bad stamp locks out later messages for at most the tolerance.
 
 :class:`InputGuard` counts rejections per topic (total and since the last diagnostics period),
 logs a warning naming the topic and the value, throttled per topic (2 s), and renders the counters
@@ -39,6 +44,21 @@ WIND_LIMIT = 50.0    # m/s, as core.schedule.validate_wind
 REF_POS_LIMIT = 1e4
 REF_VEL_LIMIT = 100.0
 THROTTLE_S = 2.0
+#: how far (sim s) an input's stamp may be ahead of the receiving node's sim clock. The plant owns sim
+#: time, so nothing real is ever ahead of it (its inputs are stamped with the senders' copies of
+#: /clock): PLANT tolerance. The controllers' clock is the last /clock they processed, which lags the
+#: odometry stamps by up to one /clock period (lockstep 25 ms) plus delivery: CONTROLLER tolerance,
+#: wider in lockstep where /clock goes out at 40 Hz. Both are below the realtime timeouts
+#: (odometry_timeout 0.5 s, cmd_timeout 0.5 s), so a stamp inside the window cannot trigger them.
+FUTURE_TOL_PLANT_S = 0.05
+FUTURE_TOL_CONTROLLER_S = {"realtime": 0.25, "lockstep": 1.0}
+#: scheduled inputs (the orchestrator's fault/wind schedule) carry this marker: the fault's
+#: ``layout.dim[0].label``, the wind's ``header.frame_id`` (:data:`SCHEDULE_WIND_FRAME`); only marked
+#: messages count towards the lockstep input barriers, so extra user messages never shift the schedule
+SCHEDULE_MARK = "vtolft_schedule"
+SCHEDULE_WIND_FRAME = "world/" + SCHEDULE_MARK
+#: more than this many fault/wind messages in one 1 s (sim) diagnostics period is reported as a flood
+FLOOD_PER_PERIOD = 100
 
 OK, WARN, ERROR = 0, 1, 2
 
@@ -69,6 +89,14 @@ def check_stamp(s, name="header.stamp") -> int:
     if ns >= 1_000_000_000:
         raise Rejected(f"{name}.nanosec = {ns}: must be < 1e9")
     return s.sec * 1_000_000_000 + ns
+
+
+def check_not_ahead(s_ns: int, now_ns: int, tol_s: float, clock: str = "this node's sim clock") -> None:
+    """Reject a stamp more than ``tol_s`` ahead of ``now_ns`` (the receiver's sim time, ns)."""
+    if s_ns - now_ns > tol_s * 1e9:
+        raise Rejected(f"stamp {s_ns * 1e-9:.6f} s is {(s_ns - now_ns) * 1e-9:.6g} s ahead of {clock} "
+                       f"({now_ns * 1e-9:.6f} s; tolerance {tol_s:g} s): a publisher on another clock "
+                       "(use_sim_time:=false?) or a spoofed stamp; ignored, so it cannot lock out the real messages")
 
 
 def check_quaternion(w, x, y, z, name="quaternion"):
@@ -212,6 +240,15 @@ class InputGuard:
         self._throttle = throttle_s
         self._last_log = {}
         self._suppressed = {}
+        self.arrived_period = {}      # topic -> messages received in this period (flood detection)
+        self.superseded = {}          # topic -> messages replaced by a later one before they were used
+        self.flood_periods = {}       # topic -> periods with more than FLOOD_PER_PERIOD messages
+
+    def arrived(self, topic: str) -> None:
+        self.arrived_period[topic] = self.arrived_period.get(topic, 0) + 1
+
+    def supersede(self, topic: str) -> None:
+        self.superseded[topic] = self.superseded.get(topic, 0) + 1
 
     def reject(self, topic: str, reason: str, extra: str = "") -> None:
         self.total[topic] = self.total.get(topic, 0) + 1
@@ -243,6 +280,19 @@ class InputGuard:
         if self.renormalised:
             values["quaternions_renormalised"] = self.renormalised
         values["nonfinite_outputs"] = self.nonfinite_outputs
+        for t, n in self.superseded.items():
+            values[f"superseded.{t}"] = n
+        floods = [(t, n) for t, n in self.arrived_period.items() if n > FLOOD_PER_PERIOD]
+        self.arrived_period = {}
+        if floods:
+            for t, _n in floods:
+                self.flood_periods[t] = self.flood_periods.get(t, 0) + 1
+            level = max(level, WARN)
+            message = (f"{message}; flood: " + ", ".join(f"{t} {n} messages" for t, n in floods) +
+                       " in the last period (only the latest per plant step is used, the rest are counted in "
+                       "superseded.<topic>)")
+        for t, n in self.flood_periods.items():
+            values[f"flood_periods.{t}"] = n
         if recent:
             level = max(level, WARN)
             last = "; ".join(f"{t}: {self.last_reason[t]}" for t, n in self.period.items() if n)

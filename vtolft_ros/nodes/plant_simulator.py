@@ -57,7 +57,38 @@ from ..errors import ConfigError
 from . import cdr_out as O
 from . import convert as C
 from . import guard as G
-from .common import LOOP_QOS, StartupError, VtolftNode, run_node, subscribe_fast
+from .common import LOOP_QOS, PublishBlocked, StartupError, VtolftNode, run_node, safe_publisher, subscribe_fast
+from ..core.scenario import MAX_DURATION_S
+from rclpy.serialization import deserialize_message
+
+#: node exit status when the realtime loop falls more than ``max_lag`` behind the wall clock
+CANNOT_KEEP_UP = 5
+
+
+def _fault_marked(msg) -> bool:
+    dim = msg.layout.dim
+    return bool(dim) and dim[0].label == G.SCHEDULE_MARK
+
+
+_FAULT_MARK = G.SCHEDULE_MARK.encode()
+_WIND_MARK = G.SCHEDULE_WIND_FRAME.encode()
+
+
+def _marked(topic: str, data: bytes) -> bool:
+    """Does the CDR message carry the schedule marker (fault: layout.dim[0].label, wind: frame_id)?
+    Little-endian CDR only (what rclpy publishes); anything else counts as unmarked."""
+    try:
+        if data[1] != 1:
+            return False
+        if topic == "fault":     # u32 dim count at 4, then dim[0]: u32 label length (incl. NUL) at 8, label at 12
+            n = int.from_bytes(data[4:8], "little")
+            ln = int.from_bytes(data[8:12], "little")
+            return n >= 1 and ln == len(_FAULT_MARK) + 1 and data[12:12 + ln - 1] == _FAULT_MARK
+        # wind: stamp at 4..12, frame_id length at 12, frame_id at 16
+        ln = int.from_bytes(data[12:16], "little")
+        return ln == len(_WIND_MARK) + 1 and data[16:16 + ln - 1] == _WIND_MARK
+    except IndexError:
+        return False
 
 
 class PlantSimulatorNode(VtolftNode):
@@ -83,14 +114,17 @@ class PlantSimulatorNode(VtolftNode):
             read_only=True))
         self.stall_timeout = self.declare_duration(
             "stall_timeout", 10.0, "lockstep: end the run with an error if no progress for this many wall seconds")
+        self.max_lag = self.declare_duration(
+            "max_lag", 1.0, "realtime: wall s the loop may fall behind the wall clock (x time_scale) before the run "
+            "ends as 'cannot keep up' (exit 5)")
         self.cmd_timeout = self.declare_duration(
             "cmd_timeout", 0.5, "realtime: sim s without a valid rotor_thrust_cmd during which the last command is "
             "held; then thrust is cut (all rotors 0) until commands return")
         gp = self.get_parameter
         self.duration = float(gp("duration").value)
-        if not (math.isfinite(self.duration) and self.duration >= 0):
-            raise StartupError(f"parameter duration = {self.duration!r}: must be a finite number >= 0 (s; 0 = until "
-                               "stopped)")
+        if not (math.isfinite(self.duration) and 0 <= self.duration <= MAX_DURATION_S):
+            raise StartupError(f"parameter duration = {self.duration!r}: must be a finite number in [0, "
+                               f"{MAX_DURATION_S:g}] (s; 0 = until stopped)")
         bt, bc = list(gp("input_barriers").value), list(gp("input_barrier_counts").value)
         if len(bt) != len(bc):
             raise StartupError("input_barriers and input_barrier_counts must have the same length")
@@ -122,7 +156,9 @@ class PlantSimulatorNode(VtolftNode):
         self.fault = (0.0, 0.0, 0.0, 0.0)
         self.pending_fault = None
         self.pending_wind = None
-        self.inputs_received = 0
+        self.inputs_received = 0   # scheduled (marked) fault/wind inputs accepted: what the barriers count
+        self.user_inputs = 0       # unmarked fault/wind inputs accepted (applied, never counted for barriers)
+        self._latest = {"fault": None, "wind": None}   # unmarked raw message waiting for the next plant step
         self.rotor_cmd = (0.0, 0.0, 0.0, 0.0)
         self.cmd = None            # (stamp_ns, values) latest accepted
         self.cmd_rx_k = 0          # realtime: plant tick at which it arrived
@@ -137,20 +173,23 @@ class PlantSimulatorNode(VtolftNode):
         self.fault_published = None
         self._last_progress = (time.monotonic(), 0)
         self.deferred = []
-        self.pub_clock = self.create_publisher(ClockMsg, "/clock", LOOP_QOS)
-        self.pub_odom = self.create_publisher(Odometry, "odometry", LOOP_QOS)
+        pub = lambda ty, topic: safe_publisher(self, ty, topic, LOOP_QOS, self.stall_timeout)  # noqa: E731
+        self.pub_clock = pub(ClockMsg, "/clock")
+        self.pub_odom = pub(Odometry, "odometry")
         #: the true state, when odometry carries a measurement (sensors on)
-        self.truth_pub = (self.create_publisher(Odometry, "ground_truth/odometry", LOOP_QOS)
-                          if self.sensors is not None else None)
-        self.pub_thrust = self.create_publisher(JointState, "rotor_thrust", LOOP_QOS)
-        self.pub_df = self.create_publisher(Vector3Stamped, "disturbance/force", LOOP_QOS)
-        self.pub_dt = self.create_publisher(Vector3Stamped, "disturbance/torque", LOOP_QOS)
-        self.pub_fault = self.create_publisher(JointState, "fault_active", LOOP_QOS)
-        self.pub_wind = self.create_publisher(Vector3Stamped, "wind_active", LOOP_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", LOOP_QOS)
+        self.truth_pub = pub(Odometry, "ground_truth/odometry") if self.sensors is not None else None
+        self.pub_thrust = pub(JointState, "rotor_thrust")
+        self.pub_df = pub(Vector3Stamped, "disturbance/force")
+        self.pub_dt = pub(Vector3Stamped, "disturbance/torque")
+        self.pub_fault = pub(JointState, "fault_active")
+        self.pub_wind = pub(Vector3Stamped, "wind_active")
+        self.pub_diag = pub(DiagnosticArray, "/diagnostics")
         subscribe_fast(self, JointState, "rotor_thrust_cmd", self.on_cmd)
-        self.create_subscription(Float64MultiArray, "fault", self.on_fault, LOOP_QOS)
-        self.create_subscription(Vector3Stamped, "wind", self.on_wind, LOOP_QOS)
+        # user inputs: raw, O(1) callbacks (a flood cannot starve the rotor commands); an unmarked message
+        # waits for the next plant step, where only the latest one is decoded and used
+        self.create_subscription(Float64MultiArray, "fault", lambda d: self.on_user_raw("fault", d), LOOP_QOS,
+                                 raw=True)
+        self.create_subscription(Vector3Stamped, "wind", lambda d: self.on_user_raw("wind", d), LOOP_QOS, raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._start_timer = self.create_timer(0.05, self.try_start, clock=steady)
         self._stall_timer = self.create_timer(1.0, self.check_stall, clock=steady)
@@ -171,16 +210,20 @@ class PlantSimulatorNode(VtolftNode):
         return int(round(div))
 
     # -- inputs ---------------------------------------------------------------------------------
+    def now_ns(self) -> int:
+        return int(round(self.k * self.dt * 1e9))
+
     def on_cmd(self, msg):
         try:
             s = G.check_stamp(msg.header.stamp)
-            cur = self.cmd
-            if cur is not None and s < cur[0]:
-                raise G.Rejected(f"stamp {s * 1e-9:.6f} s is older than the command in force ({cur[0] * 1e-9:.6f} s)")
             if self.mode == "lockstep" and s > self.k * self.dt * 1e9 + 1000:
                 raise G.Rejected(f"stamp {s * 1e-9:.6f} s is ahead of the plant's sim time {self.k * self.dt:.6f} s "
                                  "(lockstep: a command answers odometry the plant published; is another node "
                                  "publishing odometry or rotor_thrust_cmd?)")
+            G.check_not_ahead(s, self.now_ns(), G.FUTURE_TOL_PLANT_S, "the plant's sim time")
+            cur = self.cmd
+            if cur is not None and s < cur[0]:
+                raise G.Rejected(f"stamp {s * 1e-9:.6f} s is older than the command in force ({cur[0] * 1e-9:.6f} s)")
             values = G.check_rotor_cmd(msg.effort, self.f_max)
         except G.Rejected as exc:
             self.guard.reject("rotor_thrust_cmd", str(exc))
@@ -190,19 +233,51 @@ class PlantSimulatorNode(VtolftNode):
         if self.mode == "lockstep" and self.phase == "await_cmd":
             self.run_ticks()
 
+    def on_user_raw(self, topic: str, data: bytes):
+        """A fault/wind message as CDR bytes: scheduled (marked) ones are used at once (the barriers count
+        them); any other replaces the one waiting for the next plant step (the replaced one is counted)."""
+        self.guard.arrived(topic)
+        if _marked(topic, data):
+            if self._latest[topic] is not None:      # older than this one: superseded
+                self._latest[topic] = None
+                self.guard.supersede(topic)
+            self._decode_and_apply(topic, data)
+            return
+        if self._latest[topic] is not None:
+            self.guard.supersede(topic)
+        self._latest[topic] = data
+
+    def take_user_inputs(self):
+        """At a plant step: decode and apply the latest unmarked fault and wind (bounded work per step)."""
+        for topic in ("fault", "wind"):
+            data = self._latest[topic]
+            if data is not None:
+                self._latest[topic] = None
+                self._decode_and_apply(topic, data)
+
+    def _decode_and_apply(self, topic, data):
+        ty = Float64MultiArray if topic == "fault" else Vector3Stamped
+        try:
+            msg = deserialize_message(data, ty)
+        except Exception as exc:  # undecodable bytes
+            self.guard.reject(topic, f"undecodable message ({exc})", "; not counted as a scheduled input")
+            return
+        (self.on_fault if topic == "fault" else self.on_wind)(msg)
+
     def on_fault(self, msg):
+        marked = _fault_marked(msg)
         try:
             self.pending_fault = G.check_fault(msg.data)
         except G.Rejected as exc:
             self.guard.reject("fault", str(exc), "; not counted as a scheduled input")
             return
-        self.inputs_received += 1
-        if self.mode == "lockstep" and self.phase == "barrier":
-            self.run_ticks()
+        self._accepted(marked)
 
     def on_wind(self, msg):
+        marked = msg.header.frame_id == G.SCHEDULE_WIND_FRAME
         try:
             s = G.check_stamp(msg.header.stamp)
+            G.check_not_ahead(s, self.now_ns(), G.FUTURE_TOL_PLANT_S, "the plant's sim time")
             if s < self.wind_stamp:
                 raise G.Rejected(f"stamp {s * 1e-9:.6f} s is older than the wind in force ({self.wind_stamp * 1e-9:.6f} s)")
             self.pending_wind = G.check_wind(msg)
@@ -210,6 +285,12 @@ class PlantSimulatorNode(VtolftNode):
             self.guard.reject("wind", str(exc), "; not counted as a scheduled input")
             return
         self.wind_stamp = s
+        self._accepted(marked)
+
+    def _accepted(self, marked: bool):
+        if not marked:
+            self.user_inputs += 1
+            return
         self.inputs_received += 1
         if self.mode == "lockstep" and self.phase == "barrier":
             self.run_ticks()
@@ -273,6 +354,12 @@ class PlantSimulatorNode(VtolftNode):
     # -- the tick machine -----------------------------------------------------------------------
     def run_ticks(self):
         """Advance ticks until the plant must wait (lockstep) or the run ends."""
+        try:
+            self._run_ticks()
+        except PublishBlocked as exc:
+            self.end(f"stalled: {exc}", code=4)
+
+    def _run_ticks(self):
         plant = self.plant
         while not self.finished:
             k = self.k
@@ -306,6 +393,7 @@ class PlantSimulatorNode(VtolftNode):
                     return
 
     def begin_tick(self, k, t_ns):
+        self.take_user_inputs()
         if self.pending_fault is not None:
             self.fault, self.pending_fault = self.pending_fault, None
         if self.pending_wind is not None:
@@ -347,7 +435,8 @@ class PlantSimulatorNode(VtolftNode):
             if reason:
                 plant.crashed = reason
         if k % int(round(1.0 / self.dt)) == 0:
-            vals = {"t": f"{k * self.dt:.3f}", "inputs_received": self.inputs_received, "thrust_cut": self.cmd_cut}
+            vals = {"t": f"{k * self.dt:.3f}", "inputs_received": self.inputs_received, "user_inputs": self.user_inputs,
+                    "thrust_cut": self.cmd_cut}
             level, message = G.OK, "running"
             if self.cmd_cut:
                 level, message = G.ERROR, f"no valid rotor_thrust_cmd for > {self.cmd_timeout:g} s: thrust cut"
@@ -363,6 +452,12 @@ class PlantSimulatorNode(VtolftNode):
 
     # -- realtime -------------------------------------------------------------------------------
     def realtime_loop(self):
+        try:
+            self._realtime_loop()
+        except PublishBlocked as exc:
+            self.end(f"stalled: {exc}", code=4)
+
+    def _realtime_loop(self):
         t0 = time.perf_counter()
         period = self.dt / self.time_scale
         while not self.finished:
@@ -374,6 +469,13 @@ class PlantSimulatorNode(VtolftNode):
             delay = target - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
+            elif -delay > self.max_lag:
+                # behind the wall clock by more than max_lag: the loop is not real time any more
+                wall = time.perf_counter() - t0
+                self.end(f"cannot keep up: {-delay:.2f} s behind the wall clock at t = {k * self.dt:.3f} s with "
+                         f"time_scale {self.time_scale:g} (the loop manages ~{k * self.dt / wall:.2f}x real time); "
+                         "lower --time-scale", code=CANNOT_KEEP_UP)
+                return
             t_ns = int(round(k * 1e9 * self.dt))
             self.begin_tick(k, t_ns)
             self.realtime_command(k)
@@ -404,17 +506,23 @@ class PlantSimulatorNode(VtolftNode):
             return
         self.finished = True
         self.exit_code = code
-        self.flush_outputs()
         t = self.k * self.dt
-        if self.started and self.mode == "lockstep":
-            self.pub_clock.publish(O.clock(int(round(t * 1e9))))   # where the sim time ended
         level = 0 if code == 0 and not reason.startswith("crashed") else 2
-        vals = {"t": f"{t:.3f}", "end_reason": reason, "inputs_received": self.inputs_received}
+        vals = {"t": f"{t:.3f}", "end_reason": reason, "inputs_received": self.inputs_received,
+                "user_inputs": self.user_inputs}
         level, _msg = self.guard.diag(vals, level, reason)
-        self.pub_diag.publish(C.diagnostics(int(round(t * 1e9)), "vtolft/plant_simulator", level, reason, vals))
+        try:
+            self.flush_outputs()
+            if self.started and self.mode == "lockstep":
+                self.pub_clock.publish(O.clock(int(round(t * 1e9))))   # where the sim time ended
+            self.pub_diag.publish(C.diagnostics(int(round(t * 1e9)), "vtolft/plant_simulator", level, reason, vals))
+        except PublishBlocked:
+            pass   # the reason already says a subscriber stopped taking messages
         wall = time.perf_counter() - self.loop_wall0 if self.loop_wall0 is not None else None
         print("VTOLFT_END " + json.dumps({"end_reason": reason, "t": t, "crashed": self.plant.crashed,
-                                          "loop_wall_s": wall}), flush=True)
+                                          "loop_wall_s": wall, "cannot_keep_up": code == CANNOT_KEEP_UP,
+                                          "superseded": dict(self.guard.superseded),
+                                          "flood_periods": dict(self.guard.flood_periods)}), flush=True)
         if code:
             self.get_logger().error(reason)
         fut = getattr(self, "finish_future", None)

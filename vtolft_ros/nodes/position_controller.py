@@ -86,6 +86,7 @@ class PositionControllerNode(VtolftNode):
     def on_reference(self, msg):
         try:
             s = G.check_stamp(msg.header.stamp)
+            self.check_stamp_not_ahead(s)
             if s < self.ext_ref_stamp:
                 raise G.Rejected(f"stamp {s * 1e-9:.6f} s is older than the reference in force "
                                  f"({self.ext_ref_stamp * 1e-9:.6f} s)")
@@ -98,6 +99,7 @@ class PositionControllerNode(VtolftNode):
     def on_odometry(self, msg):
         try:
             t_ns = G.check_stamp(msg.header.stamp)
+            self.check_stamp_not_ahead(t_ns)
             st = self.state
             if st is not None and t_ns <= st[0]:
                 raise G.Rejected(f"stamp {t_ns * 1e-9:.6f} s is not newer than the last accepted odometry "
