@@ -19,7 +19,7 @@ import math
 import sys
 from pathlib import Path
 
-from .errors import VtolftError
+from .errors import EXIT_CANNOT_KEEP_UP, EXIT_CRASHED, VtolftError  # noqa: F401  (documented here)
 
 
 def _clean(obj):
@@ -77,7 +77,9 @@ def sensors_argument(parser):
 def cmd_sim(args) -> int:
     from .core.scenario import load_scenario
     from .core.simulation import simulate
+    from .orchestrate import check_duration
     sc = load_scenario(args.scenario)
+    check_duration(args.duration)
     if args.sensors is not None:
         from .core.sensors import sensors_from_spec
         sc = sc.with_sensors(sensors_from_spec(args.sensors, "--sensors"))
@@ -90,6 +92,15 @@ def cmd_sim(args) -> int:
         from .bag.sim_bag import write_sim_bag
         summary["bag"] = str(write_sim_bag(res, sc, Path(args.out)))
     print_summary(summary, args.json)
+    return crash_exit(summary)
+
+
+def crash_exit(summary: dict) -> int:
+    """0, or EXIT_CRASHED (3) with a line on stderr if the vehicle crashed or left the envelope."""
+    if summary.get("crashed"):
+        print(f"vtolft: the vehicle crashed ({summary.get('crash_reason') or summary.get('end_reason')}) at "
+              f"t = {summary.get('duration_s')} s: exit {EXIT_CRASHED}", file=sys.stderr, flush=True)
+        return EXIT_CRASHED
     return 0
 
 
@@ -188,7 +199,7 @@ def main(argv=None) -> int:
         return int(args.func(args) or 0)
     except VtolftError as exc:
         print(f"vtolft: error: {exc}", file=sys.stderr)
-        return 2
+        return int(getattr(exc, "exit_code", 2) or 2)
     except KeyboardInterrupt:
         print("vtolft: interrupted", file=sys.stderr)
         return 130

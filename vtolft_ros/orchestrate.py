@@ -26,6 +26,7 @@ import math
 import os
 import random
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -35,7 +36,7 @@ from pathlib import Path
 
 import yaml
 
-from .errors import ConfigError, RunError, VtolftError
+from .errors import EXIT_CANNOT_KEEP_UP, EXIT_CRASHED, ConfigError, RunError, VtolftError
 from .topics import ALL_TOPICS, DEFAULT_NAMESPACE, resolve
 
 NODES = ("position_controller", "attitude_controller", "plant_simulator")
@@ -91,25 +92,61 @@ def _exit_text(code) -> str:
     return f"exited with status {code}"
 
 
+def _parent_pid(pid: int) -> int:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[1])
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def _ancestors() -> set:
+    """This process and its ancestors (pids)."""
+    out, pid = set(), os.getpid()
+    while pid > 1 and pid not in out:
+        out.add(pid)
+        pid = _parent_pid(pid)
+    return out
+
+
 class DomainLease:
-    """Reserve a ROS domain id for this process's lifetime with a lock file (no other run takes it)."""
+    """Reserve a ROS domain id for this process's lifetime with a lock file (no other run takes it).
+
+    The lock file holds the holder's pid. An explicit ``domain_id`` that another vtolft run holds is
+    refused (two runs in one domain cross-talk: each would take the other's messages), unless the
+    holder is this process or one of its ancestors: a script or test that reserved the domain for the
+    runs it starts.
+    """
 
     def __init__(self, domain_id: int | None = None):
         self.fh = None
+        self.shared_with = None
         d = Path(tempfile.gettempdir()) / "vtolft_domains"
         d.mkdir(exist_ok=True)
         ids = [domain_id] if domain_id is not None else random.sample(range(1, 102), 101)
         for i in ids:
-            fh = open(d / f"{i}.lock", "w")
+            path = d / f"{i}.lock"
+            fh = os.fdopen(os.open(path, os.O_RDWR | os.O_CREAT, 0o666), "r+")
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
+                try:
+                    holder = int(fh.read().strip() or 0)
+                except (OSError, ValueError):
+                    holder = 0
                 fh.close()
                 if domain_id is not None:
-                    # an explicit id is the user's choice even if another vtolft run holds it
-                    self.id = domain_id
-                    return
+                    if holder and holder in _ancestors():
+                        self.id, self.shared_with = domain_id, holder   # reserved for us by our caller
+                        return
+                    who = f"pid {holder}" if holder else "pid unknown"
+                    raise RunError(f"--domain-id {domain_id}: domain id {domain_id} is in use by another vtolft run "
+                                   f"({who}, lock {path}); two runs in one domain take each other's messages. "
+                                   "Omit --domain-id (a free one is reserved) or choose another id")
                 continue
+            fh.seek(0)
+            fh.truncate()
+            fh.write(str(os.getpid()))
+            fh.flush()
             self.fh, self.id = fh, i
             return
         raise RunError("no free ROS domain id in 1..101 (all reserved by running vtolft runs); pass --domain-id")
@@ -123,15 +160,44 @@ class DomainLease:
 # ------------------------------------------------------------------------------------------------
 # processes
 
+#: runs a command so that it gets SIGTERM when the orchestrator dies (even by SIGKILL): prctl(
+#: PR_SET_PDEATHSIG) in a tiny interpreter that then execs the command (the setting survives exec).
+#: Done in a process of its own rather than a preexec_fn: the orchestrator has DDS threads by then,
+#: and a preexec_fn that loads libraries after fork can deadlock.
+_DIE_WITH_PARENT = (
+    "import ctypes, os, sys\n"
+    "try:\n"
+    "    ctypes.CDLL(None, use_errno=True).prctl(1, 15, 0, 0, 0)\n"      # PR_SET_PDEATHSIG, SIGTERM
+    "except Exception:\n"
+    "    pass\n"
+    "if os.getppid() != int(sys.argv[1]):\n"
+    "    sys.exit(143)\n"                                                   # the parent died before prctl
+    "os.execvp(sys.argv[2], sys.argv[2:])\n")
+
+
+def die_with_parent(cmd: list) -> list:
+    """``cmd`` wrapped so that its process stops (SIGTERM, as on Ctrl-C) when this process dies; Linux."""
+    if not sys.platform.startswith("linux"):
+        return list(cmd)
+    return [sys.executable, "-S", "-c", _DIE_WITH_PARENT, str(os.getpid()), *cmd]
+
+
 class Proc:
     def __init__(self, name: str, cmd: list, log: Path, env: dict):
         self.name, self.cmd, self.log = name, cmd, log
         self.fh = open(log, "wb")
-        self.p = subprocess.Popen(cmd, stdout=self.fh, stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL,
-                                  start_new_session=True)
+        self.p = subprocess.Popen(die_with_parent(cmd), stdout=self.fh, stderr=subprocess.STDOUT, env=env,
+                                  stdin=subprocess.DEVNULL, start_new_session=True)
 
     def alive(self) -> bool:
         return self.p.poll() is None
+
+    def state(self) -> str:
+        """The kernel's process state letter (R, S, T = stopped, Z, ...; '' if gone)."""
+        try:
+            return Path(f"/proc/{self.p.pid}/stat").read_text().rpartition(")")[2].split()[0]
+        except (OSError, IndexError):
+            return ""
 
     def text(self) -> str:
         try:
@@ -145,6 +211,8 @@ class Proc:
     def stop(self, sig=signal.SIGINT, timeout: float = 5.0) -> int | None:
         if self.alive():
             try:
+                if self.state() in ("T", "t"):        # stopped (SIGSTOP, Ctrl-Z, a debugger): continue it first
+                    self.p.send_signal(signal.SIGCONT)
                 self.p.send_signal(sig)
                 self.p.wait(timeout)
             except subprocess.TimeoutExpired:
@@ -189,10 +257,15 @@ class SchedulePlayer:
 
     def __init__(self, node, events, qos=None):
         from geometry_msgs.msg import Vector3Stamped
-        from std_msgs.msg import Float64MultiArray
+        from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
         from .nodes.common import LOOP_QOS
-        self._fault_msg = Float64MultiArray
+        from .nodes.guard import SCHEDULE_MARK, SCHEDULE_WIND_FRAME
+        # the schedule marker: only marked messages count towards the plant's lockstep input barriers
+        self._fault_msg = lambda data: Float64MultiArray(  # noqa: E731
+            layout=MultiArrayLayout(dim=[MultiArrayDimension(label=SCHEDULE_MARK, size=len(data), stride=len(data))]),
+            data=data)
+        self._wind_frame = SCHEDULE_WIND_FRAME
         self.pub_fault = node.create_publisher(Float64MultiArray, "fault", qos or LOOP_QOS)
         self.pub_wind = node.create_publisher(Vector3Stamped, "wind", qos or LOOP_QOS)
         self.events = list(events)
@@ -211,9 +284,9 @@ class SchedulePlayer:
         while self.next < len(ev) and (ev[self.next][0] <= t + 1e-9 or ev[self.next][0] == 0.0):
             _te, kind, val = ev[self.next]
             if kind == "fault":
-                self.pub_fault.publish(self._fault_msg(data=[float(v) for v in val]))
+                self.pub_fault.publish(self._fault_msg([float(v) for v in val]))
             else:
-                self.pub_wind.publish(vector3_stamped(int(round(max(t, 0.0) * 1e9)), val, "world"))
+                self.pub_wind.publish(vector3_stamped(int(round(max(t, 0.0) * 1e9)), val, self._wind_frame))
             self.next += 1
             n += 1
         return n
@@ -297,6 +370,9 @@ class Run:
         self.interrupted = None
         self.interrupted_signum = None
         self.rejections: dict = {}      # node status name -> {topic: count} (from /diagnostics)
+        self.superseded: dict = {}      # node -> {topic: fault/wind messages replaced before use (floods)}
+        self.floods: dict = {}          # node -> {topic: diagnostics periods with a flood}
+        self._plant_ended = False       # the plant reported its end: later WARNs are the shutdown's
         self._warned: dict = {}
         self._bar = None
 
@@ -344,6 +420,9 @@ class Run:
         return env
 
     def _start(self, name, params_file, env, extra_args=()):
+        rec = self.procs.get("recorder")
+        if name != "recorder" and rec is not None:
+            extra_args = (*extra_args, "-p", f"recorder_pid:={rec.p.pid}")
         cmd = node_command(name) + ["--ros-args", "--params-file", str(params_file), "-r", f"__ns:={self.ns}",
                                     *extra_args]
         self.procs[name] = Proc(name, cmd, self.out / "logs" / f"{name}.log", env)
@@ -475,16 +554,20 @@ class Run:
                     # the loop proper ended with the last /clock (not counting the plant's shutdown)
                     wall_end = clock_wall if wall_start else time.monotonic()
                     end_info = _end_line(plant.text())
+                    if end_info.get("cannot_keep_up") or plant.p.returncode == EXIT_CANNOT_KEEP_UP:
+                        raise RunError(f"{self.plant_proc}: {end_info.get('end_reason', 'cannot keep up')}",
+                                       exit_code=EXIT_CANNOT_KEEP_UP)
                     if plant.p.returncode != 0 or not end_info:
                         reason = end_info.get("end_reason") or _exit_text(plant.p.returncode)
-                        raise RunError(self._died(self.plant_proc, reason) + self._rejection_hints())
+                        raise RunError(self._died(self.plant_proc, reason) + self._stopped_hint()
+                                       + self._rejection_hints())
                     break
                 self._check_alive(t)
                 if self.interrupted:
                     raise self._interrupted(f"at sim time {max(t, 0):.2f} s")
                 if time.monotonic() - last_change > self.stall_timeout + 5.0:
                     raise RunError(f"the loop stalled: sim time stuck at {t:.3f} s for {self.stall_timeout + 5:g} s "
-                                   f"(logs in {out / 'logs'})" + self._rejection_hints())
+                                   f"(logs in {out / 'logs'})" + self._stopped_hint() + self._rejection_hints())
             spin(1.0)   # let the recorder take in the last messages
         except RunError as exc:
             failure = exc
@@ -497,23 +580,22 @@ class Run:
                 rclpy.shutdown()
             except Exception:
                 pass
-        bag_state = self._finalise_bag(bag, codes.get("recorder"))
+        bag_state = finalise_bag(bag, t_reached=clock["t"] if clock["t"] >= 0 else None)
         info["end_reason"] = end_info.get("end_reason") or (f"failed: {failure}" if failure else "unknown")
         info["crashed"] = bool(end_info.get("crashed"))
         info["bag_state"] = bag_state
         info["bag_truncated"] = bag_state != "complete"
         info["inputs_rejected"] = self.rejection_summary()
-        if bag.is_dir():
-            try:
-                (bag / "vtolft_run.json").write_text(json.dumps(info, indent=2))
-            except OSError:
-                pass
+        info["inputs_superseded"] = self.superseded_summary()
+        if bag.is_dir() and not write_json(bag / "vtolft_run.json", info):
+            self._print(f"vtolft: warning: could not write {bag / 'vtolft_run.json'} (disk full?); the bag itself "
+                        f"is as stated: {bag_state}")
         self._report_rejections()
         if failure is not None:
             msg = f"{failure}\nbag of what was recorded: {bag} ({bag_state})"
             if isinstance(failure, RunInterrupted):
                 raise RunInterrupted(msg, failure.signum)
-            raise RunError(msg)
+            raise RunError(msg, exit_code=getattr(failure, "exit_code", 2))
         summary = summarize_bag(bag, info)
         loop_wall = end_info.get("loop_wall_s")     # the plant's own measure of its loop (start to end)
         if not loop_wall and wall_start and wall_end and wall_end > wall_start:
@@ -523,8 +605,10 @@ class Run:
         summary["composed"] = self.composed
         summary["domain_id"] = domain
         summary["inputs_rejected"] = info["inputs_rejected"]
+        summary["inputs_superseded"] = info["inputs_superseded"]
         summary["bag"] = str(bag)
-        (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2))
+        if not write_json(out / "summary.json", _jsonable(summary)):
+            self._print(f"vtolft: warning: could not write {out / 'summary.json'} (disk full?)")
         return summary
 
     def _check_alive(self, t: float | None = None):
@@ -536,7 +620,7 @@ class Run:
                 if name == "recorder":
                     raise RunError(self._died("recorder", f"{_exit_text(p.p.returncode)}{at}: the run was stopped "
                                               "(nothing more could be recorded); its bag is recovered from the "
-                                              "completed chunks (the last ~0.5 s before it died are lost)"))
+                                              "completed chunks (what it covers is stated below)"))
                 raise RunError(self._died(name, _exit_text(p.p.returncode) + at))
 
     # -- input rejections reported by the nodes --------------------------------------------------
@@ -556,7 +640,22 @@ class Run:
             node = st.name.partition("/")[2]
             if counts:
                 self.rejections[node] = counts
+            for kv in st.values:
+                for key, into in (("superseded.", self.superseded), ("flood_periods.", self.floods)):
+                    if kv.key.startswith(key):
+                        try:
+                            into.setdefault(node, {})[kv.key[len(key):]] = int(kv.value)
+                        except ValueError:
+                            pass
             level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+            if node == "plant_simulator" and any(kv.key == "end_reason" for kv in st.values):
+                # the plant ended: the controllers' "odometry stale" that follows is the shutdown, not news
+                self._plant_ended = True
+                if level >= 1:
+                    self._print(f"vtolft: warning: {node}: {st.message}")
+                continue
+            if self._plant_ended:
+                continue
             if level >= 1:
                 now = time.monotonic()
                 if now - self._warned.get(node, -math.inf) >= 5.0:
@@ -572,12 +671,37 @@ class Run:
     def rejection_summary(self) -> dict:
         return {n: dict(c) for n, c in sorted(self.rejections.items())}
 
+    def superseded_summary(self) -> dict:
+        """{node: {topic: {"superseded": n, "flood_periods": m}}}: the fault/wind messages a flood replaced."""
+        out: dict = {}
+        for src, key in ((self.superseded, "superseded"), (self.floods, "flood_periods")):
+            for n, cs in src.items():
+                for t, c in cs.items():
+                    if c:
+                        out.setdefault(n, {}).setdefault(t, {})[key] = c
+        return out
+
+    def _stopped_hint(self) -> str:
+        """Processes of the run that are stopped (SIGSTOP, Ctrl-Z, a debugger): what a stall waits for."""
+        stopped = [n for n, p in self.procs.items() if p.alive() and p.state() in ("T", "t")]
+        if not stopped:
+            return ""
+        return (f"\nstopped process(es): {', '.join(stopped)} (state T: suspended by SIGSTOP, Ctrl-Z or a debugger; "
+                "a stopped process takes no messages, so the loop waits for it)")
+
     def _report_rejections(self):
         if self.rejections:
             parts = [f"{n}: " + ", ".join(f"{t} {c}" for t, c in sorted(cs.items()))
                      for n, cs in sorted(self.rejections.items())]
             self._print("vtolft: warning: invalid inputs were rejected during the run (the last good values stayed "
                         "in force): " + "; ".join(parts) + f" (details in {self.out / 'logs'})")
+        sup = self.superseded_summary()
+        if sup:
+            parts = [f"{n}: " + ", ".join(f"{t} {v.get('superseded', 0)} superseded"
+                                          + (f" ({v['flood_periods']} s of flood)" if v.get("flood_periods") else "")
+                                          for t, v in sorted(cs.items())) for n, cs in sorted(sup.items())]
+            self._print("vtolft: warning: fault/wind messages arrived faster than the plant steps; only the latest "
+                        "per step was used: " + "; ".join(parts))
 
     def _rejection_hints(self) -> str:
         """The last input rejection each node logged (a rejected input stalls the lockstep loop)."""
@@ -624,24 +748,81 @@ class Run:
             codes["recorder"] = rec.stop(signal.SIGINT, 15.0)
         return codes
 
-    def _finalise_bag(self, bag: Path, recorder_code) -> str:
-        """Make sure a readable bag exists: if the recorder did not close it, rebuild metadata."""
-        if (bag / "metadata.yaml").is_file():
-            return "complete"
-        if not bag.exists():
-            return "nothing recorded"
+    def _finalise_bag(self, bag: Path, recorder_code=None) -> str:
+        return finalise_bag(bag)
+
+
+def _coverage(bag: Path, t_reached) -> str:
+    """'covers sim time 0 to X s (of Y s the run reached: Z s lost)' from a readable bag."""
+    try:
+        from .bag.reader import BagReader
+        rd = BagReader(bag)
+        end = rd.end_time_ns
+        n = rd.message_count
+    except VtolftError:
+        return ""
+    if end is None:
+        return f"{n} messages"
+    text = f"{n} messages; covers sim time 0 to {end * 1e-9:.2f} s"
+    if t_reached is not None and t_reached > end * 1e-9:
+        text += f" (the run had reached {t_reached:.2f} s: the last {t_reached - end * 1e-9:.1f} s of the run are lost)"
+    return text
+
+
+def finalise_bag(bag: Path, t_reached: float | None = None) -> str:
+    """Make sure a readable bag exists; returns its state for the messages and ``vtolft_run.json``.
+
+    A bag with ``metadata.yaml`` is complete. Otherwise the recorder did not finish: if the filesystem
+    has room, its ``.part`` file is rewritten into a normal bag (``write_metadata_from_mcap``); if not
+    (disk full), nothing is written next to it and the ``.part`` file, which is readable as it is, is
+    reported as the bag. ``t_reached`` (s) is how far the run got: the state says what the bag covers.
+    """
+    bag = Path(bag)
+    if (bag / "metadata.yaml").is_file():
+        return "complete"
+    if not bag.exists():
+        return "nothing recorded"
+    parts = sorted(bag.glob("*.mcap.part"))
+    need = sum(p.stat().st_size for p in parts) + 1_000_000     # the copy, its index and the metadata
+    try:
+        free = shutil.disk_usage(bag).free
+    except OSError:
+        free = need
+    if parts and free < need:
+        cov = _coverage(bag, t_reached)
+        return (f"not rewritten: the filesystem has {free / 1e6:.1f} MB free and the recovery needs "
+                f"{need / 1e6:.1f} MB; the recorder's {', '.join(str(p) for p in parts)} is readable as it is "
+                f"(vtolft analyze {bag}): {cov or 'no complete chunk'}; free some space and run "
+                "vtolft_ros.bag.writer.write_metadata_from_mcap on the bag directory to make it a normal bag")
+    try:
+        from .bag.writer import write_metadata_from_mcap
+        write_metadata_from_mcap(bag)
+    except VtolftError as exc:
+        cov = _coverage(bag, t_reached)
+        if cov:
+            return f"recovery failed ({exc}); the .part file is readable as it is: {cov}"
+        return f"unreadable: {exc}"
+    cov = _coverage(bag, t_reached)
+    return f"recovered, truncated: {cov or 'the messages'} of the completed chunks of a recorder that did not finish"
+
+
+def write_json(path: Path, data) -> bool:
+    """Write JSON atomically (temporary file + rename): never a 0-byte or half file; False on failure."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "w") as f:
+            f.write(json.dumps(data, indent=2))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        return True
+    except OSError:
         try:
-            from .bag.writer import write_metadata_from_mcap
-            write_metadata_from_mcap(bag)
-            try:
-                from .bag.reader import BagReader
-                n = f"{BagReader(bag).message_count} messages"
-            except VtolftError:
-                n = "the messages"
-            return (f"recovered, truncated: {n} of the completed chunks of a recorder that did not finish; "
-                    "the last ~0.5 s before it stopped are missing")
-        except VtolftError as exc:
-            return f"unreadable: {exc}"
+            tmp.unlink()
+        except OSError:
+            pass
+        return False
 
 
 def _end_line(text: str) -> dict:
@@ -711,6 +892,30 @@ def _positive(value, option: str, allow_none: bool = False):
     return float(value)
 
 
+#: --time-scale range: beyond 100x the loop cannot keep up on any machine (it manages ~10x on 2 cores),
+#: below 0.01x a second of flight takes minutes
+TIME_SCALE_RANGE = (0.01, 100.0)
+
+
+def check_duration(value):
+    """--duration: None, or a number in (0, MAX_DURATION_S] as the scenario's own field."""
+    from .core.scenario import MAX_DURATION_S
+    if value is None:
+        return None
+    if not (math.isfinite(value) and 0 < value <= MAX_DURATION_S):
+        raise ConfigError(f"--duration {value:g}: must be a number in (0, {MAX_DURATION_S:g}] s (the scenario's "
+                          "duration limit)")
+    return float(value)
+
+
+def check_time_scale(value):
+    lo, hi = TIME_SCALE_RANGE
+    if value is None or not (math.isfinite(value) and lo <= value <= hi):
+        raise ConfigError(f"--time-scale {value:g}: must be a number in [{lo:g}, {hi:g}] (sim seconds per wall "
+                          "second; the realtime loop reports when it cannot keep up)")
+    return float(value)
+
+
 def validate_run_args(args):
     """Everything `vtolft run` needs, validated before any process starts: (scenario, controller, out)."""
     from .core.params import check_conditions
@@ -725,8 +930,8 @@ def validate_run_args(args):
         if sens is not None:
             sample_divisor(sens, sc.params.plant.rate_hz)
         sc = sc.with_sensors(sens)
-    _positive(args.duration, "--duration", allow_none=True)
-    _positive(args.time_scale, "--time-scale")
+    check_duration(args.duration)
+    check_time_scale(args.time_scale)
     _positive(args.stall_timeout, "--stall-timeout")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232")
@@ -767,4 +972,5 @@ def cmd_run(args) -> int:
         print(f"bag written to {summary['bag']}")
         if summary.get("report"):
             print(f"report written to {summary['report']}")
-    return 0
+    from .cli import crash_exit
+    return crash_exit(summary)
