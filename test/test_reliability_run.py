@@ -237,6 +237,10 @@ def test_killed_plant_position_controller_or_recorder_end_the_run_naming_it(tmp_
             assert "recovered" in stderr and "bag of what was recorded" in stderr
             assert info["bag_truncated"] is True and info["bag_state"].startswith("recovered")
             assert rd.info.get("bag_truncated") is True
+            assert "covers sim time 0 to" in info["bag_state"]
+            # issue 15, defect 10: the nodes did not wait for acknowledgements of the dead recorder
+            for node in ("plant_simulator", "position_controller", "attitude_controller"):
+                assert "the recorder (pid" in (out / "logs" / f"{node}.log").read_text(), node
         else:
             assert info["bag_state"] == "complete" and info["bag_truncated"] is False
         assert not leftovers(out), f"processes left running after {name} was killed"

@@ -38,7 +38,7 @@ from ..core.controllers import make_attitude_controller
 from . import cdr_out as O
 from . import convert as C
 from . import guard as G
-from .common import LOOP_QOS, StepTimer, VtolftNode, run_node, subscribe_fast, subscribe_odometry
+from .common import LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher, subscribe_fast, subscribe_odometry
 from ..core.failsafe import LEVEL, failsafe_phase, failsafe_thrust, hover_rotor_thrusts
 from .position_controller import is_tick
 
@@ -83,10 +83,10 @@ class AttitudeControllerNode(VtolftNode):
         self.stats = StepTimer()
         self.next_diag_ns = 0
         self.next_stale_diag = 0.0
-        self.pub_cmd = self.create_publisher(JointState, "rotor_thrust_cmd", LOOP_QOS)
-        self.pub_est = self.create_publisher(Vector3Stamped, "attitude_controller/estimate", LOOP_QOS)
-        self.pub_qcf = self.create_publisher(QuaternionStamped, "attitude_controller/q_c_filtered", LOOP_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", LOOP_QOS)
+        self.pub_cmd = safe_publisher(self, JointState, "rotor_thrust_cmd", LOOP_QOS)
+        self.pub_est = safe_publisher(self, Vector3Stamped, "attitude_controller/estimate", LOOP_QOS)
+        self.pub_qcf = safe_publisher(self, QuaternionStamped, "attitude_controller/q_c_filtered", LOOP_QOS)
+        self.pub_diag = safe_publisher(self, DiagnosticArray, "/diagnostics", LOOP_QOS)
         subscribe_fast(self, QuaternionStamped, "attitude_setpoint", self.on_att_sp)
         subscribe_fast(self, Vector3Stamped, "thrust_setpoint", self.on_thr_sp)
         self.when_outputs_matched([(self.pub_cmd, 1), (self.pub_est, 0), (self.pub_qcf, 0), (self.pub_diag, 0)],

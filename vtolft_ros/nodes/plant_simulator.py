@@ -347,7 +347,7 @@ class PlantSimulatorNode(VtolftNode):
         if self.phase == "barrier":
             need = self.barriers[0][1] if self.barriers else self.inputs_received
             return (f"the scheduled fault/wind inputs for t = {self.barriers[0][0] if self.barriers else t:g} s on "
-                    f"fault and wind ({self.inputs_received} of {need} valid inputs received; is the orchestrator "
+                    f"fault and wind ({self.inputs_received} of {need} scheduled inputs received; is the orchestrator "
                     "running?)")
         return self.phase
 

@@ -34,7 +34,7 @@ from ..core.trajectory import make_trajectory
 from . import cdr_out as O
 from . import convert as C
 from . import guard as G
-from .common import subscribe_odometry, LOOP_QOS, StepTimer, VtolftNode, run_node
+from .common import subscribe_odometry, LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher
 from ..core.failsafe import LEVEL
 
 
@@ -66,11 +66,11 @@ class PositionControllerNode(VtolftNode):
         self.timer_stats = StepTimer()
         self.next_diag_ns = 0
         self.next_stale_diag = 0.0
-        self.pub_att = self.create_publisher(QuaternionStamped, "attitude_setpoint", LOOP_QOS)
-        self.pub_thr = self.create_publisher(Vector3Stamped, "thrust_setpoint", LOOP_QOS)
-        self.pub_ref = self.create_publisher(MultiDOFJointTrajectory, "reference", LOOP_QOS)
-        self.pub_est = self.create_publisher(Vector3Stamped, "position_controller/estimate", LOOP_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", LOOP_QOS)
+        self.pub_att = safe_publisher(self, QuaternionStamped, "attitude_setpoint", LOOP_QOS)
+        self.pub_thr = safe_publisher(self, Vector3Stamped, "thrust_setpoint", LOOP_QOS)
+        self.pub_ref = safe_publisher(self, MultiDOFJointTrajectory, "reference", LOOP_QOS)
+        self.pub_est = safe_publisher(self, Vector3Stamped, "position_controller/estimate", LOOP_QOS)
+        self.pub_diag = safe_publisher(self, DiagnosticArray, "/diagnostics", LOOP_QOS)
         self.create_subscription(MultiDOFJointTrajectory, "reference_in", self.on_reference, LOOP_QOS)
         self.when_outputs_matched([(self.pub_att, 1), (self.pub_thr, 1), (self.pub_ref, 0), (self.pub_est, 0),
                                    (self.pub_diag, 0)], self._start)
