@@ -111,7 +111,7 @@ def _ancestors() -> set:
 class DomainLease:
     """Reserve a ROS domain id for this process's lifetime with a lock file (no other run takes it).
 
-    The lock file holds the holder's pid. An explicit ``domain_id`` that another vtolft run holds is
+    The holder writes its pid beside the lock (``N.pid``). An explicit ``domain_id`` that another vtolft run holds is
     refused (two runs in one domain cross-talk: each would take the other's messages), unless the
     holder is this process or one of its ancestors: a script or test that reserved the domain for the
     runs it starts.
@@ -125,15 +125,16 @@ class DomainLease:
         ids = [domain_id] if domain_id is not None else random.sample(range(1, 102), 101)
         for i in ids:
             path = d / f"{i}.lock"
-            fh = os.fdopen(os.open(path, os.O_RDWR | os.O_CREAT, 0o666), "r+")
+            pid_file = d / f"{i}.pid"
+            fh = open(path, "a")
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
+                fh.close()
                 try:
-                    holder = int(fh.read().strip() or 0)
+                    holder = int(pid_file.read_text().strip() or 0)
                 except (OSError, ValueError):
                     holder = 0
-                fh.close()
                 if domain_id is not None:
                     if holder and holder in _ancestors():
                         self.id, self.shared_with = domain_id, holder   # reserved for us by our caller
@@ -143,16 +144,23 @@ class DomainLease:
                                    f"({who}, lock {path}); two runs in one domain take each other's messages. "
                                    "Omit --domain-id (a free one is reserved) or choose another id")
                 continue
-            fh.seek(0)
-            fh.truncate()
-            fh.write(str(os.getpid()))
-            fh.flush()
-            self.fh, self.id = fh, i
+            try:
+                tmp = pid_file.with_name(f"{i}.pid.{os.getpid()}")
+                tmp.write_text(str(os.getpid()))
+                os.replace(tmp, pid_file)
+            except OSError:
+                pass
+            self.fh, self.id, self._pid_file = fh, i, pid_file
             return
         raise RunError("no free ROS domain id in 1..101 (all reserved by running vtolft runs); pass --domain-id")
 
     def release(self):
         if self.fh is not None:
+            try:
+                if self._pid_file.read_text().strip() == str(os.getpid()):
+                    self._pid_file.unlink()
+            except OSError:
+                pass
             self.fh.close()
             self.fh = None
 
