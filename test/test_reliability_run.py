@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -391,10 +392,13 @@ def test_bad_configuration_fails_before_any_process_starts(tmp_path):
 
 
 def test_a_rejected_input_in_lockstep_ends_the_run_with_a_clear_stall_reason(tmp_path):
-    """A spoofed odometry from the future makes the real ones 'backwards': rejected, the loop waits,
-    the stall timeout ends the run naming the missing input and the rejections."""
+    """A spoofed odometry 0.8 s ahead (inside the 1 s lockstep time-sanity window: accepted) makes the
+    real ones 'backwards': rejected, the loop waits, the stall timeout ends the run naming the missing
+    input and the rejections. (A far-future stamp is rejected outright: test_hostile_runs.py.)"""
     import rclpy
     from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
 
     from vtolft_ros.nodes.common import LOOP_QOS
     from vtolft_ros.nodes.convert import stamp
@@ -405,16 +409,21 @@ def test_a_rejected_input_in_lockstep_ends_the_run_with_a_clear_stall_reason(tmp
     rclpy.init(context=ctx, domain_id=lease.id)
     node = rclpy.create_node("spoofer", namespace="/vtol", context=ctx)
     pub = node.create_publisher(Odometry, "odometry", LOOP_QOS)
+    clock = {"t": -1.0}
+    node.create_subscription(Clock, "/clock", lambda m: clock.update(t=m.clock.sec + m.clock.nanosec * 1e-9),
+                             LOOP_QOS)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
     try:
         proc = start_run(out, "case1", "--domain-id", str(lease.id), "--stall-timeout", "3")
         wait_started(out, proc)
         end = time.monotonic() + 60
-        while pub.get_subscription_count() < 3:
+        while pub.get_subscription_count() < 3 or clock["t"] < 1.0:   # let the loop run a little first
             assert time.monotonic() < end
-            time.sleep(0.05)
-        time.sleep(1.0)   # let the loop run a little first
+            ex.spin_once(timeout_sec=0.05)
         m = Odometry()
-        m.header.stamp = stamp(1000 * 1_000_000_000)
+        ahead = math.ceil((clock["t"] + 0.8) * 40) / 40      # a position and attitude tick 0.8 s ahead (< 1 s)
+        m.header.stamp = stamp(int(round(ahead * 1e9)))
         m.pose.pose.position.z = 1.0
         m.pose.pose.orientation.w = 1.0
         pub.publish(m)
@@ -427,7 +436,7 @@ def test_a_rejected_input_in_lockstep_ends_the_run_with_a_clear_stall_reason(tmp
     assert "stalled: no progress for 3 s" in stderr
     assert "waiting for rotor_thrust_cmd stamped" in stderr and "from attitude_controller" in stderr
     assert "inputs rejected by the nodes" in stderr
-    assert "rotor_thrust_cmd rejected: stamp 1000.000000 s is ahead of the plant's sim time" in stderr
+    assert re.search(r"rotor_thrust_cmd rejected: stamp \d+\.\d+ s is ahead of the plant's sim time", stderr)
     assert_finalised(out / "bag", min_samples=1)
 
 

@@ -911,7 +911,7 @@ def check_duration(value):
     if value is None:
         return None
     if not (math.isfinite(value) and 0 < value <= MAX_DURATION_S):
-        raise ConfigError(f"--duration {value:g}: must be a number in (0, {MAX_DURATION_S:g}] s (the scenario's "
+        raise ConfigError(f"--duration {value:g}: must be a number > 0 and <= {MAX_DURATION_S:g} s (the scenario's "
                           "duration limit)")
     return float(value)
 

@@ -115,8 +115,10 @@ class PlantSimulatorNode(VtolftNode):
         self.stall_timeout = self.declare_duration(
             "stall_timeout", 10.0, "lockstep: end the run with an error if no progress for this many wall seconds")
         self.max_lag = self.declare_duration(
-            "max_lag", 1.0, "realtime: wall s the loop may fall behind the wall clock (x time_scale) before the run "
-            "ends as 'cannot keep up' (exit 5)")
+            "max_lag", 2.0, "realtime: wall s behind the wall clock (x time_scale) beyond which a loop that also "
+            "runs at less than half the requested rate ends the run as 'cannot keep up' (exit 5); from 0.5 s "
+            "behind it is reported (warning, /diagnostics WARN)")
+        self.lag = 0.0                 # realtime: wall s behind the wall clock at the last tick
         self.cmd_timeout = self.declare_duration(
             "cmd_timeout", 0.5, "realtime: sim s without a valid rotor_thrust_cmd during which the last command is "
             "held; then thrust is cut (all rotors 0) until commands return")
@@ -438,6 +440,11 @@ class PlantSimulatorNode(VtolftNode):
             vals = {"t": f"{k * self.dt:.3f}", "inputs_received": self.inputs_received, "user_inputs": self.user_inputs,
                     "thrust_cut": self.cmd_cut}
             level, message = G.OK, "running"
+            if self.mode == "realtime":
+                vals["behind_wall_s"] = f"{self.lag:.3f}"
+                if self.lag > 0.5:
+                    level, message = G.WARN, (f"realtime: {self.lag:.2f} s behind the wall clock (time_scale "
+                                              f"{self.time_scale:g}): the loop is not keeping up")
             if self.cmd_cut:
                 level, message = G.ERROR, f"no valid rotor_thrust_cmd for > {self.cmd_timeout:g} s: thrust cut"
             level, message = self.guard.diag(vals, level, message)
@@ -466,16 +473,20 @@ class PlantSimulatorNode(VtolftNode):
                 self.end("completed")
                 return
             target = t0 + k * period
-            delay = target - time.perf_counter()
+            now = time.perf_counter()
+            delay = target - now
             if delay > 0:
+                self.lag = 0.0
                 time.sleep(delay)
-            elif -delay > self.max_lag:
-                # behind the wall clock by more than max_lag: the loop is not real time any more
-                wall = time.perf_counter() - t0
-                self.end(f"cannot keep up: {-delay:.2f} s behind the wall clock at t = {k * self.dt:.3f} s with "
-                         f"time_scale {self.time_scale:g} (the loop manages ~{k * self.dt / wall:.2f}x real time); "
-                         "lower --time-scale", code=CANNOT_KEEP_UP)
-                return
+            else:
+                self.lag = -delay
+                if self.lag > self.max_lag and self.lag > 0.5 * (now - t0):
+                    # far behind, and at less than half the requested rate: not a hiccup of a loaded
+                    # machine (those are caught up), the loop cannot be real time at this time scale
+                    self.end(f"cannot keep up: {self.lag:.2f} s behind the wall clock at t = {k * self.dt:.3f} s with "
+                             f"time_scale {self.time_scale:g} (the loop manages ~{k * self.dt / (now - t0):.2f}x real "
+                             "time); lower --time-scale", code=CANNOT_KEEP_UP)
+                    return
             t_ns = int(round(k * 1e9 * self.dt))
             self.begin_tick(k, t_ns)
             self.realtime_command(k)
