@@ -179,8 +179,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     dur = scenario.duration if duration is None else duration
     n = int(round(dur / loop.dt))
     meas = loop.sensors is not None
-    pos = {k: [] for k in POS_SERIES + (MEAS_SERIES if meas else ())}
-    att = {k: [] for k in ATT_SERIES + (MEAS_SERIES if meas else ())}
+    pos = {k: [] for k in POS_SERIES + (("t_sample", "x_meas") if meas else ())}
+    att = {k: [] for k in ATT_SERIES + (("t_sample", "x_meas") if meas else ())}
     faults = []
     plant = loop.plant
     end_reason = "completed"
@@ -211,7 +211,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                 pos["thrust"].append(loop.thrust)
                 pos["u_hat"].append(loop.u_hat)
                 if meas:
-                    _add_meas(pos, loop)
+                    pos["t_sample"].append(loop.meas_tick * loop.dt)
+                    pos["x_meas"].append(loop.meas)
             if k % att_div == 0:
                 att["t"].append(t)
                 att["p"].append(x[0:3])
@@ -226,7 +227,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                 att["dist_torque"].append(plant.disturbance_torque)
                 att["wind"].append(plant.last_wind)
                 if meas:
-                    _add_meas(att, loop)
+                    att["t_sample"].append(loop.meas_tick * loop.dt)
+                    att["x_meas"].append(loop.meas)
         if progress is not None and k % every == 0:
             progress(t)
         if plant.crashed is not None:
@@ -240,8 +242,7 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                 break
     wall = time.perf_counter() - wall0
     res = SimResult(scenario=scenario.name, controller=loop.controller, duration_s=round(loop.k * loop.dt, 9),
-                    pos={k: np.asarray(v, float) for k, v in pos.items()},
-                    att={k: np.asarray(v, float) for k, v in att.items()}, faults=faults, end_reason=end_reason,
+                    pos=_arrays(pos), att=_arrays(att), faults=faults, end_reason=end_reason,
                     crashed=plant.crashed is not None, crash_reason=plant.crashed,
                     step_time_us={"position": 1e6 * loop.t_pos / max(loop.n_pos, 1),
                                   "attitude": 1e6 * loop.t_att / max(loop.n_att, 1)},
@@ -252,13 +253,13 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     return res
 
 
-def _add_meas(series, loop):
-    m = loop.meas
-    series["t_sample"].append(loop.meas_tick * loop.dt)
-    series["p_meas"].append(m[0:3])
-    series["v_meas"].append(m[3:6])
-    series["q_meas"].append(m[6:10])
-    series["w_meas"].append(m[10:13])
+def _arrays(series: dict) -> dict:
+    """Lists -> float arrays; the measured 13-vectors (recorded whole, cheaper) split into p/v/q/w_meas."""
+    out = {k: np.asarray(v, float) for k, v in series.items() if k != "x_meas"}
+    if "x_meas" in series:
+        x = np.asarray(series["x_meas"], float).reshape(-1, 13)
+        out.update(p_meas=x[:, 0:3], v_meas=x[:, 3:6], q_meas=x[:, 6:10], w_meas=x[:, 10:13])
+    return out
 
 
 def check_envelope(plant, p0) -> str | None:
