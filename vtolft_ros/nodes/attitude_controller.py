@@ -80,7 +80,7 @@ class AttitudeControllerNode(VtolftNode):
         self.failsafe_count = 0
         self.odom_stale = False
         self.guard = G.InputGuard(self, ("odometry", "attitude_setpoint", "thrust_setpoint"))
-        self.stats = StepTimer()
+        self.stats = StepTimer(1.0 / (self.rate * self.time_scale))
         self.next_diag_ns = 0
         self.next_stale_diag = 0.0
         self.pub_cmd = safe_publisher(self, JointState, "rotor_thrust_cmd", LOOP_QOS)

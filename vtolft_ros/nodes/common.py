@@ -523,39 +523,8 @@ def run_nodes(factories, args=None, *, poll=0.05) -> int:
             pass
 
 
-class StepTimer:
-    """Compute-time statistics of a control step (us): count, mean, max; and wall period stats."""
-
-    def __init__(self):
-        self.n = 0
-        self.total = 0.0
-        self.max = 0.0
-        self.periods = []
-        self._last_wall = None
-
-    def add(self, dt_s: float):
-        us = dt_s * 1e6
-        self.n += 1
-        self.total += us
-        if us > self.max:
-            self.max = us
-
-    def mark_period(self):
-        now = time.perf_counter()
-        if self._last_wall is not None:
-            self.periods.append(now - self._last_wall)
-        self._last_wall = now
-
-    def values(self) -> dict:
-        out = {"steps": self.n, "compute_time_mean_us": f"{self.total / self.n:.3f}" if self.n else "nan",
-               "compute_time_max_us": f"{self.max:.3f}"}
-        if self.periods:
-            import numpy as np
-            a = np.asarray(self.periods) * 1e3
-            out.update(period_mean_ms=f"{a.mean():.4f}", period_p50_ms=f"{np.percentile(a, 50):.4f}",
-                       period_p99_ms=f"{np.percentile(a, 99):.4f}", period_max_ms=f"{a.max():.4f}",
-                       periods=len(a))
-        return out
+#: the step and period statistics live with the realtime timing (bounded memory)
+from .realtime import StepTimer  # noqa: E402,F401
 
 
 # ------------------------------------------------------------------------------------------------

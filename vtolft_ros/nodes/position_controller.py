@@ -63,7 +63,7 @@ class PositionControllerNode(VtolftNode):
         self.state_rx = None       # wall_sim_s() when it arrived
         self.stale = False
         self.guard = G.InputGuard(self, ("odometry", "reference_in"))
-        self.timer_stats = StepTimer()
+        self.timer_stats = StepTimer(1.0 / (self.rate * self.time_scale))
         self.next_diag_ns = 0
         self.next_stale_diag = 0.0
         self.pub_att = safe_publisher(self, QuaternionStamped, "attitude_setpoint", LOOP_QOS)

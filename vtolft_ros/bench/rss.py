@@ -1,0 +1,112 @@
+"""Resident memory of a command's process tree over time (a soak test of a long run).
+
+``python -m vtolft_ros.bench.rss --out rss.json --interval 10 -- vtolft run hover --mode realtime --duration 600``
+
+Samples VmRSS (/proc/PID/status) of the command and every descendant every ``interval`` s and
+writes, per process (named by its command line), the samples and the growth from the first sample
+taken after ``settle`` s (start-up allocations excluded) to the last one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def _children(pid: int) -> list:
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except OSError:
+        return []
+    return [int(x) for x in text.split()]
+
+
+def tree(pid: int) -> list:
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo.extend(_children(p))
+    return out
+
+
+def rss_kb(pid: int):
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def name(pid: int) -> str:
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return str(pid)
+    words = [a.decode(errors="replace") for a in argv if a]
+    if len(words) > 1 and Path(words[0]).name.startswith("python") and not words[1].startswith("-"):
+        words = words[1:]             # python3 .../lib/vtolft_ros/plant_simulator
+    for i, w in enumerate(words):     # python -m vtolft_ros.nodes.x / .../bin/x
+        if w == "-m" and i + 1 < len(words):
+            return words[i + 1].rsplit(".", 1)[-1]
+    return Path(words[0]).name if words else str(pid)
+
+
+def growth(samples: dict, settle: float) -> dict:
+    """{process: {first_kb, last_kb, growth_kb, span_s}} from samples {process: [[t, kb], ...]}, from
+    ``settle`` s to the last sample at which every process was alive (the loop proper: the
+    orchestrator's analysis after the run is not counted)."""
+    out = {}
+    ends = [s[-1][0] for s in samples.values() if s]
+    loop_end = min(ends) if ends else 0.0
+    for proc, s in samples.items():
+        s = [x for x in s if settle <= x[0] <= loop_end] or s
+        if len(s) >= 2:
+            out[proc] = {"first_kb": s[0][1], "last_kb": s[-1][1], "growth_kb": s[-1][1] - s[0][1],
+                         "max_kb": max(x[1] for x in s), "span_s": round(s[-1][0] - s[0][0], 1)}
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--interval", type=float, default=10.0)
+    ap.add_argument("--settle", type=float, default=30.0, help="s after the start before the growth is counted")
+    ap.add_argument("cmd", nargs=argparse.REMAINDER)
+    a = ap.parse_args(argv)
+    cmd = a.cmd[1:] if a.cmd and a.cmd[0] == "--" else a.cmd
+    t0 = time.monotonic()
+    p = subprocess.Popen(cmd)
+    samples = {}
+    try:
+        while p.poll() is None:
+            t = time.monotonic() - t0
+            for pid in tree(p.pid):
+                kb = rss_kb(pid)
+                if kb is not None:
+                    samples.setdefault(f"{name(pid)}[{pid}]", []).append([round(t, 1), kb])
+            Path(a.out).write_text(json.dumps({"cmd": cmd, "samples": samples,
+                                               "growth": growth(samples, a.settle)}, indent=1))
+            end = time.monotonic() + a.interval
+            while p.poll() is None and time.monotonic() < end:
+                time.sleep(0.2)
+    finally:
+        if p.poll() is None:
+            p.terminate()
+        rc = p.wait()
+    doc = {"cmd": cmd, "exit_status": rc, "samples": samples, "growth": growth(samples, a.settle)}
+    Path(a.out).write_text(json.dumps(doc, indent=1))
+    for proc, g in doc["growth"].items():
+        print(f"{proc}: {g['first_kb']} -> {g['last_kb']} kB ({g['growth_kb']:+d} kB over {g['span_s']} s)",
+              file=sys.stderr)
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
