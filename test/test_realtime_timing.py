@@ -5,6 +5,7 @@ whole history every second in the control callback.
 """
 
 import gc
+import math
 import time
 import tracemalloc
 
@@ -109,3 +110,85 @@ def test_deadline_sleeper_wakes_at_the_absolute_deadline_not_before():
     s.until(d)
     assert time.monotonic() >= d
     s.until(time.monotonic() - 1.0)           # a deadline in the past returns at once
+
+
+# ------------------------------------------------------------------------------------------------
+# the laws take the measured period (realtime): the discretisations stay exact for any dt
+
+from vtolft_ros.core import params as P  # noqa: E402
+from vtolft_ros.core.command_filter import QuaternionCommandFilter  # noqa: E402
+from vtolft_ros.core.controllers import make_attitude_controller, make_position_controller  # noqa: E402
+from vtolft_ros.core.estimator import DynamicsEstimator3  # noqa: E402
+from vtolft_ros.core.observer import DisturbanceObserver3  # noqa: E402
+
+DT = st.floats(1e-4, 0.05)
+VEC = st.tuples(*[st.floats(-5, 5)] * 3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(DT, st.floats(0.05, 2.0), VEC, VEC)
+def test_estimator_two_half_steps_equal_one_step(dt, alpha, x, f):
+    """The first-order filters are exact: two steps of dt/2 with held inputs = one step of dt."""
+    one, two = DynamicsEstimator3(alpha, 0.005), DynamicsEstimator3(alpha, 0.005)
+    one.set_dt(dt)
+    one.update(x, f)
+    two.set_dt(dt / 2)
+    two.update(x, f)
+    two.update(x, f)
+    np.testing.assert_allclose(one.yx + one.yf, two.yx + two.yf, rtol=1e-9, atol=1e-12)
+    fresh = DynamicsEstimator3(alpha, dt)
+    assert (one.beta, one.gain) == pytest.approx((fresh.beta, fresh.gain), rel=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(DT, st.floats(0.1, 5.0), VEC, VEC)
+def test_observer_two_half_steps_equal_one_step(dt, gain, x, f):
+    one, two = DisturbanceObserver3(gain, 0.005), DisturbanceObserver3(gain, 0.005)
+    one.xi = two.xi = (0.3, -0.2, 0.1)
+    one.set_dt(dt)
+    two.set_dt(dt / 2)
+    # hold the observer's input (f_neg - L x) constant over the two half steps: x enters through the
+    # dt-dependent discrete gain, so compare the ZOH of xi' = -L xi + u with u held
+    u = tuple(f[i] - gain * x[i] for i in range(3))
+    one.update((0.0, 0.0, 0.0), u)
+    two.update((0.0, 0.0, 0.0), u)
+    two.update((0.0, 0.0, 0.0), u)
+    np.testing.assert_allclose(one.xi, two.xi, rtol=1e-9, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(5000, 100_000), st.floats(-0.3, 0.3))
+def test_command_filter_two_half_steps_equal_one_step(k, ang):
+    """Exact ZOH of the second-order filter: two steps of dt/2 with the command held = one of dt
+    (dt on the 0.1 us grid the discretisations are cached on)."""
+    dt = k * 2e-7
+    one, two = QuaternionCommandFilter(30.0, 0.9, 0.005), QuaternionCommandFilter(30.0, 0.9, 0.005)
+    q0 = (1.0, 0.0, 0.0, 0.0)
+    u = (math.cos(ang / 2), math.sin(ang / 2), 0.0, 0.0)
+    for f in (one, two):
+        f.x, f.xd = q0, (0.0, 0.1, 0.0, 0.0)
+    one.set_dt(dt)
+    one.step(u)
+    two.set_dt(dt / 2)
+    two.step(u)
+    two.step(u)
+    np.testing.assert_allclose(one.x + one.xd, two.x + two.xd, rtol=1e-8, atol=1e-11)
+
+
+@pytest.mark.parametrize("name", P.CONTROLLERS)
+def test_set_dt_to_the_nominal_period_changes_nothing(name):
+    """Lockstep never calls set_dt; realtime at the nominal period gives the same outputs bit for bit."""
+    params = P.Params()
+    a_pos, b_pos = make_position_controller(name, params), make_position_controller(name, params)
+    a_att, b_att = make_attitude_controller(name, params), make_attitude_controller(name, params)
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        p, v = tuple(rng.normal(0, 1, 3)), tuple(rng.normal(0, 1, 3))
+        b_pos.set_dt(1.0 / params.position.rate_hz)
+        oa = a_pos.step(p, v, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        ob = b_pos.step(p, v, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        assert oa[0] == ob[0] and oa[1] == ob[1]
+        q = tuple(np.asarray((1.0, *rng.normal(0, 0.05, 3))) / np.linalg.norm((1.0, *rng.normal(0, 0.05, 3))))
+        w = tuple(rng.normal(0, 0.2, 3))
+        b_att.set_dt(1.0 / params.attitude.rate_hz)
+        assert a_att.step(q, w, oa[0], oa[1])[0] == b_att.step(q, w, oa[0], oa[1])[0]

@@ -17,7 +17,9 @@ Parts (``--only``):
 ``recorder``    highest aggregate message rate the recorder takes with zero loss;
 ``sweep``       simulated vehicle-seconds per wall second: one simulate() run, N processes, and
                 ``vtolft_ros.studies.sweep`` when it exists;
-``profile``     (only when asked for) a lockstep run with every process under cProfile, top costs.
+``profile``     (only when asked for) a lockstep run with every process under cProfile, top costs;
+``rtcauses``    (only when asked for) a realtime run with the controllers' callbacks and garbage
+                collections timed: every late tick named with its cause.
 
 Targets are printed beside the figures; nothing is asserted (timings depend on the machine).
 """
@@ -25,7 +27,7 @@ Targets are printed beside the figures; nothing is asserted (timings depend on t
 #: the default parts, in run order
 PARTS = ("controller", "inprocess", "messages", "lockstep", "realtime", "recorder", "sweep")
 #: parts run only when named in --only
-EXTRA_PARTS = ("profile",)
+EXTRA_PARTS = ("profile", "rtcauses")
 
 TARGETS = {
     "controller_step_us": 50.0,      # position + attitude, median

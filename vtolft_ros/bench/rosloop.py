@@ -604,3 +604,42 @@ def bench_profile(work: Path, quick: bool, top: int = 15) -> dict:
              "share": r[0] / total if total else None}
             for r in rows[:top]]}
     return out
+
+
+# -------------------------------------------------------------------------------------------------
+# where a realtime loop's late ticks come from (not part of the default bench: --only rtcauses)
+
+class _TracedRun(Run):
+    """vtolft run with the controller processes under :mod:`vtolft_ros.bench.rttrace`."""
+
+    def __init__(self, *a, trace_dir: Path, **kw):
+        super().__init__(*a, **kw)
+        self.trace_dir = trace_dir
+
+    def _start(self, name, params_file, env, extra_args=()):
+        if name not in ("position_controller", "attitude_controller"):
+            return super()._start(name, params_file, env, extra_args)
+        cmd = [sys.executable, "-m", "vtolft_ros.bench.rttrace", str(self.trace_dir / f"{name}.json"), MODULES[name],
+               "--ros-args", "--params-file", str(params_file), "-r", f"__ns:={self.ns}", *extra_args]
+        self.procs[name] = Proc(name, cmd, self.out / "logs" / f"{name}.log", env)
+
+
+def bench_rtcauses(work: Path, quick: bool, duration: float | None = None) -> dict:
+    """A realtime hover with both controllers traced: every late tick (> 1 ms) given its cause."""
+    from ..core.scenario import load_scenario
+    from .rttrace import attribute
+    sc = load_scenario(REALTIME_SCENARIO)
+    dur = duration or (10.0 if quick else 30.0)
+    tdir = work / "trace"
+    tdir.mkdir(parents=True, exist_ok=True)
+    summary = _TracedRun(sc, sc.controller, "realtime", work / "run", duration=dur, progress=False,
+                         trace_dir=tdir).execute()
+    out = {"scenario": REALTIME_SCENARIO, "duration_s": dur, "end_reason": summary.get("end_reason"), "loops": {}}
+    for name, rate in (("position_controller", sc.params.position.rate_hz),
+                       ("attitude_controller", sc.params.attitude.rate_hz)):
+        f = tdir / f"{name}.json"
+        if not f.is_file():
+            out["loops"][name] = {"error": "no trace written"}
+            continue
+        out["loops"][name] = attribute(json.loads(f.read_text()), 1.0 / rate)
+    return out

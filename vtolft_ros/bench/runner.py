@@ -58,7 +58,8 @@ def run(parts, quick: bool, workdir: Path | None = None, keep: bool = False, log
            "recorder": lambda w: rosloop.bench_recorder(w, quick),
            "sweep": lambda w: compute.bench_sweep(quick, w),
            "messages": lambda w: messages.bench_messages(quick),
-           "profile": lambda w: rosloop.bench_profile(w, quick)}
+           "profile": lambda w: rosloop.bench_profile(w, quick),
+           "rtcauses": lambda w: rosloop.bench_rtcauses(w, quick)}
     own = workdir is None
     work = Path(tempfile.mkdtemp(prefix="vtolft_bench_")) if own else Path(workdir)
     work.mkdir(parents=True, exist_ok=True)

@@ -39,6 +39,13 @@ class ProposedAttitudeController:
         if self.estimator is not None:
             self.estimator.reset()
 
+    def set_dt(self, dt: float):
+        """The next step's period (s): realtime mode gives the measured one (command filter and
+        estimator re-discretised exactly); lockstep never calls it (1 / rate_hz)."""
+        self.filter.set_dt(dt)
+        if self.estimator is not None:
+            self.estimator.set_dt(dt)
+
     def step(self, q, w, q_c_raw, thrust) -> AttitudeOutput:
         J, jq, k3, k4 = self.J, self.jq, self.k3, self.k4
         qc, _qcd, wc = self.filter.step(q_c_raw)

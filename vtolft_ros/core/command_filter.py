@@ -39,14 +39,34 @@ def discretise_second_order(wn: float, zeta: float, dt: float):
     return ((float(e[0, 0]), float(e[0, 1])), (float(e[1, 0]), float(e[1, 1]))), (float(e[0, 2]), float(e[1, 2]))
 
 
+#: (wn, zeta, dt) -> (Phi, Gamma) for set_dt (realtime periods take few distinct values to 0.1 us)
+_CACHE: dict = {}
+_CACHE_MAX = 4096
+
+
 class QuaternionCommandFilter:
     """Filters q_c; returns (q_c filtered, q_c' filtered, omega_c in the command frame)."""
 
-    __slots__ = ("phi", "gam", "x", "xd")
+    __slots__ = ("phi", "gam", "x", "xd", "wn", "zeta", "dt")
 
     def __init__(self, wn: float, zeta: float, dt: float):
+        self.wn, self.zeta, self.dt = wn, zeta, dt
         self.phi, self.gam = discretise_second_order(wn, zeta, dt)
         self.reset()
+
+    def set_dt(self, dt: float):
+        """Re-discretise for a step of ``dt`` s (realtime: the measured period). Exact ZOH for the dt
+        rounded to 0.1 us; the discretisations are cached (bounded: :data:`_CACHE_MAX` entries)."""
+        if dt == self.dt:
+            return
+        key = (self.wn, self.zeta, round(dt, 7))
+        pg = _CACHE.get(key)
+        if pg is None:
+            if len(_CACHE) >= _CACHE_MAX:
+                _CACHE.clear()
+            pg = _CACHE[key] = discretise_second_order(self.wn, self.zeta, key[2])
+        self.phi, self.gam = pg
+        self.dt = dt
 
     def reset(self):
         self.x = None

@@ -28,6 +28,11 @@ class DynamicsEstimator3:
         self.gain = self.beta / dt          # the discrete 1/alpha of eq. (12)
         self.reset()
 
+    def set_dt(self, dt: float):
+        """Re-discretise for a step of ``dt`` s (realtime: the measured period; exact for any dt > 0)."""
+        self.beta = 1.0 - exp(-dt / self.alpha)
+        self.gain = self.beta / dt
+
     def reset(self):
         self.yx = (0.0, 0.0, 0.0)
         self.yf = (0.0, 0.0, 0.0)

@@ -25,6 +25,11 @@ class DisturbanceObserver3:
         self.gain = (1.0 - self.decay) / dt     # the discrete L on x
         self.reset()
 
+    def set_dt(self, dt: float):
+        """Re-discretise for a step of ``dt`` s (realtime: the measured period; exact ZOH for any dt > 0)."""
+        self.decay = exp(-self.L * dt)
+        self.gain = (1.0 - self.decay) / dt
+
     def reset(self):
         self.xi = (0.0, 0.0, 0.0)
 

@@ -113,9 +113,15 @@ class PidPositionController:
         self.a_min = gains.thr_min * acc
         self.a_max = gains.thr_max * acc
         self.acc_ff = gains.acc_feedforward
+        self.d_cutoff_hz = gains.vel_d_cutoff_hz
         self.d_beta = _lpf_coeff(gains.vel_d_cutoff_hz, dt)
         self.arw = tuple(2.0 / k if k > 0.0 else 0.0 for k in self.kv[:2])
         self.reset()
+
+    def set_dt(self, dt: float):
+        """The next step's period (s; realtime: the measured one): integrator, derivative and its low-pass."""
+        self.dt = dt
+        self.d_beta = _lpf_coeff(self.d_cutoff_hz, dt)
 
     def reset(self):
         self.vint = [0.0, 0.0, 0.0]
@@ -216,11 +222,17 @@ class PidAttitudeController:
         self.kd = tuple(gains.rate_d)
         self.i_lim = gains.rate_i_limit
         self.w_max = tuple(radians(x) for x in gains.rate_max_deg)
+        self.d_cutoff_hz = gains.rate_d_cutoff_hz
         self.d_beta = _lpf_coeff(gains.rate_d_cutoff_hz, dt)
         self.mixer = Mixer(vehicle.arm_length, vehicle.yaw_moment_coeff, vehicle.rotor_thrust_max)
         self.l, self.c, self.f_max = vehicle.arm_length, vehicle.yaw_moment_coeff, vehicle.rotor_thrust_max
         self.i_factor_rate = radians(400.0)
         self.reset()
+
+    def set_dt(self, dt: float):
+        """The next step's period (s; realtime: the measured one): integrator, derivative and its low-pass."""
+        self.dt = dt
+        self.d_beta = _lpf_coeff(self.d_cutoff_hz, dt)
 
     def reset(self):
         self.rint = [0.0, 0.0, 0.0]

@@ -59,6 +59,13 @@ class ProposedPositionController:
         if self.estimator is not None:
             self.estimator.reset()
 
+    def set_dt(self, dt: float):
+        """The next step's period (s): realtime mode gives the measured one (the estimator's
+        discretisation stays exact); lockstep never calls it (1 / rate_hz)."""
+        self.dt = dt
+        if self.estimator is not None:
+            self.estimator.set_dt(dt)
+
     def step(self, p, v, p0, p0d, p0dd) -> PositionOutput:
         k1, k2, g = self.k1, self.k2, self.g
         pe = (p[0] - p0[0], p[1] - p0[1], p[2] - p0[2])

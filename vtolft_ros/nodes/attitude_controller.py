@@ -39,6 +39,7 @@ from . import cdr_out as O
 from . import convert as C
 from . import guard as G
 from .common import LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher, subscribe_fast, subscribe_odometry
+from .realtime import RealtimeLoop
 from ..core.failsafe import LEVEL, failsafe_phase, failsafe_thrust, hover_rotor_thrusts
 from .position_controller import is_tick
 
@@ -81,6 +82,7 @@ class AttitudeControllerNode(VtolftNode):
         self.odom_stale = False
         self.guard = G.InputGuard(self, ("odometry", "attitude_setpoint", "thrust_setpoint"))
         self.stats = StepTimer(1.0 / (self.rate * self.time_scale))
+        self.rt = RealtimeLoop(self.rate, self.time_scale, self.stats)
         self.next_diag_ns = 0
         self.next_stale_diag = 0.0
         self.pub_cmd = safe_publisher(self, JointState, "rotor_thrust_cmd", LOOP_QOS)
@@ -96,7 +98,8 @@ class AttitudeControllerNode(VtolftNode):
         subscribe_odometry(self, self.on_odometry, self.rate)
         if self.mode == "realtime":
             self.started_at = self.wall_sim_s()
-            self.create_loop_timer(self.rate, self.on_timer)
+            self.rt.start()     # start-up heap frozen, collections only in a tick's slack
+            self.create_loop_timer(self.rate, self.rt.wrap(self.on_timer))
         self.get_logger().info(f"attitude controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}")
 
     # -- setpoint pairing -----------------------------------------------------------------------
@@ -225,6 +228,7 @@ class AttitudeControllerNode(VtolftNode):
         # when this node's outputs matched: the plant may start well after that (it waits for everyone)
         age = now - (self.setpoint_rx if sp is not None else self.first_state_rx)
         self.stats.mark_period()
+        self.ctrl.set_dt(self.rt.measured_dt())     # the laws take the measured period (sim s)
         if sp is not None and age <= self.setpoint_timeout:
             if self.failsafe is not None:
                 self.get_logger().info(f"fresh setpoints again: leaving the failsafe (was in it for "
@@ -287,6 +291,8 @@ class AttitudeControllerNode(VtolftNode):
 
     def publish_diagnostics(self, t_ns, level=G.OK, message="running"):
         vals = self.stats.values()
+        if self.mode == "realtime":
+            vals.update(self.rt.values())
         vals["controller"] = self.controller_name
         vals["failsafe"] = self.failsafe[1] if self.failsafe is not None else "off"
         vals["failsafe_entries"] = self.failsafe_count

@@ -465,7 +465,16 @@ class PlantSimulatorNode(VtolftNode):
             self.end(f"stalled: {exc}", code=4)
 
     def _realtime_loop(self):
-        t0 = time.perf_counter()
+        # absolute deadlines (a late wake-up never shifts the later ticks); the start-up heap frozen and
+        # the cyclic collector run only in a tick's slack (:mod:`.realtime`)
+        from .realtime import DeadlineSleeper, SlackCollector, gc_in_slack_enabled, scheduling_from_env
+        sleeper = DeadlineSleeper()
+        collector = SlackCollector(min_slack_s=0.0005)
+        self.rt_scheduling = scheduling_from_env()
+        if gc_in_slack_enabled():
+            collector.start()
+        clock = time.monotonic
+        t0 = clock()
         period = self.dt / self.time_scale
         while not self.finished:
             k = self.k
@@ -473,11 +482,11 @@ class PlantSimulatorNode(VtolftNode):
                 self.end("completed")
                 return
             target = t0 + k * period
-            now = time.perf_counter()
+            now = clock()
             delay = target - now
             if delay > 0:
                 self.lag = 0.0
-                time.sleep(delay)
+                sleeper.until(target)
             else:
                 self.lag = -delay
                 if self.lag > self.max_lag and self.lag > 0.5 * (now - t0):
@@ -494,6 +503,7 @@ class PlantSimulatorNode(VtolftNode):
             if self.plant.crashed is not None:
                 self.end("crashed: " + self.plant.crashed)
                 return
+            collector.in_slack(t0 + (k + 1) * period - clock())
 
     def realtime_command(self, k):
         """Hold the latest valid command for cmd_timeout, then cut thrust until commands return."""

@@ -35,6 +35,7 @@ from . import cdr_out as O
 from . import convert as C
 from . import guard as G
 from .common import subscribe_odometry, LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher
+from .realtime import RealtimeLoop
 from ..core.failsafe import LEVEL
 
 
@@ -64,6 +65,7 @@ class PositionControllerNode(VtolftNode):
         self.stale = False
         self.guard = G.InputGuard(self, ("odometry", "reference_in"))
         self.timer_stats = StepTimer(1.0 / (self.rate * self.time_scale))
+        self.rt = RealtimeLoop(self.rate, self.time_scale, self.timer_stats)
         self.next_diag_ns = 0
         self.next_stale_diag = 0.0
         self.pub_att = safe_publisher(self, QuaternionStamped, "attitude_setpoint", LOOP_QOS)
@@ -79,7 +81,8 @@ class PositionControllerNode(VtolftNode):
         subscribe_odometry(self, self.on_odometry, self.rate)
         if self.mode == "realtime":
             self.started_at = self.wall_sim_s()
-            self.create_loop_timer(self.rate, self.on_timer)
+            self.rt.start()     # start-up heap frozen, collections only in a tick's slack
+            self.create_loop_timer(self.rate, self.rt.wrap(self.on_timer))
         self.get_logger().info(f"position controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}, "
                                f"scenario {self.scenario.name}")
 
@@ -143,6 +146,7 @@ class PositionControllerNode(VtolftNode):
             self.stale = False
             self.get_logger().info("odometry is back: commanding again")
         self.timer_stats.mark_period()
+        self.ctrl.set_dt(self.rt.measured_dt())     # the laws take the measured period (sim s)
         self.compute(self.get_clock().now().nanoseconds, self.state[1], self.state[2])
 
     def compute(self, t_ns: int, p, v):
@@ -173,6 +177,8 @@ class PositionControllerNode(VtolftNode):
 
     def publish_diagnostics(self, t_ns, level=G.OK, message="running"):
         vals = self.timer_stats.values()
+        if self.mode == "realtime":
+            vals.update(self.rt.values())
         vals["controller"] = self.controller_name
         vals["odometry_stale"] = self.stale
         level, message = self.guard.diag(vals, level, message)

@@ -222,8 +222,12 @@ class SlackCollector:
             pass
 
     def in_slack(self, slack_s: float) -> bool:
-        """Collect if there is garbage to collect and ``slack_s`` (s to the next deadline) allows it."""
-        if not self.active or slack_s < self.min_slack_s or gc.get_count()[0] < self.young_threshold:
+        """Collect if there is garbage to collect and ``slack_s`` (s to the next deadline) allows it (or,
+        without slack, once garbage piled up to 20 x the threshold: memory stays bounded when overloaded)."""
+        if not self.active:
+            return False
+        n = gc.get_count()[0]
+        if n < self.young_threshold or (slack_s < self.min_slack_s and n < 20 * self.young_threshold):
             return False
         full = self.full_every and (self.collections + 1) % self.full_every == 0
         self._manual = True
@@ -300,21 +304,111 @@ class DeadlineSleeper:
 
 
 def try_realtime_scheduling(cpu: int | None = None, fifo_priority: int | None = None) -> dict:
-    """Optional: pin this process to ``cpu`` and / or run it SCHED_FIFO at ``fifo_priority``.
+    """Optional: pin this process to ``cpu`` and / or run it SCHED_FIFO at ``fifo_priority`` (every
+    thread it has now: the executor's, DDS's; threads started later inherit from their creator).
 
     Never required: what the OS refused is reported (``{"affinity": ..., "sched_fifo": ...}``).
     """
     out = {}
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
     if cpu is not None:
         try:
-            os.sched_setaffinity(0, {int(cpu)})
+            for t in tids:
+                os.sched_setaffinity(t, {int(cpu)})
             out["affinity"] = f"cpu {cpu}"
         except (OSError, AttributeError, ValueError) as exc:
             out["affinity"] = f"refused: {exc}"
     if fifo_priority is not None:
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(fifo_priority)))
-            out["sched_fifo"] = f"priority {fifo_priority}"
+            for t in tids:
+                os.sched_setscheduler(t, os.SCHED_FIFO, os.sched_param(int(fifo_priority)))
+            out["sched_fifo"] = f"priority {fifo_priority}, {len(tids)} threads"
         except (OSError, AttributeError, ValueError) as exc:
             out["sched_fifo"] = f"refused: {exc}"
     return out
+
+
+# ------------------------------------------------------------------------------------------------
+# a controller's realtime loop
+
+#: the measured period given to the laws is clamped to this range of multiples of the nominal one (a
+#: first tick after a stall would otherwise integrate seconds in one step)
+DT_CLAMP = (0.25, 4.0)
+
+
+def scheduling_from_env(env=None) -> dict:
+    """Optional scheduling from ``VTOLFT_RT_PRIORITY`` (SCHED_FIFO priority 1-99) and ``VTOLFT_RT_CPU``
+    (a CPU to pin the process to); {} when neither is set. Reported, never required."""
+    env = os.environ if env is None else env
+    prio, cpu = env.get("VTOLFT_RT_PRIORITY"), env.get("VTOLFT_RT_CPU")
+    try:
+        return try_realtime_scheduling(int(cpu) if cpu else None, int(prio) if prio else None) \
+            if (prio or cpu) else {}
+    except ValueError as exc:
+        return {"error": f"VTOLFT_RT_PRIORITY / VTOLFT_RT_CPU: {exc}"}
+
+
+def gc_in_slack_enabled(env=None) -> bool:
+    """False if ``VTOLFT_RT_GC=auto`` (Python's own collection thresholds: the A/B baseline of the bench)."""
+    env = os.environ if env is None else env
+    return env.get("VTOLFT_RT_GC", "slack") != "auto"
+
+
+class RealtimeLoop:
+    """What a controller's realtime timer shares: the period statistics, the measured dt for the laws,
+    collection in the slack and the optional scheduling.
+
+    ``wrap(callback)`` gives the timer callback that, after ``callback`` returned, runs a young
+    collection if the time left to the next tick allows it. :meth:`start` (once the node is set up)
+    freezes the start-up heap and turns automatic collection off.
+    """
+
+    def __init__(self, rate_hz: float, time_scale: float, stats: StepTimer, gc_in_slack: bool | None = None):
+        self.nominal_wall_s = 1.0 / (rate_hz * time_scale)
+        self.nominal_dt = 1.0 / rate_hz
+        self.time_scale = time_scale
+        self.stats = stats
+        if gc_in_slack is None:
+            gc_in_slack = gc_in_slack_enabled()
+        self.collector = SlackCollector() if gc_in_slack else None
+        self.scheduling = {}
+
+    def start(self):
+        self.scheduling = scheduling_from_env()
+        if self.collector is not None:
+            self.collector.start()
+
+    def measured_dt(self) -> float:
+        """The last measured period in sim s (clamped to DT_CLAMP x nominal); nominal before the second tick."""
+        p = self.stats.last_period
+        if p is None:
+            return self.nominal_dt
+        dt = p * self.time_scale
+        lo, hi = DT_CLAMP
+        return min(max(dt, lo * self.nominal_dt), hi * self.nominal_dt)
+
+    def wrap(self, callback):
+        nominal = self.nominal_wall_s
+        clock = time.perf_counter
+        collector = self.collector
+
+        def on_timer():
+            t0 = clock()
+            callback()
+            if collector is not None:
+                collector.in_slack(nominal - (clock() - t0))
+        on_timer.__name__ = getattr(callback, "__name__", "on_timer")
+        return on_timer
+
+    def values(self) -> dict:
+        out = dict(self.collector.stats()) if self.collector is not None else {}
+        for k, v in self.scheduling.items():
+            out[f"sched_{k}"] = v
+        return out
+
+    def stop(self):
+        if self.collector is not None:
+            self.collector.stop()
