@@ -112,7 +112,7 @@ def test_table_renders_every_part_from_a_results_document():
     doc = {"meta": {"quick": True, "timestamp": "t", "cpu_count": 2, "cpu_model": "x", "load_average_at_start": None,
                     "python": "3", "rclpy": "7"}, "table": table, "wall_s": {"total": 1.0}}
     text = render(doc)
-    assert "composed 1-proc RTF" in text and "bare ping 6.50x" in text
+    assert "loop executable RTF" in text and "bare ping 6.50x" in text
     md = markdown(doc)
     assert md.splitlines()[0].startswith("| part | figure |") and len(md.splitlines()) == len(table) + 2
 

@@ -43,8 +43,10 @@ def assert_metrics_equal(summary: dict, ref: dict, what=""):
 
 
 def start_run(out: Path, scenario: str, *args) -> subprocess.Popen:
+    # one process per node (these tests stop, kill and watch single nodes; lockstep's default is composed)
     return subprocess.Popen([PY, "-m", "vtolft_ros.cli", "run", scenario, "--out", str(out), "--json",
-                             "--no-progress", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--no-progress", "--no-composed", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
 
 
 def wait_started(out: Path, proc: subprocess.Popen, timeout: float = 120.0):

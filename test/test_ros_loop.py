@@ -187,7 +187,8 @@ def test_set_parameters_refused_with_reason_and_old_value_kept():
 
 def test_a_killed_node_ends_the_run_naming_it_with_a_finalised_bag(tmp_path):
     out = tmp_path / "killed"
-    proc = subprocess.Popen([PY, "-m", "vtolft_ros.cli", "run", "case1", "--out", str(out), "--json", "--no-progress"],
+    proc = subprocess.Popen([PY, "-m", "vtolft_ros.cli", "run", "case1", "--out", str(out), "--json", "--no-progress",
+                             "--no-composed"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60

@@ -20,6 +20,8 @@ stderr and summarised in the result (``inputs_rejected``).
 
 from __future__ import annotations
 
+import argparse
+
 import fcntl
 import json
 import math
@@ -877,9 +879,11 @@ def add_run_parser(sub):
     r.add_argument("--domain-id", type=int, help="ROS domain id (default: a free one reserved for this run)")
     r.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="vehicle namespace (default /vtol)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--composed", action="store_true",
-                   help="run the three nodes composed in one process (the `loop` executable): same results, "
-                        "about twice as fast in lockstep; the recorder stays a process of its own")
+    r.add_argument("--composed", action=argparse.BooleanOptionalAction, default=None,
+                   help="the three nodes composed in one process (the `loop` executable; the recorder stays a "
+                        "process of its own): the default in lockstep (same bag and results, about twice as fast); "
+                        "--no-composed: one process per node (the default in realtime, where each loop keeps its "
+                        "own interpreter and GIL)")
     r.add_argument("--no-report", action="store_true", help="do not write OUT/report (report.md and figures)")
     r.add_argument("--stall-timeout", type=float, default=10.0, help="wall seconds without progress that end the run")
     r.add_argument("-p", "--param", action="append", default=[], metavar="GROUP.NAME=VALUE",
@@ -963,7 +967,8 @@ def cmd_run(args) -> int:
     progress = not args.no_progress and sys.stderr.isatty()
     run = Run(sc, controller, args.mode, out, namespace=args.namespace, domain_id=args.domain_id,
               duration=args.duration, time_scale=args.time_scale, progress=progress, stall_timeout=args.stall_timeout,
-              allow_violations=args.allow_violations, composed=args.composed)
+              allow_violations=args.allow_violations,
+              composed=args.composed if args.composed is not None else args.mode == "lockstep")
     try:
         summary = run.execute()
     except RunInterrupted as exc:

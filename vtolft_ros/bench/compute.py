@@ -182,49 +182,37 @@ def _warm(_):
     return os.getpid()
 
 
-def _sweep_module():
-    """vtolft_ros.studies.sweep if someone has built it, else None."""
-    if importlib.util.find_spec("vtolft_ros.studies") is None or \
-            importlib.util.find_spec("vtolft_ros.studies.sweep") is None:
-        return None
-    return importlib.import_module("vtolft_ros.studies.sweep")
+#: the grid of the bench's ``vtolft sweep`` (jobs = controllers x fault sets x winds x onsets; each job
+#: bisects the fault magnitude: runs = the evaluations of all jobs)
+SWEEP_GRID_QUICK = {"controller": ["proposed", "pid"], "faults": "1,1+2,2,3,4", "wind": "0,4,8", "onset": "10"}
+SWEEP_GRID_FULL = {"controller": ["proposed", "pid"], "faults": "1,1+2,2,3,4", "wind": "0,2,4,6,8",
+                   "onset": "10,13,16,19"}
 
 
-def _measure_sweep_module(mod, quick: bool, work) -> dict:
-    """Vehicle-seconds per wall second of ``vtolft_ros.studies.sweep.sweep`` on a small grid."""
-    import inspect
+def _measure_vtolft_sweep(quick: bool, work) -> dict:
+    """``vtolft sweep`` as a user runs it (a subprocess of the real command, figures included): vehicle-s
+    per wall s of the whole command and of the sweep proper (its own info), with the grid and run count."""
+    import json as _json
+    import subprocess
+    import sys as _sys
     import tempfile
-    f = getattr(mod, "sweep", None)
-    if not callable(f):
-        return {"status": "present, but it has no sweep() function; not measured",
-                "public": sorted(n for n in dir(mod) if not n.startswith("_"))}
-    grid = (dict(controllers=("proposed",), fault_sets=("1", "1+2", "2", "3", "4"), winds=(4.0,), onsets=(10.0,))
-            if quick else
-            dict(controllers=("proposed", "pid"), fault_sets=("1", "1+2"), winds=(0.0, 4.0, 8.0), onsets=(10.0, 16.0)))
-    try:
-        names = set(inspect.signature(f).parameters)
-    except (TypeError, ValueError):
-        names = set()
-    kw = {k: v for k, v in {**grid, "figures": False, "progress": None}.items() if k in names}
-    out_dir = Path(work) if work else Path(tempfile.mkdtemp(prefix="vtolft_bench_sweep_"))
+    grid = SWEEP_GRID_QUICK if quick else SWEEP_GRID_FULL
+    out_dir = (Path(work) if work else Path(tempfile.mkdtemp(prefix="vtolft_bench_sweep_"))) / "sweep"
+    cmd = [_sys.executable, "-m", "vtolft_ros.cli", "sweep", "--out", str(out_dir), "--controller", *grid["controller"],
+           "--faults", grid["faults"], "--wind", grid["wind"], "--onset", grid["onset"], "--quiet"]
     t0 = time.perf_counter()
-    try:
-        r = f(out_dir / "sweep", **kw)
-    except Exception as exc:
-        return {"status": f"present; sweep({', '.join(kw)}) failed: {type(exc).__name__}: {exc}; not measured"}
+    r = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
-    info = r.get("info", {}) if isinstance(r, dict) else {}
-    vs = info.get("vehicle_seconds")
-    if vs is None:
-        return {"status": f"ran sweep() in {wall:.1f} s but its result has no info.vehicle_seconds; not measured",
-                "wall_s": wall}
-    jobs = 1
-    for v in grid.values():
-        jobs *= len(v)
-    return {"status": "measured", "grid": {k: list(v) for k, v in grid.items()}, "jobs": jobs,
-            "workers": info.get("workers"),
+    if r.returncode != 0:
+        return {"status": f"vtolft sweep failed (status {r.returncode}): {r.stderr.strip()[-300:]}"}
+    doc = _json.loads((out_dir / "sweep.json").read_text())
+    info, rows = doc["info"], doc["rows"]
+    vs = info["vehicle_seconds"]
+    return {"status": "measured", "command": "vtolft " + " ".join(cmd[3:]), "grid": grid, "jobs": len(rows),
+            "runs": int(sum(int(x.get("evaluations") or 0) for x in rows)), "workers": info.get("workers"),
             "vehicle_seconds": vs, "wall_s": wall, "vehicle_s_per_s": vs / wall,
-            "sweep_reported_vehicle_s_per_s": info.get("vehicle_seconds_per_wall_s")}
+            "sweep_wall_s": info.get("wall_s"), "sweep_reported_vehicle_s_per_s": info.get("vehicle_seconds_per_wall_s"),
+            "cpu_s": info.get("cpu_s")}
 
 
 def bench_sweep(quick: bool, work=None) -> dict:
@@ -246,7 +234,5 @@ def bench_sweep(quick: bool, work=None) -> dict:
         tot = sum(r[0] for r in res)
         out["parallel"][str(nproc)] = {"processes": nproc, "runs": runs, "vehicle_seconds": tot, "wall_s": w,
                                        "vehicle_s_per_s": tot / w, "speedup_vs_single": (tot / w) / (sim_s / wall)}
-    mod = _sweep_module()
-    out["studies_sweep"] = {"status": "not built yet (vtolft_ros.studies.sweep does not exist)"} if mod is None \
-        else _measure_sweep_module(mod, quick, work)
+    out["studies_sweep"] = _measure_vtolft_sweep(quick, work)
     return out

@@ -27,6 +27,8 @@ one ROS domain):
 disturbance/force, disturbance/torque at attitude ticks and wind_active at position ticks, sent
 after the next odometry; position: reference and estimate; attitude: estimate and q_c_filtered),
 so ``critical`` vs ``full`` separates the cost of the round trips from that of the extra messages.
+``--subscribers 3`` makes the plant wait for a third odometry reader too: the bench's bare recorder
+baseline runs the recorder executable beside the ``full`` pattern.
 
 Same QoS (:data:`vtolft_ros.nodes.common.LOOP_QOS`), same executor (:func:`make_executor`), same
 message serializers (:mod:`vtolft_ros.nodes.cdr_out`), the same odometry reader
@@ -74,8 +76,9 @@ class _Base:
 
 
 class PlantLike(_Base):
-    def __init__(self, ns, duration, full, clock_div=15):
+    def __init__(self, ns, duration, full, clock_div=15, subscribers=2):
         super().__init__("bench_plant", ns)
+        self.subscribers = int(subscribers)
         from geometry_msgs.msg import Vector3Stamped
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock as ClockMsg
@@ -112,7 +115,7 @@ class PlantLike(_Base):
         if self.started:
             return
         n = self.node
-        if (self.pub_odom.get_subscription_count() < 2
+        if (self.pub_odom.get_subscription_count() < self.subscribers
                 or n.count_publishers(n.resolve_topic_name("rotor_thrust_cmd")) < 1):
             return
         if self.discovered is None:
@@ -324,6 +327,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=5.0, help="plant: sim seconds to run")
     ap.add_argument("--clock-div", type=int, default=15, help="plant: ticks per /clock (15 = 40 Hz, the plant's default)")
     ap.add_argument("--pattern", choices=("critical", "full"), default="critical")
+    ap.add_argument("--subscribers", type=int, default=2, help="plant: odometry subscribers to wait for (3: a "
+                    "recorder beside the two controller-likes)")
     ap.add_argument("--topic", action="append", default=[], help="observe: TOPIC:pkg/msg/Type (repeatable)")
     ap.add_argument("--result", help="observe: JSON file to write the arrival times to")
     ap.add_argument("--timeout", type=float, default=120.0, help="wall seconds after which to give up")
@@ -340,7 +345,7 @@ def main(argv=None) -> int:
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, on_signal)
     full = a.pattern == "full"
-    obj = {"plant": lambda: PlantLike(a.ns, a.duration, full, a.clock_div), "pos": lambda: PosLike(a.ns, full),
+    obj = {"plant": lambda: PlantLike(a.ns, a.duration, full, a.clock_div, a.subscribers), "pos": lambda: PosLike(a.ns, full),
            "att": lambda: AttLike(a.ns, full), "observe": lambda: Observer(a.ns, a.topic),
            "timers": lambda: Timers(a.ns, a.rate or [POS_HZ, ATT_HZ], a.duration)}[a.role]()
     ex = make_executor()

@@ -89,8 +89,10 @@ def _rtf(window):
 # -------------------------------------------------------------------------------------------------
 # lockstep: the real loop through vtolft run (with the recorder)
 
-def lockstep_run(work: Path, duration: float, controller: str = "proposed", scenario: str = LOCKSTEP_SCENARIO) -> dict:
-    """``vtolft run`` in lockstep (recorder included); RTF from its summary and from /clock arrivals."""
+def lockstep_run(work: Path, duration: float, controller: str = "proposed", scenario: str = LOCKSTEP_SCENARIO,
+                 composed: bool = True) -> dict:
+    """``vtolft run`` in lockstep (recorder included; ``composed``: the default, the ``loop`` executable,
+    else ``--no-composed``, one process per node); RTF from its summary and from /clock arrivals."""
     from ..core.scenario import load_scenario
     sc = load_scenario(scenario)
     lease = DomainLease()
@@ -101,7 +103,7 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
     t0 = time.perf_counter()
     try:
         summary = Run(sc, controller, "lockstep", work / "run", duration=duration, progress=False,
-                      domain_id=lease.id).execute()
+                      domain_id=lease.id, composed=composed).execute()
     finally:
         obs.stop(signal.SIGINT, 10.0)
         lease.release()
@@ -116,7 +118,7 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
     except (OSError, KeyError, TypeError, ValueError):
         pass
     return {"scenario": scenario, "controller": controller, "duration_s": summary.get("duration_s"),
-            "bag_loss": bag_loss,
+            "bag_loss": bag_loss, "composed": summary.get("composed"),
             "real_time_factor_summary": summary.get("real_time_factor"),
             "real_time_factor": _rtf(window) or summary.get("real_time_factor"), "window": window,
             "wall_total_s": total, "end_reason": summary.get("end_reason"),
@@ -142,8 +144,18 @@ def _write_node_params(sc, controller, duration, pdir: Path, recorder: bool) -> 
     return files
 
 
+def _loop_params(files: dict, pdir: Path) -> Path:
+    """One params file for the ``loop`` executable: each node's parameters in its own section."""
+    merged = {f"{NS}/{n}": yaml.safe_load(f.read_text())["/**"] for n, f in files.items()}
+    out = pdir / "loop.yaml"
+    out.write_text(yaml.safe_dump(merged, sort_keys=False))
+    return out
+
+
 def lockstep_no_recorder(work: Path, duration: float, controller: str = "proposed",
-                         scenario: str = LOCKSTEP_SCENARIO) -> dict:
+                         scenario: str = LOCKSTEP_SCENARIO, composed: bool = False) -> dict:
+    """The loop without the recorder: the three node processes, or (``composed``) the ``loop``
+    executable, started and fed the schedule by a minimal orchestrator in this process."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
@@ -185,15 +197,20 @@ def lockstep_no_recorder(work: Path, duration: float, controller: str = "propose
             pump()
         node.create_subscription(Clock, "/clock", on_clock, LOOP_QOS)
         fut = rclpy.task.Future()
-        for n in NODES:
-            cmd = node_command(n) + ["--ros-args", "--params-file", str(files[n]), "-r", f"__ns:={NS}"]
-            procs[n] = Proc(n, cmd, work / "logs" / f"{n}.log", env)
+        if composed:
+            cmd = node_command("loop") + ["--ros-args", "--params-file", str(_loop_params(files, work / "params")),
+                                          "-r", f"__ns:={NS}"]
+            procs["loop"] = Proc("loop", cmd, work / "logs" / "loop.log", env)
+        else:
+            for n in NODES:
+                cmd = node_command(n) + ["--ros-args", "--params-file", str(files[n]), "-r", f"__ns:={NS}"]
+                procs[n] = Proc(n, cmd, work / "logs" / f"{n}.log", env)
         end = time.monotonic() + 30.0
         while not player.matched():
             ex.spin_until_future_complete(fut, timeout_sec=0.05)
             if time.monotonic() > end or any(not p.alive() for p in procs.values()):
                 raise RunError("lockstep (no recorder): nodes did not connect; logs in " + str(work / "logs"))
-        plant = procs["plant_simulator"]
+        plant = procs["loop" if composed else "plant_simulator"]
         deadline = time.monotonic() + 60.0 + 10.0 * duration
         while plant.alive():
             pump()
@@ -202,7 +219,7 @@ def lockstep_no_recorder(work: Path, duration: float, controller: str = "propose
                 raise RunError("lockstep (no recorder): the loop did not finish; logs in " + str(work / "logs"))
         end_info = _end_json(plant.text(), "VTOLFT_END")
     finally:
-        for n in ("plant_simulator", "position_controller", "attitude_controller"):
+        for n in ("loop", "plant_simulator", "position_controller", "attitude_controller"):
             if n in procs:
                 procs[n].stop(signal.SIGINT, 5.0)
         try:
@@ -212,34 +229,59 @@ def lockstep_no_recorder(work: Path, duration: float, controller: str = "propose
         lease.release()
     first, last = st["first"], st["last"]
     window = [first[1], last[1], last[0] - first[0]] if first and last and last[1] > first[1] else None
-    return {"scenario": scenario, "controller": controller, "duration_s": end_info.get("t"),
+    return {"scenario": scenario, "controller": controller, "duration_s": end_info.get("t"), "composed": composed,
             "end_reason": end_info.get("end_reason"), "real_time_factor": _rtf(window), "window": window}
 
 
 # -------------------------------------------------------------------------------------------------
 # the bare ping loop and the composed loop
 
-def ping_loop(work: Path, duration: float, pattern: str = "critical") -> dict:
+def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: bool = False) -> dict:
+    """The bare three-process ping loop; ``recorder``: with the recorder executable recording every
+    loop topic beside it (as ``vtolft run`` starts it: sim time, keep-all), the bare recorder baseline."""
     lease = DomainLease()
     env = _env(lease.id)
     logs = work / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     procs = {}
+    rec = None
     try:
+        if recorder:
+            rfile = work / "recorder.yaml"
+            rfile.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+                "output": str(work / "bag"), "topics": [resolve(t, NS) for t in ALL_TOPICS],
+                "types": [t.type for t in ALL_TOPICS], "use_sim_time": True, "qos_depth": 0}}}))
+            rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(rfile), "-r",
+                                                              f"__ns:={NS}"], logs / "recorder.log", env)
+            if not _wait_line(rec, "recorder ready", 30.0):
+                raise RunError(f"recorder did not start: {rec.tail()}")
         for role in ("pos", "att", "plant"):
             cmd = _py("vtolft_ros.bench.pingloop") + [role, "--ns", NS, "--duration", str(duration),
                                                       "--pattern", pattern, "--timeout", str(60 + 10 * duration)]
+            if role == "plant" and recorder:
+                cmd += ["--subscribers", "3"]
             procs[role] = Proc(f"ping_{role}", cmd, logs / f"ping_{pattern}_{role}.log", env)
         if not _wait_exit(procs["plant"], 90.0 + 10.0 * duration):
             raise RunError(f"bare ping loop ({pattern}) did not finish: {procs['plant'].tail()}")
         res = _end_json(procs["plant"].text(), "PING_END")
         if not res:
             raise RunError(f"bare ping loop ({pattern}) failed: {procs['plant'].tail()}")
+        if rec is not None:
+            time.sleep(1.0)
+            rec.stop(signal.SIGINT, 15.0)
+            try:
+                meta = yaml.safe_load((work / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+                res["recorded_total"] = sum(t["message_count"] for t in meta["topics_with_message_count"])
+            except (OSError, KeyError, TypeError, ValueError):
+                res["recorded_total"] = None
     finally:
         for p in procs.values():
             p.stop(signal.SIGINT, 5.0)
+        if rec is not None:
+            rec.stop(signal.SIGINT, 15.0)
         lease.release()
     res["pattern"] = pattern
+    res["recorder"] = recorder
     return res
 
 
@@ -263,87 +305,19 @@ def _bag_loss(counts: dict, duration: float) -> dict:
     return {"expected": exp, "recorded": rec, "lost": exp - rec}
 
 
-def composed(work: Path, duration: float, controller: str = "proposed", scenario: str = LOCKSTEP_SCENARIO,
-             recorder: str | None = None) -> dict:
-    """The three nodes in one process; ``recorder``: None, "inproc" (in the same process and
-    executor) or "process" (the recorder executable in a process of its own, as vtolft run has it)."""
-    from ..core.scenario import load_scenario
-    sc = load_scenario(scenario)
-    pdir = work / "params_composed"
-    pdir.mkdir(parents=True, exist_ok=True)
-    record = recorder is not None
-    files = _write_node_params(sc, controller, duration, pdir, recorder=record)
-    # one file, one section per node (fully qualified names), so no node sees another's parameters
-    merged = {}
-    for n, f in files.items():
-        merged[f"{NS}/{n}"] = yaml.safe_load(f.read_text())["/**"]
-    rec_params = {"ros__parameters": {
-        "output": str(work / "bag"), "topics": [resolve(t, NS) for t in ALL_TOPICS],
-        "types": [t.type for t in ALL_TOPICS], "use_sim_time": True, "qos_depth": 0}}
-    if record:
-        merged[f"{NS}/plant_simulator"]["ros__parameters"]["wait_subscribers"] = 3
-    if recorder == "inproc":
-        merged[f"{NS}/vtolft_recorder"] = rec_params
-    pfile = pdir / "composed.yaml"
-    pfile.write_text(yaml.safe_dump(merged, sort_keys=False))
-    events, _ = schedule_plan(sc)
-    efile = pdir / "events.json"
-    efile.write_text(json.dumps([[t, k, list(v)] for t, k, v in events]))
-    lease = DomainLease()
-    env = _env(lease.id)
-    (work / "logs").mkdir(parents=True, exist_ok=True)
-    cmd = _py("vtolft_ros.bench.composed") + ["--params", str(pfile), "--events", str(efile), "--ns", NS,
-                                              "--timeout", str(60 + 10 * duration)]
-    if recorder == "inproc":
-        cmd.append("--record")
-    rec = p = None
-    try:
-        if recorder == "process":
-            rfile = pdir / "recorder.yaml"
-            rfile.write_text(yaml.safe_dump({"/**": rec_params}))
-            rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(rfile), "-r",
-                                                              f"__ns:={NS}"], work / "logs" / "recorder.log", env)
-            if not _wait_line(rec, "recorder ready", 30.0):
-                raise RunError(f"recorder did not start: {rec.tail()}")
-        p = Proc("composed", cmd, work / "logs" / "composed.log", env)
-        if not _wait_exit(p, 90.0 + 10.0 * duration):
-            raise RunError(f"composed loop did not finish: {p.tail()}")
-        res = _end_json(p.text(), "COMPOSED_END")
-        if not res or p.p.returncode != 0:
-            raise RunError(f"composed loop failed (status {p.p.returncode}): {p.tail()}")
-        if rec is not None:
-            time.sleep(1.0)    # as vtolft run: let the recorder take in the last messages
-            rec.stop(signal.SIGINT, 15.0)
-            meta = yaml.safe_load((work / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-            res["recorded"] = {t["topic_metadata"]["name"]: t["message_count"]
-                               for t in meta["topics_with_message_count"]}
-    finally:
-        if p is not None:
-            p.stop(signal.SIGINT, 5.0)
-        if rec is not None:
-            rec.stop(signal.SIGINT, 15.0)
-        lease.release()
-    res.update(scenario=scenario, controller=controller, recorder=recorder)
-    if res.get("recorded") is not None:
-        res["bag_loss"] = _bag_loss(res["recorded"], duration)
-        res["recorded_total"] = sum(res.pop("recorded").values())
-    else:
-        res.pop("recorded", None)
-    return res
-
-
 def bench_lockstep(work: Path, quick: bool) -> dict:
     dur = 10.0 if quick else 30.0   # shorter runs are dominated by the start
     out = {"duration_s": dur, "scenario": LOCKSTEP_SCENARIO, "executor": _executor_name(), "notes": [
         "bare: the three-process ping loop (vtolft_ros.bench.pingloop), critical-path messages only; bare_full: the "
-        "same with every side output the nodes publish; ros: vtolft run (vtolft_ros.orchestrate.Run, recorder "
-        "included), real_time_factor from the /clock arrivals at an observer process over the loop proper, "
-        "real_time_factor_summary is the run summary's; ros_no_recorder: the same three node processes without "
-        "the recorder (a minimal orchestrator in the bench process plays the schedule); composed: the three "
-        "unchanged nodes in one process on one executor (vtolft_ros.bench.composed); composed_recorder: that "
-        "process plus the recorder executable in its own process; composed_recorder_inproc (full only): the "
-        "recorder node in the same process and executor. cpu: CPU time of every process over the loop "
-        "window, per simulated second, and the cores the rest of the machine used meanwhile."]}
+        "same with every side output the nodes publish; bare_recorder: bare_full with the recorder executable "
+        "recording every topic beside it (the floor of a recorded loop); ros: vtolft run as users run it (lockstep "
+        "default: the three nodes composed in the loop executable, the recorder a process of its own); "
+        "ros_processes: vtolft run --no-composed (one process per node, recorder); real_time_factor from the "
+        "/clock arrivals at an observer process over the loop proper, real_time_factor_summary is the run "
+        "summary's; ros_no_recorder: the three node processes without the recorder, composed: the loop "
+        "executable without the recorder (a minimal orchestrator in the bench process plays the schedule for "
+        "both). cpu: CPU time of every process over the loop window, per simulated second, and the cores the "
+        "rest of the machine used meanwhile."]}
 
     from .cpu import CpuSampler
 
@@ -361,13 +335,11 @@ def bench_lockstep(work: Path, quick: bool) -> dict:
             out[key] = {"error": f"{type(exc).__name__}: {exc}"}
     attempt("bare", ping_loop, work / "ping_critical", dur, "critical")
     attempt("bare_full", ping_loop, work / "ping_full", dur, "full")
-    attempt("ros", lockstep_run, work / "lockstep", dur)
+    attempt("bare_recorder", ping_loop, work / "ping_full_rec", dur, "full", True)
+    attempt("ros", lockstep_run, work / "lockstep", dur, "proposed", LOCKSTEP_SCENARIO, True)
+    attempt("ros_processes", lockstep_run, work / "lockstep_procs", dur, "proposed", LOCKSTEP_SCENARIO, False)
     attempt("ros_no_recorder", lockstep_no_recorder, work / "lockstep_norec", dur)
-    attempt("composed", composed, work / "composed", dur)
-    attempt("composed_recorder", composed, work / "composed_rec", dur, "proposed", LOCKSTEP_SCENARIO, "process")
-    if not quick:
-        attempt("composed_recorder_inproc", composed, work / "composed_rec_in", dur, "proposed", LOCKSTEP_SCENARIO,
-                "inproc")
+    attempt("composed", lockstep_no_recorder, work / "composed", dur, "proposed", LOCKSTEP_SCENARIO, True)
     # the floor again at the end: the machine is shared, so bracket the loop runs with it and
     # take the ratios against the mean of the two
     attempt("bare_after", ping_loop, work / "ping_critical_after", dur, "critical")
@@ -381,10 +353,16 @@ def bench_lockstep(work: Path, quick: bool) -> dict:
     out["notes"].append("ratio_to_bare: against the mean of the bare ping loop run first and last (bare, "
                         "bare_after); bare_spread = |first - last| / mean, a measure of how much the machine's "
                         "load changed meanwhile")
-    for k in ("ros", "ros_no_recorder", "composed", "composed_recorder", "composed_recorder_inproc", "bare_full"):
+    for k in ("ros", "ros_processes", "ros_no_recorder", "composed", "bare_full", "bare_recorder"):
         r = (out.get(k) or {}).get("real_time_factor")
         if r and bare:
             out[k]["ratio_to_bare"] = r / bare
+    # what our code costs beyond the transport and a recorder: the recorded runs against the bare recorded loop
+    br = (out.get("bare_recorder") or {}).get("real_time_factor")
+    for k in ("ros", "ros_processes"):
+        r = (out.get(k) or {}).get("real_time_factor")
+        if r and br:
+            out[k]["ratio_to_bare_recorder"] = r / br
     return out
 
 
@@ -439,13 +417,13 @@ def bare_timers(work: Path, duration: float, rates) -> dict:
     return out
 
 
-def bench_realtime(work: Path, quick: bool) -> dict:
-    """``vtolft run hover --mode realtime --duration 5``: the controllers' own period stats
-    (/diagnostics) and the arrival periods of their outputs at a subscriber."""
+def realtime_run(work: Path, duration: float, env_extra: dict | None = None, timers_s: float = 3.0) -> dict:
+    """``vtolft run hover --mode realtime --duration D`` (``env_extra`` set in the nodes' environment): the
+    controllers' own whole-run period figures (the last ``/diagnostics`` of each: run_* fields) and the
+    arrival periods of their outputs at a subscriber; then bare timers for ``timers_s`` s."""
     from ..analysis.rundata import load_run
     from ..core.scenario import load_scenario
     sc = load_scenario(REALTIME_SCENARIO)
-    dur = 5.0
     lease = DomainLease()
     env = _env(lease.id)
     obs_file = work / "realtime_arrivals.json"
@@ -453,24 +431,27 @@ def bench_realtime(work: Path, quick: bool) -> dict:
     obs = _observer("rt_observer", [f"{NS}/attitude_setpoint:geometry_msgs/msg/QuaternionStamped",
                                     f"{NS}/rotor_thrust_cmd:sensor_msgs/msg/JointState",
                                     f"{NS}/odometry:nav_msgs/msg/Odometry"], obs_file, env, work / "logs")
+    saved = {k: os.environ.get(k) for k in (env_extra or {})}
     try:
-        summary = Run(sc, sc.controller, "realtime", work / "run", duration=dur, progress=False,
+        os.environ.update(env_extra or {})
+        summary = Run(sc, sc.controller, "realtime", work / "run", duration=duration, progress=False,
                       domain_id=lease.id).execute()
     finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
         obs.stop(signal.SIGINT, 10.0)
         lease.release()
     diags = load_run(Path(summary["bag"])).diagnostics
     arr = json.loads(obs_file.read_text()) if obs_file.exists() else {}
     odo = arr.get(f"{NS}/odometry") or []
     lo, hi = (odo[0][0], odo[-1][0]) if odo else (-1e18, 1e18)
-    floor = bare_timers(work / "timers", 3.0 if quick else dur,
-                        (sc.params.position.rate_hz, sc.params.attitude.rate_hz))
-    out = {"scenario": REALTIME_SCENARIO, "duration_s": dur, "end_reason": summary.get("end_reason"), "loops": {},
-           "notes": ["controller_diagnostics: the controllers' own timer periods (period_* on /diagnostics, the "
-                     "whole run); subscriber_arrivals: arrival periods of their outputs at a subscriber process, "
-                     "counted from its first odometry (it may match the publishers late) to its last; bare_timer: "
-                     "a steady timer at the same rate, one process per rate, same executor, both run together just "
-                     "after the loop (the floor of this machine now)"]}
+    floor = bare_timers(work / "timers", timers_s, (sc.params.position.rate_hz, sc.params.attitude.rate_hz)) \
+        if timers_s else {}
+    out = {"scenario": REALTIME_SCENARIO, "duration_s": duration, "env": dict(env_extra or {}),
+           "end_reason": summary.get("end_reason"), "loops": {}}
     for key, diag_name, topic, rate in (("position_120hz", "vtolft/position_controller", "attitude_setpoint",
                                          sc.params.position.rate_hz),
                                         ("attitude_200hz", "vtolft/attitude_controller", "rotor_thrust_cmd",
@@ -483,17 +464,42 @@ def bench_realtime(work: Path, quick: bool) -> dict:
                 return float(d[k])
             except (KeyError, TypeError, ValueError):
                 return None
-        ctl = {"period_p50_ms": f("period_p50_ms"), "period_p99_ms": f("period_p99_ms"),
-               "period_max_ms": f("period_max_ms"), "periods": f("periods")}
-        nom_ms = nominal * 1e3
-        for q in ("p50", "p99", "max"):
-            v = ctl[f"period_{q}_ms"]
-            ctl[f"error_{q}_ms"] = abs(v - nom_ms) if v is not None else None
-        ctl["missed_at_least"] = (1 if ctl["period_max_ms"] > 1.5 * nom_ms else 0) if ctl["period_max_ms"] else None
+        ctl = {"error_p50_ms": f("run_error_p50_ms"), "error_p99_ms": f("run_error_p99_ms"),
+               "error_max_ms": f("run_error_max_ms"), "missed": f("run_missed_periods"), "periods": f("run_periods"),
+               "window_error_p99_ms": f("error_p99_ms"), "window_periods": f("periods"),
+               "gc_slack_collections": f("gc_slack_collections"), "gc_slack_pause_max_ms": f("gc_slack_pause_max_ms"),
+               "gc_auto_pauses": f("gc_auto_pauses"), "gc_auto_pause_max_ms": f("gc_auto_pause_max_ms"),
+               "sched_fifo": d.get("sched_sched_fifo")}
         seen = [a for a in arr.get(f"{NS}/{topic}") or [] if lo <= a[0] <= hi]
-        out["loops"][key] = {"nominal_ms": nom_ms, "controller_diagnostics": ctl,
+        out["loops"][key] = {"nominal_ms": nominal * 1e3, "controller_diagnostics": ctl,
                              "subscriber_arrivals": _period_stats(seen, nominal),
                              "bare_timer": floor.get(f"{float(rate):g}", {})}
+    return out
+
+
+def bench_realtime(work: Path, quick: bool) -> dict:
+    """Realtime hover: 5 s (quick); the full bench adds 60 s, and two 5 s A/B runs in the same bench:
+    Python's own collection thresholds instead of collection in the slack (VTOLFT_RT_GC=auto), and
+    the optional SCHED_FIFO (VTOLFT_RT_PRIORITY=10; reported, never required)."""
+    out = {"runs": {}, "notes": [
+        "controller_diagnostics: the controllers' own timer periods over the whole run (the run_* fields of their "
+        "last /diagnostics: exact max and missed counts, p50/p99 from a fixed histogram to 5 us); "
+        "subscriber_arrivals: arrival periods of their outputs at a subscriber process, counted from its first "
+        "odometry to its last; bare_timer: steady timers at the same rates, one process per rate, same executor, "
+        "run just after the loop (the floor of this machine now); missed = periods > 1.5 x nominal"]}
+
+    def attempt(key, *a, **kw):
+        try:
+            out["runs"][key] = realtime_run(*a, **kw)
+        except Exception as exc:
+            if is_interrupt(exc):
+                raise KeyboardInterrupt from exc
+            out["runs"][key] = {"error": f"{type(exc).__name__}: {exc}"}
+    attempt("5s", work / "rt5", 5.0, timers_s=3.0 if quick else 5.0)
+    if not quick:
+        attempt("60s", work / "rt60", 60.0, timers_s=10.0)
+        attempt("5s_gc_auto", work / "rt5_gc_auto", 5.0, {"VTOLFT_RT_GC": "auto"}, timers_s=0)
+        attempt("5s_sched_fifo", work / "rt5_fifo", 5.0, {"VTOLFT_RT_PRIORITY": "10"}, timers_s=0)
     return out
 
 

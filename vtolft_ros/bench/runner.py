@@ -171,13 +171,14 @@ def rows(res: dict) -> list:
         bl = f"bare ping {bare:.2f}x" if bare else "bare ping n/a"
         if r.get("bare_spread") is not None:
             bl += f" (mean of first/last, spread {r['bare_spread']:.0%})"
+        br = (r.get("bare_recorder") or {}).get("real_time_factor")
         for key, label in (("bare", "bare 3-proc ping RTF (first)"), ("bare_after", "bare 3-proc ping RTF (last)"),
                            ("bare_full", "bare ping, all messages RTF"),
+                           ("bare_recorder", "bare ping + recorder RTF"),
                            ("ros", "ROS lockstep RTF (recorder)"),
-                           ("ros_no_recorder", "ROS lockstep RTF (no recorder)"),
-                           ("composed", "composed 1-proc RTF (no rec.)"),
-                           ("composed_recorder", "composed + recorder process RTF"),
-                           ("composed_recorder_inproc", "composed incl. recorder RTF")):
+                           ("ros_processes", "ROS lockstep RTF (recorder, 3 procs)"),
+                           ("ros_no_recorder", "ROS lockstep RTF (no recorder, 3 procs)"),
+                           ("composed", "loop executable RTF (no recorder)")):
             if key not in r:
                 continue
             s = r.get(key) or {}
@@ -185,21 +186,26 @@ def rows(res: dict) -> list:
                 row("lockstep", label, "error: " + s["error"][:80])
                 continue
             v = s.get("real_time_factor")
+            bag = s.get("bag_loss")
+            extra = f"; bag lost {bag['lost']} of {bag['expected']}" if bag else ""
             if key in ("bare", "bare_after"):
                 row("lockstep", label, f"{_f(v, '{:.2f}')}x", "the floor: no physics, no control")
-            elif key in ("composed", "composed_recorder", "composed_recorder_inproc"):
-                extra = ""
-                if s.get("bag_loss"):
-                    extra = f"; bag lost {s['bag_loss']['lost']} of {s['bag_loss']['expected']}"
-                row("lockstep", label, f"{_f(v, '{:.2f}')}x", bl + extra, s.get("ratio_to_bare"),
+            elif key == "composed":
+                row("lockstep", label, f"{_f(v, '{:.2f}')}x", bl, s.get("ratio_to_bare"),
                     f">= {TARGETS['composed_rtf']:g}", None if v is None else v >= TARGETS["composed_rtf"])
-            elif key in ("ros", "ros_no_recorder"):
+            elif key in ("ros", "ros_processes"):
                 ok = None if v is None or not bare else (v >= TARGETS["lockstep_rtf"] and
                                                           v / bare >= TARGETS["lockstep_vs_bare"])
-                bag = s.get("bag_loss")
-                extra = f"; bag lost {bag['lost']} of {bag['expected']}" if bag else ""
-                row("lockstep", label, f"{_f(v, '{:.2f}')}x", bl + extra, s.get("ratio_to_bare"),
+                how = "vtolft run (lockstep default: loop executable + recorder process)" if key == "ros" \
+                    else "vtolft run --no-composed"
+                vs_rec = f"; {s['ratio_to_bare_recorder']:.2f} of bare ping + recorder {br:.2f}x" \
+                    if s.get("ratio_to_bare_recorder") and br else ""
+                row("lockstep", label, f"{_f(v, '{:.2f}')}x", f"{how}; {bl}{vs_rec}{extra}", s.get("ratio_to_bare"),
                     f">= {TARGETS['lockstep_rtf']:g} and >= {TARGETS['lockstep_vs_bare']:g} bare", ok)
+            elif key == "bare_recorder":
+                rec = s.get("recorded_total")
+                row("lockstep", label, f"{_f(v, '{:.2f}')}x",
+                    bl + (f"; {rec} messages recorded" if rec is not None else ""), s.get("ratio_to_bare"))
             else:
                 row("lockstep", label, f"{_f(v, '{:.2f}')}x", bl, s.get("ratio_to_bare"))
             c = s.get("cpu") or {}
@@ -226,25 +232,43 @@ def rows(res: dict) -> list:
         if "error" in r:
             row("realtime", "period error", "error: " + r["error"][:80])
         else:
-            for key, L in r["loops"].items():
-                c, s = L["controller_diagnostics"], L["subscriber_arrivals"]
-                ok = None
-                if c.get("error_p99_ms") is not None:
-                    ok = c["error_p99_ms"] <= TARGETS["realtime_p99_err_ms"] and s.get("missed", 0) == 0 \
-                        and not c.get("missed_at_least")
-                b = L.get("bare_timer") or {}
-                row("realtime", f"{key} period err p50/p99/max ms",
-                    f"{_f(c.get('error_p50_ms'), '{:.3f}')} / {_f(c.get('error_p99_ms'), '{:.3f}')} / "
-                    f"{_f(c.get('error_max_ms'), '{:.2f}')}",
-                    f"bare timer {_f(b.get('error_p50_ms'), '{:.3f}')} / {_f(b.get('error_p99_ms'), '{:.3f}')} / "
-                    f"{_f(b.get('error_max_ms'), '{:.2f}')}, {b.get('missed', 'n/a')} missed",
-                    (c["error_p99_ms"] / b["error_p99_ms"]) if c.get("error_p99_ms") is not None
-                    and b.get("error_p99_ms") else None,
-                    f"p99 <= {TARGETS['realtime_p99_err_ms']:g}, 0 missed", ok)
-                row("realtime", f"{key} at subscriber p50/p99/max, missed",
-                    f"{_f(s.get('error_p50_ms'), '{:.3f}')} / {_f(s.get('error_p99_ms'), '{:.3f}')} / "
-                    f"{_f(s.get('error_max_ms'), '{:.2f}')}, {s.get('missed', 'n/a')} of {s.get('periods', 0)}",
-                    f"nominal {L['nominal_ms']:.3f} ms; incl. DDS delivery")
+            runs = r.get("runs") or ({"5s": r} if "loops" in r else {})
+            for name, run in runs.items():
+                if "error" in run:
+                    row("realtime", f"{name} period error", "error: " + run["error"][:80])
+                    continue
+                tag = name + (f" ({', '.join(f'{k}={v}' for k, v in run['env'].items())})" if run.get("env") else "")
+                for key, L in run["loops"].items():
+                    c, s = L["controller_diagnostics"], L["subscriber_arrivals"]
+                    ok = None
+                    if c.get("error_p99_ms") is not None and c.get("error_max_ms") is not None:
+                        ok = (c["error_p99_ms"] <= TARGETS["realtime_p99_err_ms"]
+                              and c["error_max_ms"] <= TARGETS["realtime_max_err_ms"] and not c.get("missed"))
+                    b = L.get("bare_timer") or {}
+                    base = (f"bare timer {_f(b.get('error_p50_ms'), '{:.3f}')} / {_f(b.get('error_p99_ms'), '{:.3f}')} / "
+                            f"{_f(b.get('error_max_ms'), '{:.2f}')}, {b.get('missed', 'n/a')} missed") if b else ""
+                    gc_txt = ""
+                    if c.get("gc_auto_pauses") is not None:
+                        gc_txt = (f"; gc: {_f(c.get('gc_slack_collections'), '{:.0f}')} in the slack (max "
+                                  f"{_f(c.get('gc_slack_pause_max_ms'), '{:.2f}')} ms), "
+                                  f"{_f(c.get('gc_auto_pauses'), '{:.0f}')} automatic")
+                    if c.get("sched_fifo"):
+                        gc_txt += f"; SCHED_FIFO {c['sched_fifo']}"
+                    row("realtime", f"{tag} {key} period err p50/p99/max ms, missed",
+                        f"{_f(c.get('error_p50_ms'), '{:.3f}')} / {_f(c.get('error_p99_ms'), '{:.3f}')} / "
+                        f"{_f(c.get('error_max_ms'), '{:.2f}')}, {_f(c.get('missed'), '{:.0f}')} of "
+                        f"{_f(c.get('periods'), '{:.0f}')}", (base + gc_txt).lstrip("; "),
+                        (c["error_p99_ms"] / b["error_p99_ms"]) if c.get("error_p99_ms") is not None
+                        and b.get("error_p99_ms") else None,
+                        f"p99 <= {TARGETS['realtime_p99_err_ms']:g}, max <= {TARGETS['realtime_max_err_ms']:g}, "
+                        "0 missed", ok)
+                    sok = None if s.get("error_p99_ms") is None else \
+                        s["error_p99_ms"] <= TARGETS["realtime_subscriber_p99_ms"]
+                    row("realtime", f"{tag} {key} at subscriber p50/p99/max, missed",
+                        f"{_f(s.get('error_p50_ms'), '{:.3f}')} / {_f(s.get('error_p99_ms'), '{:.3f}')} / "
+                        f"{_f(s.get('error_max_ms'), '{:.2f}')}, {s.get('missed', 'n/a')} of {s.get('periods', 0)}",
+                        f"nominal {L['nominal_ms']:.3f} ms; incl. DDS delivery", None,
+                        f"p99 <= {TARGETS['realtime_subscriber_p99_ms']:g}", sok)
     r = res.get("recorder")
     if r:
         if "error" in r:
@@ -270,13 +294,17 @@ def rows(res: dict) -> list:
                     p["vehicle_s_per_s"] >= TARGETS["sweep_vs"])
             s = r.get("studies_sweep") or {}
             if s.get("status") == "measured":
-                row("sweep", "studies.sweep vehicle-s/s", f"{s['vehicle_s_per_s']:.0f}",
-                    f"single simulate() {single:.0f}; grid of {s.get('jobs')} jobs, {s.get('workers')} workers, "
-                    f"{s['vehicle_seconds']:.0f} vehicle-s",
-                    s["vehicle_s_per_s"] / single, f">= {TARGETS['sweep_vs']:g}",
-                    s["vehicle_s_per_s"] >= TARGETS["sweep_vs"])
+                g = s.get("grid") or {}
+                grid = (f"{len(g.get('controller', []))} controllers x faults {g.get('faults')} x wind {g.get('wind')} "
+                        f"x onset {g.get('onset')}") if g else "?"
+                ok = s["vehicle_s_per_s"] >= TARGETS["sweep_vs"] and (s.get("runs") or 0) >= TARGETS["sweep_runs"]
+                row("sweep", "vtolft sweep vehicle-s/s", f"{s['vehicle_s_per_s']:.0f}",
+                    f"single simulate() {single:.0f}; {grid} = {s.get('jobs')} jobs, {s.get('runs')} runs, "
+                    f"{s.get('workers')} workers, {s['vehicle_seconds']:.0f} vehicle-s in {s['wall_s']:.1f} s (whole "
+                    f"command; sweep proper {_f(s.get('sweep_reported_vehicle_s_per_s'), '{:.0f}')})",
+                    s["vehicle_s_per_s"] / single, f">= {TARGETS['sweep_vs']:g}, >= {TARGETS['sweep_runs']} runs", ok)
             else:
-                row("sweep", "studies.sweep", s.get("status", "n/a"))
+                row("sweep", "vtolft sweep", s.get("status", "n/a"))
     r = res.get("profile")
     if r:
         if "error" in r:
