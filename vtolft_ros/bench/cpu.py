@@ -63,6 +63,8 @@ def label(pid: int) -> str | None:
     if pid == os.getpid():
         return "bench (orchestrator)"
     text = " ".join(argv)
+    if any(os.path.basename(a) == "loop" or a == "vtolft_ros.nodes.loop" for a in argv[:3]):
+        return "loop"
     for name in ("plant_simulator", "position_controller", "attitude_controller", "recorder"):
         if name in text:
             return name

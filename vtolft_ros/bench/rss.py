@@ -63,10 +63,10 @@ def growth(samples: dict, settle: float) -> dict:
     ``settle`` s to the last sample at which every process was alive (the loop proper: the
     orchestrator's analysis after the run is not counted)."""
     out = {}
-    ends = [s[-1][0] for s in samples.values() if s]
+    ends = [s[-1][0] for s in samples.values() if len(s) >= 3]     # (a process seen once: the exec of the command)
     loop_end = min(ends) if ends else 0.0
     for proc, s in samples.items():
-        s = [x for x in s if settle <= x[0] <= loop_end] or s
+        s = [x for x in s if settle <= x[0] <= loop_end]
         if len(s) >= 2:
             out[proc] = {"first_kb": s[0][1], "last_kb": s[-1][1], "growth_kb": s[-1][1] - s[0][1],
                          "max_kb": max(x[1] for x in s), "span_s": round(s[-1][0] - s[0][0], 1)}

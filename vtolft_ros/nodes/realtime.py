@@ -196,7 +196,7 @@ class SlackCollector:
             return
         d = time.perf_counter() - self._t0
         self._t0 = None
-        if not self._manual:
+        if self.active and not self._manual:
             self.auto_pauses += 1
             if d > self.auto_pause_max_s:
                 self.auto_pause_max_s = d
