@@ -280,6 +280,12 @@ def main(args: list[str] | None = None) -> int:
         rec = RecorderNode()
         executor = _make_executor(rclpy.get_default_context())
         executor.add_node(rec.node)
+        # VTOLFT_RT_PRIORITY / VTOLFT_RT_CPU: the same optional scheduling as the loop's nodes (a SCHED_FIFO
+        # loop beside a normal-priority recorder starves it: unacknowledged samples pile up in the writers)
+        from vtolft_ros.nodes.realtime import scheduling_from_env
+        sched = scheduling_from_env()
+        if sched:
+            print(f"recorder scheduling: {sched}", flush=True)
         print(f"recorder ready: {len(rec.topic_types)} topics -> {rec.writer.path}", flush=True)
         while not stop.done() and rclpy.ok():
             executor.spin_until_future_complete(stop, timeout_sec=_SPIN_TIMEOUT_S)
