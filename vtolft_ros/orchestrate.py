@@ -21,7 +21,6 @@ stderr and summarised in the result (``inputs_rejected``).
 from __future__ import annotations
 
 import argparse
-
 import fcntl
 import json
 import math
