@@ -2,6 +2,7 @@
 the results are the same, message for message, as with one process per node (``--no-composed``)."""
 
 import json
+import struct
 import subprocess
 import sys
 from collections import defaultdict
@@ -22,6 +23,14 @@ def _run(out, *args):
                         "--no-progress", "--no-report", *args], capture_output=True, text=True, timeout=400)
     assert r.returncode == 0, r.stderr[-3000:]
     return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def _stamp(data):
+    return struct.unpack_from("<iI", data, 4)    # little-endian CDR: the header stamp first
+
+
+def _by_stamp(msgs):
+    return sorted((d for _t, d in msgs), key=lambda d: (_stamp(d), d))
 
 
 def _by_topic(bag):
@@ -50,7 +59,10 @@ def test_composed_default_gives_the_same_bag_and_results_as_one_process_per_node
             # timing, the times it published do not
             assert sorted({d for _t, d in a[topic]}) == sorted({d for _t, d in b[topic]})
             continue
-        # every message's bytes are identical, in the same order (stamps included: the analysis reads the
-        # header stamps). Log times are the recorder's receive times on its /clock, refined to the stamp
-        # only when the stamp is ahead of it: they depend on how far the recorder lags, so they are not compared.
-        assert [d for _t, d in a[topic]] == [d for _t, d in b[topic]], topic
+        if topic == "/vtol/fault":     # no header: in the order played
+            assert [d for _t, d in a[topic]] == [d for _t, d in b[topic]], topic
+            continue
+        # every message's bytes are identical, stamp for stamp. (Log times are the stamps while the recorder
+        # lags the loop by less than 1 s, else its receive times: under load they may differ, and the
+        # reader's log-time order with them; the analysis reads the stamps.)
+        assert _by_stamp(a[topic]) == _by_stamp(b[topic]), topic

@@ -27,10 +27,12 @@ Parameters:
 Messages are taken as serialized bytes (``raw=True``, never deserialized). Log (receive) time is the
 node clock: with ``use_sim_time:=true`` that is ``/clock`` time, which is 0 until the first
 ``/clock`` message arrives (messages received before that are logged at 0). With sim time, a
-message that starts with a ``std_msgs/Header`` whose stamp is ahead of that ``/clock`` time by less
-than 1 s is logged at its stamp instead: the lockstep plant sends ``/clock`` at 40 Hz (as ``ros2 bag
-play`` does) and the sim runs on between two of them, so this keeps 200 Hz messages apart on the
-bag's timeline. Older stamps, and unstamped messages, keep the receive time. Publish time is set
+message that starts with a ``std_msgs/Header`` whose stamp is within 1 s of that ``/clock`` time is
+logged at its stamp instead: the lockstep plant sends ``/clock`` at 40 Hz (as ``ros2 bag play``
+does) and the sim runs on between two of them (stamps ahead), and a recorder that lags the loop
+(behind the composed lockstep loop, or under load) receives messages after its clock passed their
+stamps (stamps behind); this keeps 200 Hz messages apart on the bag's timeline and makes it the same
+whatever the lag. Stamps further away, and unstamped messages, keep the receive time. Publish time is set
 equal to the log time: rclpy's EventsExecutor fails (``SystemError``) on raw subscriptions whose
 callback takes the message info, so the DDS source timestamp is not available.
 
@@ -61,8 +63,9 @@ __all__ = ["main", "RecorderNode", "qos_profiles_yaml_from_endpoints"]
 
 _SPIN_TIMEOUT_S = 0.1
 _STAMP = struct.Struct("<iI")
-#: with sim time, a stamped message whose header stamp is ahead of the last /clock by less than this is
-#: logged at its stamp (the sim advanced between two /clock messages; lockstep sends /clock at 40 Hz)
+#: with sim time, a stamped message whose header stamp is within this of the last /clock (ahead: the sim
+#: advanced between two /clock messages, lockstep sends /clock at 40 Hz; behind: the recorder lags the loop,
+#: e.g. behind the composed lockstep loop) is logged at its stamp
 REFINE_WINDOW_NS = 1_000_000_000
 
 
@@ -213,7 +216,7 @@ class RecorderNode:
             if refine and len(data) >= 12 and data[1] == 1:   # little-endian CDR: the header stamp at byte 4
                 sec, nsec = unpack_stamp(data, 4)
                 ahead = sec * 1_000_000_000 + nsec - now
-                if 0 < ahead < REFINE_WINDOW_NS:
+                if -REFINE_WINDOW_NS < ahead < REFINE_WINDOW_NS:
                     now += ahead
             if not writer.has_topic(topic):
                 try:
