@@ -351,6 +351,8 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
     counts = {name[k]: len(b.stamps) for k, b in bufs.items()}
     del tab, odom, ref, th, bufs
     info = _bag_info(Path(bag_path))
+    # by stamp: the bag's log-time order is the recorder's receive order where it lagged the loop by > 1 s
+    faults.sort(key=lambda f: f[0])
     # (ground_truth/odometry exists only when the controllers got a measured state)
     optional_missing = [name[k] for k in name if name[k] not in present and k not in REQUIRED
                         and k != "ground_truth/odometry"]
