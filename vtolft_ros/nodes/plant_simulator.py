@@ -171,6 +171,8 @@ class PlantSimulatorNode(VtolftNode):
         self.started = False
         self.loop_wall0 = None      # perf_counter at the start of the loop (for its real-time factor)
         self.finished = False
+        self.stopping = False       # set on SIGINT/SIGTERM: the realtime thread ends before the node is destroyed
+        self._rt_thread = None
         self.exit_code = 0
         self.fault_published = None
         self._last_progress = (time.monotonic(), 0)
@@ -322,7 +324,8 @@ class PlantSimulatorNode(VtolftNode):
         if self.mode == "lockstep":
             self.run_ticks()
         else:
-            threading.Thread(target=self.realtime_loop, daemon=True).start()
+            self._rt_thread = threading.Thread(target=self.realtime_loop, name="realtime_loop", daemon=True)
+            self._rt_thread.start()
 
     def check_stall(self):
         if not self.started or self.finished or self.mode != "lockstep":
@@ -476,7 +479,7 @@ class PlantSimulatorNode(VtolftNode):
         clock = time.monotonic
         t0 = clock()
         period = self.dt / self.time_scale
-        while not self.finished:
+        while not self.finished and not self.stopping:
             k = self.k
             if self.n_ticks is not None and k >= self.n_ticks:
                 self.end("completed")
@@ -522,6 +525,16 @@ class PlantSimulatorNode(VtolftNode):
                                     "0) until commands return")
 
     # -- end ------------------------------------------------------------------------------------
+    def on_shutdown(self):
+        """Called by run_node on SIGINT/SIGTERM before the drain and destroy_node: stop the realtime
+        thread and wait for it, so nothing publishes on a destroyed node (``InvalidHandle``) and the
+        plant does not run on (cutting thrust for lack of commands) while the process drains."""
+        self.stopping = True
+        t = self._rt_thread
+        if t is not None and t is not threading.current_thread():
+            t.join(timeout=5.0)
+        self.flush_outputs()
+
     def end(self, reason: str, code: int = 0):
         if self.finished:
             return
