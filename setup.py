@@ -38,6 +38,7 @@ EXECUTABLES = {
     "plant_simulator": "vtolft_ros.nodes.plant_simulator",
     "recorder": "vtolft_ros.bag.recorder",
     "loop": "vtolft_ros.nodes.loop",
+    "scenario_player": "vtolft_ros.nodes.scenario_player",
 }
 
 WHEEL_COMMANDS = {"bdist_wheel", "editable_wheel"}
@@ -66,6 +67,8 @@ data_files = [
     ("share/" + package_name, ["package.xml"]),
     ("share/" + package_name + "/config", _sorted_glob("config/*.yaml")),
     ("share/" + package_name + "/config/scenarios", _sorted_glob("config/scenarios/*.yaml")),
+    ("share/" + package_name + "/launch", _sorted_glob("launch/*.launch.py")),
+    ("share/" + package_name + "/foxglove", _sorted_glob("foxglove/*.json")),
 ]
 if WHEEL_COMMANDS.intersection(sys.argv[1:]):
     data_files.append(("lib/" + package_name, _wrappers()))

@@ -58,7 +58,7 @@ stamp() {
     {
         "$PY" -c 'import sys; print(sys.version)'
         for f in setup.py setup.cfg package.xml pyproject.toml MANIFEST.in resource/vtolft_ros \
-                 scripts/lib/* config/*.yaml config/scenarios/*.yaml; do
+                 scripts/lib/* config/*.yaml config/scenarios/*.yaml launch/*.launch.py foxglove/*.json; do
             if [ -f "$f" ]; then
                 printf '%s ' "$f"
                 # content and the executable bit

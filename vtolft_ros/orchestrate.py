@@ -45,7 +45,8 @@ MODULES = {"position_controller": "vtolft_ros.nodes.position_controller",
            "attitude_controller": "vtolft_ros.nodes.attitude_controller",
            "plant_simulator": "vtolft_ros.nodes.plant_simulator",
            "recorder": "vtolft_ros.bag.recorder",
-           "loop": "vtolft_ros.nodes.loop"}
+           "loop": "vtolft_ros.nodes.loop",
+           "scenario_player": "vtolft_ros.nodes.scenario_player"}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -360,6 +361,72 @@ def write_params(path: Path, node: str, params, extra: dict, vehicle_as: str = "
     path.write_text(yaml.safe_dump({f"/**": {"ros__parameters": nested}}, sort_keys=False))
 
 
+def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, namespace=DEFAULT_NAMESPACE,
+                      duration=None, time_scale=1.0, stall_timeout=10.0, allow_violations=False,
+                      recorder_present=True, composed=False) -> dict:
+    """Write each node's params file (``<node>.yaml``, and ``loop.yaml`` if ``composed``) for a run of
+    ``sc``; returns {node: path}. Used by `vtolft run` and by ``launch/sim.launch.py``.
+
+    The plant gets the lockstep input barriers of the scenario's fault/wind schedule (the times at
+    which it holds until the scheduled inputs have arrived) and waits for the recorder's
+    subscriptions if ``recorder_present``.
+    """
+    params_dir = Path(params_dir)
+    params_dir.mkdir(parents=True, exist_ok=True)
+    _events, barriers = schedule_plan(sc)
+    duration = sc.duration if duration is None else float(duration)
+    common = {"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name, "controller": controller,
+              "mode": mode, "use_sim_time": True, "recorder_present": bool(recorder_present),
+              "allow_violations": bool(allow_violations)}
+    paths = {}
+    for n in NODES:
+        extra = dict(common)
+        paths[n] = params_dir / f"{n}.yaml"
+        if n == "plant_simulator":
+            extra.update(duration=duration, wait_subscribers=3 if recorder_present else 2,
+                         stall_timeout=float(stall_timeout), time_scale=float(time_scale),
+                         input_barriers=[float(t) for t, _ in barriers] if mode == "lockstep" else [-1.0],
+                         input_barrier_counts=[int(c) for _, c in barriers] if mode == "lockstep" else [0],
+                         sensors=_sensors_param(sc.sensors))
+            write_params(paths[n], n, sc.params, extra)
+        else:   # the controllers: their nominal model (the vehicle x the scenario's model_error)
+            write_params(paths[n], n, sc.model_params(), extra, vehicle_as="model")
+    if composed:
+        # one file: the shared groups under /**, each node's own parameters in its section
+        sections = {}
+        for n in NODES:
+            sections[n] = yaml.safe_load(paths[n].read_text())["/**"]["ros__parameters"]
+        shared = {k: v for k, v in sections["position_controller"].items()
+                  if all(sections[n].get(k) == v for n in NODES)}
+        doc = {"/**": {"ros__parameters": shared}}
+        for n in NODES:
+            own = {k: v for k, v in sections[n].items() if k not in shared or shared[k] != v}
+            if own:
+                doc[f"{namespace.rstrip('/')}/{n}"] = {"ros__parameters": own}
+        paths["loop"] = params_dir / "loop.yaml"
+        paths["loop"].write_text(yaml.safe_dump(doc, sort_keys=False))
+    return paths
+
+
+def write_recorder_params(path: Path, bag: Path, namespace=DEFAULT_NAMESPACE) -> Path:
+    """The recorder's params file: every topic of the contract under ``namespace`` into ``bag``."""
+    topics = [resolve(t, namespace) for t in ALL_TOPICS]
+    types = [t.type for t in ALL_TOPICS]
+    Path(path).write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+        "output": str(bag), "topics": topics, "types": types, "use_sim_time": True, "qos_depth": 0}}}))
+    return Path(path)
+
+
+def run_description(sc, controller: str, mode: str, duration: float, namespace=DEFAULT_NAMESPACE, *,
+                    composed=False, domain_id=None, source="vtolft run") -> dict:
+    """What the analysis needs to know about a run (stored as ``vtolft_run.json`` beside the bag)."""
+    from .bag.sim_bag import realism_info
+    return {"scenario": sc.name, "controller": controller, "mode": mode, "composed": bool(composed),
+            "duration_s": float(duration), "steady_state_start": sc.steady_state_start,
+            "ct_threshold": sc.ct_threshold, "ct_hold": sc.ct_hold, "namespace": namespace, "domain_id": domain_id,
+            "preset": sc.preset, "source": source, **realism_info(sc)}
+
+
 class Run:
     def __init__(self, scenario, controller: str, mode: str, out: Path, *, namespace=DEFAULT_NAMESPACE,
                  domain_id=None, duration=None, time_scale=1.0, progress=True, stall_timeout=10.0,
@@ -449,45 +516,12 @@ class Run:
         events, barriers = schedule_plan(sc)
         scen_file = out / "params" / "scenario.yaml"
         scen_file.write_text(Path(sc.source).read_text() if sc.source and Path(sc.source).is_file() else "")
-        common = {"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name, "controller": self.controller,
-                  "mode": self.mode, "use_sim_time": True, "recorder_present": True,
-                  "allow_violations": self.allow_violations}
-        from .bag.sim_bag import realism_info
-        for n in NODES:
-            extra = dict(common)
-            if n == "plant_simulator":
-                extra.update(duration=self.duration, wait_subscribers=3, stall_timeout=float(self.stall_timeout),
-                             time_scale=float(self.time_scale),
-                             input_barriers=[float(t) for t, _ in barriers] if self.mode == "lockstep" else [-1.0],
-                             input_barrier_counts=[int(c) for _, c in barriers] if self.mode == "lockstep" else [0],
-                             sensors=_sensors_param(sc.sensors))
-                write_params(out / "params" / f"{n}.yaml", n, sc.params, extra)
-            else:   # the controllers: their nominal model (the vehicle x the scenario's model_error)
-                write_params(out / "params" / f"{n}.yaml", n, sc.model_params(), extra, vehicle_as="model")
-        if self.composed:
-            # one file: the shared groups under /**, each node's own parameters in its section
-            sections = {}
-            for n in NODES:
-                data = yaml.safe_load((out / "params" / f"{n}.yaml").read_text())["/**"]["ros__parameters"]
-                sections[n] = data
-            shared = {k: v for k, v in sections["position_controller"].items()
-                      if all(sections[n].get(k) == v for n in NODES)}
-            doc = {"/**": {"ros__parameters": shared}}
-            for n in NODES:
-                own = {k: v for k, v in sections[n].items() if k not in shared or shared[k] != v}
-                if own:
-                    doc[f"{self.ns.rstrip('/')}/{n}"] = {"ros__parameters": own}
-            (out / "params" / "loop.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
-        topics = [resolve(t, self.ns) for t in ALL_TOPICS]
-        types = [t.type for t in ALL_TOPICS]
-        rec_params = out / "params" / "recorder.yaml"
-        rec_params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
-            "output": str(bag), "topics": topics, "types": types, "use_sim_time": True, "qos_depth": 0}}}))
-        info = {"scenario": sc.name, "controller": self.controller, "mode": self.mode, "composed": self.composed,
-                "duration_s": self.duration,
-                "steady_state_start": sc.steady_state_start, "ct_threshold": sc.ct_threshold, "ct_hold": sc.ct_hold,
-                "namespace": self.ns, "domain_id": domain, "preset": sc.preset, "source": "vtolft run",
-                **realism_info(sc)}
+        write_node_params(out / "params", sc, self.controller, self.mode, namespace=self.ns, duration=self.duration,
+                          time_scale=self.time_scale, stall_timeout=self.stall_timeout,
+                          allow_violations=self.allow_violations, recorder_present=True, composed=self.composed)
+        rec_params = write_recorder_params(out / "params" / "recorder.yaml", bag, self.ns)
+        info = run_description(sc, self.controller, self.mode, self.duration, self.ns, composed=self.composed,
+                               domain_id=domain)
 
         rclpy.init(domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("vtolft_orchestrator", namespace=self.ns)

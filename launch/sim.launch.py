@@ -1,0 +1,93 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Launch the closed loop: the three nodes, the scenario_player and (optionally) the recorder.
+
+    ros2 launch vtolft_ros sim.launch.py scenario:=case2 mode:=realtime controller:=proposed \\
+        record:=true out:=runs/launch-case2 namespace:=/vtol
+
+Arguments: ``scenario`` (bundled name or YAML path, default hover), ``mode`` (lockstep |
+realtime), ``controller`` (empty = the scenario's), ``record`` (true: the recorder writes
+``OUT/bag``), ``out`` (run directory, default ``runs/launch-<scenario>-<time>``), ``namespace``
+(default /vtol), ``duration`` (s, empty = the scenario's), ``time_scale`` (realtime).
+
+Each node gets its own params file in ``OUT/params/`` written by the same code as `vtolft run`
+(:func:`vtolft_ros.orchestrate.write_node_params`): the scenario's parameters and, in lockstep, the
+plant's input barriers for the schedule, so lockstep works under launch too (the plant holds at each
+scheduled time until the scenario_player's inputs for it have arrived). ``OUT/run.json`` describes
+the run for ``vtolft analyze OUT/bag``. When the plant ends the run (duration reached, crash) the
+launch shuts down: every node gets SIGINT, the recorder finalises the bag. Ctrl-C does the same.
+"""
+
+import time
+from pathlib import Path
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+ARGS = {
+    "scenario": ("hover", "bundled scenario name or scenario YAML path"),
+    "mode": ("lockstep", "lockstep (deterministic, the plant waits for the controllers) or realtime"),
+    "controller": ("", "proposed, nonsingular, observer or pid (empty: the scenario's)"),
+    "record": ("true", "record every topic to OUT/bag with the recorder"),
+    "out": ("", "run directory (params, run.json, bag); default runs/launch-<scenario>-<time>"),
+    "namespace": ("/vtol", "vehicle namespace"),
+    "duration": ("", "sim seconds to run (empty: the scenario's)"),
+    "time_scale": ("1.0", "realtime: sim seconds per wall second"),
+}
+
+
+def _truthy(text: str) -> bool:
+    if text.strip().lower() in ("true", "1", "yes", "on"):
+        return True
+    if text.strip().lower() in ("false", "0", "no", "off"):
+        return False
+    raise ValueError(f"record:={text!r}: expected true or false")
+
+
+def _setup(context):
+    import json
+
+    from vtolft_ros.core.scenario import load_scenario
+    from vtolft_ros.orchestrate import (NODES, check_namespace, run_description, write_node_params,
+                                        write_recorder_params)
+
+    arg = {k: LaunchConfiguration(k).perform(context) for k in ARGS}
+    sc = load_scenario(arg["scenario"])
+    controller = arg["controller"] or sc.controller
+    mode = arg["mode"]
+    if mode not in ("lockstep", "realtime"):
+        raise ValueError(f"mode:={mode!r}: expected lockstep or realtime")
+    ns = check_namespace(arg["namespace"])
+    record = _truthy(arg["record"])
+    duration = float(arg["duration"]) if arg["duration"] else sc.duration
+    out = Path(arg["out"] or f"runs/launch-{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}").absolute()
+    bag = out / "bag"
+    if record and bag.exists():
+        raise ValueError(f"{bag} already exists; choose another out:= (recorded runs are never overwritten)")
+    paths = write_node_params(out / "params", sc, controller, mode, namespace=ns, duration=duration,
+                              time_scale=float(arg["time_scale"]), recorder_present=record)
+    (out / "run.json").write_text(json.dumps(run_description(sc, controller, mode, duration, ns,
+                                                             source="ros2 launch"), indent=2))
+    actions = [LogInfo(msg=f"vtolft: {sc.name} / {controller}, {mode}, run directory {out}")]
+    if record:
+        rec = write_recorder_params(out / "params" / "recorder.yaml", bag, ns)
+        actions.append(Node(package="vtolft_ros", executable="recorder", namespace=ns, parameters=[str(rec)],
+                            output="screen"))
+    nodes = {n: Node(package="vtolft_ros", executable=n, namespace=ns, parameters=[str(paths[n])], output="screen")
+             for n in NODES}
+    actions += list(nodes.values())
+    actions.append(Node(package="vtolft_ros", executable="scenario_player", namespace=ns, output="screen",
+                        parameters=[{"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name,
+                                     "readers": 2 if record else 1, "use_sim_time": True}]))
+    actions.append(RegisterEventHandler(OnProcessExit(
+        target_action=nodes["plant_simulator"],
+        on_exit=[EmitEvent(event=Shutdown(reason="plant_simulator ended the run"))])))
+    return actions
+
+
+def generate_launch_description():
+    return LaunchDescription([DeclareLaunchArgument(k, default_value=v, description=d) for k, (v, d) in ARGS.items()]
+                             + [OpaqueFunction(function=_setup)])
