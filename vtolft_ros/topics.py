@@ -17,6 +17,9 @@ class Topic:
     publisher: str   #: node that publishes it ("orchestrator/user" for inputs)
     rate: str        #: nominal rate
     description: str  #: content, units, frame
+    #: on-change state published latched (reliable, transient local, keep last 1): a late subscriber
+    #: (``ros2 topic echo``, Foxglove, a second recorder) gets the value in force at once
+    latched: bool = False
 
 
 ODOMETRY = Topic("odometry", "nav_msgs/msg/Odometry", "plant_simulator", "280 Hz (every 120 Hz and 200 Hz tick)",
@@ -55,7 +58,7 @@ FAULT_IN = Topic("fault", "std_msgs/msg/Float64MultiArray", "orchestrator/user",
 WIND_IN = Topic("wind", "geometry_msgs/msg/Vector3Stamped", "orchestrator/user", "any",
                 "mean wind velocity, m/s, world; effective at the next plant step")
 FAULT_ACTIVE = Topic("fault_active", "sensor_msgs/msg/JointState", "plant_simulator", "on change",
-                     "fault vector in force: position[i] = v_i")
+                     "fault vector in force: position[i] = v_i", latched=True)
 WIND_ACTIVE = Topic("wind_active", "geometry_msgs/msg/Vector3Stamped", "plant_simulator", "120 Hz",
                     "total wind (mean + turbulence + gusts) acting on the vehicle, m/s, world")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "all nodes", "1 Hz sim",
@@ -75,9 +78,18 @@ def resolve(topic: Topic, namespace: str = DEFAULT_NAMESPACE) -> str:
     return namespace.rstrip("/") + "/" + topic.name
 
 
+def is_latched(name: str, namespace: str = DEFAULT_NAMESPACE) -> bool:
+    """True if the absolute topic ``name`` is a latched contract topic (under ``namespace`` or any other)."""
+    for t in ALL_TOPICS:
+        if t.latched and (name == resolve(t, namespace) or (not t.name.startswith("/") and name.endswith("/" + t.name))):
+            return True
+    return False
+
+
 def markdown_table(namespace: str = DEFAULT_NAMESPACE) -> str:
     """The README's topic table (a test keeps the README in sync with this list)."""
     rows = ["| topic | type | publisher | rate | content, units, frame |", "|---|---|---|---|---|"]
     for t in ALL_TOPICS:
-        rows.append(f"| `{resolve(t, namespace)}` | `{t.type}` | {t.publisher} | {t.rate} | {t.description} |")
+        rate = f"{t.rate}; **latched**" if t.latched else t.rate
+        rows.append(f"| `{resolve(t, namespace)}` | `{t.type}` | {t.publisher} | {rate} | {t.description} |")
     return "\n".join(rows)

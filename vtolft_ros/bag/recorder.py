@@ -16,7 +16,8 @@ Parameters:
 ``namespace`` (string, default ``/vtol``)
     Namespace for the default topic list.
 ``qos_depth`` (int, default 0 = keep all)
-    Subscription history (always reliable, volatile). Keep-all means a recorder that falls behind
+    Subscription history (always reliable; volatile except the latched contract topics such as
+    ``fault_active``, which are transient local). Keep-all means a recorder that falls behind
     (CPU contention) makes DDS hold and resend samples instead of overwriting them, so nothing is lost
     as long as the publishers' own history holds them; with keep_last N (e.g. 1000) a backlog of more
     than N samples per topic is silently dropped.
@@ -185,13 +186,17 @@ class RecorderNode:
             history=HistoryPolicy.KEEP_ALL if depth == 0 else HistoryPolicy.KEEP_LAST,
             depth=max(depth, 1), reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
+        # latched state (fault_active): transient local, so a recorder started late still gets the value in force
+        latched_qos = QoSProfile(history=qos.history, depth=qos.depth, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
         classes = {topic: _msg_class(ty) for topic, ty in self.topic_types.items()}
         self.writer = BagWriter(output, flush_interval_s=flush)
         self._clock = n.get_clock()
         self._sim_time = bool(n.get_parameter("use_sim_time").value)
         self._subs = []
         for topic, cls in classes.items():
-            self._subs.append(n.create_subscription(cls, topic, self._callback_for(topic, cls), qos, raw=True))
+            q = latched_qos if contract.is_latched(topic, namespace) else qos
+            self._subs.append(n.create_subscription(cls, topic, self._callback_for(topic, cls), q, raw=True))
 
     def _string_array(self, name: str) -> list[str] | None:
         from rclpy.exceptions import ParameterUninitializedException

@@ -580,7 +580,12 @@ class SimBagWriter(BagWriter):
 
     def write_message(self, topic: str, msg: Any, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         if not self.has_topic(topic):
-            self.add_topic(topic, type_name_of(msg), self._default_qos)
+            qos = self._default_qos
+            if qos is None:
+                from ..topics import is_latched   # latched state: offered as the plant offers it
+                if is_latched(topic):
+                    qos = qos_profiles_yaml(depth=1, durability="transient_local")
+            self.add_topic(topic, type_name_of(msg), qos)
         try:
             data = self._serialize(msg)
         except Exception as e:  # rclpy raises TypeError/ValueError/RuntimeError for bad field values

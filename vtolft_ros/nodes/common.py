@@ -42,6 +42,11 @@ from ..errors import ConfigError, VtolftError
 LOOP_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                       history=HistoryPolicy.KEEP_ALL, depth=1000)
 
+#: QoS of the latched on-change state topics (``Topic.latched``, e.g. fault_active): reliable,
+#: transient local, keep last 1, so a late subscriber gets the value in force at once (ROS 1 "latched").
+LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         history=HistoryPolicy.KEEP_LAST, depth=1)
+
 MODES = ("lockstep", "realtime")
 
 

@@ -6,7 +6,7 @@ plant step.
 Publishes: ``/clock`` (lockstep: at ``clock_rate``, 40 Hz by default as ``ros2 bag play`` does, and at
 input barriers and the end; realtime: with every odometry), ``odometry`` (at every position and
 attitude tick), ``rotor_thrust`` (actual f_i, at attitude ticks), ``disturbance/force`` and
-``disturbance/torque`` (the true lumped disturbances, attitude ticks), ``fault_active`` (on change),
+``disturbance/torque`` (the true lumped disturbances, attitude ticks), ``fault_active`` (on change, latched: transient local),
 ``wind_active`` (position ticks), ``/diagnostics``.
 
 Measured state (parameter ``sensors``, or the scenario's ``sensors`` section; :mod:`vtolft_ros.core.sensors`):
@@ -57,7 +57,7 @@ from ..errors import ConfigError
 from . import cdr_out as O
 from . import convert as C
 from . import guard as G
-from .common import LOOP_QOS, PublishBlocked, StartupError, VtolftNode, run_node, safe_publisher, subscribe_fast
+from .common import LATCHED_QOS, LOOP_QOS, PublishBlocked, StartupError, VtolftNode, run_node, safe_publisher, subscribe_fast
 from ..core.scenario import MAX_DURATION_S
 from rclpy.serialization import deserialize_message
 
@@ -185,7 +185,8 @@ class PlantSimulatorNode(VtolftNode):
         self.pub_thrust = pub(JointState, "rotor_thrust")
         self.pub_df = pub(Vector3Stamped, "disturbance/force")
         self.pub_dt = pub(Vector3Stamped, "disturbance/torque")
-        self.pub_fault = pub(JointState, "fault_active")
+        # latched on-change state: a late subscriber gets the fault in force at once
+        self.pub_fault = safe_publisher(self, JointState, "fault_active", LATCHED_QOS, self.stall_timeout)
         self.pub_wind = pub(Vector3Stamped, "wind_active")
         self.pub_diag = pub(DiagnosticArray, "/diagnostics")
         subscribe_fast(self, JointState, "rotor_thrust_cmd", self.on_cmd)

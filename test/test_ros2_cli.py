@@ -1,0 +1,233 @@
+"""What the README promises a ROS user, checked with the real ros2 command line.
+
+The ros2 CLI (ros2cli, launch) is not on a registry here: ``../shared/ros2-tools/install.sh .venv
+--launch`` installs it (scripts/setup_venv.sh does when ../shared/ros2-tools exists). Without it
+these tests skip with the reason, except in CI (CI=true), where they fail.
+
+One realtime `vtolft run hover` serves every CLI check against a live loop (node list, param
+get/set/dump, topic pub on fault and wind, a late topic echo of the latched fault_active, a late
+second recorder); `ros2 launch vtolft_ros sim.launch.py` runs on its own, realtime under SIGINT and
+lockstep to its end (equal to `vtolft sim`).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from vtolft_ros.core import params as P
+from vtolft_ros.core.scenario import load_scenario
+from vtolft_ros.orchestrate import DomainLease
+
+pytestmark = pytest.mark.slow
+
+ROS2 = Path(sys.prefix) / "bin" / "ros2"
+NS = "/vtol"
+BAD = re.compile(r"Traceback|InvalidHandle|Exception in thread|RCLError|process has died|Segmentation")
+TOOLS_HINT = ("the real ros2 CLI is not installed in this venv: run ../shared/ros2-tools/install.sh .venv --launch "
+              "(scripts/setup_venv.sh does it when ../shared/ros2-tools exists)")
+
+
+def require_ros2(launch: bool = False):
+    missing = not (ROS2.is_file() and importlib.util.find_spec("ros2param") is not None)
+    if launch:
+        missing = missing or importlib.util.find_spec("ros2launch") is None
+    if missing:
+        if os.environ.get("CI") == "true":
+            pytest.fail(TOOLS_HINT)
+        pytest.skip(TOOLS_HINT)
+
+
+def ros2(*args, timeout=60, check=True, env=None):
+    if "--no-daemon" in args and args[0] == "param":
+        args = (*args, "--spin-time", "2")      # discovery without the daemon takes a moment
+    proc = subprocess.run([str(ROS2), *args], capture_output=True, text=True, timeout=timeout,
+                          env=env or os.environ.copy(), stdin=subprocess.DEVNULL)
+    if check:
+        assert proc.returncode == 0, f"ros2 {' '.join(args)} -> {proc.returncode}\n{proc.stdout}\n{proc.stderr}"
+    return proc
+
+
+def stop_daemon(env=None):
+    subprocess.run([str(ROS2), "daemon", "stop"], capture_output=True, timeout=30, env=env or os.environ.copy())
+
+
+def _wait_text(path: Path, needle: str, timeout: float, proc=None) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if path.is_file() and needle in path.read_text(errors="replace"):
+            return True
+        if proc is not None and proc.poll() is not None:
+            return False
+        time.sleep(0.1)
+    return False
+
+
+# ------------------------------------------------------------------------------------------------
+# one realtime run for the CLI checks
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory, ros_domain_id):
+    require_ros2()
+    out = tmp_path_factory.mktemp("cli") / "run"
+    cmd = [sys.executable, "-m", "vtolft_ros.cli", "run", "hover", "--mode", "realtime", "--duration", "300",
+           "--domain-id", str(ros_domain_id), "--out", str(out), "--no-report", "--no-progress",
+           "-p", "position.alpha_p=0.3"]      # a value that is not the scenario's, for the dump check
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    state = {"proc": proc, "out": out, "stopped": None}
+    try:
+        if not _wait_text(out / "logs" / "plant_simulator.log", "starting", 90, proc):
+            pytest.fail("the realtime run did not start:\n" + (proc.communicate(timeout=30)[0] or ""))
+        yield state
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        stop_daemon()
+
+
+@pytest.fixture(scope="module")
+def stopped_run(live_run):
+    """The live run after the CLI checks: stopped with SIGINT, its bag finalised."""
+    proc = live_run["proc"]
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        live_run["stopped"] = proc.communicate(timeout=60)[0]
+    return live_run
+
+
+def test_pkg_executables_lists_every_node():
+    require_ros2()
+    out = ros2("pkg", "executables", "vtolft_ros").stdout
+    names = {ln.split()[1] for ln in out.splitlines() if ln.startswith("vtolft_ros ")}
+    assert {"position_controller", "attitude_controller", "plant_simulator", "recorder", "loop",
+            "scenario_player"} <= names, out
+
+
+def test_node_list_shows_the_loop(live_run):
+    out = ros2("node", "list", "--no-daemon", "--spin-time", "2").stdout.split()
+    for n in ("position_controller", "attitude_controller", "plant_simulator"):
+        assert f"{NS}/{n}" in out, out
+
+
+def test_param_set_refused_with_the_reason_and_accepted_when_valid(live_run):
+    sc = load_scenario("hover")
+    bad, good = 50.0, 1.2
+    # the core decides which value breaks the paper's conditions; the node must agree
+    assert not P.check_conditions(P.replace(sc.params, attitude={"k4": bad}), sc.a0_bar(), sc.controller).ok
+    assert P.check_conditions(P.replace(sc.params, attitude={"k4": good}), sc.a0_bar(), sc.controller).ok
+    node = f"{NS}/attitude_controller"
+    refused = ros2("param", "set", "--no-daemon", node, "attitude.k4", str(bad), check=False)
+    text = refused.stdout + refused.stderr
+    assert "Setting parameter failed" in text and "lower attitude.k4" in text, text
+    assert "Double value is: 1.0" in ros2("param", "get", "--no-daemon", node, "attitude.k4").stdout, \
+        "the old value stays"
+    accepted = ros2("param", "set", "--no-daemon", node, "attitude.k4", str(good))
+    assert "Set parameter successful" in accepted.stdout, accepted.stdout
+
+
+def test_param_dump_loads_back_as_a_params_file(live_run, tmp_path):
+    """`ros2 param dump` of the running position controller (alpha_p = 0.3 from `vtolft run -p`, not
+    the scenario's 0.25) starts `ros2 run vtolft_ros position_controller --ros-args --params-file` (in
+    another domain) with exactly those parameters: its own dump is the same."""
+    node = f"{NS}/position_controller"
+    dump = ros2("param", "dump", "--no-daemon", node).stdout
+    doc = yaml.safe_load(dump)
+    assert doc[node]["ros__parameters"]["position"]["alpha_p"] == 0.3
+    path = tmp_path / "dump.yaml"
+    path.write_text(dump)
+    lease = DomainLease()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(lease.id))
+    log = tmp_path / "node.log"
+    with open(log, "w") as fh:
+        proc = subprocess.Popen([str(ROS2), "run", "vtolft_ros", "position_controller", "--ros-args", "--params-file",
+                                 str(path), "-r", f"__ns:={NS}"], stdout=fh, stderr=subprocess.STDOUT, env=env,
+                                start_new_session=True)
+    try:
+        again = None
+        end = time.monotonic() + 40
+        while time.monotonic() < end and proc.poll() is None and again is None:
+            r = ros2("param", "dump", "--no-daemon", node, env=env, check=False)
+            if r.returncode == 0 and node in r.stdout:
+                again = yaml.safe_load(r.stdout)
+        assert proc.poll() is None, log.read_text()
+        assert again == doc, (again, log.read_text())
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)    # as Ctrl-C does: `ros2 run` leaves the signal to its child
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        lease.release()
+    assert proc.returncode == 0, log.read_text()
+    assert not BAD.search(log.read_text()), log.read_text()
+
+
+def test_topic_pub_fault_then_late_joiners_get_it_at_once(live_run, tmp_path):
+    """The README's `ros2 topic pub` on /vtol/fault takes effect (the plant reports it on the latched
+    fault_active); a `ros2 topic echo` and a second recorder started afterwards get the fault in force
+    at once, although it never changes again."""
+    ros2("topic", "pub", "--once", "-w", "2", f"{NS}/fault", "std_msgs/msg/Float64MultiArray",
+         "{data: [0.3, 0, 0, 0]}", timeout=120)
+    time.sleep(1.0)            # applied at the next plant step; nothing changes the fault after this
+    bag, log = tmp_path / "late", tmp_path / "late.log"
+    with open(log, "w") as fh:
+        rec = subprocess.Popen([str(ROS2), "run", "vtolft_ros", "recorder", "--ros-args", "-p", f"output:={bag}",
+                                "-p", f"topics:=[{NS}/fault_active]", "-p", "use_sim_time:=true"],
+                               stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        # as a user types it (the daemon discovers the publisher's QoS; stopped at the end of the module)
+        echo = ros2("topic", "echo", "--once", f"{NS}/fault_active", timeout=30).stdout
+        assert _wait_text(log, "recorder ready", 30, rec), log.read_text()
+        time.sleep(1.0)
+    finally:
+        os.killpg(rec.pid, signal.SIGINT)
+        rec.wait(30)
+    msg = yaml.safe_load(echo.split("---")[0])
+    assert msg["position"] == pytest.approx([0.3, 0.0, 0.0, 0.0]), msg
+    stamp_ns = msg["header"]["stamp"]["sec"] * 10**9 + msg["header"]["stamp"]["nanosec"]
+    assert stamp_ns > 0, "the plant's own report of the fault it applied, stamped with its sim time"
+    assert rec.returncode == 0, log.read_text()
+    from vtolft_ros.analysis import _cdr
+    from vtolft_ros.bag.reader import BagReader
+    msgs = list(BagReader(bag).messages(raw=True))
+    assert len(msgs) == 1, log.read_text()
+    t_ns, pos = _cdr.parse_joint_state_position(msgs[0][2])
+    assert pos == pytest.approx((0.3, 0.0, 0.0, 0.0)) and t_ns == stamp_ns
+
+
+def test_topic_pub_wind_takes_effect(live_run):
+    ros2("topic", "pub", "--once", "-w", "2", f"{NS}/wind", "geometry_msgs/msg/Vector3Stamped",
+         "{vector: {x: 0, y: 3, z: 0}}", timeout=120)
+    time.sleep(1.0)
+    msg = yaml.safe_load(ros2("topic", "echo", "--once", f"{NS}/wind_active", timeout=30).stdout.split("---")[0])
+    # hover has no turbulence: the total wind is the mean one set here
+    assert msg["vector"]["y"] == pytest.approx(3.0, abs=1e-6), msg
+    assert msg["vector"]["x"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_the_live_runs_bag_holds_the_cli_inputs(stopped_run):
+    text = stopped_run["stopped"] or ""
+    assert stopped_run["proc"].returncode == 130, text
+    out = stopped_run["out"]
+    for log in (out / "logs").glob("*.log"):
+        assert not BAD.search(log.read_text(errors="replace")), log.name
+    from vtolft_ros.analysis.rundata import load_run
+    rd = load_run(out / "bag")
+    values = [tuple(v) for _t, v in rd.faults]
+    assert values[-1] == (0.3, 0.0, 0.0, 0.0), values
