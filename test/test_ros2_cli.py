@@ -231,3 +231,72 @@ def test_the_live_runs_bag_holds_the_cli_inputs(stopped_run):
     rd = load_run(out / "bag")
     values = [tuple(v) for _t, v in rd.faults]
     assert values[-1] == (0.3, 0.0, 0.0, 0.0), values
+
+
+# ------------------------------------------------------------------------------------------------
+# ros2 launch
+
+def _launch(out: Path, seconds: int, *args):
+    """`ros2 launch vtolft_ros sim.launch.py ...` under `timeout -s INT` (SIGINT to ros2 launch only)."""
+    cmd = ["timeout", "--foreground", "--preserve-status", "-s", "INT", str(seconds), str(ROS2), "launch",
+           "vtolft_ros", "sim.launch.py", f"out:={out}", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 60, stdin=subprocess.DEVNULL)
+
+
+def _processes_mentioning(text: str) -> list:
+    found = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if text.encode() in (d / "cmdline").read_bytes():
+                    found.append(d.name)
+            except OSError:
+                pass
+    return found
+
+
+def test_ros2_launch_realtime_stops_cleanly_on_sigint_and_its_bag_analyses(tmp_path):
+    require_ros2(launch=True)
+    out = tmp_path / "launch-rt"
+    r = _launch(out, 20, "scenario:=hover", "mode:=realtime")
+    text = r.stdout + r.stderr
+    assert r.returncode == 0, text[-4000:]
+    assert "user interrupted with ctrl-c" in text     # stopped by the SIGINT, not by the end of the run
+    assert not BAD.search(text), text[-4000:]
+    assert text.count("process has finished cleanly") == 5, text[-3000:]   # recorder, 3 nodes, scenario_player
+    assert not _processes_mentioning(str(out)), "processes of the launch are still running"
+    assert (out / "bag" / "metadata.yaml").is_file()
+    a = subprocess.run([sys.executable, "-m", "vtolft_ros.cli", "analyze", str(out / "bag"), "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert a.returncode == 0, a.stderr
+    res = json.loads(a.stdout)
+    assert res["scenario"] == "hover" and res["ec_n"] > 0
+    if res.get("rmse_m") is not None:     # the run passed the steady-state start (10 s) before the SIGINT
+        assert res["rmse_m"] < 0.2
+
+
+def test_ros2_launch_lockstep_plays_the_schedule_and_equals_vtolft_sim(tmp_path):
+    """Lockstep under launch: the plant holds at the scheduled times until the scenario_player's inputs
+    arrive, so the run is the in-process loop's, faults at their exact step."""
+    require_ros2(launch=True)
+    import numpy as np
+
+    from vtolft_ros.analysis.rundata import load_run
+    from vtolft_ros.core.simulation import simulate
+    doc = yaml.safe_load((Path(load_scenario("case2").source)).read_text())
+    doc.update(name="case2-short", duration=3.0, steady_state_start=1.0,
+               faults=[{"t": 1.0, "value": [0.0, 0.0, 0.1, 0.15]}, {"t": 2.0, "value": [0.3, 0.0, 0.0, 0.0]}])
+    scen = tmp_path / "case2-short.yaml"
+    scen.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "launch-ls"
+    r = _launch(out, 120, f"scenario:={scen}", "mode:=lockstep")
+    text = r.stdout + r.stderr
+    assert r.returncode == 0, text[-4000:]
+    assert "plant_simulator ended the run" in text or "process has finished cleanly" in text
+    assert not BAD.search(text), text[-4000:]
+    rd = load_run(out / "bag")
+    res = simulate(load_scenario(str(scen)))
+    assert len(rd.pos["t"]) == len(res.pos["t"]) == 360
+    assert np.abs(rd.pos["p"] - res.pos["p"]).max() < 1e-6
+    assert [round(t, 6) for t, _ in rd.faults] == [0.0, 1.0, 2.0]
+    assert rd.info.get("source") == "ros2 launch"
