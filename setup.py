@@ -102,17 +102,25 @@ setup(
     packages=find_packages(exclude=["test", "test.*"]),
     data_files=data_files,
     python_requires=">=3.10",
+    # No ROS wheels here (ament_python convention: ROS dependencies are package.xml's, from apt or a
+    # workspace), so `pip install .` next to an apt-installed ROS 2 never pulls in a second rclpy.
+    # Without an installed ROS 2, the extra "pypi-ros" brings the ROS 2 Jazzy PyPI wheels
+    # (scripts/setup_venv.sh installs ".[pypi-ros,test]").
     install_requires=[
+        "setuptools",
         "numpy",
         "pyyaml",
         "mcap",
         "mcap-ros2-support",
         "tqdm",
         "matplotlib",
-        "ros-jazzy-rclpy[fastrtps]==7.1.6",
-        "ros-jazzy-common-interfaces",
+        "foxglove-sdk>=0.30",
     ],
     extras_require={
+        "pypi-ros": [
+            "ros-jazzy-rclpy[fastrtps]==7.1.6",
+            "ros-jazzy-common-interfaces",
+        ],
         "test": [
             "pytest",
             "hypothesis",
@@ -122,6 +130,9 @@ setup(
             "wheel",
             # vtolft sweep --dask is tested with a LocalCluster
             "dask[distributed]",
+            # the WebSocket client of the Foxglove live-view test; ruff for the lint test
+            "websockets",
+            "ruff",
         ],
         "dask": ["dask[distributed]"],
     },
@@ -130,6 +141,7 @@ setup(
     maintainer_email="maintainer@vtolft-ros.invalid",
     description="Dynamics-estimator based robust fault-tolerant control for VTOL UAVs (ROS 2 Jazzy)",
     license="Apache-2.0",
+    url="https://vtolft-ros.invalid/vtolft_ros",
     entry_points={
         "console_scripts": [f"{name} = {module}:main" for name, module in EXECUTABLES.items()],
     },

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Create/update ./.venv with vtolft_ros installed editable plus its test extras.
+# Create/update ./.venv with vtolft_ros installed editable plus the ROS 2 PyPI wheels (extra
+# "pypi-ros") and its test extras; plus the real ros2 CLI from ../shared/ros2-tools if it exists.
 #
 #   ./scripts/setup_venv.sh          # idempotent; fast no-op when nothing changed
 #   VTOLFT_FORCE_SETUP=1 ./scripts/setup_venv.sh   # reinstall anyway
@@ -77,8 +78,22 @@ assert (pathlib.Path(sys.prefix) / "share/ament_index/resource_index/packages/vt
 EOF
 }
 
+# The real ROS 2 command line (ros2 run/topic/param/launch) for the tests, from ../shared/ros2-tools
+# when it exists beside the clone (CI has it); it is on no registry. install.sh is idempotent; the
+# import check makes a re-run take well under a second.
+ROS2_TOOLS=../shared/ros2-tools
+ros2_tools() {
+    [ -x "$ROS2_TOOLS/install.sh" ] || return 0
+    if [ -x "$VENV/bin/ros2" ] && "$PY" -c 'import ros2param, ros2topic, ros2launch, launch_ros.actions' >/dev/null 2>&1; then
+        return 0
+    fi
+    say "installing the ros2 command line and ros2 launch from $ROS2_TOOLS (once, ~90 s)"
+    "$ROS2_TOOLS/install.sh" "$VENV" --launch || die "$ROS2_TOOLS/install.sh $VENV --launch failed"
+}
+
 want=$(stamp)
 if [ -z "${VTOLFT_FORCE_SETUP:-}" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] && installed_ok; then
+    ros2_tools
     say "$VENV is up to date (VTOLFT_FORCE_SETUP=1 to reinstall)"
     exit 0
 fi
@@ -95,9 +110,10 @@ pip_install() {  # quiet: full pip output goes to $LOG and is shown only if pip 
 
 say "upgrading pip"
 pip_install --upgrade pip || die "pip upgrade failed (is PyPI reachable?)"
-say "installing vtolft_ros (editable) with test extras; first run downloads the ROS 2 wheels"
+say "installing vtolft_ros (editable) with the ROS 2 PyPI wheels and test extras; first run downloads the ROS 2 wheels"
 rm -f "$STAMP"
-pip_install -e ".[test]" || die "pip install -e '.[test]' failed"
+pip_install -e ".[pypi-ros,test]" || die "pip install -e '.[pypi-ros,test]' failed"
 installed_ok || die "vtolft_ros is not importable from $VENV after the install"
+ros2_tools
 echo "$want" > "$STAMP"
 say "done: $PY"

@@ -403,7 +403,12 @@ def test_colcon_build(colcon_ws, install):
 
 
 PYTHON_KEYS = {"python3-numpy": "numpy", "python3-yaml": "yaml", "python3-matplotlib": "matplotlib",
-               "python3-tqdm": "tqdm", "python3-pytest": "pytest", "python3-hypothesis": "hypothesis"}
+               "python3-tqdm": "tqdm", "python3-pytest": "pytest", "python3-hypothesis": "hypothesis",
+               "python3-rosbags-pip": "rosbags", "python3-websockets": "websockets"}
+#: ROS packages by name (not recognisable by a suffix); launch and launch_ros only for launch/*.launch.py
+ROS_KEYS = {"ament_index_python", "rosidl_parser", "rmw_dds_common", "launch", "launch_ros"}
+#: keys importable only where the ros2 command line / launch is installed (../shared/ros2-tools here)
+LAUNCH_KEYS = {"launch", "launch_ros"}
 REQUIRED_EXEC = {"rclpy", "std_msgs", "geometry_msgs", "nav_msgs", "sensor_msgs", "trajectory_msgs",
                  "rosgraph_msgs", "diagnostic_msgs", "builtin_interfaces", "python3-numpy", "python3-yaml"}
 
@@ -414,7 +419,7 @@ def _manifest():
 
 
 def _is_ros_package(top):
-    return top == "rclpy" or top.endswith(("_msgs", "_srvs", "_interfaces"))
+    return top == "rclpy" or top in ROS_KEYS or top.endswith(("_msgs", "_srvs", "_interfaces"))
 
 
 def _imported_top_levels(path):
@@ -450,6 +455,8 @@ def test_package_xml_exec_depends_importable():
     for key in sorted(deps["exec_depend"] | deps["depend"] | deps["test_depend"]):
         module = PYTHON_KEYS.get(key, key)
         assert key in PYTHON_KEYS or _is_ros_package(key), f"unknown dependency key {key}: extend PYTHON_KEYS"
+        if key in LAUNCH_KEYS and not _module_exists(module):
+            continue   # the launch file's; covered by test_ros2_cli.py where ros2 launch is installed
         assert _module_exists(module), f"{key} ({module}) is not importable in {sys.prefix}"
         if key.endswith("_msgs") or key == "builtin_interfaces":
             assert _module_exists(module + ".msg"), f"{module}.msg is not importable"
@@ -459,7 +466,7 @@ def test_package_xml_lists_every_imported_ros_package():
     _, deps = _manifest()
     declared = deps["exec_depend"] | deps["depend"]
     used = {}
-    for path in sorted((REPO / PKG).rglob("*.py")):
+    for path in sorted((REPO / PKG).rglob("*.py")) + sorted((REPO / "launch").glob("*.py")):
         for top in _imported_top_levels(path):
             if _is_ros_package(top):
                 used.setdefault(top, path.relative_to(REPO))

@@ -358,7 +358,7 @@ def write_params(path: Path, node: str, params, extra: dict, vehicle_as: str = "
             g = vehicle_as
         nested.setdefault(g, {})[n] = v
     nested.update(extra)
-    path.write_text(yaml.safe_dump({f"/**": {"ros__parameters": nested}}, sort_keys=False))
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": nested}}, sort_keys=False))
 
 
 def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, namespace=DEFAULT_NAMESPACE,

@@ -316,7 +316,7 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
     ref = tab["reference"]
 
     def opt(key, width, stamps):
-        return _lookup(tab[key], stamps, width) if key in tab else np.full((len(stamps), width), np.nan)
+        return _lookup(tab[key], stamps, width) if key in tab else np.full((len(stamps), width), np.nan)  # noqa: F821 (tab is deleted only after the last call)
 
     pos_ns = np.intersect1d(ref[0], odom[0])
     if meas is not None:

@@ -31,7 +31,6 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
-from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
 from ..core.controllers import make_attitude_controller

@@ -26,7 +26,6 @@ import time
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ..core.controllers import make_position_controller

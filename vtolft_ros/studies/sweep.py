@@ -601,7 +601,6 @@ def _fmt_range(vals):
 
 
 def summary_markdown(rows, info, params) -> str:
-    crit = info["criterion"]
     winds, fsets, ctrls = info["winds_mps"], info["fault_sets"], info["controllers"]
     lim0 = info["static_limit_hover"]
     L = ["# Fault-tolerance envelope", "",
