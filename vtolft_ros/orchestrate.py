@@ -408,12 +408,14 @@ def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, names
     return paths
 
 
-def write_recorder_params(path: Path, bag: Path, namespace=DEFAULT_NAMESPACE) -> Path:
-    """The recorder's params file: every topic of the contract under ``namespace`` into ``bag``."""
+def write_recorder_params(path: Path, bag: Path, namespace=DEFAULT_NAMESPACE, foxglove_port: int = 0) -> Path:
+    """The recorder's params file: every topic of the contract under ``namespace`` into ``bag`` (and live
+    on the Foxglove WebSocket port ``foxglove_port`` if > 0)."""
     topics = [resolve(t, namespace) for t in ALL_TOPICS]
     types = [t.type for t in ALL_TOPICS]
     Path(path).write_text(yaml.safe_dump({"/**": {"ros__parameters": {
-        "output": str(bag), "topics": topics, "types": types, "use_sim_time": True, "qos_depth": 0}}}))
+        "output": str(bag), "topics": topics, "types": types, "use_sim_time": True, "qos_depth": 0,
+        "foxglove_port": int(foxglove_port or 0)}}}))
     return Path(path)
 
 
@@ -430,7 +432,8 @@ def run_description(sc, controller: str, mode: str, duration: float, namespace=D
 class Run:
     def __init__(self, scenario, controller: str, mode: str, out: Path, *, namespace=DEFAULT_NAMESPACE,
                  domain_id=None, duration=None, time_scale=1.0, progress=True, stall_timeout=10.0,
-                 allow_violations=False, composed=False):
+                 allow_violations=False, composed=False, foxglove_port=0):
+        self.foxglove_port = int(foxglove_port or 0)
         self.sc, self.controller, self.mode, self.out = scenario, controller, mode, Path(out)
         self.composed = bool(composed)
         #: the process whose exit ends the run: the plant, or the composed loop holding it
@@ -519,7 +522,7 @@ class Run:
         write_node_params(out / "params", sc, self.controller, self.mode, namespace=self.ns, duration=self.duration,
                           time_scale=self.time_scale, stall_timeout=self.stall_timeout,
                           allow_violations=self.allow_violations, recorder_present=True, composed=self.composed)
-        rec_params = write_recorder_params(out / "params" / "recorder.yaml", bag, self.ns)
+        rec_params = write_recorder_params(out / "params" / "recorder.yaml", bag, self.ns, self.foxglove_port)
         info = run_description(sc, self.controller, self.mode, self.duration, self.ns, composed=self.composed,
                                domain_id=domain)
 
@@ -553,6 +556,9 @@ class Run:
                 if self.interrupted:
                     raise self._interrupted("while starting")
                 raise RunError(self._died("recorder", "did not become ready"))
+            if self.foxglove_port:
+                self._print(f"vtolft: Foxglove live view on ws://127.0.0.1:{self.foxglove_port} (Foxglove: Open "
+                            "connection > Foxglove WebSocket; layout share/vtolft_ros/foxglove/vtolft.json)")
             if self.composed:
                 self._start("loop", out / "params" / "loop.yaml", env)
             else:
@@ -917,6 +923,9 @@ def add_run_parser(sub):
                         "process of its own): the default in lockstep (same bag and results, about twice as fast); "
                         "--no-composed: one process per node (the default in realtime, where each loop keeps its "
                         "own interpreter and GIL)")
+    r.add_argument("--foxglove", nargs="?", type=int, const=8765, default=0, metavar="PORT",
+                   help="serve the loop's topics live over the Foxglove WebSocket protocol on 127.0.0.1:PORT "
+                        "(default 8765): open it in Foxglove with 'Open connection'")
     r.add_argument("--no-report", action="store_true", help="do not write OUT/report (report.md and figures)")
     r.add_argument("--stall-timeout", type=float, default=10.0, help="wall seconds without progress that end the run")
     r.add_argument("-p", "--param", action="append", default=[], metavar="GROUP.NAME=VALUE",
@@ -981,6 +990,8 @@ def validate_run_args(args):
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232")
     check_namespace(args.namespace)
+    if args.foxglove and not 0 < args.foxglove < 65536:
+        raise ConfigError(f"--foxglove {args.foxglove}: must be a TCP port in 1..65535")
     rep = check_conditions(sc.model_params(), sc.a0_bar(), controller)   # the controllers' gains and model
     if not rep.ok:
         where = f"scenario {sc.name} ({sc.source or 'built-in'}; preset {sc.preset}, controller {controller}" + \
@@ -1001,7 +1012,8 @@ def cmd_run(args) -> int:
     run = Run(sc, controller, args.mode, out, namespace=args.namespace, domain_id=args.domain_id,
               duration=args.duration, time_scale=args.time_scale, progress=progress, stall_timeout=args.stall_timeout,
               allow_violations=args.allow_violations,
-              composed=args.composed if args.composed is not None else args.mode == "lockstep")
+              composed=args.composed if args.composed is not None else args.mode == "lockstep",
+              foxglove_port=args.foxglove)
     try:
         summary = run.execute()
     except RunInterrupted as exc:

@@ -21,6 +21,9 @@ Parameters:
     (CPU contention) makes DDS hold and resend samples instead of overwriting them, so nothing is lost
     as long as the publishers' own history holds them; with keep_last N (e.g. 1000) a backlog of more
     than N samples per topic is silently dropped.
+``foxglove_port`` (int, default 0 = off)
+    Also serve every topic live over the Foxglove WebSocket protocol on 127.0.0.1:PORT (the raw CDR
+    it records, with the bag's ros2msg schemas; ``vtolft run --foxglove``).
 ``flush_interval`` (double, default 0.5 s)
     Longest wall time a received message waits in memory before its chunk is written; bounds what a
     SIGKILL loses.
@@ -142,6 +145,7 @@ class RecorderNode:
         n.declare_parameter("namespace", contract.DEFAULT_NAMESPACE)
         n.declare_parameter("qos_depth", 0)
         n.declare_parameter("flush_interval", 0.5)
+        n.declare_parameter("foxglove_port", 0)
 
         output = str(n.get_parameter("output").value or "")
         if not output:
@@ -194,9 +198,35 @@ class RecorderNode:
         self._clock = n.get_clock()
         self._sim_time = bool(n.get_parameter("use_sim_time").value)
         self._subs = []
+        self._fox_server, self._fox = None, {}
+        port = int(n.get_parameter("foxglove_port").value)
+        if port:
+            self._start_foxglove(port)
         for topic, cls in classes.items():
             q = latched_qos if contract.is_latched(topic, namespace) else qos
             self._subs.append(n.create_subscription(cls, topic, self._callback_for(topic, cls), q, raw=True))
+
+    def _start_foxglove(self, port: int) -> None:
+        """Serve every recorded topic live over the Foxglove WebSocket protocol on 127.0.0.1:``port``.
+
+        The same raw CDR bytes that go into the bag are logged to a channel per topic, with the same
+        ``ros2msg`` schema (definition with dependencies) as the bag's: nothing is re-encoded.
+        """
+        if not 0 < port < 65536:
+            raise BagError(f"parameter 'foxglove_port' = {port}: must be a TCP port in 1..65535 (0 = no live view)")
+        import foxglove
+
+        from vtolft_ros.bag.msgdefs import message_definition, normalize_type_name
+        try:
+            self._fox_server = foxglove.start_server(name="vtolft_ros", host="127.0.0.1", port=port)
+        except Exception as exc:   # port taken, ...
+            raise BagError(f"cannot serve the Foxglove live view on 127.0.0.1:{port} ({exc}); choose another "
+                           "port") from None
+        for topic, type_name in self.topic_types.items():
+            schema = foxglove.Schema(name=normalize_type_name(type_name), encoding="ros2msg",
+                                     data=message_definition(type_name).encode())
+            self._fox[topic] = foxglove.Channel(topic, schema=schema, message_encoding="cdr")
+        print(f"foxglove live view: ws://127.0.0.1:{self._fox_server.port}", flush=True)
 
     def _string_array(self, name: str) -> list[str] | None:
         from rclpy.exceptions import ParameterUninitializedException
@@ -214,6 +244,7 @@ class RecorderNode:
         handle = self._clock.handle           # Clock.now() without building a Time object per message
         refine = self._sim_time and cls is not None and _has_header(cls)
         unpack_stamp = _STAMP.unpack_from
+        fox = self._fox.get(topic)
 
         def callback(data: bytes) -> None:
             with handle:
@@ -230,6 +261,8 @@ class RecorderNode:
                     qos = "[]"
                 writer.add_topic(topic, type_name, qos)
             writer.write(topic, data, max(now, 0))
+            if fox is not None:
+                fox.log(data, log_time=max(now, 0))
 
         return callback
 
@@ -241,6 +274,12 @@ class RecorderNode:
             except Exception:
                 pass
         self._subs = []
+        if self._fox_server is not None:
+            try:
+                self._fox_server.stop()
+            except Exception:
+                pass
+            self._fox_server = None
         for topic, type_name in self.topic_types.items():
             if not self.writer.has_topic(topic):
                 self.writer.add_topic(topic, type_name, "[]")
