@@ -137,3 +137,42 @@ def test_live_view_serves_odometry_and_the_run_bag_reads_with_foxglove(foxglove_
     report = read_with_foxglove(foxglove_reader, next((out / "bag").glob("*.mcap")))
     assert not report.get("errors"), report
     assert _messages_per_topic(report)["/vtol/odometry"] > 0
+
+
+def test_layout_is_installed_and_names_only_real_topics_and_fields():
+    """share/vtolft_ros/foxglove/vtolft.json: every message path is a contract topic (or the output of
+    one of the layout's own user scripts) and its first field exists in the topic's message type."""
+    import re
+
+    from ament_index_python.packages import get_package_share_directory
+
+    from vtolft_ros.bag.msgdefs import message_definition
+    from vtolft_ros.topics import ALL_TOPICS, resolve
+    installed = Path(get_package_share_directory("vtolft_ros")) / "foxglove" / "vtolft.json"
+    assert installed.read_bytes() == (REPO / "foxglove" / "vtolft.json").read_bytes(), "rerun setup_venv.sh"
+    layout = json.loads(installed.read_text())
+    types = {resolve(t): t.type for t in ALL_TOPICS}
+    scripts = {re.search(r'export const output = "([^"]+)"', n["sourceCode"]).group(1): n
+               for n in layout["userNodes"].values()}
+    for n in layout["userNodes"].values():
+        for topic in json.loads(re.search(r"export const inputs = (\[[^\]]*\])", n["sourceCode"]).group(1)):
+            assert topic in types, topic
+    paths = [p["value"] for c in layout["configById"].values() for p in c.get("paths", [])]
+    paths += [c["topicPath"] for c in layout["configById"].values() if "topicPath" in c]
+    topics3d = [t for c in layout["configById"].values() for t in c.get("topics", {})]
+    assert "/vtol/odometry" in topics3d and "/studio_script/reference_pose" in topics3d
+    seen = set()
+    for path in paths + topics3d:
+        topic, _, rest = path.partition(".")
+        seen.add(topic)
+        if topic in scripts:
+            continue
+        assert topic in types, f"{path}: not a topic of vtolft_ros.topics"
+        if rest:
+            field = re.match(r"[a-z_]+", rest).group(0)
+            assert re.search(rf"^\S+(\[\])? {field}$", message_definition(types[topic]), re.M), path
+    # what the issue asks the layout to show
+    for topic in ("/vtol/rotor_thrust_cmd", "/vtol/rotor_thrust", "/vtol/position_controller/estimate",
+                  "/vtol/disturbance/force", "/vtol/attitude_controller/estimate", "/vtol/disturbance/torque",
+                  "/vtol/fault_active", "/vtol/wind_active", "/studio_script/tracking_error", "/studio_script/f_max"):
+        assert topic in seen, topic
