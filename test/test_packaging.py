@@ -9,6 +9,7 @@ Tests that execute a node module skip while that module does not exist yet (othe
 """
 
 import ast
+import re
 import importlib.metadata
 import importlib.util
 import json
@@ -123,10 +124,22 @@ def _copy_package(dst):
     return dst
 
 
+def _tests_the_venv_install():
+    """True if the tests run in this checkout's .venv (the setup_venv.sh layout, where the editable
+    install is the package under test); not under `colcon test` in a workspace."""
+    return Path(sys.prefix).resolve() == (REPO / ".venv").resolve()
+
+
+venv_only = pytest.mark.skipif(not _tests_the_venv_install(),
+                               reason="venv-layout check: the vtolft_ros under test is not this checkout installed "
+                                      "editable into sys.prefix (e.g. under colcon test)")
+
+
 # --------------------------------------------------------------------------------------------
 # the tracked wrappers and the entry points
 
 
+@venv_only
 def test_wrappers_match_entry_points():
     wrappers = sorted(p.name for p in (REPO / "scripts/lib").iterdir())
     assert wrappers == sorted(EXECUTABLES), "scripts/lib/ must hold exactly one wrapper per EXECUTABLES entry"
@@ -158,6 +171,9 @@ def test_wrapper_is_valid_python_and_sh():
 # a. the editable install in this venv
 
 
+
+
+@venv_only
 def test_venv_install_layout():
     from ament_index_python.packages import get_package_prefix, get_package_share_directory
 
@@ -178,6 +194,7 @@ def test_venv_install_layout():
     assert _is_within(vtolft_ros.__file__, REPO / PKG), "the venv's vtolft_ros is not the editable checkout"
 
 
+@venv_only
 def test_venv_config_dir_is_source_tree():
     from vtolft_ros.resources import config_dir, scenarios_dir
 
@@ -185,6 +202,7 @@ def test_venv_config_dir_is_source_tree():
     assert scenarios_dir().is_dir()
 
 
+@venv_only
 def test_venv_wrapper_picks_venv_python(tmp_path):
     """The installed wrapper, run without an activated venv, uses the venv's Python.
 
@@ -220,6 +238,7 @@ def test_ros2_run_helper(tmp_path):
     assert subprocess.run(helper + ["no_such_node"], env=env, capture_output=True, timeout=60).returncode == 1
 
 
+@venv_only
 @pytest.mark.parametrize("name", sorted(EXECUTABLES))
 def test_venv_wrapper_imports_module(name, tmp_path):
     _skip_unless_module(EXECUTABLES[name])
@@ -531,3 +550,47 @@ def test_core_imports_no_ros_transitively(tmp_path):
     out = json.loads(_run([sys.executable, "-c", code], cwd=tmp_path).stdout.strip().splitlines()[-1])
     assert not out["ros"], f"importing vtolft_ros.core pulls in ROS modules: {out['ros']}"
     assert not out["errors"], f"vtolft_ros.core modules fail to import: {out['errors']}"
+
+
+@pytest.fixture(scope="module")
+def colcon_test_ws(tmp_path_factory):
+    """A fresh workspace with the whole package (tests included): `colcon build` then `colcon test`."""
+    colcon = _colcon_dir()
+    ws = tmp_path_factory.mktemp("ws_test")
+    src = _copy_package(ws / "src" / PKG)
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".hypothesis")
+    for name in ("test", "launch", "foxglove", ".ci"):
+        shutil.copytree(REPO / name, src / name, ignore=ignore)
+    for name in ("ruff.toml", "LICENSE", "README.md"):
+        shutil.copy2(REPO / name, src / name)
+    shutil.copytree(REPO / "scripts", src / "scripts", ignore=ignore, dirs_exist_ok=True)
+    env = _fresh_env(PYTHONPATH=str(colcon), COLCON_HOME=str(ws / ".colcon_home"))
+    for key in [k for k in env if k.startswith("COLCON") and k != "COLCON_HOME"]:
+        del env[key]
+    colcon_cmd = [sys.executable, "-c", "import sys; from colcon_core.command import main; sys.exit(main())",
+                  "--log-base", "log"]
+    build = _run(colcon_cmd + ["build", "--packages-select", PKG, "--executor", "sequential"], env=env, cwd=ws,
+                 timeout=300)
+    # the not-slow tests of the packaging, README and a pure-core module: the mechanism, in ~30 s (the whole
+    # suite under colcon test passes too but takes as long as the suite itself)
+    test = subprocess.run(colcon_cmd + ["test", "--packages-select", PKG, "--executor", "sequential",
+                                        "--event-handlers", "console_direct+", "--pytest-args", "-m", "not slow", "-k", "not pip_prefix",
+                                        "test/test_packaging.py", "test/test_readme.py", "test/test_quaternion.py"],
+                          capture_output=True, text=True, timeout=600, env=env, cwd=ws)
+    results = subprocess.run(colcon_cmd[:-2] + ["test-result", "--test-result-base", str(ws / "build"), "--all"],
+                             capture_output=True, text=True, timeout=120, env=env, cwd=ws)
+    return ws, build, test, results
+
+
+@pytest.mark.slow
+def test_colcon_test_passes_in_a_fresh_workspace(colcon_test_ws):
+    ws, _build, test, results = colcon_test_ws
+    out = test.stdout + test.stderr
+    assert test.returncode == 0, out[-6000:]
+    assert results.returncode == 0, results.stdout[-3000:] + results.stderr[-2000:]
+    summary = re.search(r"(\d+) tests?, (\d+) errors?, (\d+) failures?, (\d+) skipped", results.stdout)
+    assert summary, results.stdout
+    tests, errors, failures, _skipped = map(int, summary.groups())
+    assert tests > 20 and errors == 0 and failures == 0, results.stdout
+    # the venv-layout checks skipped themselves: the package under test is the workspace's
+    assert "venv-layout check" in out or "skipped" in results.stdout
