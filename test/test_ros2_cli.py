@@ -49,10 +49,16 @@ def require_ros2(launch: bool = False):
 
 
 def ros2(*args, timeout=60, check=True, env=None):
+    retries = 3 if args[:2] == ("topic", "echo") else 1
     if "--no-daemon" in args and args[0] == "param":
         args = (*args, "--spin-time", "2")      # discovery without the daemon takes a moment
-    proc = subprocess.run([str(ROS2), *args], capture_output=True, text=True, timeout=timeout,
-                          env=env or os.environ.copy(), stdin=subprocess.DEVNULL)
+        retries = 3                             # and on a loaded machine sometimes more than one spin
+    for _ in range(retries):
+        proc = subprocess.run([str(ROS2), *args], capture_output=True, text=True, timeout=timeout,
+                              env=env or os.environ.copy(), stdin=subprocess.DEVNULL)
+        if "Node not found" not in proc.stderr and "does not appear to be published yet" not in proc.stdout:
+            break
+        time.sleep(1.0)
     if check:
         assert proc.returncode == 0, f"ros2 {' '.join(args)} -> {proc.returncode}\n{proc.stdout}\n{proc.stderr}"
     return proc
@@ -77,8 +83,35 @@ def _wait_text(path: Path, needle: str, timeout: float, proc=None) -> bool:
 # one realtime run for the CLI checks
 
 @pytest.fixture(scope="module")
-def live_run(tmp_path_factory, ros_domain_id):
+def launch_realtime(tmp_path_factory):
+    """`timeout -s INT 20 ros2 launch vtolft_ros sim.launch.py scenario:=hover mode:=realtime` in a domain
+    of its own, started in the background together with the live run (the CLI checks run meanwhile)."""
+    require_ros2(launch=True)
+    out = tmp_path_factory.mktemp("launch") / "launch-rt"
+    lease = DomainLease()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(lease.id))
+    cmd = ["timeout", "--foreground", "--preserve-status", "-s", "INT", "20", str(ROS2), "launch", "vtolft_ros",
+           "sim.launch.py", "scenario:=hover", "mode:=realtime", f"out:={out}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                            stdin=subprocess.DEVNULL)
+    state = {"out": out, "proc": proc, "text": None}
+    try:
+        yield state
+    finally:
+        if proc.poll() is None:
+            try:
+                state["text"] = proc.communicate(timeout=90)[0]
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        lease.release()
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory, ros_domain_id, request):
     require_ros2()
+    if importlib.util.find_spec("ros2launch") is not None:
+        request.getfixturevalue("launch_realtime")      # start it now: it runs while the CLI checks do
     out = tmp_path_factory.mktemp("cli") / "run"
     cmd = [sys.executable, "-m", "vtolft_ros.cli", "run", "hover", "--mode", "realtime", "--duration", "300",
            "--domain-id", str(ros_domain_id), "--out", str(out), "--no-report", "--no-progress",
@@ -88,6 +121,8 @@ def live_run(tmp_path_factory, ros_domain_id):
     try:
         if not _wait_text(out / "logs" / "plant_simulator.log", "starting", 90, proc):
             pytest.fail("the realtime run did not start:\n" + (proc.communicate(timeout=30)[0] or ""))
+        # the daemon (for the verbs a user types without --no-daemon) discovers the graph meanwhile
+        subprocess.run([str(ROS2), "daemon", "start"], capture_output=True, timeout=60)
         yield state
     finally:
         if proc.poll() is None:
@@ -119,9 +154,12 @@ def test_pkg_executables_lists_every_node():
 
 
 def test_node_list_shows_the_loop(live_run):
-    out = ros2("node", "list", "--no-daemon", "--spin-time", "2").stdout.split()
-    for n in ("position_controller", "attitude_controller", "plant_simulator"):
-        assert f"{NS}/{n}" in out, out
+    want = {f"{NS}/{n}" for n in ("position_controller", "attitude_controller", "plant_simulator")}
+    for _ in range(5):     # without the daemon, discovery may need more than one spin
+        out = set(ros2("node", "list", "--no-daemon", "--spin-time", "2").stdout.split())
+        if want <= out:
+            break
+    assert want <= out, out
 
 
 def test_param_set_refused_with_the_reason_and_accepted_when_valid(live_run):
@@ -255,12 +293,12 @@ def _processes_mentioning(text: str) -> list:
     return found
 
 
-def test_ros2_launch_realtime_stops_cleanly_on_sigint_and_its_bag_analyses(tmp_path):
-    require_ros2(launch=True)
-    out = tmp_path / "launch-rt"
-    r = _launch(out, 20, "scenario:=hover", "mode:=realtime")
-    text = r.stdout + r.stderr
-    assert r.returncode == 0, text[-4000:]
+def test_ros2_launch_realtime_stops_cleanly_on_sigint_and_its_bag_analyses(launch_realtime):
+    out, proc = launch_realtime["out"], launch_realtime["proc"]
+    if launch_realtime["text"] is None:
+        launch_realtime["text"] = proc.communicate(timeout=90)[0]
+    text = launch_realtime["text"]
+    assert proc.returncode == 0, text[-4000:]
     assert "user interrupted with ctrl-c" in text     # stopped by the SIGINT, not by the end of the run
     assert not BAD.search(text), text[-4000:]
     assert text.count("process has finished cleanly") == 5, text[-3000:]   # recorder, 3 nodes, scenario_player
