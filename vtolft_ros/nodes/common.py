@@ -333,12 +333,15 @@ class Stopper:
     def __init__(self):
         self.stop = False
         self.signal = None
+        self.terms = 0        # SIGTERMs: one during the drain (ros2 launch escalating SIGINT -> SIGTERM) cuts it short
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, self._handler)
 
     def _handler(self, signum, frame):
         self.stop = True
         self.signal = signum
+        if signum == signal.SIGTERM:
+            self.terms += 1
 
 
 #: longest wall time a stopping node waits for its subscribers (the recorder) to acknowledge what it
@@ -358,19 +361,20 @@ def process_alive(pid: int) -> bool:
     return not fields or fields[0] not in ("Z", "X")
 
 
-def drain_publishers(node, timeout_s: float, alive=None) -> bool:
+def drain_publishers(node, timeout_s: float, alive=None, abort=None) -> bool:
     """Wait (bounded) until every reliable reader has acknowledged every sample of ``node``'s publishers.
 
     ``alive()`` (optional) says whether the readers worth waiting for (the recorder) still exist: a
     recorder that was killed stays "matched" until its DDS lease expires, and waiting for its
-    acknowledgements would only delay the exit by the whole timeout.
+    acknowledgements would only delay the exit by the whole timeout. ``abort()`` (optional): when it
+    turns true (a SIGTERM arrived) the wait ends at once.
     """
     from rclpy.duration import Duration
     end = time.monotonic() + timeout_s
     ok = True
     for pub in list(node.publishers):
         while True:
-            if alive is not None and not alive():
+            if (alive is not None and not alive()) or (abort is not None and abort()):
                 return False
             left = end - time.monotonic()
             if left <= 0:
@@ -509,12 +513,17 @@ def run_nodes(factories, args=None, *, poll=0.05) -> int:
         end = time.monotonic() + DRAIN_TIMEOUT_S
         rec_pid = int(nodes[0].get_parameter("recorder_pid").value) if nodes and nodes[0].has_parameter(
             "recorder_pid") else 0
+        # ros2 launch sends SIGINT, then SIGTERM (after sigterm_timeout) and SIGKILL: a SIGTERM that
+        # arrives while draining ends the drain, so the node still exits cleanly (vtolft run only
+        # ever sends SIGINT to its nodes and lets them drain)
+        terms = stopper.terms
         for node in nodes:
             if not process_alive(rec_pid):
                 print(f"[vtolft] {node.get_name()}: the recorder (pid {rec_pid}) is gone: not waiting for its "
                       "acknowledgements", file=sys.stderr, flush=True)
                 break
-            drain_publishers(node, max(0.1, end - time.monotonic()), lambda: process_alive(rec_pid))
+            drain_publishers(node, max(0.1, end - time.monotonic()), lambda: process_alive(rec_pid),
+                             abort=lambda: stopper.terms > terms)
         return code
     finally:
         for node in nodes:
