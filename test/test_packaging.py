@@ -552,45 +552,50 @@ def test_core_imports_no_ros_transitively(tmp_path):
     assert not out["errors"], f"vtolft_ros.core modules fail to import: {out['errors']}"
 
 
-@pytest.fixture(scope="module")
-def colcon_test_ws(tmp_path_factory):
-    """A fresh workspace with the whole package (tests included): `colcon build` then `colcon test`."""
-    colcon = _colcon_dir()
-    ws = tmp_path_factory.mktemp("ws_test")
-    src = _copy_package(ws / "src" / PKG)
+def _copy_tests(src):
+    """What `colcon test` needs besides the package: the tests and the files they check."""
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", ".hypothesis")
     for name in ("test", "launch", "foxglove", ".ci"):
-        shutil.copytree(REPO / name, src / name, ignore=ignore)
+        if not (src / name).exists():
+            shutil.copytree(REPO / name, src / name, ignore=ignore)
     for name in ("ruff.toml", "LICENSE", "README.md"):
         shutil.copy2(REPO / name, src / name)
     shutil.copytree(REPO / "scripts", src / "scripts", ignore=ignore, dirs_exist_ok=True)
+
+
+@pytest.fixture(scope="module")
+def colcon_test_ws(colcon_ws):
+    """`colcon test` in the workspace colcon_ws built (its plain install space, tests added to the source)."""
+    ws, _logs = colcon_ws
+    _copy_tests(ws / "src" / PKG)
+    colcon = _colcon_dir()
     env = _fresh_env(PYTHONPATH=str(colcon), COLCON_HOME=str(ws / ".colcon_home"))
     for key in [k for k in env if k.startswith("COLCON") and k != "COLCON_HOME"]:
         del env[key]
     colcon_cmd = [sys.executable, "-c", "import sys; from colcon_core.command import main; sys.exit(main())",
                   "--log-base", "log"]
-    build = _run(colcon_cmd + ["build", "--packages-select", PKG, "--executor", "sequential"], env=env, cwd=ws,
-                 timeout=300)
-    # the not-slow tests of the packaging, README and a pure-core module: the mechanism, in ~30 s (the whole
-    # suite under colcon test passes too but takes as long as the suite itself)
-    test = subprocess.run(colcon_cmd + ["test", "--packages-select", PKG, "--executor", "sequential",
-                                        "--event-handlers", "console_direct+", "--pytest-args", "-m", "not slow", "-k", "not pip_prefix",
-                                        "test/test_packaging.py", "test/test_readme.py", "test/test_quaternion.py"],
+    # the package.xml, venv-layout (they skip themselves here) and README checks: the mechanism; the whole
+    # suite under colcon test takes as long as the suite itself
+    test = subprocess.run(colcon_cmd + ["test", "--packages-select", PKG, "--build-base", "build",
+                                        "--install-base", "install", "--executor", "sequential",
+                                        "--event-handlers", "console_direct+", "--pytest-args", "-m", "not slow",
+                                        "-k", "venv or package_xml or readme", "test/test_packaging.py",
+                                        "test/test_readme.py"],
                           capture_output=True, text=True, timeout=600, env=env, cwd=ws)
     results = subprocess.run(colcon_cmd[:-2] + ["test-result", "--test-result-base", str(ws / "build"), "--all"],
                              capture_output=True, text=True, timeout=120, env=env, cwd=ws)
-    return ws, build, test, results
+    return ws, test, results
 
 
 @pytest.mark.slow
 def test_colcon_test_passes_in_a_fresh_workspace(colcon_test_ws):
-    ws, _build, test, results = colcon_test_ws
+    ws, test, results = colcon_test_ws
     out = test.stdout + test.stderr
     assert test.returncode == 0, out[-6000:]
     assert results.returncode == 0, results.stdout[-3000:] + results.stderr[-2000:]
     summary = re.search(r"(\d+) tests?, (\d+) errors?, (\d+) failures?, (\d+) skipped", results.stdout)
     assert summary, results.stdout
     tests, errors, failures, _skipped = map(int, summary.groups())
-    assert tests > 20 and errors == 0 and failures == 0, results.stdout
+    assert tests >= 15 and errors == 0 and failures == 0, results.stdout
     # the venv-layout checks skipped themselves: the package under test is the workspace's
     assert "venv-layout check" in out or "skipped" in results.stdout
