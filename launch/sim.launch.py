@@ -7,7 +7,8 @@
 Arguments: ``scenario`` (bundled name or YAML path, default hover), ``mode`` (lockstep |
 realtime), ``controller`` (empty = the scenario's), ``record`` (true: the recorder writes
 ``OUT/bag``), ``out`` (run directory, default ``runs/launch-<scenario>-<time>``), ``namespace``
-(default /vtol), ``duration`` (s, empty = the scenario's), ``time_scale`` (realtime).
+(default /vtol), ``duration`` (s, empty = the scenario's), ``time_scale`` (realtime), ``foxglove``
+(port of the live view served by the recorder, 0 = off).
 
 Each node gets its own params file in ``OUT/params/`` written by the same code as `vtolft run`
 (:func:`vtolft_ros.orchestrate.write_node_params`): the scenario's parameters and, in lockstep, the
@@ -36,6 +37,7 @@ ARGS = {
     "namespace": ("/vtol", "vehicle namespace"),
     "duration": ("", "sim seconds to run (empty: the scenario's)"),
     "time_scale": ("1.0", "realtime: sim seconds per wall second"),
+    "foxglove": ("0", "with record:=true, also serve every topic live on the Foxglove WebSocket port (0 = off)"),
 }
 
 
@@ -73,7 +75,7 @@ def _setup(context):
                                                              source="ros2 launch"), indent=2))
     actions = [LogInfo(msg=f"vtolft: {sc.name} / {controller}, {mode}, run directory {out}")]
     if record:
-        rec = write_recorder_params(out / "params" / "recorder.yaml", bag, ns)
+        rec = write_recorder_params(out / "params" / "recorder.yaml", bag, ns, int(arg["foxglove"] or 0))
         actions.append(Node(package="vtolft_ros", executable="recorder", namespace=ns, parameters=[str(rec)],
                             output="screen"))
     nodes = {n: Node(package="vtolft_ros", executable=n, namespace=ns, parameters=[str(paths[n])], output="screen")

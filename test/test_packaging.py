@@ -595,7 +595,7 @@ def test_colcon_test_passes_in_a_fresh_workspace(colcon_test_ws):
     assert results.returncode == 0, results.stdout[-3000:] + results.stderr[-2000:]
     summary = re.search(r"(\d+) tests?, (\d+) errors?, (\d+) failures?, (\d+) skipped", results.stdout)
     assert summary, results.stdout
-    tests, errors, failures, _skipped = map(int, summary.groups())
+    tests, errors, failures, skipped = map(int, summary.groups())
     assert tests >= 15 and errors == 0 and failures == 0, results.stdout
     # the venv-layout checks skipped themselves: the package under test is the workspace's
-    assert "venv-layout check" in out or "skipped" in results.stdout
+    assert skipped >= 5, results.stdout
