@@ -49,6 +49,11 @@ def _truthy(text: str) -> bool:
     raise ValueError(f"record:={text!r}: expected true or false")
 
 
+#: a stopping node first waits up to 10 s (nodes.common.DRAIN_TIMEOUT_S) until the recorder has
+#: acknowledged what it published; launch's default 5 s before SIGTERM would cut that short
+STOP = {"sigterm_timeout": "15", "sigkill_timeout": "10"}
+
+
 def _setup(context):
     import json
 
@@ -77,11 +82,11 @@ def _setup(context):
     if record:
         rec = write_recorder_params(out / "params" / "recorder.yaml", bag, ns, int(arg["foxglove"] or 0))
         actions.append(Node(package="vtolft_ros", executable="recorder", namespace=ns, parameters=[str(rec)],
-                            output="screen"))
-    nodes = {n: Node(package="vtolft_ros", executable=n, namespace=ns, parameters=[str(paths[n])], output="screen")
-             for n in NODES}
+                            output="screen", **STOP))
+    nodes = {n: Node(package="vtolft_ros", executable=n, namespace=ns, parameters=[str(paths[n])], output="screen",
+                     **STOP) for n in NODES}
     actions += list(nodes.values())
-    actions.append(Node(package="vtolft_ros", executable="scenario_player", namespace=ns, output="screen",
+    actions.append(Node(package="vtolft_ros", executable="scenario_player", namespace=ns, output="screen", **STOP,
                         parameters=[{"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name,
                                      "readers": 2 if record else 1, "use_sim_time": True}]))
     actions.append(RegisterEventHandler(OnProcessExit(

@@ -85,7 +85,7 @@ def _wait_text(path: Path, needle: str, timeout: float, proc=None) -> bool:
 @pytest.fixture(scope="module")
 def launch_realtime(tmp_path_factory):
     """`timeout -s INT 20 ros2 launch vtolft_ros sim.launch.py scenario:=hover mode:=realtime` in a domain
-    of its own, started in the background together with the live run (the CLI checks run meanwhile)."""
+    of its own (started in the background when first requested)."""
     require_ros2(launch=True)
     out = tmp_path_factory.mktemp("launch") / "launch-rt"
     lease = DomainLease()
@@ -108,12 +108,13 @@ def launch_realtime(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def live_run(tmp_path_factory, ros_domain_id, request):
+def live_run(tmp_path_factory, ros_domain_id):
     require_ros2()
-    if importlib.util.find_spec("ros2launch") is not None:
-        request.getfixturevalue("launch_realtime")      # start it now: it runs while the CLI checks do
     out = tmp_path_factory.mktemp("cli") / "run"
-    cmd = [sys.executable, "-m", "vtolft_ros.cli", "run", "hover", "--mode", "realtime", "--duration", "300",
+    cmd = [sys.executable, "-m", "vtolft_ros.cli", "run", "hover", "--mode", "realtime", "--duration", "3600",
+           # a quarter of real time: a quarter of the CPU, and a controller starved for up to 2 s wall
+           # (0.5 s sim, cmd_timeout) on a loaded machine does not make the plant cut thrust and crash
+           "--time-scale", "0.25",
            "--domain-id", str(ros_domain_id), "--out", str(out), "--no-report", "--no-progress",
            "-p", "position.alpha_p=0.3"]      # a value that is not the scenario's, for the dump check
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -143,6 +144,16 @@ def stopped_run(live_run):
         proc.send_signal(signal.SIGINT)
         live_run["stopped"] = proc.communicate(timeout=60)[0]
     return live_run
+
+
+def require_alive(live_run):
+    proc = live_run["proc"]
+    if proc.poll() is not None:
+        pytest.fail("the live vtolft run ended early: " + _tail(live_run["out"] / "logs" / "plant_simulator.log"))
+
+
+def _tail(path: Path, n: int = 8) -> str:
+    return "\n".join(path.read_text(errors="replace").splitlines()[-n:]) if path.is_file() else "(no log)"
 
 
 def test_pkg_executables_lists_every_node():
@@ -220,6 +231,7 @@ def test_topic_pub_fault_then_late_joiners_get_it_at_once(live_run, tmp_path):
     """The README's `ros2 topic pub` on /vtol/fault takes effect (the plant reports it on the latched
     fault_active); a `ros2 topic echo` and a second recorder started afterwards get the fault in force
     at once, although it never changes again."""
+    require_alive(live_run)
     ros2("topic", "pub", "--once", "-w", "2", f"{NS}/fault", "std_msgs/msg/Float64MultiArray",
          "{data: [0.3, 0, 0, 0]}", timeout=120)
     time.sleep(1.0)            # applied at the next plant step; nothing changes the fault after this
@@ -250,6 +262,7 @@ def test_topic_pub_fault_then_late_joiners_get_it_at_once(live_run, tmp_path):
 
 
 def test_topic_pub_wind_takes_effect(live_run):
+    require_alive(live_run)
     ros2("topic", "pub", "--once", "-w", "2", f"{NS}/wind", "geometry_msgs/msg/Vector3Stamped",
          "{vector: {x: 0, y: 3, z: 0}}", timeout=120)
     time.sleep(1.0)

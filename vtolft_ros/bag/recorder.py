@@ -364,8 +364,11 @@ def main(args: list[str] | None = None) -> int:
             except Exception:
                 pass
         rclpy.try_shutdown()
-        for s, h in old.items():
-            signal.signal(s, h)
+        # the handlers stay until the process exits: a signal during the DDS teardown (ros2 launch
+        # escalating to SIGTERM on a loaded machine) must not kill it after the bag is complete
+        if args is not None:     # called in-process (tests): give the caller its handlers back
+            for s, h in old.items():
+                signal.signal(s, h)
     return code
 
 
