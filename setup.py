@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """ament_python package vtolft_ros (setuptools; builds with pip and with colcon).
 
 Executables must end up in <prefix>/lib/vtolft_ros/ for `ros2 run vtolft_ros X`:

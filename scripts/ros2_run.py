@@ -1,4 +1,5 @@
 #!/usr/bin/env python3
+# SPDX-License-Identifier: Apache-2.0
 """Stand-in for `ros2 run PACKAGE EXECUTABLE [ARGS...]` (ros2cli is not on PyPI).
 
     .venv/bin/python scripts/ros2_run.py vtolft_ros plant_simulator --ros-args -p use_sim_time:=true

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Shared test setup: isolate ROS 2 traffic of this test process, make the ament index find us.
 
 Runs at import time, i.e. before any test module (and so before rclpy) is imported:

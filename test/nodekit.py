@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Node objects under test without DDS publishing: a private rclpy context and recording publishers.
 
 Shared by the handler tests (test_reliability_nodes.py) and the fuzz tests (test_fuzz.py).

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """vtolft analyze / compare: metric definitions on synthetic signals, bag round trip, report, streaming."""
 
 from __future__ import annotations

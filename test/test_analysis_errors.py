@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bad input to vtolft analyze / compare: a one-line error (exit 2) or a clearly marked partial analysis."""
 
 from __future__ import annotations

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Attitude loop: torque command (24) with Q_r of (23), estimator (25)-(27), command filter for omega_c."""
 
 import math

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bag writer/reader: rosbag2 Jazzy MCAP layout, round trips through three readers, truncation, errors."""
 
 from __future__ import annotations

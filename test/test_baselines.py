@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The baselines the paper compares against: nonsingular (no estimator), observer, PID (PX4-style cascade).
 
 Each stabilises hover and tracks the fault-free experiment circle; the observer with L = 1/alpha is the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``vtolft bench``: smoke tests only. Timings depend on the machine: nothing here asserts a speed."""
 
 import json

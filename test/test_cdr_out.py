@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The nodes' direct CDR serializers and fast readers agree with rclpy's (de)serialisation.
 
 Every serializer in vtolft_ros.nodes.cdr_out must produce bytes that rclpy deserializes into

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Closed loop in-process: the proposed controller tracks the paper's scenarios; the baseline without estimator
 does not survive the Table 1 faults; the estimators estimate the true lumped disturbances."""
 

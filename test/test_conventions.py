@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """ROS packaging conventions: license, package.xml, dependencies, lint (ruff for ament_flake8/pep257), SPDX.
 
 ruff's rule set and why it differs from ament_flake8 / ament_pep257 is written down in ruff.toml.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Dynamics estimator (eqs. 12-14, 25-27) and the disturbance-observer baseline.
 
 Convention (eqs. 13-14): for x' = f + d with f known, the estimator filters x and -f (the position

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The controllers' fast odometry path reads the same values rclpy's deserialisation does."""
 
 from hypothesis import given, settings, strategies as st

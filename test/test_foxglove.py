@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Foxglove: the live view of `vtolft run --foxglove` (WebSocket protocol) and Foxglove's own reader
 stack on a `vtolft sim` bag and a `vtolft run` bag (../shared/foxglove-check: @mcap/core,
 @foxglove/rosmsg, @foxglove/rosmsg2-serialization, as the Foxglove app uses them).

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Property-based fuzzing (hypothesis): message handlers, config loaders, the bag reader.
 
 * handlers: the nodes' callbacks, called directly on real node instances (rclpy initialised, own

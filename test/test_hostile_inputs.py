@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Issue 15, in-process: hostile or broken peers on the loop topics, honest exit codes, bad files.
 
 Each test reproduces one defect of issue 15 (numbers in the test names) on the node objects, the
@@ -344,7 +345,7 @@ def test_d9_a_crashed_vehicle_exits_3(tmp_path, capsys):
 
 
 def test_d13_duration_and_time_scale_are_bounded(capsys, nodes):
-    from vtolft_ros.cli import build_parser, main
+    from vtolft_ros.cli import build_parser
     from vtolft_ros.nodes.common import StartupError
     from vtolft_ros.orchestrate import validate_run_args
     try:   # a subprocess: before the fix this never ended

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Issue 15 on real processes and real DDS: a hostile second publisher in the run's domain (lockstep
 and realtime), a crash, the orchestrator SIGKILLed.
 

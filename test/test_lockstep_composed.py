@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Lockstep `vtolft run` composes the three nodes in one process by default (issue 16): the bag and
 the results are the same, message for message, as with one process per node (``--no-composed``)."""
 

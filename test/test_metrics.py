@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Metrics on synthetic signals with known answers (MD/SD pooled over axes, RMSE, max, CT, EC)."""
 
 import math

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Rotor mixer of Remark 1: forward map, exact inverse, per-rotor saturation."""
 
 import numpy as np

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Packaging: the three ways the package gets installed all give a working ROS 2 layout.
 
 a. the editable install made by scripts/setup_venv.sh in this venv (what `ros2 run` would use),

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Parameters: defaults, presets, validation messages, the paper's conditions, file round trips."""
 
 import dataclasses

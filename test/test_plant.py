@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The RK4 plant of eqs. (1)-(6): faults, conservation laws, equilibria, ground contact, convergence order, drag."""
 
 import math

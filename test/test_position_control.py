@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Position loop: force command (11), estimator wiring (12)-(14), thrust (15), extraction (17), Proposition 1, (19)."""
 
 import math

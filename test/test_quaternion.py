@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Quaternion and rotation math (eqs. 3, 5, 20): algebraic properties checked against independent numpy forms."""
 
 import math

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The README stays true: topic table, the CI command, bundled names."""
 
 import re

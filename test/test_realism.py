@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Realism in the pure core: measured state (noise, latency, rate), gusts, intermittent faults, model error.
 
 All in-process (no DDS); the ROS lockstep agreement of the same options is in test_realism_ros.py.

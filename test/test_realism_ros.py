@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Realism through the ROS loop: measured odometry in lockstep equals the in-process run; gusts, intermittent
 faults and a controller model error recorded in the bag; controllers' model.* parameters vs the plant's vehicle.*."""
 

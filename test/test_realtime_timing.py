@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The realtime loops' timing statistics are bounded and exact over their window (issue 15 defect 6).
 
 Before: ``StepTimer.periods`` kept every period (+12 kB/s at 200 Hz) and ``np.percentile`` ran over the

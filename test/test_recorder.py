@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The recorder node as a real subprocess: exact counts on SIGINT, sim time, recovery after SIGKILL."""
 
 from __future__ import annotations

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bad inputs, stale data, failsafes and parameter checks of the three nodes, in-process.
 
 The nodes are real rclpy nodes (own Context, not spun): their callbacks are called directly with

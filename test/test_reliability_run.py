@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Reliability of `vtolft run` on real processes and real DDS: garbage inputs, signals, killed
 processes (nodes and the recorder), a frozen position controller in realtime (the failsafe and its
 recovery), isolation of concurrent runs, validation before anything

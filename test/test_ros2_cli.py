@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """What the README promises a ROS user, checked with the real ros2 command line.
 
 The ros2 CLI (ros2cli, launch) is not on a registry here: ``../shared/ros2-tools/install.sh .venv

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The ROS 2 closed loop on real processes and real DDS: lockstep agreement, bag, parameters, failures."""
 
 import json

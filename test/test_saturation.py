@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The smooth saturation F_{a,b} of the Notations section (used in eq. 11) and the Proposition 3 property."""
 
 import math

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bundled scenarios carry the paper's numbers (Section 5, Tables 1, 3, 5); trajectories are analytic."""
 
 import math

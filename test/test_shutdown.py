@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """SIGINT while the realtime loop runs: every process exits cleanly (no traceback, no warning storm).
 
 The plant's realtime loop runs in a thread of its own; before the fix, SIGINT ended the executor

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """vtolft reproduce / vtolft sweep: the loss-of-tracking criterion, bisection, the sweep's batched runs (equal to
 simulate()), the outputs, the Dask path, and a quick reproduce run."""
 

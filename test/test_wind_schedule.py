@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Seeded Dryden turbulence, mean wind, and the fault/wind schedules (Tables 1, 3, 5) with their validation."""
 
 import math

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """vtolft_ros: dynamics-estimator based robust fault-tolerant control for VTOL UAVs (ROS 2 Jazzy).
 
 Implements Xu, Ahn et al., "Dynamics estimator based robust fault-tolerant control for VTOL UAVs

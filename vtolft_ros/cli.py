@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The ``vtolft`` command-line tool.
 
     vtolft sim SCENARIO [--controller NAME] [--json] [--out BAGDIR]   in-process closed loop

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The package's exception hierarchy: every error raised on purpose derives from VtolftError.
 
 Messages say what was wrong and what to do about it.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``vtolft run``: the ROS 2 closed loop as separate processes, recorded to a rosbag2 MCAP bag.
 
 Starts the recorder, position_controller, attitude_controller and plant_simulator (the same
@@ -37,7 +38,7 @@ from pathlib import Path
 
 import yaml
 
-from .errors import EXIT_CANNOT_KEEP_UP, EXIT_CRASHED, ConfigError, RunError, VtolftError
+from .errors import EXIT_CANNOT_KEEP_UP, ConfigError, RunError, VtolftError
 from .topics import ALL_TOPICS, DEFAULT_NAMESPACE, resolve
 
 NODES = ("position_controller", "attitude_controller", "plant_simulator")
@@ -623,7 +624,7 @@ class Run:
         finally:
             if bar is not None:
                 bar.close()
-            codes = self._stop_all()
+            self._stop_all()
             node.destroy_node()
             try:
                 rclpy.shutdown()

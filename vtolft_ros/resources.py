@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Where the package's installed resources (config/*.yaml, config/scenarios/*.yaml) are.
 
 No ROS imports at module level; ament_index_python is only tried as one of the fallbacks.

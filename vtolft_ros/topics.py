@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Topic names, message types, units and frames of the closed loop (no ROS imports).
 
 All names are relative to the vehicle namespace (default ``/vtol``), so they remap with it.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bag analysis: the paper's metrics, fault-phase metrics, figures and reports (no rclpy needed).
 
 - :func:`load_run` (``rundata``): a bag -> position-tick / attitude-tick numpy series (streaming).

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Fast extraction of the loop's message fields straight from CDR bytes (no message objects).
 
 The generic schema decoder (``mcap_ros2``) builds a Python object per message (an Odometry with

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``vtolft analyze``: everything computed from one bag, as one JSON-ready dict.
 
 The summary keys are those of ``vtolft sim --json`` / ``vtolft run --json`` with the same meaning

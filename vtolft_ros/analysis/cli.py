@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``vtolft analyze`` and ``vtolft compare`` (picked up by vtolft_ros.cli through ``add_parsers``).
 
     vtolft analyze BAG [--json] [--out DIR] [--no-report] [metric options]

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``vtolft compare``: several bags side by side in the paper's table layout (Tables 2, 4, 6).
 
 Strategy label = controller, or scenario/controller when the scenarios differ (then a warning),

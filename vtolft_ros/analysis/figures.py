@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The report's figures (matplotlib object API, Agg canvas, PNG): the paper's Figs. 2-5, 10-12, 15-16.
 
 Every time plot marks the fault onsets (vertical dashed red lines, the new fault vector written at

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The per-bag report: ``report.md`` + the figures + ``analysis.json`` in one directory.
 
 :func:`write_report` is what the orchestrator calls after a run and what ``vtolft analyze`` does.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Load a run's time series from a bag into the same arrays the in-process loop returns.
 
 ``pos``: one sample per position tick: odometry whose stamp matches a ``reference`` message

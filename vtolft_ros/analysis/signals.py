@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Signal-level metrics of the bag analysis beyond the paper's (pure numpy, tested on synthetic signals).
 
 The paper's metrics (MD, SD, RMSE, max, per-axis, CT, EC) are :mod:`vtolft_ros.core.metrics`; these

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """rosbag2 (Jazzy, MCAP storage) bags written and read without rosbag2.
 
 * :mod:`.msgdefs` — complete ``ros2msg`` definitions and ``RIHS01`` hashes, as rosbag2 stores them.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Message definitions and type hashes, found the way rosbag2 finds them (no rclpy import).
 
 ``message_definition(type_name)`` returns the ``ros2msg`` text rosbag2 (Jazzy,

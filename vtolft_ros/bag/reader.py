@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Read rosbag2 MCAP bags (ours or any other tool's) without rclpy, streaming, tolerant of truncation.
 
 ``open_bag(path)`` / ``BagReader(path)`` accept a bag directory (``metadata.yaml`` is used if present,

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``recorder``: record topics to a rosbag2 MCAP bag, as ``ros2 bag record -s mcap`` would.
 
 Run as ``ros2 run vtolft_ros recorder --ros-args -p output:=runs/x/bag`` or

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Write an in-process run (``vtolft sim --out``) as the same rosbag2 MCAP bag the ROS loop records.
 
 Same topics, types, frames and stamps as the three-process lockstep loop (log time = sim time),

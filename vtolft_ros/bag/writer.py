@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Write rosbag2 (Jazzy) MCAP bags without rosbag2: what ``ros2 bag record -s mcap`` writes.
 
 A bag is a directory ``<dir>/`` holding ``<dir-name>_0.mcap`` and ``metadata.yaml``:

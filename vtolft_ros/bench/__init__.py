@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``vtolft bench``: how fast each layer runs, each figure beside a baseline measured in the same run.
 
 Parts (``--only``):

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``vtolft bench [--json] [--quick] [--only PARTS] [--out FILE] [--keep DIR]``."""
 
 from __future__ import annotations

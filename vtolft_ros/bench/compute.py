@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Benchmarks of the pure core (no ROS): controller step time, in-process loop speed, sweep throughput."""
 
 from __future__ import annotations

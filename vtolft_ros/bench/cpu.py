@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """CPU time of the bench's child processes over a wall window (Linux /proc; elsewhere: nothing).
 
 A background thread samples, every ``interval`` s, the user+system CPU time of this process and

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Run a module under cProfile with a CPU-time clock (the main thread's): ``python -m
 vtolft_ros.bench.cpuprofile OUT.prof MODULE [args...]``.
 

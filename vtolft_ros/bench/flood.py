@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Test publisher for the recorder benchmark: N messages at increasing aggregate rates.
 
 ``python -m vtolft_ros.bench.flood --prefix /bench --step RATE:COUNT [--step ...]``

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Per-message CPU cost of the loop's message types, without DDS, on the paths the nodes use, beside
 the generic rclpy path.
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The bare three-process lockstep loop: the real loop's message pattern with no physics and no control.
 
 Run as ``python -m vtolft_ros.bench.pingloop ROLE [options]`` (the bench starts three of them in

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Benchmarks on real processes and real DDS: lockstep loop, bare ping loop, composed loop,
 realtime jitter, recorder throughput, and a profiled lockstep run.
 

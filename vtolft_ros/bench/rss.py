@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Resident memory of a command's process tree over time (a soak test of a long run).
 
 ``python -m vtolft_ros.bench.rss --out rss.json --interval 10 -- vtolft run hover --mode realtime --duration 600``

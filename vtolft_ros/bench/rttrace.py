@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Run a node module with its callbacks and garbage collections timed: ``python -m
 vtolft_ros.bench.rttrace OUT.json MODULE [args...]``.
 

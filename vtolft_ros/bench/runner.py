@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Run the selected benchmark parts, collect one JSON document, render the table."""
 
 from __future__ import annotations

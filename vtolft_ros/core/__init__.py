@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Pure core of vtolft_ros: control laws, estimators, mixer, plant, wind, faults, scenarios.
 
 Nothing in this package imports rclpy or message packages; the same code runs in-process (tests,

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Attitude loop of the paper: torque command (24), estimator (25)-(27), command filter, mixer.
 
 Frames: q rotates body to world (scalar-first); omega in body (rad/s); torques in body (N m).

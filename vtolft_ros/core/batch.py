@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Batched (vectorised) closed loop: N vehicles with the same controller and parameters, numpy over N.
 
 The same control laws, plant, RK4, wind and multi-rate schedule as :func:`vtolft_ros.core.simulation.simulate`,

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Second-order command filter on the command quaternion (the paper's ref. [32]).
 
 Each component of q_c passes through x'' = wn^2 (u - x) - 2 zeta wn x', discretised exactly

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Controller factory: the same constructors serve the in-process loop and the ROS 2 nodes.
 
 - ``proposed``: force command (11) + dynamics estimator (12)-(14); torque (24) + estimator (25)-(27).

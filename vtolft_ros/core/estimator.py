@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """First-order-filter dynamics estimator (eqs. 12-14 and 25-27), discretised exactly.
 
 For a system x' = f + d with known f and unknown d, filter x and -f through alpha y' + y = input

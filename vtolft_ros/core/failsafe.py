@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Offboard-loss failsafe of the attitude controller (pure Python, no rclpy; not the paper's law).
 
 PX4 anchor: when offboard setpoints stop for ``COM_OF_LOSS_T`` (default 1 s) PX4 switches to a

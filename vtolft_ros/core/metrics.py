@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tracking metrics of the paper (Tables 2, 4, 6) and the ones engineers look at.
 
 Definitions (PAPER_NOTES; the paper defines none of them):

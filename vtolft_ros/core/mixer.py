@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Rotor mixer of Remark 1: exact inverse of the thrust/torque map, per-rotor saturation.
 
 Forward map (rotor thrusts f_i in N to body wrench), with l the arm length and C the yaw moment

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The 'Observer' baseline's estimator: the classic nonlinear disturbance observer (refs. [11, 18, 33]).
 
 For x' = f(x, u) + d:  d^ = xi + L x,  xi' = -L xi - L (L x + f(x, u)).  Then d^' = L (d - d^),

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Typed, validated parameters (one source of truth), loaded from ROS 2 params-format YAML.
 
 Every field carries its unit, a description and an admissible range in its metadata; the ROS nodes

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """PX4-style cascaded PID baseline (the paper's Section 6.2.2 comparison), with an explicit unit conversion.
 
 The cascade follows PX4's multicopter controllers (PositionControl, AttitudeControl, RateControl),

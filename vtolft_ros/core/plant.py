@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The simulated VTOL plant: eqs. (1)-(6), quaternion state, RK4, faults, drag, ground contact.
 
 State (world ENU / body FLU): p (m), v (m/s, world), q (body -> world, scalar-first), w (rad/s,

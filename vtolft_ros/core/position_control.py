@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Position loop of the paper: bounded force command (11), estimator (12)-(14), thrust (15), extraction (17).
 
 Frames: world ENU, z up; gravity -g e3. Inputs p, v (world, m and m/s), reference p0, p0', p0''.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Quaternion and rotation math of the paper (eqs. 3, 5, 20), scalar-first, Hamilton convention.
 
 ``q = (q0, q1, q2, q3)`` is a unit quaternion rotating body vectors into the world frame:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The paper's smooth saturation F_{a,b} (Notations, used in eq. 11)."""
 
 from math import exp

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Scenarios: trajectory, initial state, fault and wind schedules, preset and overrides.
 
 A scenario file (``config/scenarios/<name>.yaml``, or any path) looks like::

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Fault and wind schedules: piecewise tables (the paper's Tables 1, 3, 5) with optional ramps.
 
 A schedule is a list of entries, in time order, each one of:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Measured state: what the controllers receive instead of the plant's true state (no ROS).
 
 The paper's experiments (Section 6) fed the controllers motion-capture position and velocity and

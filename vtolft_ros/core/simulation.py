@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The in-process closed loop: the exact multi-rate schedule of the ROS 2 lockstep loop.
 
 At plant tick k (t = k dt, dt = 1/plant rate): fault and wind events with time <= t take effect;

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Reference trajectories with analytic p0, p0', p0'' (world ENU, m, m/s, m/s^2).
 
 - ``circle``: p0 = c + [r cos(w t + phi), r sin(w t + phi), h (1 - exp(-k t))] — the paper's

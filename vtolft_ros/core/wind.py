@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Wind: a mean wind (set by a schedule or at run time) plus optional seeded Dryden turbulence.
 
 The paper's wind model (its ref. [34]) is not available (PAPER_NOTES); wind acts through the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """attitude_controller node: the paper's attitude loop at 200 Hz (eqs. 20-27) and the mixer (Remark 1).
 
 Subscribes: ``odometry``, ``attitude_setpoint`` + ``thrust_setpoint`` (paired by stamp).

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The loop's outgoing messages serialized straight to CDR bytes (no message objects).
 
 ``Publisher.publish(bytes)`` sends already-serialized data (``rcl_publish_serialized_message``):

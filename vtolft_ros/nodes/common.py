@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """What every vtolft node shares: parameters from the core's dataclasses, validation, spinning.
 
 Parameters: every field of :class:`vtolft_ros.core.params.Params` is declared as ``group.field``

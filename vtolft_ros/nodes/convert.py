@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Message <-> core tuple conversions (the only place that knows both).
 
 Stamps carry sim time: t (s, float) <-> builtin_interfaces/Time via integer nanoseconds.

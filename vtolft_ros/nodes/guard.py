@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Input validation of every subscribed topic, per-topic rejection counters, output checks.
 
 Every message a node takes in goes through one of the ``check_*`` functions below before it can

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """loop: the three nodes composed in one process on one executor (``vtolft run --composed``).
 
 ``ros2 run vtolft_ros loop --ros-args --params-file FILE -r __ns:=/vtol`` runs position_controller,

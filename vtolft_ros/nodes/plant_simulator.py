@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """plant_simulator node: the 6-DOF plant (eqs. 1-6) with faults and wind; owns sim time (/clock).
 
 Subscribes: ``rotor_thrust_cmd`` (JointState effort, N), ``fault`` (Float64MultiArray, 4 values

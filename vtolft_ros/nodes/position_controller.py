@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """position_controller node: the paper's position loop at 120 Hz (eqs. 11-15, 17).
 
 Subscribes: ``odometry`` (nav_msgs/Odometry), ``reference_in`` (MultiDOFJointTrajectory, optional

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Realtime timing of the control loops: bounded period statistics, collection in the slack, pacing.
 
 Nothing here imports rclpy (the statistics are tested in-process).

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """scenario_player node: plays a scenario's fault/wind schedule on the real topics at sim time.
 
 ``ros2 run vtolft_ros scenario_player --ros-args -p scenario:=case2 -p readers:=2 -r __ns:=/vtol``

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``vtolft reproduce``, ``vtolft sweep`` and ``vtolft robustness`` (picked up by vtolft_ros.cli through ``add_parsers``)."""
 
 from __future__ import annotations

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """``vtolft reproduce``: every scenario of the paper's Sections 5 and 6 with the controllers it compares,
 one bag per run, and DIR/REPRODUCTION.md with our numbers beside the paper's Tables 2, 4 and 6, figures,
 and a verdict per claim.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Robustness study: tracking error vs measurement noise, latency and model error on Case II.
 
 For the proposed controller and the three baselines (nonsingular, observer, pid), in-process runs of

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The fault-tolerance envelope: the largest loss of effectiveness each controller tolerates.
 
 For each controller, fault set (rotor 1 alone, rotors 1+2 together, each rotor alone), mean wind speed
