@@ -221,7 +221,7 @@ def test_param_dump_loads_back_as_a_params_file(live_run, tmp_path):
         try:
             proc.wait(30)
         except subprocess.TimeoutExpired:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL)    # `ros2 run` and the node it started
             proc.wait()
         lease.release()
     assert proc.returncode == 0, log.read_text()
@@ -248,7 +248,11 @@ def test_topic_pub_fault_then_late_joiners_get_it_at_once(live_run, tmp_path):
         time.sleep(1.0)
     finally:
         os.killpg(rec.pid, signal.SIGINT)
-        rec.wait(30)
+        try:
+            rec.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(rec.pid, signal.SIGKILL)
+            rec.wait()
     msg = yaml.safe_load(echo.split("---")[0])
     assert msg["position"] == pytest.approx([0.3, 0.0, 0.0, 0.0]), msg
     stamp_ns = msg["header"]["stamp"]["sec"] * 10**9 + msg["header"]["stamp"]["nanosec"]
