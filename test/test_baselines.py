@@ -87,8 +87,10 @@ def test_observer_with_L_one_over_alpha_equals_the_dynamics_estimator_closed_loo
     np.testing.assert_allclose(b.att["q"], a.att["q"], atol=1e-9, rtol=0)
     np.testing.assert_allclose(b.pos["u_hat"], a.pos["u_hat"], atol=1e-7, rtol=0)
     # and the paper's gains (L_p = 0.6, L_a = 2) fly a visibly different trajectory
+    # (here they touch the ground at 13.5 s: compare the common part)
     c = simulate(sc, controller="observer", duration=14.0)
-    assert np.abs(c.pos["p"] - a.pos["p"]).max() > 1e-3
+    n = min(len(c.pos["p"]), len(a.pos["p"]))
+    assert np.abs(c.pos["p"][:n] - a.pos["p"][:n]).max() > 1e-3
 
 
 # ------------------------------------------------------------------------------------------------
@@ -197,3 +199,4 @@ def test_batch_equals_scalar_simulate(controller):
         np.testing.assert_allclose(row["p0"], ref.pos["p0"], atol=1e-12, rtol=0)
         assert row["crashed"] == ref.crashed
         assert row["ec_n"] == pytest.approx(ref.metrics["ec_n"], rel=1e-9)
+

@@ -100,12 +100,10 @@ def bare_loop(n: int, pos_div: int, att_div: int, events) -> float:
         while ei < ne and events[ei][0] <= t + 1e-9:
             ei += 1
         att_due = k % att_div == 0
-        if k % pos_div == 0:
-            acc += x[0]
+        if k % pos_div == 0:        # position tick: envelope check + position step
+            acc += x[0] + x[1]
         if att_due:
             acc += x[6]
-        if k % 600 == 0:
-            acc += 1.0
     return time.perf_counter() - w0
 
 

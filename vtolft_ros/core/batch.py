@@ -30,7 +30,8 @@ from .command_filter import discretise_second_order
 from .params import Params
 from .pid import conversion as pid_conversion, _lpf_coeff
 from .plant import initial_state
-from .simulation import DIVERGENCE_M, TOUCHDOWN_REF_Z, loop_divisors
+from .envelope import envelope_code
+from .simulation import loop_divisors
 from .wind import Turbulence
 
 _TRAJ_KINDS = ("circle", "hover", "figure_eight")
@@ -596,7 +597,8 @@ class Batch(_Rows):
         self.motor = np.zeros((4, n))
         self.airborne = self.X[2] > 0.05
         self.ever_airborne = self.airborne.copy()
-        # 0 = no; 1 ground impact; 2 non-finite; 3 diverged; 4 flipped; 5 unplanned touchdown (simulation.check_envelope)
+        # crash codes of vtolft_ros.core.envelope: 0 = no; 1 ground impact; 2 non-finite; 3 diverged; 4 flipped;
+        # 5 unplanned touchdown
         self.crashed = np.zeros(n, dtype=np.int64)
         self.k = np.zeros(n, dtype=np.int64)
         self.qc = np.zeros((4, n))
@@ -732,6 +734,7 @@ class Batch(_Rows):
         if pos_due:
             ref = self.traj(t)
             self.ref0 = np.array(ref[0])
+            self._check_envelope()
             if record is not None:
                 record(self, t, ref)
             qc, thrust = self.pos.step((X[0], X[1], X[2]), (X[3], X[4], X[5]), ref[0], ref[1], ref[2])
@@ -742,28 +745,21 @@ class Batch(_Rows):
         wind = self.wmean + self.turb[self.turb_id, self.k].T
         fa = self._plant_step(self.cmd, self.fault, wind)
         if k0 % self.att_div == 0:
-            live = self.end_k < 0          # as simulate(): samples up to and including the crash tick
+            live = self.end_k < 0          # as simulate(): samples before the row's end time
             self.ec_sum = self.ec_sum + np.where(live, ((fa[0] + fa[1]) + fa[2]) + fa[3], 0.0)
             self.ec_n = self.ec_n + live
-        if k0 % (self.pos_div * self.att_div) == 0:
-            due = (self.k % 600) == 0      # simulate() checks at its ticks k = 0, 600, ... (rows' k may differ)
-            if due.any():
-                self._check_envelope(due)
         self.k = self.k + 1
         return pos_due
 
-    def _check_envelope(self, due):
+    def _check_envelope(self):
+        """The envelope check of vtolft_ros.core.envelope at a position tick, on the state at this tick against
+        this tick's reference; a row that violates it ends HERE (end_k = this tick, as simulate())."""
         X = self.X
-        d = np.sqrt((X[0] - self.ref0[0]) ** 2 + (X[1] - self.ref0[1]) ** 2 + (X[2] - self.ref0[2]) ** 2)
-        q0, q1, q2, q3 = X[6], X[7], X[8], X[9]
-        bz = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
-        ok = (self.crashed == 0) & due
-        div = ok & (d > DIVERGENCE_M)
-        self.crashed = np.where(div, 3, self.crashed)
-        flip = (self.crashed == 0) & due & self.airborne & (np.arccos(np.clip(bz, -1.0, 1.0)) > math.pi / 2)
-        self.crashed = np.where(flip, 4, self.crashed)
-        down = (self.crashed == 0) & due & self.ever_airborne & ~self.airborne & (self.ref0[2] > TOUCHDOWN_REF_Z)
-        self.crashed = np.where(down, 5, self.crashed)
+        code = envelope_code(X[0:3], self.ref0, X[6:10], self.airborne, self.ever_airborne)
+        newly = (self.crashed == 0) & (code != 0)
+        if newly.any():
+            self.crashed = np.where(newly, code, self.crashed)
+            self.end_k = np.where(newly & (self.end_k < 0), self.k, self.end_k)
 
     def _plant_step(self, f_cmd, fault, wind):
         fm = self.fm
@@ -881,7 +877,8 @@ def _concat_rows(olds, new):
 def simulate_batch(scenarios, controller=None, params=None, duration=None):
     """Run scenarios as one batch (same controller and parameters). Returns a list of dicts per row:
     ``t``, ``p``, ``p0`` at position ticks (like SimResult.pos), ``crashed``, ``end_time``, ``ec_n``.
-    Rows that crash keep their series up to (and including) the tick of the crash, like simulate()."""
+    Rows that crash keep their series before their end time, like simulate(): up to the tick whose plant step
+    crashed, or up to (excluding) the position tick at which the envelope check failed."""
     dur = duration if duration is not None else max(sc.duration for sc in scenarios)
     b = Batch.from_scenarios(scenarios, controller, params, horizon_s=dur)
     n_ticks = int(round(dur / b.dt))
@@ -892,7 +889,13 @@ def simulate_batch(scenarios, controller=None, params=None, duration=None):
         ps.append(batch.X[0:3].copy())
         p0s.append(np.array(ref[0]))
 
-    b.run(n_ticks, record=rec)
+    done = 0
+    while done < n_ticks:             # in blocks, stopping once every row has ended (crashed)
+        step = min(600, n_ticks - done)
+        b.run(step, record=rec)
+        done += step
+        if (b.end_k >= 0).all():
+            break
     T = np.array(ts)          # (K, N)
     P = np.array(ps)          # (K, 3, N)
     P0 = np.array(p0s)

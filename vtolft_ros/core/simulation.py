@@ -2,7 +2,9 @@
 """The in-process closed loop: the exact multi-rate schedule of the ROS 2 lockstep loop.
 
 At plant tick k (t = k dt, dt = 1/plant rate): fault and wind events with time <= t take effect;
-if the position loop is due (k divisible by plant_rate/120) it computes on the state at t; then,
+if the position loop is due (k divisible by plant_rate/120), the state at t is checked against the
+flight envelope with the reference of this tick (vtolft_ros.core.envelope: a violation ends the run
+at t) and the position loop computes on the state at t; then,
 if the attitude loop is due, it computes on the same state with the newest attitude setpoint;
 then the plant advances one RK4 step with the rotor commands held (zero-order hold). The ROS 2
 lockstep loop (vtolft_ros.nodes) reproduces this order, so both runs agree to rounding.
@@ -15,6 +17,9 @@ on ``params`` (the truth).
 
 Samples are recorded at every position tick (120 Hz) and attitude tick (200 Hz); the recorded
 state is the true one (the metrics use it), the measured one is in ``*_meas`` when sensors are on.
+A run that crashes keeps the samples before its end time: a crash the plant detects in the step from
+t to t + dt ends the run at t + dt; an envelope violation found at a position tick (on the TRUE state,
+not the measurement) ends it at that tick.
 """
 
 from __future__ import annotations
@@ -27,15 +32,12 @@ import numpy as np
 
 from ..errors import ConfigError
 from .controllers import make_attitude_controller, make_position_controller
+from .envelope import DIVERGENCE_M, TOUCHDOWN_REF_Z, check_envelope  # noqa: F401 (re-exported)
 from .metrics import convergence_time, energy_consumption, tracking_metrics
 from .plant import Plant, initial_state
-from .quaternion import tilt_angle
 from .scenario import Scenario, apply_model_error
 from .sensors import SensorModel
 from .wind import WindField
-
-DIVERGENCE_M = 50.0       #: |p - p0| beyond which a run is ended as diverged (m)
-TOUCHDOWN_REF_Z = 0.3     #: back on the ground while the reference is above this height (m) = crash
 
 
 def loop_divisors(params):
@@ -130,6 +132,7 @@ class ClosedLoop:
         self.t_att = 0.0
         self.n_pos = 0
         self.n_att = 0
+        self.stopped = False      #: True once the envelope check ended the run (at time self.k * self.dt)
 
     def apply_events(self, t):
         fe, we = self.fault_events, self.wind_events
@@ -141,7 +144,11 @@ class ClosedLoop:
             self._wi += 1
 
     def tick(self):
-        """One plant tick: events, due controllers, one plant step. Returns True on an attitude tick."""
+        """One plant tick: events, due controllers, one plant step. Returns True on an attitude tick.
+
+        On a position tick the envelope is checked first (state at t, the reference of this tick): on a
+        violation ``plant.crashed`` is set, ``stopped`` becomes True and the tick ends there (no control,
+        no plant step; ``k`` stays at the tick, so the run's end time is t)."""
         k = self.k
         t = k * self.dt
         self.apply_events(t)
@@ -157,6 +164,12 @@ class ClosedLoop:
                 self.meas = x
         if pos_due:
             ref = self.ref = self.traj(t)
+            if self.plant.crashed is None:
+                reason = check_envelope(self.plant, ref[0])
+                if reason:
+                    self.plant.crashed = reason
+                    self.stopped = True
+                    return False
             c0 = time.perf_counter()
             out = self.pos.step(x[0:3], x[3:6], ref[0], ref[1], ref[2])
             self.t_pos += time.perf_counter() - c0
@@ -193,6 +206,9 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
         t = k * loop.dt
         x = plant.state
         loop.tick()
+        if loop.stopped:           # envelope violation at this position tick: the run ends at t
+            end_reason = "crashed: " + plant.crashed
+            break
         if record:
             if loop.fault is not last_fault:
                 faults.append((t, loop.fault))
@@ -235,12 +251,6 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
         if plant.crashed is not None:
             end_reason = "crashed: " + plant.crashed
             break
-        if k % 600 == 0:
-            reason = check_envelope(plant, loop.ref[0])
-            if reason:
-                plant.crashed = reason
-                end_reason = "crashed: " + reason
-                break
     wall = time.perf_counter() - wall0
     res = SimResult(scenario=scenario.name, controller=loop.controller, duration_s=round(loop.k * loop.dt, 9),
                     pos=_arrays(pos), att=_arrays(att), faults=faults, end_reason=end_reason,
@@ -261,18 +271,6 @@ def _arrays(series: dict) -> dict:
         x = np.asarray(series["x_meas"], float).reshape(-1, 13)
         out.update(p_meas=x[:, 0:3], v_meas=x[:, 3:6], q_meas=x[:, 6:10], w_meas=x[:, 10:13])
     return out
-
-
-def check_envelope(plant, p0) -> str | None:
-    """Reason to end a run early beyond a crash the plant detected: divergence or flipping."""
-    s = plant.state
-    if math.dist(s[0:3], p0) > DIVERGENCE_M:
-        return f"diverged: |p - p0| > {DIVERGENCE_M:g} m"
-    if plant.airborne and tilt_angle(s[6:10]) > math.pi / 2:
-        return "flipped: tilt > 90 deg"
-    if plant.ever_airborne and not plant.airborne and p0[2] > TOUCHDOWN_REF_Z:
-        return f"unplanned touchdown: on the ground while the reference is at z = {p0[2]:.2f} m"
-    return None
 
 
 def run_metrics(pos: dict, att: dict, steady_state_start: float, ct_threshold: float, ct_hold: float) -> dict:

@@ -3,7 +3,10 @@
 
 Subscribes: ``rotor_thrust_cmd`` (JointState effort, N), ``fault`` (Float64MultiArray, 4 values
 v_i in [0, 1)), ``wind`` (Vector3Stamped, mean wind m/s, world). Inputs take effect at the next
-plant step.
+plant step. ``reference`` (the reference the position controller used) for the flight-envelope check
+(vtolft_ros.core.envelope) at every position tick: the newest one stamped at or before the tick (in
+lockstep the tick's own, or the previous position tick's if that message has not been taken yet);
+the scenario's trajectory until the first arrives.
 Publishes: ``/clock`` (lockstep: at ``clock_rate``, 40 Hz by default as ``ros2 bag play`` does, and at
 input barriers and the end; realtime: with every odometry), ``odometry`` (at every position and
 attitude tick), ``rotor_thrust`` (actual f_i, at attitude ticks), ``disturbance/force`` and
@@ -49,10 +52,12 @@ from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ..core.plant import Plant, initial_state
+from ..core.envelope import check_envelope
 from ..core.sensors import SensorModel, sensors_from_spec
-from ..core.simulation import check_envelope, loop_divisors
+from ..core.simulation import loop_divisors
 from ..core.wind import WindField
 from ..errors import ConfigError
 from . import cdr_out as O
@@ -201,6 +206,8 @@ class PlantSimulatorNode(VtolftNode):
         self._stall_timer = self.create_timer(1.0, self.check_stall, clock=steady)
         self._discovered_at = None
         self.traj = sc.trajectory()
+        self.ref_used = None       # (stamp_ns, p0) newest reference from the position controller
+        self.create_subscription(MultiDOFJointTrajectory, "reference", self.on_reference, LOOP_QOS, raw=True)
         self.get_logger().info(f"plant at {prm.plant.rate_hz:g} Hz, mode {self.mode}, scenario {sc.name}, "
                                f"duration {self.duration:g} s")
 
@@ -269,6 +276,28 @@ class PlantSimulatorNode(VtolftNode):
             self.guard.reject(topic, f"undecodable message ({exc})", "; not counted as a scheduled input")
             return
         (self.on_fault if topic == "fault" else self.on_wind)(msg)
+
+    def on_reference(self, data):
+        """The reference the position controller used (serialized): kept for the envelope check."""
+        from ..analysis._cdr import CdrError, parse_reference
+        try:
+            t_ns, ref = parse_reference(data)
+            p0 = tuple(float(x) for x in ref[0])
+            if not all(math.isfinite(x) for x in p0):
+                raise ValueError("non-finite p0")
+        except (CdrError, ValueError, TypeError, IndexError):
+            return      # the position controller's own guard rejects bad references; keep the last good one
+        cur = self.ref_used
+        if cur is None or t_ns >= cur[0]:
+            self.ref_used = (t_ns, p0)
+
+    def envelope_reference(self, k):
+        """p0 for the envelope check at tick k: the newest reference used at or before the tick, else the scenario's."""
+        cur = self.ref_used
+        t_ns = int(round(k * 1e9 * self.dt))
+        if cur is not None and cur[0] <= t_ns + 1000:
+            return cur[1]
+        return self.traj(k * self.dt)[0]
 
     def on_fault(self, msg):
         marked = _fault_marked(msg)
@@ -427,7 +456,14 @@ class PlantSimulatorNode(VtolftNode):
             self.fault_published = self.fault
 
     def step_tick(self, k, t_ns):
+        """One plant step; on a position tick the envelope check first (state at this tick, the reference in use):
+        a violation sets plant.crashed and ends the run at this tick (no step, k unchanged)."""
         plant = self.plant
+        if k % self.pos_div == 0 and plant.crashed is None:
+            reason = check_envelope(plant, self.envelope_reference(k))
+            if reason:
+                plant.crashed = reason
+                return
         w = self.wind.step(k * self.dt)
         plant.step(self.rotor_cmd, self.fault, w)
         out = self.deferred
@@ -437,10 +473,6 @@ class PlantSimulatorNode(VtolftNode):
             out.append((self.pub_dt, O.vector3_stamped(t_ns, plant.disturbance_torque, C.BODY)))
         if k % self.pos_div == 0:
             out.append((self.pub_wind, O.vector3_stamped(t_ns, w, C.WORLD)))
-        if k % 600 == 0 and plant.crashed is None:
-            reason = check_envelope(plant, self.traj(k * self.dt)[0])
-            if reason:
-                plant.crashed = reason
         if k % int(round(1.0 / self.dt)) == 0:
             vals = {"t": f"{k * self.dt:.3f}", "inputs_received": self.inputs_received, "user_inputs": self.user_inputs,
                     "thrust_cut": self.cmd_cut}
