@@ -231,6 +231,53 @@ def test_hurwitz_violation_detected_for_non_positive_gains():
 
 
 # ----------------------------------------------------------------------------------------------
+# the loop of the controller actually flown
+
+def _radii(rep):
+    return np.array([rep.details[f"rho_{loop}_{ax}"] for loop in ("position", "attitude") for ax in "xyz"])
+
+
+def test_observer_loop_is_analysed_with_its_own_gains():
+    """Observer: the same laws with the disturbance observer, i.e. the first-order filter of time constant 1/L."""
+    s = load_scenario("case2")
+    prop = P.check_conditions(s.params, s.a0_bar(), "proposed")
+    obs = P.check_conditions(s.params, s.a0_bar(), "observer")
+    assert "1.667 s" in obs.details["loop"] and "0.5 s" in obs.details["loop"]
+    assert not np.allclose(_radii(prop), _radii(obs), rtol=0, atol=1e-4)
+    assert abs(prop.details["rho_attitude_x"] - obs.details["rho_attitude_x"]) > 1e-3
+    # ... and they are exactly the proposed loop's with alpha = 1/L (the observer's discrete equivalence)
+    same = P.replace(s.params, position={"alpha_p": 1 / s.params.observer.l_p},
+                     attitude={"alpha_a": 1 / s.params.observer.l_a})
+    np.testing.assert_allclose(_radii(P.check_conditions(same, s.a0_bar(), "proposed")), _radii(obs), rtol=1e-12)
+    # the observer's gains move its radii, not the proposed loop's
+    other = P.replace(s.params, observer={"l_a": 8.0})
+    assert P.check_conditions(other, s.a0_bar(), "proposed").details == prop.details
+    assert P.check_conditions(other, s.a0_bar(), "observer").details["rho_attitude_x"] != obs.details["rho_attitude_x"]
+
+
+def test_nonsingular_loop_has_no_estimator():
+    s = load_scenario("case1")
+    rep = P.check_conditions(s.params, s.a0_bar(), "nonsingular")
+    assert "no estimator" in rep.details["loop"]
+    # the 2-state loops: equal to the proposed analysis with the estimators switched off
+    off = P.replace(s.params, position={"estimator": False}, attitude={"estimator": False})
+    np.testing.assert_allclose(_radii(rep), _radii(P.check_conditions(off, s.a0_bar(), "proposed")), rtol=1e-12)
+    assert rep.details["rho_attitude_x"] != P.check_conditions(s.params, s.a0_bar(), "proposed").details["rho_attitude_x"]
+    # the estimator's time constants do not enter it
+    other = P.replace(s.params, position={"alpha_p": 0.05}, attitude={"alpha_a": 0.05})
+    assert P.check_conditions(other, s.a0_bar(), "nonsingular").details == rep.details
+    # Proposition 1 without the saturated estimate: kappa_2z < (g - a0_bar) / 2
+    assert rep.prop1_bound == pytest.approx((9.81 - s.a0_bar()) / 2)
+
+
+def test_pid_loop_is_explicitly_not_analysed():
+    s = load_scenario("case2")
+    rep = P.check_conditions(s.params, s.a0_bar(), "pid")
+    assert "not analysed" in rep.details["loop"]
+    assert not any(k.startswith("rho") for k in rep.details)
+
+
+# ----------------------------------------------------------------------------------------------
 # round trips
 
 def _variants():

@@ -132,6 +132,7 @@ def cmd_check(args) -> int:
         params, a0, name = sc.params, sc.a0_bar(), f"scenario {sc.name} (a0_bar = {sc.a0_bar():.3f} m/s^2)"
     rep = check_conditions(params, a0, args.controller)
     print(f"{name}: Proposition 1 bound on kappa_2z = {rep.prop1_bound:.3f}")
+    print(f"  loop analysed: {rep.details.get('loop', args.controller)}")
     for k, v in rep.details.items():
         if k.startswith("rho"):
             print(f"  {k}: {v:.4f}")

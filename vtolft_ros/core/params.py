@@ -391,19 +391,24 @@ def hurwitz_position_roots(params: Params):
     return [_quadratic_roots(1.0, 2 * k2, k1 * k2) for k1, k2 in zip(p.k1, p.k2)]
 
 
-def discrete_spectral_radius_position(params: Params, axis: int = 0) -> float:
+def discrete_spectral_radius_position(params: Params, axis: int = 0, estimator_time_constant: float | None = None,
+                                      estimator: bool | None = None) -> float:
     """Spectral radius of the linearised position loop (one axis) discretised at the loop rate.
 
     State [p~, v~, v_v, v_u]: plant double integrator with zero-order-held command acceleration
-    a = -k1 k2 p~ - 2 k2 v~ - u^ (linearised (11)), estimator (12)-(14) with exact filter updates.
-    Without estimator: a = -k1 k2 p~ - 2 k2 v~. Must be < 1.
+    a = -k1 k2 p~ - 2 k2 v~ - u^ (linearised (11)), estimator (12)-(14) with exact filter updates
+    and time constant ``estimator_time_constant`` (default alpha_p; the observer baseline is the same
+    discrete filter with 1/L_p, see vtolft_ros.core.observer). ``estimator`` False (default: the
+    preset's position.estimator) drops it: a = -k1 k2 p~ - 2 k2 v~ (the nonsingular baseline). Must be < 1.
     """
     import numpy as np
     p = params.position
     k1, k2 = p.k1[axis], p.k2[axis]
     dt = 1.0 / p.rate_hz
-    beta = 1.0 - math.exp(-dt / p.alpha_p)
-    est = 1.0 if p.estimator else 0.0
+    use_est = p.estimator if estimator is None else estimator
+    alpha = p.alpha_p if estimator_time_constant is None else estimator_time_constant
+    beta = 1.0 - math.exp(-dt / alpha)
+    est = 1.0 if use_est else 0.0
     ia = beta / dt          # the discrete 1/alpha_p of the estimator (vtolft_ros.core.estimator)
     # a = c . x
     c = np.array([-k1 * k2, -2 * k2 - est * ia, est * ia, -est])
@@ -412,26 +417,31 @@ def discrete_spectral_radius_position(params: Params, axis: int = 0) -> float:
     A[1] = [0, 1, 0, 0] + dt * c
     A[2] = [0, beta, 1 - beta, 0]
     A[3] = [0, 0, 0, 1 - beta] - beta * c  # v_u filters g e3 + p0'' - u0 = -a
-    if not p.estimator:
+    if not use_est:
         A = A[:2, :2]
     if not np.isfinite(A).all():   # absurd (e.g. denormal) values overflow: not a stable loop
         return math.inf
     return float(max(abs(np.linalg.eigvals(A))))
 
 
-def discrete_spectral_radius_attitude(params: Params, axis: int = 0) -> float:
+def discrete_spectral_radius_attitude(params: Params, axis: int = 0, estimator_time_constant: float | None = None,
+                                      estimator: bool | None = None) -> float:
     """Spectral radius of the linearised attitude loop (one axis) discretised at the loop rate.
 
     Small-angle model around hover: q~r' = w~/2, J w~' = tau (zero-order hold). Control (24):
     tau = -q~r - k4 s - Q_r - tau^, s = w~ + k3 q~r, Q_r = k3 J w~/2 (or k3 w~/2 in the literal
-    form), estimator (25)-(27). State [q~r, w~, v_s, v_tau]. Must be < 1.
+    form), estimator (25)-(27) with time constant ``estimator_time_constant`` (default alpha_a; the observer:
+    1/L_a). State [q~r, w~, v_s, v_tau]; without estimator (``estimator`` False, default the preset's
+    attitude.estimator) [q~r, w~]. Must be < 1.
     """
     import numpy as np
     a = params.attitude
     J = params.vehicle.inertia[axis]
     dt = 1.0 / a.rate_hz
-    beta = 1.0 - math.exp(-dt / a.alpha_a)
-    est = 1.0 if a.estimator else 0.0
+    use_est = a.estimator if estimator is None else estimator
+    alpha = a.alpha_a if estimator_time_constant is None else estimator_time_constant
+    beta = 1.0 - math.exp(-dt / alpha)
+    est = 1.0 if use_est else 0.0
     jq = J if a.qr_inertia else 1.0
     # s = [k3, 1, 0, 0] . x ; Q_r = [0, k3 jq / 2, 0, 0] . x
     s = np.array([a.k3, 1.0, 0, 0])
@@ -444,7 +454,7 @@ def discrete_spectral_radius_attitude(params: Params, axis: int = 0) -> float:
     A[1] = [0, 1, 0, 0] + dt / J * tau
     A[2] = beta * J * s + np.array([0, 0, 1 - beta, 0])
     A[3] = np.array([0, 0, 0, 1 - beta]) + beta * (-qr - tau)
-    if not a.estimator:
+    if not use_est:
         A = A[:2, :2]
     if not np.isfinite(A).all():   # absurd (e.g. denormal) values overflow: not a stable loop
         return math.inf
@@ -469,27 +479,58 @@ class ConditionReport:
                                  + "\nFix the named parameters (see config/README or the paper's Sections 3 and 6.1).")
 
 
-def check_conditions(params: Params, a0_bar: float, controller: str = "proposed") -> ConditionReport:
-    """Check the paper's conditions for ``params`` on a trajectory with sup|p0''| = ``a0_bar``.
+def loop_under_test(params: Params, controller: str) -> dict:
+    """What the linear analysis of ``controller`` uses: {"estimator": bool per loop, "tau_p", "tau_a" (s)}.
 
-    Checks Assumption 1 (a0_bar < g), Assumption 2 (u_bar < g - a0_bar), Proposition 1, the
-    Hurwitz conditions (43) and (45), and discrete-time stability at the loop rates. The pid
-    controller only gets the Assumption 1 check (its own gains are not the paper's).
+    proposed: the dynamics estimators, alpha_p / alpha_a; observer: the disturbance observer, which in discrete
+    time is the same first-order filter with time constant 1/L_p, 1/L_a (vtolft_ros.core.observer);
+    nonsingular: no estimator in either loop. (A preset's position/attitude.estimator = False also removes it.)"""
+    p, a = params.position, params.attitude
+    if controller == "nonsingular":
+        return {"estimator_p": False, "estimator_a": False, "tau_p": None, "tau_a": None}
+    if controller == "observer":
+        return {"estimator_p": p.estimator, "estimator_a": a.estimator, "tau_p": 1.0 / params.observer.l_p,
+                "tau_a": 1.0 / params.observer.l_a}
+    return {"estimator_p": p.estimator, "estimator_a": a.estimator, "tau_p": p.alpha_p, "tau_a": a.alpha_a}
+
+
+def check_conditions(params: Params, a0_bar: float, controller: str = "proposed") -> ConditionReport:
+    """Check the paper's conditions for ``params`` flown by ``controller`` on a trajectory with sup|p0''| = ``a0_bar``.
+
+    Checks Assumption 1 (a0_bar < g), Assumption 2 (u_bar < g - a0_bar; only with a position estimator),
+    Proposition 1 (without estimator the saturated estimate is absent: kappa_2z < (g - a0_bar)/2), the Hurwitz
+    conditions (43) and (45), and discrete-time stability at the loop rates of the loop actually flown
+    (:func:`loop_under_test`: observer with L_p/L_a, nonsingular without estimator). The pid controller gets
+    Assumption 1 only; its loop is NOT analysed here (its gains are PX4's, not the paper's): ``details["loop"]``
+    says so, and no spectral radius is reported.
     """
     v, p = params.vehicle, params.position
     g = v.gravity
     out = []
-    bound = (g - a0_bar - p.u_bar - p.delta_u_bar) / 2
-    details: dict = {"prop1_bound": bound}
+    if controller == "pid":
+        bound = (g - a0_bar - p.u_bar - p.delta_u_bar) / 2
+        details: dict = {"prop1_bound": bound, "loop": "pid: not analysed (PX4-style cascade; only Assumption 1 "
+                                                         "is checked)"}
+        if a0_bar >= g:
+            out.append(f"Assumption 1: sup|p0''| = {a0_bar:.3f} m/s^2 must be < g = {g}")
+        return ConditionReport(a0_bar, bound, out, details)
+    lut = loop_under_test(params, controller)
+    est_p = lut["estimator_p"]
+    bound = (g - a0_bar - p.u_bar - p.delta_u_bar) / 2 if est_p else (g - a0_bar) / 2
+    details = {"prop1_bound": bound}
+    what = []
+    for loop, e, tau in (("position", est_p, lut["tau_p"]), ("attitude", lut["estimator_a"], lut["tau_a"])):
+        what.append(f"{loop}: " + (f"estimator time constant {tau:.4g} s" if e else "no estimator"))
+    details["loop"] = f"{controller}: " + ", ".join(what)
     if a0_bar >= g:
         out.append(f"Assumption 1: sup|p0''| = {a0_bar:.3f} m/s^2 must be < g = {g}")
-    if controller == "pid":
-        return ConditionReport(a0_bar, bound, out, details)
-    if p.estimator and p.u_bar >= g - a0_bar:
+    if est_p and p.u_bar >= g - a0_bar:
         out.append(f"Assumption 2: position.u_bar = {p.u_bar} must be < g - a0_bar = {g - a0_bar:.3f} m/s^2")
     if p.k2[2] >= bound:
-        out.append(f"Proposition 1: position.k2[2] (kappa_2z) = {p.k2[2]} must be < (g - a0_bar - u_bar - delta_u_bar)/2 "
-                   f"= ({g} - {a0_bar:.3f} - {p.u_bar} - {p.delta_u_bar})/2 = {bound:.3f} (non-singular extraction)")
+        expl = (f"(g - a0_bar - u_bar - delta_u_bar)/2 = ({g} - {a0_bar:.3f} - {p.u_bar} - {p.delta_u_bar})/2" if est_p
+                else f"(g - a0_bar)/2 = ({g} - {a0_bar:.3f})/2 (no estimator)")
+        out.append(f"Proposition 1: position.k2[2] (kappa_2z) = {p.k2[2]} must be < {expl} = {bound:.3f} "
+                   "(non-singular extraction)")
     for i, roots in enumerate(hurwitz_attitude_roots(params)):
         if any(not r.real < 0 for r in roots):   # (NaN roots of absurd values fail too)
             out.append(f"Hurwitz (43), axis {'xyz'[i]}: roots {roots} not in the open left half-plane "
@@ -498,19 +539,20 @@ def check_conditions(params: Params, a0_bar: float, controller: str = "proposed"
         if any(not r.real < 0 for r in roots):   # (NaN roots of absurd values fail too)
             out.append(f"Hurwitz (45), axis {'xyz'[i]}: roots {roots} not in the open left half-plane "
                        "(position.k1, position.k2)")
-    if controller in ("proposed", "nonsingular", "observer"):
-        for i in range(3):
-            rp = discrete_spectral_radius_position(params, i)
-            details[f"rho_position_{'xyz'[i]}"] = rp
-            if rp >= 1.0:
-                out.append(f"discrete stability, position loop axis {'xyz'[i]} at {p.rate_hz:g} Hz: spectral radius "
-                           f"{rp:.3f} >= 1 (position.k1, position.k2, position.alpha_p)")
-            ra = discrete_spectral_radius_attitude(params, i)
-            details[f"rho_attitude_{'xyz'[i]}"] = ra
-            if ra >= 1.0:
-                J = v.inertia[i]
-                out.append(f"discrete stability, attitude loop axis {'xyz'[i]} at {params.attitude.rate_hz:g} Hz: "
-                           f"spectral radius {ra:.3f} >= 1 (attitude.k4 Ts/J = "
-                           f"{params.attitude.k4 / params.attitude.rate_hz / J:.2f}; keep it well below 2: lower "
-                           "attitude.k4)")
+    gains_p = "position.k1, position.k2" + (", observer.l_p" if controller == "observer" and est_p else
+                                             ", position.alpha_p" if est_p else "")
+    for i in range(3):
+        rp = discrete_spectral_radius_position(params, i, lut["tau_p"], est_p)
+        details[f"rho_position_{'xyz'[i]}"] = rp
+        if rp >= 1.0:
+            out.append(f"discrete stability, position loop axis {'xyz'[i]} at {p.rate_hz:g} Hz: spectral radius "
+                       f"{rp:.3f} >= 1 ({gains_p})")
+        ra = discrete_spectral_radius_attitude(params, i, lut["tau_a"], lut["estimator_a"])
+        details[f"rho_attitude_{'xyz'[i]}"] = ra
+        if ra >= 1.0:
+            J = v.inertia[i]
+            out.append(f"discrete stability, attitude loop axis {'xyz'[i]} at {params.attitude.rate_hz:g} Hz: "
+                       f"spectral radius {ra:.3f} >= 1 (attitude.k4 Ts/J = "
+                       f"{params.attitude.k4 / params.attitude.rate_hz / J:.2f}; keep it well below 2: lower "
+                       "attitude.k4)")
     return ConditionReport(a0_bar, bound, out, details)
