@@ -377,6 +377,25 @@ def test_plant_rejects_bad_commands_faults_and_wind(nodes):
     assert vals["rejected.fault"] == 6 and vals["rejected.wind"] == 5
 
 
+def test_plant_checks_the_envelope_against_the_reference_in_use(nodes, capsys):
+    """The position controller's published reference (here an external one 60 m away), not the scenario's
+    trajectory, decides the envelope check: the run ends as diverged at the first position tick."""
+    from vtolft_ros.nodes import cdr_out as O
+    n = nodes(PlantSimulatorNode, scenario="case1")
+    far = ((60.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    n.on_reference(O.reference(1_000_000_000, far))           # stamped after tick 0: not in use at tick 0
+    assert n.envelope_reference(0) == pytest.approx(n.traj(0.0)[0])
+    assert n.envelope_reference(600) == (60.0, 0.0, 1.0)              # tick 600 = 1 s at 600 Hz
+    n.on_reference(b"\x00\x01\x00\x00garbage")                # undecodable: ignored, the last good one stays
+    n.ref_used = None
+    n.on_reference(O.reference(0, far))
+    n.started = True
+    n.run_ticks()                                             # tick 0: odometry out, waits for the command
+    n.on_cmd(cmd(0, (0.0,) * 4))
+    out = capsys.readouterr().out
+    assert n.finished and n.k == 0 and "diverged" in out and "VTOLFT_END" in out
+
+
 def test_plant_lockstep_stall_names_the_missing_input(nodes, capsys):
     n = nodes(PlantSimulatorNode, stall_timeout=0.5)
     n.started = True
