@@ -200,3 +200,18 @@ def test_batch_equals_scalar_simulate(controller):
         assert row["crashed"] == ref.crashed
         assert row["ec_n"] == pytest.approx(ref.metrics["ec_n"], rel=1e-9)
 
+
+def test_batch_row_gains_equal_separate_runs():
+    """Per-row alpha_p and kappa4 (the preset study's batch) reproduce simulate() with each row's own preset."""
+    from vtolft_ros.core.params import replace
+    sc = dataclasses.replace(load_scenario("case2"), duration=4.0)
+    gains = [(0.25, 1.0), (0.04, 2.0), (1.0, 0.5)]
+    rows = simulate_batch([sc] * 3, "proposed", duration=4.0,
+                          row_gains={"alpha_p": [g[0] for g in gains], "k4": [g[1] for g in gains]})
+    finals = []
+    for (ap, k4), row in zip(gains, rows):
+        ref = simulate(sc, params=replace(sc.params, position={"alpha_p": ap}, attitude={"k4": k4}))
+        np.testing.assert_allclose(row["p"], ref.pos["p"], atol=1e-9, rtol=0)
+        assert row["ec_n"] == pytest.approx(ref.metrics["ec_n"], rel=1e-9)
+        finals.append(row["p"][-1])
+    assert np.abs(finals[0] - finals[1]).max() > 1e-4      # the gains do act

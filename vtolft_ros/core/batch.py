@@ -635,11 +635,37 @@ class Batch(_Rows):
     def n(self):
         return self.X.shape[1]
 
+    def set_row_gains(self, alpha_p=None, k4=None) -> "Batch":
+        """Per-row values of the proposed controller's alpha_p (s) and kappa4 (N m s/rad), for parameter studies:
+        the same arithmetic with the scalar gain replaced by an array over the rows (each row equals a run with
+        its own scalar value; test_batch_row_gains). Such a batch cannot be taken or concatenated."""
+        if self.controller != "proposed":
+            raise ConfigError("batch.set_row_gains: only for the proposed controller")
+        dt = 1.0 / self.params.position.rate_hz
+        if alpha_p is not None:
+            a = _f(alpha_p)
+            if a.shape != (self.n,) or not (a > 0).all():
+                raise ConfigError(f"batch.set_row_gains: alpha_p needs {self.n} positive values")
+            est = self.pos.est
+            est.alpha = a
+            est.beta = 1.0 - np.exp(-dt / a)
+            est.gain = est.beta / dt
+        if k4 is not None:
+            k = _f(k4)
+            if k.shape != (self.n,) or not (k > 0).all():
+                raise ConfigError(f"batch.set_row_gains: k4 needs {self.n} positive values")
+            self.att.k4 = k
+        self.row_gains = True
+        return self
+
+
     def _parts(self):
         return [self, self.traj] + self.pos.rows() + self.att.rows()
 
     def take(self, idx) -> "Batch":
         """A new batch with rows ``idx`` (copies: the snapshot of those rows' complete state)."""
+        if getattr(self, "row_gains", False):
+            raise ConfigError("batch.take: a batch with per-row gains (set_row_gains) cannot be taken")
         idx = np.asarray(idx, dtype=np.int64)
         new = object.__new__(Batch)
         new.__dict__.update({k: v for k, v in self.__dict__.items()})
@@ -655,6 +681,8 @@ class Batch(_Rows):
     def concat(batches) -> "Batch":
         """Rows of several batches (same controller and parameters, tick phases aligned) in one batch."""
         b0 = batches[0]
+        if any(getattr(b, "row_gains", False) for b in batches):
+            raise ConfigError("batch.concat: a batch with per-row gains (set_row_gains) cannot be concatenated")
         new = object.__new__(Batch)
         new.__dict__.update(b0.__dict__)
         new.traj = object.__new__(_TrajRows)
@@ -874,13 +902,16 @@ def _concat_rows(olds, new):
 # ------------------------------------------------------------------------------------------------
 # convenience: the scalar simulate()'s p/p0 series and metrics for a batch of scenarios
 
-def simulate_batch(scenarios, controller=None, params=None, duration=None):
+def simulate_batch(scenarios, controller=None, params=None, duration=None, row_gains=None):
     """Run scenarios as one batch (same controller and parameters). Returns a list of dicts per row:
     ``t``, ``p``, ``p0`` at position ticks (like SimResult.pos), ``crashed``, ``end_time``, ``ec_n``.
+    ``row_gains``: {"alpha_p": [...], "k4": [...]} per row (:meth:`Batch.set_row_gains`).
     Rows that crash keep their series before their end time, like simulate(): up to the tick whose plant step
     crashed, or up to (excluding) the position tick at which the envelope check failed."""
     dur = duration if duration is not None else max(sc.duration for sc in scenarios)
     b = Batch.from_scenarios(scenarios, controller, params, horizon_s=dur)
+    if row_gains:
+        b.set_row_gains(**row_gains)
     n_ticks = int(round(dur / b.dt))
     ts, ps, p0s = [], [], []
 
