@@ -232,8 +232,8 @@ def test_reproduce_quick_writes_every_section(tmp_path):
     from vtolft_ros.studies.reproduce import reproduce
     res = reproduce(tmp_path / "r", jobs=2, quick=True, bags=False)
     text = res["report"].read_text()
-    for head in ("## Verdicts", "## Table 2", "## Table 4", "## Table 6", "## Case I", "## Loss-of-tracking check",
-                 "## Runs", "## Assumptions"):
+    for head in ("## Verdicts", "## Preset study", "## Table 2", "## Table 4", "## Table 6", "## Case I",
+                 "## Over turbulence seeds", "## Fault level", "## Loss-of-tracking check", "## Runs", "## Assumptions"):
         assert head in text, head
     for paper_value in ("1.3193e-04", "0.0255", "2.1616e-04", "10.9094", "7.0984e-04", "0.1375", "2.1712e-04",
                         "10.9161", "0.006", "0.1004", "7.2922", "0.0194", "0.3222", "7.0009", "0.0073", "0.1202",
@@ -241,8 +241,11 @@ def test_reproduce_quick_writes_every_section(tmp_path):
         assert paper_value in text, paper_value
     assert "--quick" in text and "ERROR" not in text
     verdicts = {v["claim"]: v["verdict"] for v in res["verdicts"]}
-    assert set(verdicts.values()) <= {"holds", "does not hold", "cannot be checked"}
-    assert any("45 %" in c for c in verdicts)
+    assert set(verdicts.values()) <= {"holds", "marginal", "does not hold", "cannot be checked"}
+    assert any("45 %" in c for c in verdicts) and any("CT" in c for c in verdicts)
+    # every verdict row says k/N (quick: turbulence off + seed 1, so N = 2 where there is turbulence)
+    assert all("holds in" in v["evidence"] for v in res["verdicts"] if not v["claim"].startswith("Section 5"))
+    assert any(v["n"] == 2 for v in res["verdicts"] if "n" in v)
     for fig in ("fig_table2.png", "fig_case1.png", "fig_case2.png", "fig_case3-ex1.png", "fig_case3-ex2.png",
                 "fig_case3-v45.png"):
         assert (tmp_path / "r" / fig).stat().st_size > 1000
@@ -262,3 +265,12 @@ def test_reproduce_writes_a_bag_per_run_and_the_v45_variant(tmp_path):
     assert "Table 2" in res["report"].read_text()
     with pytest.raises(ConfigError):
         reproduce(tmp_path / "r", jobs=1, quick=True, bags=True, only=["case1"])   # never overwrites bags
+
+
+def test_verdict_of_counts_and_margins():
+    from vtolft_ros.studies.reproduce import verdict_of
+    assert verdict_of([0.1, 0.2, 0.05]) == ("holds", 3, 3, 0.05)
+    assert verdict_of([0.1, -0.2, 0.05])[0] == "marginal"
+    assert verdict_of([-0.1, -0.2, 0.05])[0] == "does not hold"
+    assert verdict_of([0.1, None])[1:3] == (1, 1)
+    assert verdict_of([])[0] == "cannot be checked"

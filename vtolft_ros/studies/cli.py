@@ -27,8 +27,11 @@ def _progress(label):
 
 def cmd_reproduce(args) -> int:
     from .reproduce import reproduce
+
+    def progress(done, total, part=""):
+        print(f"vtolft reproduce: {part + ' ' if part else ''}{done}/{total} done", file=sys.stderr, flush=True)
     res = reproduce(Path(args.out), jobs=args.jobs, quick=args.quick, bags=not args.no_bags,
-                    progress=None if args.quiet else _progress("reproduce"))
+                    progress=None if args.quiet else progress)
     print(f"wrote {res['report']}  ({len(res['runs'])} runs, {res['wall_s']:.1f} s wall)")
     for v in res["verdicts"]:
         print(f"  [{v['verdict']}] {v['claim']}")

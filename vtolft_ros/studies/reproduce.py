@@ -16,6 +16,18 @@ v1 = 45 %      case3-v45 (case3-ex1 with    proposed, pid
                v1 = 0.45 from 20 s)
 =============  ===========================  ==================================================
 
+The report is built from sections, each a function that runs its part and returns its markdown (add a
+section by adding a function and a line in :func:`reproduce`):
+
+1. the preset study (vtolft_ros.studies.presets): the rule that picks the working alpha_p / kappa4, and
+   every candidate's CT, SD, RMSE, max over seeds;
+2. the nominal runs above (one bag each, the scenarios' own turbulence seeds): the paper's tables and figures;
+3. the same comparisons over turbulence off + seeds 1-8 (:data:`SEEDS`; scalar core, parallel processes):
+   every verdict is decided on all N runs, "holds in k/N" with the worst margin to its threshold
+   (:func:`verdict_of`: holds = all N, does not hold = most fail, marginal otherwise);
+4. fault-level claims from the envelope (vtolft_ros.studies.fault_level): tolerated v1 by bisection with the
+   sweep's loss criterion per seed, and a figure of peak error and recovery time vs v1.
+
 Verdicts use the tracking metrics (vtolft_ros.core.metrics) and, for "loses tracking", the sweep's
 loss criterion (vtolft_ros.studies.sweep.LossCriterion) on the 10 s after each fault onset.
 """
@@ -130,6 +142,223 @@ def _run_one(item: dict) -> dict:
         out["traceback"] = traceback.format_exc()
     out["wall_s"] = time.perf_counter() - t0
     return out
+
+
+# ------------------------------------------------------------------------------------------------
+# section 3: the comparisons over turbulence seeds
+
+SEEDS = (1, 2, 3, 4, 5, 6, 7, 8)            # plus turbulence off
+QUICK_SEEDS = (1,)
+
+
+def _seed_run(item: dict) -> dict:
+    """Worker: one (scenario variant, controller) in the scalar core; summary and loss assessments only."""
+    from ..core.simulation import simulate
+    from .presets import seed_variants
+    out = {"key": item["key"], "controller": item["controller"], "seed": item["seed"]}
+    try:
+        sc = dict((lab, v) for lab, v in seed_variants(load(item["scenario"]), item["seeds"]))[item["seed"]]
+        dur = min(sc.duration, QUICK_DURATION.get(sc.name, QUICK_DEFAULT)) if item.get("quick") else sc.duration
+        res = simulate(sc, controller=item["controller"], duration=dur)
+        sm = res.summary()
+        out["summary"] = {k: sm[k] for k in ("md_m", "sd_m", "rmse_m", "max_error_m", "ec_n", "ct_s", "crashed",
+                                              "crash_reason")}
+        t = res.pos["t"]
+        en = np.linalg.norm(res.pos["p"] - res.pos["p0"], axis=1)
+        crit = LossCriterion()
+        out["loss"] = [dict(onset_s=float(on), **assess_trace(t, en, on, res.crashed, crit))
+                       for on, _v in sc.fault_events() if on > 0]
+    except Exception as exc:              # noqa: BLE001 - reported in the report
+        out["error"] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+def run_seeds(runs, jobs: int, seeds, quick: bool = False, progress=None) -> dict:
+    """{(key, controller): [per-variant results]} for every comparison of ``runs`` over turbulence off + ``seeds``
+    (scenarios without turbulence: their one run)."""
+    from .presets import seed_variants
+    items = []
+    for key, scn, ctrls in runs:
+        labels = [lab for lab, _v in seed_variants(load(scn), seeds)]
+        items += [{"key": key, "scenario": scn, "controller": c, "seed": lab, "seeds": tuple(seeds), "quick": quick}
+                  for c in ctrls for lab in labels]
+    items.sort(key=lambda it: it["scenario"] != "paper-sim")       # longest first
+    out: dict = {}
+    if jobs <= 1:
+        res = []
+        for it in items:
+            res.append(_seed_run(it))
+            if progress:
+                progress(len(res), len(items))
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            res = []
+            for r in ex.map(_seed_run, items, chunksize=1):
+                res.append(r)
+                if progress:
+                    progress(len(res), len(items))
+    for r in res:
+        out.setdefault((r["key"], r["controller"]), []).append(r)
+    return out
+
+
+def verdict_of(margins) -> tuple:
+    """(verdict, k, N, worst margin) from per-run margins (> 0: the claim holds in that run; None: not checkable).
+    holds = all N hold; does not hold = most (more than half) fail; marginal otherwise."""
+    ms = [m for m in margins if m is not None and not (isinstance(m, float) and math.isnan(m))]
+    n = len(ms)
+    if n == 0:
+        return "cannot be checked", 0, 0, None
+    k = sum(1 for m in ms if m > 0)
+    worst = min(ms)
+    if k == n:
+        return "holds", k, n, worst
+    if n - k > n / 2:
+        return "does not hold", k, n, worst
+    return "marginal", k, n, worst
+
+
+def _by_seed(runs):
+    return {r["seed"]: r for r in (runs or []) if "summary" in r}
+
+
+def _pair_margins(S, ka, kb, fn):
+    """Margins of fn(summary_a, summary_b) for every seed both comparisons ran."""
+    a, b = _by_seed(S.get(ka)), _by_seed(S.get(kb))
+    return [fn(a[s]["summary"], b[s]["summary"]) for s in a if s in b]
+
+
+def _better_margin(a, b):
+    """Margin of 'a tracks better than b' in one run: the smallest of b - a over SD, RMSE and max (m);
+    a crashed a: -inf; b crashed (a not): +inf."""
+    if a["crashed"]:
+        return -math.inf
+    if b["crashed"]:
+        return math.inf
+    vals = [(b[k] - a[k]) for k in ("sd_m", "rmse_m", "max_error_m") if a[k] is not None and b[k] is not None]
+    return min(vals) if vals else None
+
+
+def _energy_margin(a, b):
+    if a["crashed"] or b["crashed"] or not a["ec_n"] or not b["ec_n"]:
+        return None
+    return ENERGY_TOL - abs(a["ec_n"] / b["ec_n"] - 1.0)
+
+
+def _loss_margin(run, onset, expect_lost):
+    """Margin of 'keeps tracking' (expect_lost False) or 'loses tracking' (True) after ``onset``: for a run
+    that tracks, recover_error - (mean |e| over the window's last 2 s); lost: minus the distance past the
+    criterion (-inf for a crash). Sign flipped for 'loses'."""
+    crit = LossCriterion()
+    L = next((x for x in run.get("loss", []) if abs(x["onset_s"] - onset) < 1e-6), None)
+    if L is None or L["reason"] == "incomplete":
+        return None
+    if L["reason"] == "crashed":
+        m = -math.inf
+    elif L["reason"] == "excursion":
+        m = -(L["max_error_m"] - crit.lost_error)
+    else:
+        m = crit.recover_error - L["tail_mean_m"]
+    return -m if expect_lost else m
+
+
+def _ct_margin(run, lo, hi):
+    ct = run["summary"]["ct_s"]
+    if run["summary"]["crashed"] or ct is None:
+        return -math.inf
+    return min(ct - lo, hi - ct)
+
+
+def _fmt_margin(m, unit):
+    if m is None:
+        return "n/a"
+    if math.isinf(m):
+        return "+inf (the other run crashed)" if m > 0 else "-inf (crashed)"
+    return f"{m:+.3f} {unit}"
+
+
+def seed_verdicts(S: dict, F: dict | None) -> list:
+    """Every claim over the seed runs ``S`` (and the fault-level results ``F``): rows with k/N and margins."""
+    V = []
+
+    def add(claim, margins, unit, threshold, note=""):
+        v, k, n, worst = verdict_of(margins)
+        V.append({"claim": claim, "verdict": v, "k": k, "n": n, "worst_margin": worst,
+                  "evidence": f"holds in {k}/{n}; worst margin {_fmt_margin(worst, unit)} ({threshold})"
+                              + (f"; {note}" if note else "")})
+
+    better = "margin = min over SD, RMSE, max of (other - proposed)"
+    add("Table 2: the proposed controller tracks better than the observer baseline",
+        _pair_margins(S, ("table2", "proposed"), ("table2", "observer"), _better_margin), "m", better)
+    add("Table 2: with similar energy (EC within 5 %)",
+        _pair_margins(S, ("table2", "proposed"), ("table2", "observer"), _energy_margin), "", "margin = 0.05 - |EC ratio - 1|")
+    add("Case I: the proposed controller tracks better than the nonsingular (no-estimator) one",
+        _pair_margins(S, ("case1", "proposed"), ("case1", "nonsingular"), _better_margin), "m", better,
+        "Case I has no wind: one deterministic run")
+    ns = list(_by_seed(S.get(("case1", "nonsingular"))).values())
+    add("Case I: the nonsingular controller loses tracking after the faults",
+        [max((m for m in (_loss_margin(r, 10.0, True), _loss_margin(r, 20.0, True)) if m is not None), default=None)
+         for r in ns], "m", "after either fault; margin = distance past the loss criterion", "one deterministic run")
+    pr = list(_by_seed(S.get(("case1", "proposed"))).values())
+    add("Case I: the proposed controller keeps tracking through the Table 3 faults",
+        [min((m for m in (_loss_margin(r, 10.0, False), _loss_margin(r, 20.0, False)) if m is not None), default=None)
+         for r in pr], "m", "both faults; margin = 0.3 m - mean |e| of the window's last 2 s", "one deterministic run")
+    for key, txt in (("case2", "Case II (Table 4)"), ("case3-ex1", "Case III example 1 (v1 = 35 %)"),
+                     ("case3-ex2", "Case III example 2 (v1 = 30 %, v2 = 15 %)")):
+        add(f"{txt}: the proposed controller tracks better than PID (SD, RMSE and max)",
+            _pair_margins(S, (key, "proposed"), (key, "pid"), _better_margin), "m", better)
+        prop = list(_by_seed(S.get((key, "proposed"))).values())
+        pid = list(_by_seed(S.get((key, "pid"))).values())
+        add(f"{txt}: the proposed controller keeps tracking after the 20 s fault",
+            [_loss_margin(r, 20.0, False) for r in prop], "m", "margin = 0.3 m - mean |e| of the window's last 2 s")
+        if key == "case2":
+            add("Case II: PID completes the run without losing tracking (implied by Table 4)",
+                [_loss_margin(r, 20.0, False) for r in pid], "m", "margin = 0.3 m - mean |e| of the window's last 2 s")
+            add("Case II: with similar energy (the paper: +4.16 %; EC within 5 %)",
+                _pair_margins(S, (key, "proposed"), (key, "pid"), _energy_margin), "", "margin = 0.05 - |EC ratio - 1|")
+        else:
+            add(f"{txt}: PID loses tracking after the 20 s fault",
+                [_loss_margin(r, 20.0, True) for r in pid], "m", "margin = distance past the loss criterion")
+        add(f"{txt}: the proposed controller converges within 2x of the paper's CT (3 s)",
+            [_ct_margin(r, -math.inf, 2 * 3.0) for r in prop], "s", "CT <= 6 s; margin = 6 s - CT")
+        if key == "case2":
+            add("Case II: PID converges within 2x of the paper's CT (8 s)",
+                [_ct_margin(r, 8.0 / 2, 2 * 8.0) for r in pid], "s", "4 s <= CT <= 16 s; margin to the nearer end")
+            add("Case II: the proposed controller converges faster than PID (paper: 3 s vs 8 s)",
+                _pair_margins(S, (key, "proposed"), (key, "pid"),
+                              lambda a, b: (b["ct_s"] if b["ct_s"] is not None else math.inf)
+                              - (a["ct_s"] if a["ct_s"] is not None else math.inf)
+                              if a["ct_s"] is not None or b["ct_s"] is not None else None),
+                "s", "margin = CT_PID - CT_proposed")
+    if True:
+        F = F or {}
+        for c, lo, hi, txt in (("proposed", 0.35, 0.45, "the proposed controller tolerates 35 % and fails at 45 % "
+                                "(Section 6.2.3)"),
+                               ("pid", 0.30, 0.35, "PID tolerates 30 % (Case II) and loses tracking at 35 %")):
+            th = F.get(c, {}).get("thresholds", [])
+            add(f"Fault level: {txt}",
+                [min(t["v_max"] - lo, hi - t["v_lost"]) for t in th], "",
+                f"tolerated v1 by bisection in ({lo:g}, {hi:g}]; margin = min(v_max - {lo:g}, {hi:g} - v_lost)",
+                "tolerated v1 over seeds: " + (f"{min(t['v_max'] for t in th):.3f}-{max(t['v_max'] for t in th):.3f}"
+                                               if th else "n/a"))
+    return V
+
+
+def seeds_table(S: dict) -> list:
+    L = ["| comparison | controller | N | SD (m) min-max | RMSE (m) | max abs(e) (m) | CT (s) | crashed |",
+         "|---|---|---|---|---|---|---|---|"]
+    for (key, c), runs in S.items():
+        rr = [r["summary"] for r in runs if "summary" in r]
+        if not rr:
+            continue
+
+        def span(k, spec=".4f"):
+            v = [x[k] for x in rr if x[k] is not None]
+            return f"{min(v):{spec}}-{max(v):{spec}}" if v else "n/a"
+        never = sum(1 for x in rr if x["ct_s"] is None)
+        L.append(f"| {key} | {c} | {len(rr)} | {span('sd_m')} | {span('rmse_m')} | {span('max_error_m')} | "
+                 f"{span('ct_s', '.2f')}{f' ({never} never)' if never else ''} | {sum(x['crashed'] for x in rr)} |")
+    return L
 
 
 # ------------------------------------------------------------------------------------------------
@@ -365,15 +594,30 @@ def _assumptions(quick: bool):
     return A
 
 
-def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: int, figures: dict) -> Path:
+def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: int, figures: dict,
+                 sections: dict | None = None, times: dict | None = None) -> Path:
+    """REPRODUCTION.md. ``sections``: markdown blocks by name ("preset_study", "seeds", "fault_level", and any
+    other a later section adds: unknown names are appended before the runs table)."""
+    sections = dict(sections or {})
     L = ["# Reproduction of the paper's Sections 5 and 6", "",
-         f"Generated by `vtolft reproduce{' --quick' if quick else ''}` in {wall:.1f} s wall on {jobs} process(es). "
-         "Every run is an in-process closed loop (vtolft_ros.core.simulation) and is saved as a bag under `bags/` "
-         "(`vtolft analyze bags/<run>` re-derives its metrics).", ""]
-    L += ["## Verdicts", "", "| claim | verdict | deciding numbers |", "|---|---|---|"]
+         f"Generated by `vtolft reproduce{' --quick' if quick else ''}` in {wall:.1f} s wall on {jobs} process(es)"
+         + (" (" + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + ")" if times else "") + ". "
+         "Every nominal run is an in-process closed loop (vtolft_ros.core.simulation) and is saved as a bag under "
+         "`bags/` (`vtolft analyze bags/<run>` re-derives its metrics); the verdicts are decided over turbulence "
+         "seeds (section 'Over turbulence seeds').", ""]
+    L += ["## Verdicts", "",
+          "Each claim is decided on every run of its comparison: turbulence off and seeds "
+          f"{', '.join(map(str, QUICK_SEEDS if quick else SEEDS))} (N = 1 for the windless Case I). **holds**: in all N "
+          "runs, with the worst margin to the claim's threshold shown; **marginal**: in some but not most; **does not "
+          "hold**: fails in more than half.", "",
+          "| claim | verdict | holds in k/N, worst margin (threshold) |", "|---|---|---|"]
     for v in verdicts:
         L.append(f"| {_cell(v['claim'])} | **{v['verdict']}** | {_cell(v['evidence'])} |")
-    L += ["", "## Table 2 (Section 5 simulation): ours beside the paper's", ""] + _table2(R)
+    if "preset_study" in sections:
+        L += [""] + sections.pop("preset_study")
+    L += ["", "## Table 2 (Section 5 simulation): ours beside the paper's", "",
+          "Nominal runs (the scenarios' own turbulence seed); the spread over seeds is in 'Over turbulence seeds'.",
+          ""] + _table2(R)
     L += ["", "Figure: " + (f"![table2]({figures['table2']})" if "table2" in figures else "(not drawn)"), ""]
     L += ["## Table 4 (Case II): ours beside the paper's", ""]
     L += _table46(R, [("proposed", "case2", "proposed", PAPER["table4"]["proposed"]),
@@ -395,7 +639,12 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
     for k in ("case1", "case3-v45"):
         if k in figures:
             L.append(f"![{k}]({figures[k]})")
-    L += ["", "## Loss-of-tracking check after each fault onset", "",
+    for name in ("seeds", "fault_level"):
+        if name in sections:
+            L += [""] + sections.pop(name)
+    for _name, block in sections.items():      # sections added later (robustness, fault diagnosis, ...)
+        L += [""] + block
+    L += ["", "## Loss-of-tracking check after each fault onset (nominal runs)", "",
           "| run | controller | onset (s) | new fault v | outcome | max abs(e) in window (m) | mean abs(e), last 2 s (m) |",
           "|---|---|---|---|---|---|---|"]
     for (k, c), r in R.items():
@@ -421,9 +670,75 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
     return path
 
 
+def section_preset_study(out: Path, jobs: int, quick: bool, progress=None):
+    """Section 1: the preset study (skipped in --quick)."""
+    from . import presets
+    if quick:
+        return None, ["## Preset study", "", "Skipped in --quick (run `vtolft reproduce` without --quick)."]
+    st = presets.preset_study(jobs=jobs, progress=progress)
+    lines = presets.markdown(st)
+    ch = st["chosen"]
+    from ..core.scenario import load_preset
+    shipped = load_preset("paper-experiment")
+    if ch is not None and (ch["alpha_p"], ch["k4"]) == (shipped.position.alpha_p, shipped.attitude.k4):
+        lines.append(f"The shipped working preset `paper-experiment` has these values (alpha_p = "
+                     f"{shipped.position.alpha_p:g} s, kappa4 = {shipped.attitude.k4:g}).")
+    else:
+        lines.append(f"**WARNING: the shipped preset `paper-experiment` (alpha_p = {shipped.position.alpha_p:g} s, "
+                     f"kappa4 = {shipped.attitude.k4:g}) is NOT the rule's choice.**")
+    return st, lines
+
+
+def section_fault_level(out: Path, jobs: int, quick: bool):
+    """Section 4: tolerated v1 per seed for proposed and PID, and the figure (skipped in --quick)."""
+    from . import fault_level as FL
+    if quick:
+        return None, ["## Fault level (envelope)", "", "Skipped in --quick."]
+    ctrls = ("proposed", "pid")
+    if jobs <= 1:
+        res = [FL.run(c, SEEDS) for c in ctrls]
+    else:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(ctrls))) as ex:
+            res = list(ex.map(FL.run, ctrls, [SEEDS] * len(ctrls)))
+    F = {r["controller"]: r for r in res}
+    L = ["## Fault level (envelope): tolerated rotor-1 loss in Case III", "",
+         "Case III (4 m/s wind, v3 = 10 %, v4 = 15 % from 10 s); v1 stepped at 20 s; tolerated v1 by bisection "
+         "(tolerance 0.01) with the sweep's loss criterion (" + LossCriterion().describe() + "), for turbulence off "
+         f"and seeds {SEEDS[0]}-{SEEDS[-1]} (vtolft_ros.studies.fault_level).", "",
+         "| controller | tolerated v1 (min-median-max over seeds) | lost at (min-max) | paper |", "|---|---|---|---|"]
+    paper = {"proposed": "tolerates 35 % (ex. 1), fails at 45 %", "pid": "completes Case II (30 %), loses tracking at 35 %"}
+    for c in ctrls:
+        th = F[c]["thresholds"]
+        vm = sorted(t["v_max"] for t in th)
+        vl = [t["v_lost"] for t in th]
+        L.append(f"| {c} | {vm[0]:.3f} - {float(np.median(vm)):.3f} - {vm[-1]:.3f} | {min(vl):.3f} - {max(vl):.3f} | "
+                 f"{paper[c]} |")
+    L += ["", "| v1 | " + " | ".join(f"{c} peak abs(e) (m) / recovery (s) / lost k/N" for c in ctrls) + " |",
+          "|---|" + "---|" * len(ctrls)]
+    vs = sorted({g["v"] for g in F[ctrls[0]]["grid"]})
+    for v in vs:
+        cells = []
+        for c in ctrls:
+            g = [x for x in F[c]["grid"] if x["v"] == v]
+            pk = [x["peak_m"] for x in g]
+            rc = [x["recovery_s"] for x in g if not math.isnan(x["recovery_s"])]
+            rec = f"{min(rc):.1f}-{max(rc):.1f}" if rc else "never"
+            if rc and len(rc) < len(g):
+                rec += f" ({len(g) - len(rc)} never)"
+            cells.append(f"{min(pk):.3f}-{max(pk):.3f} / {rec} / {sum(x['lost'] for x in g)}/{len(g)}")
+        L.append(f"| {v:.2f} | " + " | ".join(cells) + " |")
+    try:
+        FL.figure(out / "fig_fault_level.png", F)
+        L += ["", "![fault level](fig_fault_level.png)"]
+    except Exception as exc:   # noqa: BLE001 - a figure must not lose the report
+        L += ["", f"(figure not drawn: {exc})"]
+    return F, L
+
+
 def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: bool = True, progress=None,
               only=None) -> dict:
-    """Run the comparisons (``only``: a subset of the RUNS keys, for tests) and write the report."""
+    """Run the sections (``only``: a subset of the RUNS keys, for tests: then no preset study and no fault
+    level) and write the report."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if bags and (out / "bags").exists() and any((out / "bags").iterdir()):
@@ -435,26 +750,40 @@ def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: boo
             from ..errors import ConfigError
             raise ConfigError(f"unknown comparison(s) {sorted(unknown)}; known: {[k for k, _s, _c in RUNS]}")
     runs = [r for r in RUNS if only is None or r[0] in only]
+    n = jobs or os.cpu_count() or 1
+    wall0 = time.perf_counter()
+    times = {}
+    sections = {}
+
+    def prog(label):
+        return (lambda d, t: progress(d, t, label)) if progress else None
+
+    # 1. the preset study
+    t0 = time.perf_counter()
+    study = None
+    if only is None:
+        study, sections["preset_study"] = section_preset_study(out, n, quick, prog("preset study"))
+        times["preset study"] = time.perf_counter() - t0
+
+    # 2. the nominal runs (bags, figures, the paper's tables)
+    t0 = time.perf_counter()
     items = [{"key": key, "scenario": sc, "controller": c, "quick": quick, "bags": bags, "out": str(out)}
              for key, sc, ctrls in runs for c in ctrls]
     order = sorted(range(len(items)), key=lambda i: items[i]["scenario"] != "paper-sim")   # longest first
-    n = jobs or os.cpu_count() or 1
-    wall0 = time.perf_counter()
     results = {}
     if n <= 1:
         for i in order:
             results[i] = _run_one(items[i])
             if progress:
-                progress(len(results), len(items))
+                progress(len(results), len(items), "nominal runs")
     else:
         with ProcessPoolExecutor(max_workers=min(n, len(items))) as ex:
             futs = {i: ex.submit(_run_one, items[i]) for i in order}
             for i in order:
                 results[i] = futs[i].result()
                 if progress:
-                    progress(len(results), len(items))
+                    progress(len(results), len(items), "nominal runs")
     R = {(items[i]["key"], items[i]["controller"]): results[i] for i in range(len(items))}
-    verdicts = _verdicts(R)
     figures = {}
     for key, _sc, ctrls in runs:
         rr = [R[(key, c)] for c in ctrls if "summary" in R[(key, c)]]
@@ -465,13 +794,36 @@ def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: boo
                 figures[key] = name
             except Exception:   # noqa: BLE001 - a figure must not lose the report
                 pass
+    times["nominal runs"] = time.perf_counter() - t0
+
+    # 3. over turbulence seeds
+    t0 = time.perf_counter()
+    seeds = QUICK_SEEDS if quick else SEEDS
+    S = run_seeds(runs, n, seeds, quick, prog("seed runs"))
+    sections["seeds"] = ["## Over turbulence seeds", "",
+                         f"Every comparison with turbulence off and seeds {', '.join(map(str, seeds))} (the scenarios' "
+                         "wind and faults unchanged; scalar core). min-max over the N runs:", ""] + seeds_table(S)
+    times["seed runs"] = time.perf_counter() - t0
+
+    # 4. fault level from the envelope
+    t0 = time.perf_counter()
+    F = None
+    if only is None:
+        F, sections["fault_level"] = section_fault_level(out, n, quick)
+        times["fault level"] = time.perf_counter() - t0
+
+    verdicts = seed_verdicts(S, F) + [v for v in _verdicts(R) if v["claim"].startswith("Section 5: the control")]
     wall = time.perf_counter() - wall0
-    report = write_report(out, R, verdicts, quick, wall, n, figures)
+    report = write_report(out, R, verdicts, quick, wall, n, figures, sections, times)
     summary = {f"{k}__{c}": {kk: vv for kk, vv in r.items() if kk not in ("t", "e", "traceback")}
                for (k, c), r in R.items()}
-    (out / "reproduction.json").write_text(json.dumps({"verdicts": verdicts, "runs": summary, "paper": PAPER,
-                                                       "quick": quick, "wall_s": wall}, indent=1, default=_json))
-    return {"report": report, "runs": R, "verdicts": verdicts, "wall_s": wall}
+    seeds_json = {f"{k}__{c}": v for (k, c), v in S.items()}
+    (out / "reproduction.json").write_text(json.dumps({"verdicts": verdicts, "runs": summary, "seed_runs": seeds_json,
+                                                       "preset_study": study, "fault_level": F, "paper": PAPER,
+                                                       "quick": quick, "wall_s": wall, "times_s": times},
+                                                      indent=1, default=_json))
+    return {"report": report, "runs": R, "seed_runs": S, "verdicts": verdicts, "wall_s": wall, "study": study,
+            "fault_level": F}
 
 
 def _json(o):
