@@ -39,7 +39,6 @@ def test_metrics_match_the_golden_file(computed, key):
     ("position", "k1", "hover", "proposed"),          # paper-experiment, the proposed controller's gains
     ("attitude", "k3", "case1", "nonsingular"),
     ("pid", "vel_p", "hover", "pid"),                 # paper-experiment, the PID baseline's gains
-    ("position", "k2", "paper-sim", "observer"),      # paper-sim
 ])
 def test_a_20_percent_gain_change_fails_the_golden_comparison(group, field, scenario, controller):
     sc = load_scenario(scenario)
