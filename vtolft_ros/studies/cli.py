@@ -30,8 +30,16 @@ def cmd_reproduce(args) -> int:
 
     def progress(done, total, part=""):
         print(f"vtolft reproduce: {part + ' ' if part else ''}{done}/{total} done", file=sys.stderr, flush=True)
+    seeds = None
+    if args.seeds:
+        try:
+            seeds = tuple(int(x) for x in args.seeds.split(",") if x.strip())
+        except ValueError:
+            raise ConfigError(f"--seeds: expected comma-separated integers, got {args.seeds!r}") from None
+        if not seeds or any(not 0 <= x < 2 ** 32 for x in seeds):
+            raise ConfigError(f"--seeds: give at least one seed in [0, 2^32), got {args.seeds!r}")
     res = reproduce(Path(args.out), jobs=args.jobs, quick=args.quick, bags=not args.no_bags,
-                    progress=None if args.quiet else progress)
+                    progress=None if args.quiet else progress, seeds=seeds, preset_study=not args.no_preset_study)
     print(f"wrote {res['report']}  ({len(res['runs'])} runs, {res['wall_s']:.1f} s wall)")
     for v in res["verdicts"]:
         print(f"  [{v['verdict']}] {v['claim']}")
@@ -62,6 +70,9 @@ def add_parsers(sub):
     r.add_argument("--jobs", type=int, default=None, help="parallel processes (default: all cores)")
     r.add_argument("--quick", action="store_true", help="short durations (a smoke test; verdicts mostly 'cannot be checked')")
     r.add_argument("--no-bags", action="store_true", help="do not write a bag per run (faster)")
+    r.add_argument("--seeds", help="turbulence seeds of the verdicts, comma-separated (default 1,2,...,8; plus "
+                                   "turbulence off). Another set shows whether a verdict depends on the seeds")
+    r.add_argument("--no-preset-study", action="store_true", help="skip the preset study section")
     r.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     r.set_defaults(func=cmd_reproduce)
 

@@ -566,9 +566,9 @@ def _assumptions(quick: bool):
         "0.3/0.3/0.15 m/s, L 50/50/20 m, seed 2), everywhere (the real fan's wind field is local and unknown).",
         "Presets: `paper-sim` is the paper's Section 5 gains; u_bar = 4 m/s^2 and delta_u_bar = 0.1 m/s^2 are our "
         "choice (not printed). Section 6 runs use the WORKING preset `paper-experiment`, which differs from the "
-        "printed gains (`paper-experiment-printed`) in two values: attitude.k4 5 -> 1.0 (k4 Ts/J = 3.9 makes the "
-        "200 Hz attitude loop unstable) and position.alpha_p 4 -> 0.25 s (a 4 s estimator filter drifts metres "
-        "off the circle). Observer baseline: L_p = 0.6, L_a = 2 as printed.",
+        "printed gains (`paper-experiment-printed`) in two values chosen by the preset study above: attitude.k4 "
+        "5 -> 1.0 (k4 Ts/J = 3.9 makes the 200 Hz attitude loop unstable) and position.alpha_p 4 -> 0.16 s (a 4 s "
+        "filter crashes in every wind run). Observer baseline: L_p = 0.6, L_a = 2 as printed.",
         "PID baseline: PX4-style cascade (vtolft_ros.core.pid) with the paper's gains read as PX4 normalised "
         "gains, converted to SI with acc_scale = 4 f_max / m = 20.67 m/s^2 per unit thrust (= g / hover thrust) "
         "and torque units (l f_max, l f_max, 2 C f_max) = (1.215, 1.215, 0.896) N m; tilt limit 35 deg, rate "
@@ -595,7 +595,7 @@ def _assumptions(quick: bool):
 
 
 def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: int, figures: dict,
-                 sections: dict | None = None, times: dict | None = None) -> Path:
+                 sections: dict | None = None, times: dict | None = None, seeds=SEEDS) -> Path:
     """REPRODUCTION.md. ``sections``: markdown blocks by name ("preset_study", "seeds", "fault_level", and any
     other a later section adds: unknown names are appended before the runs table)."""
     sections = dict(sections or {})
@@ -607,7 +607,7 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
          "seeds (section 'Over turbulence seeds').", ""]
     L += ["## Verdicts", "",
           "Each claim is decided on every run of its comparison: turbulence off and seeds "
-          f"{', '.join(map(str, QUICK_SEEDS if quick else SEEDS))} (N = 1 for the windless Case I). **holds**: in all N "
+          f"{', '.join(map(str, seeds))} (N = 1 for the windless Case I). **holds**: in all N "
           "runs, with the worst margin to the claim's threshold shown; **marginal**: in some but not most; **does not "
           "hold**: fails in more than half.", "",
           "| claim | verdict | holds in k/N, worst margin (threshold) |", "|---|---|---|"]
@@ -670,12 +670,12 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
     return path
 
 
-def section_preset_study(out: Path, jobs: int, quick: bool, progress=None):
+def section_preset_study(out: Path, jobs: int, quick: bool, progress=None, seeds=SEEDS):
     """Section 1: the preset study (skipped in --quick)."""
     from . import presets
     if quick:
         return None, ["## Preset study", "", "Skipped in --quick (run `vtolft reproduce` without --quick)."]
-    st = presets.preset_study(jobs=jobs, progress=progress)
+    st = presets.preset_study(jobs=jobs, seeds=seeds, progress=progress)
     lines = presets.markdown(st)
     ch = st["chosen"]
     from ..core.scenario import load_preset
@@ -689,22 +689,22 @@ def section_preset_study(out: Path, jobs: int, quick: bool, progress=None):
     return st, lines
 
 
-def section_fault_level(out: Path, jobs: int, quick: bool):
+def section_fault_level(out: Path, jobs: int, quick: bool, seeds=SEEDS):
     """Section 4: tolerated v1 per seed for proposed and PID, and the figure (skipped in --quick)."""
     from . import fault_level as FL
     if quick:
         return None, ["## Fault level (envelope)", "", "Skipped in --quick."]
     ctrls = ("proposed", "pid")
     if jobs <= 1:
-        res = [FL.run(c, SEEDS) for c in ctrls]
+        res = [FL.run(c, seeds) for c in ctrls]
     else:
         with ProcessPoolExecutor(max_workers=min(jobs, len(ctrls))) as ex:
-            res = list(ex.map(FL.run, ctrls, [SEEDS] * len(ctrls)))
+            res = list(ex.map(FL.run, ctrls, [seeds] * len(ctrls)))
     F = {r["controller"]: r for r in res}
     L = ["## Fault level (envelope): tolerated rotor-1 loss in Case III", "",
          "Case III (4 m/s wind, v3 = 10 %, v4 = 15 % from 10 s); v1 stepped at 20 s; tolerated v1 by bisection "
          "(tolerance 0.01) with the sweep's loss criterion (" + LossCriterion().describe() + "), for turbulence off "
-         f"and seeds {SEEDS[0]}-{SEEDS[-1]} (vtolft_ros.studies.fault_level).", "",
+         f"and seeds {', '.join(map(str, seeds))} (vtolft_ros.studies.fault_level).", "",
          "| controller | tolerated v1 (min-median-max over seeds) | lost at (min-max) | paper |", "|---|---|---|---|"]
     paper = {"proposed": "tolerates 35 % (ex. 1), fails at 45 %", "pid": "completes Case II (30 %), loses tracking at 35 %"}
     for c in ctrls:
@@ -736,9 +736,10 @@ def section_fault_level(out: Path, jobs: int, quick: bool):
 
 
 def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: bool = True, progress=None,
-              only=None) -> dict:
+              only=None, seeds=None, preset_study: bool = True) -> dict:
     """Run the sections (``only``: a subset of the RUNS keys, for tests: then no preset study and no fault
-    level) and write the report."""
+    level; ``seeds``: the turbulence seeds of sections 1, 3, 4, default :data:`SEEDS`; ``preset_study`` False
+    skips section 1) and write the report."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if bags and (out / "bags").exists() and any((out / "bags").iterdir()):
@@ -761,8 +762,9 @@ def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: boo
     # 1. the preset study
     t0 = time.perf_counter()
     study = None
-    if only is None:
-        study, sections["preset_study"] = section_preset_study(out, n, quick, prog("preset study"))
+    seeds = tuple(seeds) if seeds else (QUICK_SEEDS if quick else SEEDS)
+    if only is None and preset_study:
+        study, sections["preset_study"] = section_preset_study(out, n, quick, prog("preset study"), seeds)
         times["preset study"] = time.perf_counter() - t0
 
     # 2. the nominal runs (bags, figures, the paper's tables)
@@ -798,7 +800,6 @@ def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: boo
 
     # 3. over turbulence seeds
     t0 = time.perf_counter()
-    seeds = QUICK_SEEDS if quick else SEEDS
     S = run_seeds(runs, n, seeds, quick, prog("seed runs"))
     sections["seeds"] = ["## Over turbulence seeds", "",
                          f"Every comparison with turbulence off and seeds {', '.join(map(str, seeds))} (the scenarios' "
@@ -809,12 +810,12 @@ def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: boo
     t0 = time.perf_counter()
     F = None
     if only is None:
-        F, sections["fault_level"] = section_fault_level(out, n, quick)
+        F, sections["fault_level"] = section_fault_level(out, n, quick, seeds)
         times["fault level"] = time.perf_counter() - t0
 
     verdicts = seed_verdicts(S, F) + [v for v in _verdicts(R) if v["claim"].startswith("Section 5: the control")]
     wall = time.perf_counter() - wall0
-    report = write_report(out, R, verdicts, quick, wall, n, figures, sections, times)
+    report = write_report(out, R, verdicts, quick, wall, n, figures, sections, times, seeds)
     summary = {f"{k}__{c}": {kk: vv for kk, vv in r.items() if kk not in ("t", "e", "traceback")}
                for (k, c), r in R.items()}
     seeds_json = {f"{k}__{c}": v for (k, c), v in S.items()}
