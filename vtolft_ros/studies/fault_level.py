@@ -3,8 +3,9 @@
 The paper (Section 6.2.3) reports the proposed controller tolerating v1 = 35 % (Case III example 1) and
 failing at 45 %, and PID losing tracking at 35 % (while completing Case II with 30 %). Here, for each
 turbulence setting (off and seeds 1-8), the Case III flight (4 m/s wind, Table 3's v3 = 10 %, v4 = 15 %
-from 10 s) is simulated once to 20 s and snapshot; then v1 is stepped at 20 s (on top of the 10 s faults)
-and the tolerated v1 found by bisection with the sweep's loss criterion
+from 10 s) is simulated once to 20 s and snapshot; then at 20 s the fault vector becomes (v1, 0, 0, 0), as
+in the bundled Case II / III scenarios (their 20 s entry replaces the 10 s one), and the tolerated v1 found
+by bisection with the sweep's loss criterion
 (:class:`vtolft_ros.studies.sweep.LossCriterion`, the 10 s after the onset), all seeds in one batch
 (vtolft_ros.core.batch). A grid of v1 values gives, per v1, the peak error in the window and the recovery
 time (the time after the onset until |e| is back below the scenario's CT threshold, 0.1 m, for 1 s).
@@ -18,7 +19,7 @@ import numpy as np
 
 BASE = "case3-ex1"
 ONSET = 20.0
-OTHER = (0.0, 0.10, 0.15)      # v2, v3, v4 in force from 10 s (Table 3), kept at the onset
+OTHER = (0.0, 0.0, 0.0)        # v2, v3, v4 from the onset: the scenarios' 20 s entry is (v1, 0, 0, 0)
 V_GRID = tuple(round(0.05 * i, 2) for i in range(0, 11))   # 0 ... 0.5
 HI = 0.6       # bisection's upper end: above the static hover limit 1 - m g / (4 f_max) = 0.525, so lost
 

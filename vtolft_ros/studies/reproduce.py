@@ -332,15 +332,19 @@ def seed_verdicts(S: dict, F: dict | None) -> list:
                 "s", "margin = CT_PID - CT_proposed")
     if True:
         F = F or {}
-        for c, lo, hi, txt in (("proposed", 0.35, 0.45, "the proposed controller tolerates 35 % and fails at 45 % "
-                                "(Section 6.2.3)"),
-                               ("pid", 0.30, 0.35, "PID tolerates 30 % (Case II) and loses tracking at 35 %")):
+        for c, kind, lim, txt in (
+                ("proposed", "tolerates", 0.35, "the proposed controller tolerates v1 = 35 % (Case III ex. 1)"),
+                ("proposed", "loses", 0.45, "the proposed controller fails when v1 reaches 45 % (Section 6.2.3)"),
+                ("pid", "tolerates", 0.30, "PID tolerates v1 = 30 % (Case II, implied by Table 4)"),
+                ("pid", "loses", 0.35, "PID loses tracking at v1 = 35 % (Section 6.2.3)")):
             th = F.get(c, {}).get("thresholds", [])
-            add(f"Fault level: {txt}",
-                [min(t["v_max"] - lo, hi - t["v_lost"]) for t in th], "",
-                f"tolerated v1 by bisection in ({lo:g}, {hi:g}]; margin = min(v_max - {lo:g}, {hi:g} - v_lost)",
+            if kind == "tolerates":
+                ms, thr = [t["v_max"] - lim for t in th], f"margin = tolerated v1 - {lim:g}"
+            else:
+                ms, thr = [lim - t["v_lost"] for t in th], f"margin = {lim:g} - smallest lost v1"
+            add(f"Fault level: {txt}", ms, "", f"bisection to 0.01; {thr}",
                 "tolerated v1 over seeds: " + (f"{min(t['v_max'] for t in th):.3f}-{max(t['v_max'] for t in th):.3f}"
-                                               if th else "n/a"))
+                                               if th else "n/a (not run)"))
     return V
 
 
@@ -702,7 +706,8 @@ def section_fault_level(out: Path, jobs: int, quick: bool, seeds=SEEDS):
             res = list(ex.map(FL.run, ctrls, [seeds] * len(ctrls)))
     F = {r["controller"]: r for r in res}
     L = ["## Fault level (envelope): tolerated rotor-1 loss in Case III", "",
-         "Case III (4 m/s wind, v3 = 10 %, v4 = 15 % from 10 s); v1 stepped at 20 s; tolerated v1 by bisection "
+         "Case III (4 m/s wind, v3 = 10 %, v4 = 15 % from 10 s); at 20 s the faults become (v1, 0, 0, 0) as in the "
+         "scenarios; tolerated v1 by bisection "
          "(tolerance 0.01) with the sweep's loss criterion (" + LossCriterion().describe() + "), for turbulence off "
          f"and seeds {', '.join(map(str, seeds))} (vtolft_ros.studies.fault_level).", "",
          "| controller | tolerated v1 (min-median-max over seeds) | lost at (min-max) | paper |", "|---|---|---|---|"]
