@@ -15,6 +15,8 @@
 #    working value): CT 6.2-31 s, SD up to 0.129 m > 0.1202; 0.16 s: CT 4.5-5.8 s, SD 0.036-0.069 m (27/27 pass,
 #    worst CT margin 0.25 s); 0.04 s (the 0.04 misprint reading) gives CT 2.8-3.0 s, the paper's 3 s, but is a
 #    larger change; <= 0.016 s diverges in simulation although the linearised discrete check passes.
+#    Not robust beyond the rule's seeds: with turbulence seed 13, alpha_p = 0.16 s converges only at 16.4 s
+#    (0.1 s: 4.3 s); see docs/studies.md.
 # K1 = 4 I, K2 = diag(0.1, 0.1, 0.15), kappa3 = 7, alpha_a = 0.2, u_bar = 5, delta_u_bar = 0.1 as printed.
 /**:
   ros__parameters:
