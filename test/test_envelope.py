@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The flight envelope check (vtolft_ros.core.envelope): one implementation, at every position tick, at any
 valid plant rate, and the same end time in the scalar and the batched loop."""
 

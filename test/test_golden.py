@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Golden metrics: every bundled scenario x controller against test/golden_metrics.json.
 
 A failure means a change moved a metric. If the change is intended, regenerate the file (and commit it with

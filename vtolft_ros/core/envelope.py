@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The flight envelope: when a run ends early, beyond the crashes the plant detects in its own step.
 
 ONE implementation for every loop (vtolft_ros.core.simulation, vtolft_ros.core.batch, the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Fault-level claims from the envelope: the largest rotor-1 loss each controller tolerates in Case III.
 
 The paper (Section 6.2.3) reports the proposed controller tolerating v1 = 35 % (Case III example 1) and

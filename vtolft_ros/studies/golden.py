@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Golden metrics: the summary of every bundled scenario x controller, pinned in ``test/golden_metrics.json``.
 
 ``test/test_golden.py`` re-runs every pair in-process (vtolft_ros.core.simulation.simulate, the scalar

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The preset study: which working values replace the two printed experiment gains that cannot fly.
 
 The paper's Section 6 prints alpha_p = 4 and kappa4 = 5. kappa4 = 5 is unstable at 200 Hz for
