@@ -155,6 +155,41 @@ class PidGains:
     acc_feedforward: bool = _p(True, "", "add the reference acceleration p0'' to the acceleration setpoint")
 
 
+@dataclass(frozen=True)
+class DiagnosisParams:
+    """Fault diagnosis from the estimators (core/fault_estimator.py): a diagnostic, never fed back.
+
+    Thresholds follow stated rules, not the scenarios (measured with the in-process loop on the
+    fault-free part of every bundled scenario, turbulence seeds 1-5, after the detector arms; the
+    README's fault diagnosis section has the figures and the command that repeats them):
+    ``threshold`` = 10 x the largest no-fault standard deviation of the unbounded estimate
+    (0.0035, case2 in 4 m/s wind) = 0.035; ``noise_floor`` = the largest no-fault residual r,
+    0.035 N, rounded up to 0.05 N (no-fault confidence >= 0.67); ``hold_s`` = 0.2 s, the attitude
+    estimator's time constant alpha_a of the experiment (a blip shorter than the estimators' own
+    memory is not taken for a fault).
+    """
+    enabled: bool = _p(True, "", "compute the fault estimate (fault_estimator node, in-process loop)")
+    threshold: float = _p(0.035, "", "detection threshold on the estimated loss of effectiveness v_i^", 0.0, 1.0,
+                          lo_open=True)
+    hold_s: float = _p(0.2, "s", "v_i^ must stay at or above the threshold this long to count as an onset", 0.0, 60.0)
+    clear_ratio: float = _p(0.5, "", "a detected fault clears when v_i^ < threshold x clear_ratio for hold_s", 0.0, 1.0)
+    arm_factor: float = _p(5.0, "", "the detector arms arm_factor x (alpha_a + alpha_p) after the first tick: the "
+                           "estimators' start-up transient (zero initial filter states, eqs. 13-14, 26-27) is over",
+                           0.0, 100.0)
+    min_confidence: float = _p(0.5, "", "an onset needs at least this confidence", 0.0, 1.0)
+    noise_floor: float = _p(0.05, "N", "no-fault spread of the per-rotor residual w (sets the confidence scale)", 0.0,
+                            100.0, lo_open=True)
+    min_command: float = _p(0.25, "N", "filtered rotor command below which v_i is unobservable (estimate held)", 0.0,
+                            1000.0, lo_open=True)
+    sat_tolerance: float = _p(1e-6, "N", "a rotor command within this of 0 or rotor_thrust_max counts as saturated",
+                              0.0, 1000.0)
+    sat_hold: float = _p(0.05, "", "hold the estimate while the filtered saturation indicator exceeds this", 0.0, 1.0)
+    v_max: float = _p(0.99, "", "upper bound of the estimate (v_i < 1: a dead rotor is outside the model)", 0.0, 1.0,
+                      lo_open=True)
+    drag_horizontal: bool = _p(True, "", "thrust residual from the world-z component of u_u^ (drag taken as "
+                               "horizontal); false = projection of u_u^ on body z")
+
+
 CONTROLLERS = ("proposed", "nonsingular", "observer", "pid")
 
 
@@ -167,11 +202,12 @@ class Params:
     plant: PlantParams = field(default_factory=PlantParams)
     observer: ObserverGains = field(default_factory=ObserverGains)
     pid: PidGains = field(default_factory=PidGains)
+    diagnosis: DiagnosisParams = field(default_factory=DiagnosisParams)
 
 
 GROUPS = {f.name: f.type for f in dataclasses.fields(Params)}
 _GROUP_CLASSES = {"vehicle": VehicleParams, "position": PositionGains, "attitude": AttitudeGains, "plant": PlantParams,
-                  "observer": ObserverGains, "pid": PidGains}
+                  "observer": ObserverGains, "pid": PidGains, "diagnosis": DiagnosisParams}
 
 
 # ----------------------------------------------------------------------------------------------
