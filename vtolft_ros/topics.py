@@ -62,12 +62,15 @@ FAULT_ACTIVE = Topic("fault_active", "sensor_msgs/msg/JointState", "plant_simula
                      "fault vector in force: position[i] = v_i", latched=True)
 WIND_ACTIVE = Topic("wind_active", "geometry_msgs/msg/Vector3Stamped", "plant_simulator", "120 Hz",
                     "total wind (mean + turbulence + gusts) acting on the vehicle, m/s, world")
+FAULT_ESTIMATE = Topic("fault_estimate", "sensor_msgs/msg/JointState", "fault_estimator", "`diagnosis.publish_rate_hz` (50 Hz)",
+                       "fault diagnosis from the estimators: position[i] = estimated v_i in [0, 1), effort[i] = its "
+                       "confidence 0..1; onsets and clearances on `/diagnostics`; no controller reads it")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "all nodes", "1 Hz sim",
-                    "status, input rejection counters, controller step compute time")
+                    "status, input rejection counters, controller step compute time; fault_estimator: detection events")
 
 ALL_TOPICS = (ODOMETRY, GROUND_TRUTH, CLOCK, ATTITUDE_SETPOINT, THRUST_SETPOINT, REFERENCE_USED, REFERENCE_IN, POSITION_ESTIMATE,
               ATTITUDE_ESTIMATE, Q_C_FILTERED, ROTOR_COMMAND, ROTOR_THRUST, DISTURBANCE_FORCE, DISTURBANCE_TORQUE, FAULT_IN, WIND_IN,
-              FAULT_ACTIVE, WIND_ACTIVE, DIAGNOSTICS)
+              FAULT_ACTIVE, WIND_ACTIVE, FAULT_ESTIMATE, DIAGNOSTICS)
 
 DEFAULT_NAMESPACE = "/vtol"
 

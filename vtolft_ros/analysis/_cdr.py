@@ -137,6 +137,13 @@ def parse_joint_state_effort(data):
 
 
 @_wrap
+def parse_joint_state_position_effort(data):
+    """sensor_msgs/JointState -> (stamp, (*position, *effort)) (the fault estimate: v^ and confidence)."""
+    s, p, e = _joint_state(data)
+    return s, (*p, *e)
+
+
+@_wrap
 def parse_joint_state_position(data):
     """sensor_msgs/JointState -> (stamp, position)."""
     s, p, _e = _joint_state(data)

@@ -3,7 +3,8 @@
 
 The summary keys are those of ``vtolft sim --json`` / ``vtolft run --json`` with the same meaning
 and the same numbers (the metrics come from :func:`vtolft_ros.core.simulation.run_metrics`, the
-single implementation), plus ``fault_phases``, ``saturation``, ``estimator``, ``settings``,
+single implementation), plus ``fault_phases``, ``saturation``, ``estimator``, ``diagnosis`` (the
+fault estimate scored against the truth, :mod:`.diagnosis`), ``settings``,
 ``partial`` and ``warnings``. Definitions: docs/analysis.md and the report's "Definitions".
 """
 
@@ -309,6 +310,8 @@ def analyze_run(rd, options: Options | None = None) -> dict:
                      "attitude_ticks": int(len(att["t"])), "truncated": bool(rd.truncated),
                      "topics_missing": sorted(missing)},
                partial=partial, warnings=warnings)
+    from .diagnosis import score_run
+    out["diagnosis"] = score_run(rd, t_last)   # None without a fault_estimate in the bag
     return out
 
 

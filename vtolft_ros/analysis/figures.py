@@ -280,4 +280,17 @@ def write_all(rd, result, out_dir: Path, warnings: list | None = None) -> list[P
             warnings.append(f"figure {name} could not be drawn ({type(e).__name__}: {e})")
             continue
         paths.append(p)
+    if getattr(rd, "diag", None):
+        from .diagnosis import figure as diag_figure
+        p = out_dir / "diagnosis.png"
+        try:
+            diag_figure(rd.diag["t"], rd.diag["v"], rd.faults, rd.diag_events, float(rd.diag["t"][-1]), p,
+                        _title(result, "fault diagnosis: estimated vs true v_i"))
+            paths.append(p)
+        except OSError:
+            raise
+        except Exception as e:  # noqa: BLE001 - a plotting problem must not lose the report
+            if warnings is None:
+                raise
+            warnings.append(f"figure diagnosis.png could not be drawn ({type(e).__name__}: {e})")
     return paths

@@ -171,7 +171,11 @@ def render_markdown(result: dict, figures: list) -> str:
         L += ["| Loop | axis | RMSE | bias | truth RMS | truth std | lag (ms) | corr | unit |",
               "|---|---|---|---|---|---|---|---|---|", *rows]
     L.append("")
-    captions = {"trajectory.png": "3-D trajectory and reference (cf. paper Figs. 2, 8, 13)",
+    if "diagnosis" in r:
+        from .diagnosis import markdown as diag_md
+        L += diag_md(r["diagnosis"])
+    captions = {"diagnosis.png": "Fault diagnosis: estimated vs true loss of effectiveness per rotor",
+                "trajectory.png": "3-D trajectory and reference (cf. paper Figs. 2, 8, 13)",
                 "position.png": "Position vs reference per axis (cf. Figs. 9, 14, 17)",
                 "error.png": "Tracking error per axis and |e| with CT and recovery thresholds (cf. Fig. 3)",
                 "attitude.png": "Attitude quaternion q vs filtered command q_c (cf. Figs. 10, 15)",

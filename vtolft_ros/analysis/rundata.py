@@ -33,6 +33,8 @@ from ..errors import BagError
 from ..topics import DEFAULT_NAMESPACE
 from . import _cdr
 
+_DIAG_NAME = "vtolft/fault_estimator"   # = core.fault_estimator.DIAG_NAME
+
 
 def _ns(h):
     return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
@@ -52,12 +54,14 @@ class RunData:
     namespace: str = DEFAULT_NAMESPACE
     bag_path: str = ""
     message_counts: dict = field(default_factory=dict)  # topic -> messages read
+    diag: dict = field(default_factory=dict)       # fault_estimate: t (s), v (n x 4), conf (n x 4); empty if absent
+    diag_events: list = field(default_factory=list)  # fault detector events (kind, rotor 0..3, t, t_start, v)
 
 
 REQUIRED = ("odometry", "reference", "rotor_thrust")
 OPTIONAL = ("ground_truth/odometry", "rotor_thrust_cmd", "position_controller/estimate", "attitude_controller/estimate",
             "attitude_controller/q_c_filtered", "attitude_setpoint", "thrust_setpoint", "disturbance/force",
-            "disturbance/torque", "fault_active", "wind_active")
+            "disturbance/torque", "fault_active", "wind_active", "fault_estimate")
 
 # key -> (fast parser, generic extractor from a decoded message, values per row (None = variable))
 _V3 = (_cdr.parse_vector3_stamped, lambda m: (_ns(m.header), (m.vector.x, m.vector.y, m.vector.z)), 3)
@@ -103,6 +107,7 @@ _KINDS = {
     "disturbance/force": _V3,
     "disturbance/torque": _V3,
     "wind_active": _V3,
+    "fault_estimate": (_cdr.parse_joint_state_position_effort, lambda m: (_ns(m.header), (*m.position, *m.effort)), 8),
     "fault_active": (_cdr.parse_joint_state_position, lambda m: (_ns(m.header), tuple(m.position)), None),
     "diagnostics": (_cdr.parse_diagnostics, _g_diag, None),
 }
@@ -204,7 +209,7 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
                        f"from a vtolft loop with namespace {namespace}?")
     by_topic = {v: k for k, v in name.items() if v in present}
     bufs = {k: _Topic(_KINDS[k][2]) for k in by_topic.values() if _KINDS[k][2] is not None}
-    faults, diags, warnings = [], {}, []
+    faults, diags, warnings, diag_events = [], {}, [], []
     for k, ty in wrong.items():
         warnings.append(f"{name[k]} has type {ty or '(none)'}, expected {want[k]}: ignored")
     fast = {}        # topic -> True (layout parser verified), False (schema decoder)
@@ -291,6 +296,13 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
             continue
         if key == "diagnostics":
             for level, sname, message, kv in vals:
+                if sname == _DIAG_NAME and "event" in kv:
+                    try:
+                        diag_events.append((kv["event"], int(kv["rotor"]) - 1, float(kv["t_confirmed"]),
+                                            float(kv["t_start"]), float(kv["v"])))
+                    except (KeyError, ValueError):
+                        warnings.append(f"/diagnostics: a {_DIAG_NAME} event without its values skipped")
+                    continue
                 diags[sname] = kv | {"message": message}
             continue
         if key == "fault_active":
@@ -349,6 +361,10 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
     wst, wv = tab.get("wind_active", empty.table())
     att["wind_t"] = wst * 1e-9
     att["wind"] = wv.reshape(-1, 3).copy() if len(wst) else np.zeros((0, 3))
+    diag = {}
+    if "fault_estimate" in tab and len(tab["fault_estimate"][0]):
+        dst, dv = tab["fault_estimate"]
+        diag = {"t": dst * 1e-9, "v": dv[:, 0:4].copy(), "conf": dv[:, 4:8].copy()}
     counts = {name[k]: len(b.stamps) for k, b in bufs.items()}
     del tab, odom, ref, th, bufs
     info = _bag_info(Path(bag_path))
@@ -359,7 +375,8 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
                         and k != "ground_truth/odometry"]
     return RunData(pos=pos, att=att, faults=faults, info=info, diagnostics=diags, topics_missing=optional_missing,
                    truncated=bool(getattr(rd, "truncated", False)), problems=list(getattr(rd, "problems", [])),
-                   warnings=warnings, namespace=namespace, bag_path=str(bag_path), message_counts=counts)
+                   warnings=warnings, namespace=namespace, bag_path=str(bag_path), message_counts=counts,
+                   diag=diag, diag_events=sorted(diag_events, key=lambda e: e[2]))
 
 
 def _add_meas(series, meas, stamps):

@@ -10,9 +10,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import BagError
 from ..topics import (ATTITUDE_ESTIMATE, ATTITUDE_SETPOINT, CLOCK, DEFAULT_NAMESPACE, DIAGNOSTICS, DISTURBANCE_FORCE,
-                      DISTURBANCE_TORQUE, FAULT_ACTIVE, GROUND_TRUTH, ODOMETRY, POSITION_ESTIMATE, Q_C_FILTERED, REFERENCE_USED,
+                      DISTURBANCE_TORQUE, FAULT_ACTIVE, FAULT_ESTIMATE, GROUND_TRUTH, ODOMETRY, POSITION_ESTIMATE, Q_C_FILTERED, REFERENCE_USED,
                       ROTOR_COMMAND, ROTOR_THRUST, THRUST_SETPOINT, WIND_ACTIVE, resolve)
 
 
@@ -68,6 +70,20 @@ def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPAC
         items.append((ns, 4, r(ROTOR_THRUST), C.joint_state(ns, effort=att["rotor_thrust"][i])))
         items.append((ns, 4, r(DISTURBANCE_FORCE), C.vector3_stamped(ns, att["dist_force"][i], C.WORLD)))
         items.append((ns, 4, r(DISTURBANCE_TORQUE), C.vector3_stamped(ns, att["dist_torque"][i], C.BODY)))
+    # the fault diagnosis, as the fault_estimator node publishes it (same rate, same events)
+    from ..core import fault_estimator as FE
+    est = att.get("fault_est")
+    if est is not None and len(est) and not np.isnan(est[0][0]):
+        prm = scenario.params
+        rate, pub = prm.attitude.rate_hz, prm.diagnosis.publish_rate_hz
+        for i, t in enumerate(att["t"]):
+            if FE.publish_due(t, rate, pub):
+                ns = C.to_ns(t)
+                items.append((ns, 3, r(FAULT_ESTIMATE), C.joint_state(ns, position=est[i], effort=att["fault_conf"][i])))
+        for e in result.diagnosis_events:
+            ns = C.to_ns(e[2])
+            items.append((ns, 3, r(DIAGNOSTICS), C.diagnostics(ns, FE.DIAG_NAME, 1 if e[0] == "onset" else 0,
+                                                                FE.event_text(e), FE.event_values(e))))
     for ns, x in state_at.items():
         items.append((ns, 0, r(CLOCK), Clock(clock=C.stamp(ns))))
         items.append((ns, 1, r(ODOMETRY), C.odometry(ns, meas_at[ns] if sensors else x)))

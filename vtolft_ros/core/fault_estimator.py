@@ -98,10 +98,6 @@ class FaultEstimate(tuple):
     events = property(lambda s: s[4])
 
 
-def _clip01(x, hi):
-    return 0.0 if not x > 0.0 else (hi if x > hi else x)
-
-
 class FaultEstimator:
     """Online v_i estimate from (f_cmd, tau_u^, u_u^, q) at each attitude tick; see the module docstring."""
 
@@ -167,24 +163,26 @@ class FaultEstimator:
         if isfinite(d_t):
             self.Z += ba * (d_t - self.Z)
         # inputs for the next tick
-        fmax, tol = self.f_max, self.cfg.sat_tolerance
-        self.f_prev = tuple(f_cmd)
-        self.sat_prev = 1.0 if any(x <= tol or x >= fmax - tol for x in f_cmd) else 0.0
+        fmax, tol = self.f_max - self.cfg.sat_tolerance, self.cfg.sat_tolerance
+        f0, f1, f2, f3 = self.f_prev = tuple(f_cmd)
+        self.sat_prev = 1.0 if (f0 <= tol or f1 <= tol or f2 <= tol or f3 <= tol or f0 >= fmax or f1 >= fmax
+                                or f2 >= fmax or f3 >= fmax) else 0.0
         self.n += 1
-        # w = -A^-1 [Z; Y]: per-rotor thrust (N) the residuals say is missing
+        # w = A^-1 [Z; Y] (the mixer's exact inverse, N per rotor); F_i v_i = -w_i
         w = thrusts_from_wrench(self.Z, Y, self.l, self.c)
         cfg = self.cfg
-        fmin, vmax, v = cfg.min_command, self.v_max, self.v
+        fmin, vmax = cfg.min_command, self.v_max
         hold = self.S > cfg.sat_hold
-        vn = list(v)
+        vn = list(self.v)
         raw = [0.0, 0.0, 0.0, 0.0]
         r2 = 0.0
-        for i in range(4):
-            Fi, wi = F[i], -w[i]
+        for i in (0, 1, 2, 3):
+            Fi = F[i]
             if Fi >= fmin:
+                wi = -w[i]
                 raw[i] = x = wi / Fi
                 if not hold:
-                    vn[i] = _clip01(x, vmax)
+                    vn[i] = 0.0 if not x > 0.0 else (vmax if x > vmax else x)
                 e = Fi * vn[i] - wi
                 r2 += e * e
         self.v = v = tuple(vn)
@@ -192,10 +190,22 @@ class FaultEstimator:
         r = self.r = r2 ** 0.5
         if self.t0 is None:
             self.t0 = t
-        s2 = cfg.noise_floor * cfg.noise_floor
-        g = (1.0 - (self.S if self.S < 1.0 else 1.0)) * s2 / (s2 + r2) if t - self.t0 >= self.arm_s - 1e-9 else 0.0
-        self.conf = conf = tuple(g if F[i] >= fmin else 0.0 for i in range(4))
-        return FaultEstimate((v, conf, r, self.S, self._detect(t, v, conf)))
+        if t - self.t0 >= self.arm_s - 1e-9:
+            s2 = cfg.noise_floor * cfg.noise_floor
+            g = (1.0 - (self.S if self.S < 1.0 else 1.0)) * s2 / (s2 + r2)
+            conf = (g if F[0] >= fmin else 0.0, g if F[1] >= fmin else 0.0, g if F[2] >= fmin else 0.0,
+                    g if F[3] >= fmin else 0.0)
+        else:
+            conf = (0.0, 0.0, 0.0, 0.0)
+        self.conf = conf
+        th = cfg.threshold
+        if (v[0] >= th or v[1] >= th or v[2] >= th or v[3] >= th or self.above[0] is not None
+                or self.above[1] is not None or self.above[2] is not None or self.above[3] is not None
+                or True in self.active):
+            events = self._detect(t, v, conf)
+        else:
+            events = ()
+        return FaultEstimate((v, conf, r, self.S, events))
 
     def _detect(self, t, v, conf):
         cfg = self.cfg
@@ -228,3 +238,49 @@ class FaultEstimator:
     def detected(self):
         """Rotors (0-based) whose fault is currently detected."""
         return tuple(i for i in range(4) if self.active[i])
+
+
+def estimator_time_constants(controller: str, params):
+    """(alpha_a, alpha_p) of the estimates ``controller`` publishes, or None if it has none.
+
+    The dynamics estimator of the proposed controller filters with alpha_a, alpha_p; the
+    disturbance observer baseline is the same first-order filter with 1/L_a, 1/L_p (PAPER_NOTES);
+    'nonsingular' and 'pid' estimate nothing.
+    """
+    if controller == "proposed" and params.attitude.estimator and params.position.estimator:
+        return params.attitude.alpha_a, params.position.alpha_p
+    if controller == "observer" and params.attitude.estimator and params.position.estimator:
+        return 1.0 / params.observer.l_a, 1.0 / params.observer.l_p
+    return None
+
+
+def make_fault_estimator(controller: str, params):
+    """The FaultEstimator for a run of ``controller`` with ``params`` (None if disabled or no estimates)."""
+    tc = estimator_time_constants(controller, params)
+    if tc is None or not params.diagnosis.enabled:
+        return None
+    return FaultEstimator(params.vehicle, tc[0], tc[1], 1.0 / params.attitude.rate_hz, params.diagnosis)
+
+
+def event_text(event) -> str:
+    """One line for a detector event (kind, rotor 0..3, t confirmed, t started, v)."""
+    kind, i, t, t0, v = event
+    if kind == "onset":
+        return f"rotor {i + 1} lost about {100 * v:.0f} % since t = {t0:.3f} s (confirmed at {t:.3f} s)"
+    return f"rotor {i + 1} fault cleared (below the clearing level since t = {t0:.3f} s, confirmed at {t:.3f} s)"
+
+
+DIAG_NAME = "vtolft/fault_estimator"   #: the /diagnostics status name of the diagnosis
+
+
+def event_values(event) -> dict:
+    """The /diagnostics key/values of a detector event (the analysis reads them back from bags)."""
+    kind, i, t, t0, v = event
+    return {"event": kind, "rotor": i + 1, "t_confirmed": repr(float(t)), "t_start": repr(float(t0)),
+            "v": repr(float(v))}
+
+
+def publish_due(t: float, attitude_rate_hz: float, publish_rate_hz: float) -> bool:
+    """True at the attitude ticks where ``fault_estimate`` is published (every round(rate ratio) ticks)."""
+    every = max(1, int(round(attitude_rate_hz / publish_rate_hz)))
+    return int(round(t * attitude_rate_hz)) % every == 0

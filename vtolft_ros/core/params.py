@@ -186,6 +186,8 @@ class DiagnosisParams:
     sat_hold: float = _p(0.05, "", "hold the estimate while the filtered saturation indicator exceeds this", 0.0, 1.0)
     v_max: float = _p(0.99, "", "upper bound of the estimate (v_i < 1: a dead rotor is outside the model)", 0.0, 1.0,
                       lo_open=True)
+    publish_rate_hz: float = _p(50.0, "Hz", "rate of the fault_estimate topic (the estimate is computed at every "
+                                "attitude tick; events are published when they happen)", 0.1, 10000.0)
     drag_horizontal: bool = _p(True, "", "thrust residual from the world-z component of u_u^ (drag taken as "
                                "horizontal); false = projection of u_u^ on body z")
 

@@ -33,11 +33,14 @@ import numpy as np
 from ..errors import ConfigError
 from .controllers import make_attitude_controller, make_position_controller
 from .envelope import DIVERGENCE_M, TOUCHDOWN_REF_Z, check_envelope  # noqa: F401 (re-exported)
+from .fault_estimator import make_fault_estimator
 from .metrics import convergence_time, energy_consumption, tracking_metrics
 from .plant import Plant, initial_state
 from .scenario import Scenario, apply_model_error
 from .sensors import SensorModel
 from .wind import WindField
+
+_NAN4 = (math.nan,) * 4
 
 
 def loop_divisors(params):
@@ -53,7 +56,8 @@ def loop_divisors(params):
 
 
 POS_SERIES = ("t", "p", "v", "q", "w", "wind", "p0", "p0d", "p0dd", "q_c_raw", "thrust", "u_hat")
-ATT_SERIES = ("t", "p", "v", "q", "w", "q_c", "rotor_cmd", "rotor_thrust", "tau_hat", "dist_force", "dist_torque", "wind")
+ATT_SERIES = ("t", "p", "v", "q", "w", "q_c", "rotor_cmd", "rotor_thrust", "tau_hat", "dist_force", "dist_torque", "wind",
+              "fault_est", "fault_conf")
 #: with sensors on: the measured state the controllers used (and its sample time), at the same ticks
 MEAS_SERIES = ("t_sample", "p_meas", "v_meas", "q_meas", "w_meas")
 
@@ -65,8 +69,10 @@ class SimResult:
     ``pos``: samples at each position tick (120 Hz): state p, v and the reference p0, p0', p0''
     the controller used at that tick, its raw attitude command, thrust and estimate u_u^.
     ``att``: samples at each attitude tick (200 Hz): state, filtered q_c, rotor commands, actual
-    rotor thrusts over the step that starts there, tau_u^, the true lumped disturbances and the
-    total wind of that step. ``faults``: (t, v) at each change. The metrics use ``pos`` for the
+    rotor thrusts over the step that starts there, tau_u^, the true lumped disturbances, the
+    total wind of that step and the fault diagnosis (``fault_est`` v^, ``fault_conf`` its
+    confidence; NaN without estimates). ``faults``: (t, v) at each change. ``diagnosis_events``:
+    the fault detector's events (core/fault_estimator.py). The metrics use ``pos`` for the
     tracking error (p and p0 at the same tick) and ``att`` for the energy. With sensors on, both
     also hold ``p_meas``, ``v_meas``, ``q_meas``, ``w_meas`` (the measured state the controllers
     computed on at that tick) and ``t_sample`` (its sample's time, s); p, v, q, w stay the truth.
@@ -83,6 +89,7 @@ class SimResult:
     step_time_us: dict          #: {"position": mean, "attitude": mean}
     wall_time_s: float
     metrics: dict = field(default_factory=dict)
+    diagnosis_events: list = field(default_factory=list)
 
     def summary(self) -> dict:
         m = self.metrics
@@ -116,6 +123,11 @@ class ClosedLoop:
         self.meas_tick = 0       #: the plant tick of its sample (stamp meas_tick * dt)
         self.pos = make_position_controller(self.controller, self.model_params)
         self.att = make_attitude_controller(self.controller, self.model_params)
+        # the fault diagnosis: reads the controllers' outputs (and their nominal model), feeds nothing back
+        self.diag = make_fault_estimator(self.controller, self.model_params)
+        self.diag_out = None
+        self.diag_events = []
+        self.t_diag = 0.0
         self.fault_events = scenario.fault_events()
         self.wind_events = scenario.wind_events()
         self.fault = (0.0, 0.0, 0.0, 0.0)
@@ -181,6 +193,12 @@ class ClosedLoop:
             self.t_att += time.perf_counter() - c0
             self.n_att += 1
             self.rotor_cmd, self.tau_hat, self.q_c_f = out[0], out[2], out[3]
+            if self.diag is not None:   # on the state the attitude controller used (measured, with sensors)
+                c0 = time.perf_counter()
+                d = self.diag_out = self.diag.step(t, self.rotor_cmd, self.tau_hat, self.u_hat, x[6:10])
+                self.t_diag += time.perf_counter() - c0
+                if d[4]:
+                    self.diag_events.extend(d[4])
         self.plant.step(self.rotor_cmd, self.fault, self.wind.step(t))
         self.k = k + 1
         return att_due
@@ -246,6 +264,9 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                 if meas:
                     att["t_sample"].append(loop.meas_tick * loop.dt)
                     att["x_meas"].append(loop.meas)
+                d = loop.diag_out
+                att["fault_est"].append(d[0] if d is not None else _NAN4)
+                att["fault_conf"].append(d[1] if d is not None else _NAN4)
         if progress is not None and k % every == 0:
             progress(t)
         if plant.crashed is not None:
@@ -256,8 +277,9 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                     pos=_arrays(pos), att=_arrays(att), faults=faults, end_reason=end_reason,
                     crashed=plant.crashed is not None, crash_reason=plant.crashed,
                     step_time_us={"position": 1e6 * loop.t_pos / max(loop.n_pos, 1),
-                                  "attitude": 1e6 * loop.t_att / max(loop.n_att, 1)},
-                    wall_time_s=wall)
+                                  "attitude": 1e6 * loop.t_att / max(loop.n_att, 1),
+                                  "diagnosis": 1e6 * loop.t_diag / max(loop.n_att, 1) if loop.diag else None},
+                    wall_time_s=wall, diagnosis_events=list(loop.diag_events))
     if record and len(res.pos["t"]):
         res.metrics = run_metrics(res.pos, res.att, scenario.steady_state_start, scenario.ct_threshold,
                                   scenario.ct_hold)
