@@ -40,6 +40,7 @@ EXECUTABLES = {
     "recorder": "vtolft_ros.bag.recorder",
     "loop": "vtolft_ros.nodes.loop",
     "scenario_player": "vtolft_ros.nodes.scenario_player",
+    "fault_estimator": "vtolft_ros.nodes.fault_estimator",
 }
 
 WHEEL_COMMANDS = {"bdist_wheel", "editable_wheel"}

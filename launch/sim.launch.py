@@ -58,7 +58,8 @@ def _setup(context):
     import json
 
     from vtolft_ros.core.scenario import load_scenario
-    from vtolft_ros.orchestrate import (NODES, check_namespace, run_description, write_node_params,
+    from vtolft_ros.core.fault_estimator import estimator_time_constants
+    from vtolft_ros.orchestrate import (DIAG_NODE, NODES, check_namespace, run_description, write_node_params,
                                         write_recorder_params)
 
     arg = {k: LaunchConfiguration(k).perform(context) for k in ARGS}
@@ -74,8 +75,10 @@ def _setup(context):
     bag = out / "bag"
     if record and bag.exists():
         raise ValueError(f"{bag} already exists; choose another out:= (recorded runs are never overwritten)")
+    # the fault diagnosis (never in the loop's barriers) when the controller publishes estimates
+    diagnosis = estimator_time_constants(controller, sc.params) is not None and sc.params.diagnosis.enabled
     paths = write_node_params(out / "params", sc, controller, mode, namespace=ns, duration=duration,
-                              time_scale=float(arg["time_scale"]), recorder_present=record)
+                              time_scale=float(arg["time_scale"]), recorder_present=record, diagnosis=diagnosis)
     (out / "run.json").write_text(json.dumps(run_description(sc, controller, mode, duration, ns,
                                                              source="ros2 launch"), indent=2))
     actions = [LogInfo(msg=f"vtolft: {sc.name} / {controller}, {mode}, run directory {out}")]
@@ -84,7 +87,7 @@ def _setup(context):
         actions.append(Node(package="vtolft_ros", executable="recorder", namespace=ns, parameters=[str(rec)],
                             output="screen", **STOP))
     nodes = {n: Node(package="vtolft_ros", executable=n, namespace=ns, parameters=[str(paths[n])], output="screen",
-                     **STOP) for n in NODES}
+                     **STOP) for n in ((*NODES, DIAG_NODE) if diagnosis else NODES)}
     actions += list(nodes.values())
     actions.append(Node(package="vtolft_ros", executable="scenario_player", namespace=ns, output="screen", **STOP,
                         parameters=[{"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name,

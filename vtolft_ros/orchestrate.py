@@ -22,6 +22,7 @@ stderr and summarised in the result (``inputs_rejected``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import fcntl
 import json
 import math
@@ -47,7 +48,10 @@ MODULES = {"position_controller": "vtolft_ros.nodes.position_controller",
            "plant_simulator": "vtolft_ros.nodes.plant_simulator",
            "recorder": "vtolft_ros.bag.recorder",
            "loop": "vtolft_ros.nodes.loop",
-           "scenario_player": "vtolft_ros.nodes.scenario_player"}
+           "scenario_player": "vtolft_ros.nodes.scenario_player",
+           "fault_estimator": "vtolft_ros.nodes.fault_estimator"}
+#: the diagnostic node `vtolft run` adds when the controller has estimates (never part of the loop's barriers)
+DIAG_NODE = "fault_estimator"
 
 
 # ------------------------------------------------------------------------------------------------
@@ -364,13 +368,14 @@ def write_params(path: Path, node: str, params, extra: dict, vehicle_as: str = "
 
 def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, namespace=DEFAULT_NAMESPACE,
                       duration=None, time_scale=1.0, stall_timeout=10.0, allow_violations=False,
-                      recorder_present=True, composed=False) -> dict:
+                      recorder_present=True, composed=False, diagnosis=False) -> dict:
     """Write each node's params file (``<node>.yaml``, and ``loop.yaml`` if ``composed``) for a run of
     ``sc``; returns {node: path}. Used by `vtolft run` and by ``launch/sim.launch.py``.
 
     The plant gets the lockstep input barriers of the scenario's fault/wind schedule (the times at
     which it holds until the scheduled inputs have arrived) and waits for the recorder's
-    subscriptions if ``recorder_present``.
+    subscriptions if ``recorder_present``, and for the fault_estimator's if ``diagnosis`` (it gets its
+    own file then; the composed loop always holds it, with ``diagnosis.enabled`` false without).
     """
     params_dir = Path(params_dir)
     params_dir.mkdir(parents=True, exist_ok=True)
@@ -380,11 +385,15 @@ def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, names
               "mode": mode, "use_sim_time": True, "recorder_present": bool(recorder_present),
               "allow_violations": bool(allow_violations)}
     paths = {}
-    for n in NODES:
+    nodes = (*NODES, DIAG_NODE) if diagnosis or composed else NODES
+    for n in nodes:
         extra = dict(common)
         paths[n] = params_dir / f"{n}.yaml"
+        if n == DIAG_NODE and not diagnosis:
+            extra["diagnosis"] = {**dataclasses.asdict(sc.params.diagnosis), "enabled": False}
         if n == "plant_simulator":
-            extra.update(duration=duration, wait_subscribers=3 if recorder_present else 2,
+            # the controllers, the recorder and (if it runs) the fault_estimator listen before the plant starts
+            extra.update(duration=duration, wait_subscribers=(3 if recorder_present else 2) + (1 if diagnosis else 0),
                          stall_timeout=float(stall_timeout), time_scale=float(time_scale),
                          input_barriers=[float(t) for t, _ in barriers] if mode == "lockstep" else [-1.0],
                          input_barrier_counts=[int(c) for _, c in barriers] if mode == "lockstep" else [0],
@@ -395,12 +404,12 @@ def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, names
     if composed:
         # one file: the shared groups under /**, each node's own parameters in its section
         sections = {}
-        for n in NODES:
+        for n in nodes:
             sections[n] = yaml.safe_load(paths[n].read_text())["/**"]["ros__parameters"]
         shared = {k: v for k, v in sections["position_controller"].items()
                   if all(sections[n].get(k) == v for n in NODES)}
         doc = {"/**": {"ros__parameters": shared}}
-        for n in NODES:
+        for n in nodes:
             own = {k: v for k, v in sections[n].items() if k not in shared or shared[k] != v}
             if own:
                 doc[f"{namespace.rstrip('/')}/{n}"] = {"ros__parameters": own}
@@ -433,10 +442,14 @@ def run_description(sc, controller: str, mode: str, duration: float, namespace=D
 class Run:
     def __init__(self, scenario, controller: str, mode: str, out: Path, *, namespace=DEFAULT_NAMESPACE,
                  domain_id=None, duration=None, time_scale=1.0, progress=True, stall_timeout=10.0,
-                 allow_violations=False, composed=False, foxglove_port=0):
+                 allow_violations=False, composed=False, foxglove_port=0, diagnosis=None):
         self.foxglove_port = int(foxglove_port or 0)
         self.sc, self.controller, self.mode, self.out = scenario, controller, mode, Path(out)
         self.composed = bool(composed)
+        from .core.fault_estimator import estimator_time_constants
+        #: run the fault_estimator (default: when the controller publishes estimates and diagnosis.enabled)
+        self.diagnosis = (estimator_time_constants(controller, scenario.params) is not None
+                          and scenario.params.diagnosis.enabled) if diagnosis is None else bool(diagnosis)
         #: the process whose exit ends the run: the plant, or the composed loop holding it
         self.plant_proc = "loop" if self.composed else "plant_simulator"
         self.ns = namespace
@@ -522,7 +535,8 @@ class Run:
         scen_file.write_text(Path(sc.source).read_text() if sc.source and Path(sc.source).is_file() else "")
         write_node_params(out / "params", sc, self.controller, self.mode, namespace=self.ns, duration=self.duration,
                           time_scale=self.time_scale, stall_timeout=self.stall_timeout,
-                          allow_violations=self.allow_violations, recorder_present=True, composed=self.composed)
+                          allow_violations=self.allow_violations, recorder_present=True, composed=self.composed,
+                          diagnosis=self.diagnosis)
         rec_params = write_recorder_params(out / "params" / "recorder.yaml", bag, self.ns, self.foxglove_port)
         info = run_description(sc, self.controller, self.mode, self.duration, self.ns, composed=self.composed,
                                domain_id=domain)
@@ -565,6 +579,8 @@ class Run:
             else:
                 self._start("position_controller", out / "params" / "position_controller.yaml", env)
                 self._start("attitude_controller", out / "params" / "attitude_controller.yaml", env)
+                if self.diagnosis:
+                    self._start(DIAG_NODE, out / "params" / f"{DIAG_NODE}.yaml", env)
                 self._start("plant_simulator", out / "params" / "plant_simulator.yaml", env)
             # wait until the plant and the recorder hear our inputs
             t_end = time.monotonic() + 30.0
@@ -756,7 +772,7 @@ class Run:
     def _rejection_hints(self) -> str:
         """The last input rejection each node logged (a rejected input stalls the lockstep loop)."""
         hints = []
-        for name in (*NODES, "loop"):
+        for name in (*NODES, "loop", DIAG_NODE):
             p = self.procs.get(name)
             if p is None:
                 continue
@@ -782,8 +798,8 @@ class Run:
         """
         rec = self.procs.get("recorder")
         grace = 15.0 if rec is not None and rec.alive() else 3.0
-        nodes = [self.procs[n] for n in ("plant_simulator", "position_controller", "attitude_controller", "loop")
-                 if n in self.procs]
+        nodes = [self.procs[n] for n in ("plant_simulator", "position_controller", "attitude_controller", "loop",
+                                         DIAG_NODE) if n in self.procs]
         for p in nodes:
             if p.alive():
                 try:

@@ -266,7 +266,8 @@ def event_text(event) -> str:
     """One line for a detector event (kind, rotor 0..3, t confirmed, t started, v)."""
     kind, i, t, t0, v = event
     if kind == "onset":
-        return f"rotor {i + 1} lost about {100 * v:.0f} % since t = {t0:.3f} s (confirmed at {t:.3f} s)"
+        return (f"rotor {i + 1}: loss of effectiveness since t = {t0:.3f} s (confirmed at {t:.3f} s, v^ = {v:.3f} "
+                f"then; the fault_estimate topic has the settled value)")
     return f"rotor {i + 1} fault cleared (below the clearing level since t = {t0:.3f} s, confirmed at {t:.3f} s)"
 
 
