@@ -65,6 +65,23 @@ def test_lockstep_positions_agree_with_in_process_within_1e6(case3_run, case3_si
     assert rd.faults[-1][1] == pytest.approx((0.35, 0.0, 0.0, 0.0))
 
 
+def test_lockstep_fault_estimate_equals_in_process_and_is_scored(case3_run, case3_sim):
+    """The fault_estimator node publishes the in-process loop's estimate and events exactly (it
+    joined no barrier and changed nothing above: the positions agree within 1e-6)."""
+    out, _ = case3_run
+    sc, res = case3_sim
+    rd = load_run(out / "bag")
+    assert len(rd.diag["t"]) == 40 * 50                       # diagnosis.publish_rate_hz = 50 Hz
+    every = int(round(sc.params.attitude.rate_hz / sc.params.diagnosis.publish_rate_hz))
+    assert np.abs(rd.diag["v"] - res.att["fault_est"][::every]).max() < 1e-9
+    assert [(e[0], e[1]) for e in rd.diag_events] == [(e[0], e[1]) for e in res.diagnosis_events]
+    assert np.abs(np.array([e[2:] for e in rd.diag_events]) - np.array([e[2:] for e in res.diagnosis_events])).max() \
+        < 1e-9
+    rep = json.loads((out / "report" / "analysis.json").read_text())["diagnosis"]
+    assert rep["all_detected"] and rep["isolated"] and rep["false_alarms_before_first_fault"] == 0
+    assert [o["rotor"] for o in rep["onsets"]] == [3, 4, 1]
+
+
 def test_recorder_lost_nothing(case3_run):
     out, _ = case3_run
     import yaml
@@ -80,6 +97,7 @@ def test_recorder_lost_nothing(case3_run):
         assert counts[topic] == 8000, topic
     assert counts["/vtol/fault_active"] == 3
     assert counts["/vtol/fault"] == 3 and counts["/vtol/wind"] == 1
+    assert counts["/vtol/fault_estimate"] == 2000
 
 
 def test_clock_at_40_hz_and_log_times_follow_the_stamps(case3_run):

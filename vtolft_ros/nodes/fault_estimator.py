@@ -47,7 +47,7 @@ class FaultEstimatorNode(VtolftNode):
         prm = self.params
         self.att_rate = prm.attitude.rate_hz
         self.pos_rate = prm.position.rate_hz
-        self.pub_rate = prm.diagnosis.publish_rate_hz
+        self.publish_rate_hz = prm.diagnosis.publish_rate_hz
         self.fe = FE.make_fault_estimator(self.controller_name, prm)
         self.guard = G.InputGuard(self, ("rotor_thrust_cmd", "attitude_controller/estimate",
                                          "position_controller/estimate", "odometry"))
@@ -78,7 +78,7 @@ class FaultEstimatorNode(VtolftNode):
         subscribe_odometry(self, self.on_odometry, self.att_rate)
         self.get_logger().info(f"fault estimator for '{self.controller_name}': threshold "
                                f"{self.params.diagnosis.threshold:g}, hold {self.params.diagnosis.hold_s:g} s, "
-                               f"publishing at {self.pub_rate:g} Hz, mode {self.mode}")
+                               f"publishing at {self.publish_rate_hz:g} Hz, mode {self.mode}")
 
     # -- inputs ---------------------------------------------------------------------------------------
     def _stamp(self, msg):
@@ -201,8 +201,8 @@ class FaultEstimatorNode(VtolftNode):
         c0 = time.perf_counter()
         out = self.out = self.fe.step(s * 1e-9, f, tau, u, q)
         self.stats.add(time.perf_counter() - c0)
-        due = (FE.publish_due(s * 1e-9, self.att_rate, self.pub_rate) if self.mode == "lockstep"
-               else (self.fe.n - 1) % max(1, int(round(self.att_rate / self.pub_rate))) == 0)
+        due = (FE.publish_due(s * 1e-9, self.att_rate, self.publish_rate_hz) if self.mode == "lockstep"
+               else (self.fe.n - 1) % max(1, int(round(self.att_rate / self.publish_rate_hz))) == 0)
         if due:
             self.pub_est.publish(C.joint_state(s, position=out[0], effort=out[1]))
             self.n_pub += 1
