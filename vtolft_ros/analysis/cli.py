@@ -74,6 +74,14 @@ def _text(result) -> str:
             L.append(f"estimator    {key} ({sec['unit']}): " + ", ".join(parts))
         else:
             L.append(f"estimator    {key}: {sec.get('note')}")
+    dg = result.get("diagnosis")
+    if dg:
+        det = ", ".join(f"rotor {o['rotor']} {'after %.2f s' % o['delay_s'] if o['detected'] else 'MISSED'}"
+                        for o in dg["onsets"]) or "no onset"
+        err = "n/a" if dg["max_settled_error"] is None else f"{dg['max_settled_error']:.3f}"
+        L.append(f"diagnosis    onsets: {det}; isolated {dg['isolated']}; settled error {err}; false alarms "
+                 f"{len(dg['false_alarms'])} ({dg['false_alarms_before_first_fault']} before the first fault): "
+                 f"targets {'met' if dg['met'] else 'NOT met'}")
     if result.get("partial"):
         L.append("PARTIAL analysis (see warnings)")
     for w in result.get("warnings", []):

@@ -14,7 +14,9 @@ this analysis see. Definitions (also in the report):
   ``settle_s`` before (so a late confirmation of a fault that just ended is not counted);
   ``false_alarms_before_first_fault`` counts those confirmed before the first change to a
   non-zero fault vector.
-- **settled window** of a fault phase: from the phase's onset + ``settle_s`` to its end.
+- **settled window** of a fault phase: from the phase's onset + ``settle_s`` to its end, with
+  ``settle_s`` = the detector's arming time arm_factor x (alpha_a + alpha_p) of the run's
+  estimators (the fault_estimator reports it; 3 s if unknown).
   **Isolation**: over the settled window, the rotor with the largest mean estimate is a rotor with
   the largest true v (``largest_ok``), and the rotors whose mean estimate is >= threshold are
   exactly those with true v >= threshold (``set_ok``). **Settled error**: max over rotors and
@@ -24,22 +26,25 @@ this analysis see. Definitions (also in the report):
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
-DEFAULT_SETTLE_S = 3.0   #: >= 5 (alpha_a + alpha_p) of the shipped presets (2.25 s / 2.5 s)
+DEFAULT_SETTLE_S = 3.0   #: without the run's own figure: >= 5 (alpha_a + alpha_p) of the shipped presets (2.25 s / 2.5 s)
 TARGET_ERROR = 0.05      #: the issue's target for the settled estimate
 TARGET_DELAY_S = 1.0     #: the issue's aim for the detection delay
 
 
 def _threshold(diagnostics: dict):
+    """(threshold, clear_ratio, settle_s) the run's fault_estimator reported (defaults if it did not)."""
     from ..core.params import DiagnosisParams
     st = diagnostics.get("vtolft/fault_estimator", {}) if diagnostics else {}
     d = DiagnosisParams()
     try:
-        return float(st.get("threshold", d.threshold)), float(st.get("clear_ratio", d.clear_ratio))
+        return (float(st.get("threshold", d.threshold)), float(st.get("clear_ratio", d.clear_ratio)),
+                float(st.get("settle_s", DEFAULT_SETTLE_S)))
     except ValueError:
-        return d.threshold, d.clear_ratio
+        return d.threshold, d.clear_ratio, DEFAULT_SETTLE_S
 
 
 def score(faults, t, v, conf, events, threshold: float, clear_ratio: float, t_end: float,
@@ -137,22 +142,30 @@ def score(faults, t, v, conf, events, threshold: float, clear_ratio: float, t_en
     return out
 
 
-def score_run(rd, t_end: float, settle_s: float = DEFAULT_SETTLE_S) -> dict | None:
+def score_run(rd, t_end: float, settle_s: float | None = None) -> dict | None:
     """Scores of a bag's RunData (None if it has no fault_estimate)."""
     if not rd.diag:
         return None
-    th, cr = _threshold(rd.diagnostics)
-    return score(rd.faults, rd.diag["t"], rd.diag["v"], rd.diag["conf"], rd.diag_events, th, cr, t_end, settle_s)
+    th, cr, st = _threshold(rd.diagnostics)
+    return score(rd.faults, rd.diag["t"], rd.diag["v"], rd.diag["conf"], rd.diag_events, th, cr, t_end,
+                 st if settle_s is None else settle_s)
 
 
-def score_sim(res, params, settle_s: float = DEFAULT_SETTLE_S) -> dict | None:
+def settle_time(controller: str, params) -> float:
+    """The run's settled-window offset: arm_factor x (alpha_a + alpha_p) of its estimators."""
+    from ..core.fault_estimator import estimator_time_constants
+    tc = estimator_time_constants(controller, params)
+    return DEFAULT_SETTLE_S if tc is None else params.diagnosis.arm_factor * (tc[0] + tc[1])
+
+
+def score_sim(res, params, settle_s: float | None = None) -> dict | None:
     """Scores of an in-process SimResult (None if the run had no fault estimate)."""
     est = res.att.get("fault_est")
     if est is None or not len(est) or np.isnan(est[0][0]):
         return None
     d = params.diagnosis
     return score(res.faults, res.att["t"], est, res.att["fault_conf"], res.diagnosis_events, d.threshold,
-                 d.clear_ratio, res.duration_s, settle_s)
+                 d.clear_ratio, res.duration_s, settle_time(res.controller, params) if settle_s is None else settle_s)
 
 
 def _f(x, fmt="{:.3f}"):
@@ -228,3 +241,47 @@ def figure(t, v, faults, events, t_end, path, title: str = "") -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+# ------------------------------------------------------------------------------------------------
+# vtolft reproduce: a self-contained section (studies/reproduce.py calls these two functions)
+
+def reproduction_entry(res, scenario, out_dir, key: str, controller: str) -> dict | None:
+    """Score one reproduce run's fault estimate and draw its figure into OUT (None without estimates)."""
+    sc = score_sim(res, scenario.params)
+    if sc is None:
+        return None
+    name = f"fig_diagnosis_{key}__{controller}.png"
+    try:
+        figure(res.att["t"], res.att["fault_est"], res.faults, res.diagnosis_events, res.duration_s,
+               Path(out_dir) / name, f"{key} / {controller}: estimated vs true v_i")
+        sc["figure"] = name
+    except Exception:   # noqa: BLE001 - a figure must not lose the report
+        pass
+    return sc
+
+
+def reproduction_section(R: dict) -> list[str]:
+    """REPRODUCTION.md lines: the diagnosis scores of every run that has them (R: (key, controller) -> run)."""
+    L = ["## Fault diagnosis from the estimators (not in the paper)", "",
+         "The `fault_estimator` (vtolft_ros/core/fault_estimator.py) reads which rotor lost how much out of the "
+         "controllers' dynamics estimates; it never feeds back. Scored against the plant's true fault vector "
+         "(definitions: vtolft_ros/analysis/diagnosis.py). Targets: every onset detected within "
+         f"{TARGET_DELAY_S:g} s, the faulty rotor(s) isolated, settled estimate within {TARGET_ERROR:g} of the "
+         "true v_i, no false alarm before the first fault.", "",
+         "| run | controller | onsets detected | delays (s) | isolated | max settled error | false alarms (before "
+         "1st fault) | targets |", "|---|---|---|---|---|---|---|---|"]
+    figs = []
+    for (k, c), r in R.items():
+        d = (r or {}).get("diagnosis")
+        if not d:
+            continue
+        det = sum(o["detected"] for o in d["onsets"])
+        delays = ", ".join(f"r{o['rotor']} {o['delay_s']:.2f}" if o["detected"] else f"r{o['rotor']} **missed**"
+                           for o in d["onsets"]) or "-"
+        L.append(f"| {k} | {c} | {det}/{len(d['onsets'])} | {delays} | {_yn(d['isolated'])} | "
+                 f"{_f(d['max_settled_error'])} | {len(d['false_alarms'])} ({d['false_alarms_before_first_fault']}) "
+                 f"| {'met' if d['met'] else '**not met**'} |")
+        if d.get("figure"):
+            figs.append(f"![diagnosis {k} {c}]({d['figure']})")
+    return L + [""] + figs + [""]

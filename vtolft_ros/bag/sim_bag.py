@@ -84,6 +84,12 @@ def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPAC
             ns = C.to_ns(e[2])
             items.append((ns, 3, r(DIAGNOSTICS), C.diagnostics(ns, FE.DIAG_NAME, 1 if e[0] == "onset" else 0,
                                                                 FE.event_text(e), FE.event_values(e))))
+        tc = FE.estimator_time_constants(result.controller, prm)
+        d = prm.diagnosis
+        t_end_ns = C.to_ns(result.duration_s)
+        items.append((t_end_ns, 5, r(DIAGNOSTICS), C.diagnostics(t_end_ns, FE.DIAG_NAME, 0, "in-process", {
+            "threshold": repr(d.threshold), "clear_ratio": repr(d.clear_ratio), "hold_s": repr(d.hold_s),
+            "settle_s": repr(d.arm_factor * (tc[0] + tc[1]))})))
     for ns, x in state_at.items():
         items.append((ns, 0, r(CLOCK), Clock(clock=C.stamp(ns))))
         items.append((ns, 1, r(ODOMETRY), C.odometry(ns, meas_at[ns] if sensors else x)))

@@ -226,6 +226,7 @@ class FaultEstimatorNode(VtolftNode):
         vals.update(residual_n=f"{out[2]:.4f}", saturation=f"{out[3]:.3f}",
                     detected=",".join(str(i + 1) for i in fe.detected) or "none",
                     threshold=repr(d.threshold), clear_ratio=repr(d.clear_ratio), hold_s=repr(d.hold_s),
+                    settle_s=repr(fe.arm_s),
                     controller=self.controller_name, skipped_ticks=self.skipped, published=self.n_pub)
         det = fe.detected
         level = G.WARN if det else G.OK

@@ -116,6 +116,8 @@ def _run_one(item: dict) -> dict:
         out["condition_violations"] = list(rep.violations)
         res = simulate(sc, controller=item["controller"], duration=dur)
         out["summary"] = res.summary()
+        from ..analysis.diagnosis import reproduction_entry   # the fault diagnosis (its own section)
+        out["diagnosis"] = reproduction_entry(res, sc, item["out"], item["key"], item["controller"])
         out["faults"] = [(float(t), tuple(v)) for t, v in res.faults]
         out["fault_events"] = [(float(t), tuple(v)) for t, v in sc.fault_events() if t > 0]
         t = res.pos["t"]
@@ -655,6 +657,8 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
         for Lo in (r or {}).get("loss", []):
             L.append(f"| {k} | {c} | {Lo['onset_s']:g} | {Lo['fault']} | {Lo['reason']} | {_fmt(Lo['max_error_m'], '.3f')} | "
                      f"{_fmt(Lo['tail_mean_m'], '.3f')} |")
+    from ..analysis.diagnosis import reproduction_section
+    L += ["", *reproduction_section(R)]
     L += ["", "## Runs", "", "| run | controller | duration (s) | end | bag | wall (s) |", "|---|---|---|---|---|---|"]
     for (k, c), r in R.items():
         if r is None:
