@@ -36,6 +36,9 @@ def test_quick_json_controller_and_inprocess_yield_their_keys(tmp_path):
         for loop in ("position", "attitude"):
             s = ctl["controllers"][name][loop]
             assert s["n"] > 1000 and 0 < s["median_us"] <= s["p99_us"], (name, loop)
+    d = ctl["diagnosis"]                   # the fault estimator per attitude tick (issue 17)
+    assert d["n"] > 1000 and 0 < d["median_us"] <= d["p99_us"]
+    assert any(row["figure"] == "fault estimator med/p99 us" for row in doc["table"])
     pid = ctl["controllers"]["pid"]
     assert "skipped" in pid or pid["position"]["median_us"] > 0
     inp = doc["results"]["inprocess"]["scenarios"]

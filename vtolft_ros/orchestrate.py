@@ -948,6 +948,8 @@ def add_run_parser(sub):
     r.add_argument("-p", "--param", action="append", default=[], metavar="GROUP.NAME=VALUE",
                    help="override one parameter of the scenario's set (value as YAML), e.g. -p position.alpha_p=0.3; "
                    "repeatable; validated with the scenario before anything starts")
+    r.add_argument("--no-diagnosis", action="store_true",
+                   help="do not start the fault_estimator (the fault diagnosis; it never changes the loop's results)")
     r.add_argument("--allow-violations", action="store_true", help="run even if the parameters violate the "
                    "paper's conditions")
     from .cli import sensors_argument
@@ -1030,7 +1032,7 @@ def cmd_run(args) -> int:
               duration=args.duration, time_scale=args.time_scale, progress=progress, stall_timeout=args.stall_timeout,
               allow_violations=args.allow_violations,
               composed=args.composed if args.composed is not None else args.mode == "lockstep",
-              foxglove_port=args.foxglove)
+              foxglove_port=args.foxglove, diagnosis=False if args.no_diagnosis else None)
     try:
         summary = run.execute()
     except RunInterrupted as exc:

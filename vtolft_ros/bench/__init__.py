@@ -34,6 +34,7 @@ EXTRA_PARTS = ("profile", "rtcauses")
 
 TARGETS = {
     "controller_step_us": 50.0,      # position + attitude, median
+    "diagnosis_step_us": 10.0,       # the fault estimator per attitude tick, median (issue 17)
     "inprocess_rtf": 100.0,
     "lockstep_rtf": 6.0,             # vtolft run (recorder included)
     "lockstep_vs_bare": 0.75,        # ... against the bare three-process ping loop of the same bench

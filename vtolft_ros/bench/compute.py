@@ -78,7 +78,28 @@ def bench_controllers(quick: bool) -> dict:
         out["controllers"][name] = {"position": sp, "attitude": sa,
                                     "sum_median_us": sp["median_us"] + sa["median_us"],
                                     "in_loop_mean_us": res.step_time_us}
+        if name == "proposed":
+            out["diagnosis"] = _bench_diagnosis(sc, res, passes)
     return out
+
+
+def _bench_diagnosis(sc, res, passes: int) -> dict:
+    """The fault estimator's step per attitude tick, replaying the run's commands and estimates."""
+    from ..core.fault_estimator import make_fault_estimator
+    P, A = res.pos, res.att
+    tup = lambda row: tuple(float(v) for v in row)  # noqa: E731
+    j = np.searchsorted(P["t"], A["t"] + 1e-9, side="right") - 1
+    ins = [(float(A["t"][i]), tup(A["rotor_cmd"][i]), tup(A["tau_hat"][i]), tup(P["u_hat"][j[i]]), tup(A["q"][i]))
+           for i in range(len(A["t"]))]
+    pc = time.perf_counter_ns
+    ts = []
+    for _ in range(passes):
+        step = make_fault_estimator("proposed", sc.params).step
+        for args in ins:
+            c0 = pc()
+            step(*args)
+            ts.append(pc() - c0)
+    return _stats_us(ts)
 
 
 # -------------------------------------------------------------------------------------------------

@@ -152,6 +152,12 @@ def rows(res: dict) -> list:
                 s = c["sum_median_us"]
                 row("controller", f"{name} pos+att median us", f"{s:.1f}", f"paper MT {mt:g}", s / mt,
                     f"< {TARGETS['controller_step_us']:g}", s < TARGETS["controller_step_us"])
+            d = r.get("diagnosis")
+            if d:
+                a = r["controllers"]["proposed"]["attitude"]
+                row("controller", "fault estimator med/p99 us", f"{d['median_us']:.1f} / {d['p99_us']:.1f}",
+                    f"proposed attitude step {a['median_us']:.1f}", d["median_us"] / a["median_us"],
+                    f"< {TARGETS['diagnosis_step_us']:g}", d["median_us"] < TARGETS["diagnosis_step_us"])
     r = res.get("inprocess")
     if r:
         if "error" in r:

@@ -83,7 +83,9 @@ class FaultEstimatorNode(VtolftNode):
     # -- inputs ---------------------------------------------------------------------------------------
     def _stamp(self, msg):
         s = G.check_stamp(msg.header.stamp)
-        if s <= self.last_t:
+        # realtime: the controllers stamp with the sim clock at their wall-clock ticks, so two ticks can
+        # share a stamp when /clock has not moved in between (a new tick, not a repeat)
+        if s < self.last_t or (s == self.last_t and self.mode == "lockstep"):
             raise G.Rejected(f"stamp {s * 1e-9:.6f} s is not newer than the last tick computed "
                              f"({self.last_t * 1e-9:.6f} s)")
         return s
@@ -126,7 +128,7 @@ class FaultEstimatorNode(VtolftNode):
             u = (float(v.x), float(v.y), float(v.z))
             if not G.all_finite(u):
                 raise G.Rejected(f"vector {u}: not finite")
-            if self.u_hats and s <= self.u_hats[-1][0]:
+            if self.u_hats and (s < self.u_hats[-1][0] or (s == self.u_hats[-1][0] and self.mode == "lockstep")):
                 raise G.Rejected(f"stamp {s * 1e-9:.6f} s is not newer than the last position estimate")
         except G.Rejected as exc:
             self.guard.reject("position_controller/estimate", str(exc))
