@@ -68,9 +68,11 @@ class FaultEstimatorNode(VtolftNode):
 
     def _start(self):
         if self.fe is None:
-            self.get_logger().warning(
-                f"controller '{self.controller_name}' publishes no dynamics estimates (or diagnosis.enabled is "
-                "false): nothing to diagnose, no fault_estimate")
+            if not self.params.diagnosis.enabled:
+                self.get_logger().info("diagnosis.enabled is false: no fault_estimate")
+            else:
+                self.get_logger().warning(f"controller '{self.controller_name}' publishes no dynamics estimates: "
+                                          "nothing to diagnose, no fault_estimate")
             return
         subscribe_fast(self, JointState, "rotor_thrust_cmd", self.on_cmd)
         subscribe_fast(self, Vector3Stamped, "attitude_controller/estimate", self.on_att_est)
