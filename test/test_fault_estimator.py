@@ -237,3 +237,24 @@ def test_presets_build_an_estimator():
     for preset in ("paper-sim", "paper-experiment"):
         p = load_preset(preset)
         FaultEstimator(p.vehicle, p.attitude.alpha_a, p.position.alpha_p, 1 / p.attitude.rate_hz, p.diagnosis)
+
+
+def test_isolation_rule_of_the_diagnosis_envelope():
+    from types import SimpleNamespace
+    from vtolft_ros.studies.diagnosis_sweep import isolated
+    ev = lambda i, t: ("onset", i, t, t - 0.2, 0.05)  # noqa: E731
+    assert isolated(SimpleNamespace(diagnosis_events=[ev(0, 10.5)]), {0}, 10.0, 3.0) == (True, pytest.approx(0.5))
+    assert isolated(SimpleNamespace(diagnosis_events=[ev(0, 10.5), ev(2, 11.0)]), {0}, 10.0, 3.0)[0] is False
+    assert isolated(SimpleNamespace(diagnosis_events=[ev(0, 5.0), ev(0, 10.5)]), {0}, 10.0, 3.0)[0] is False
+    assert isolated(SimpleNamespace(diagnosis_events=[ev(0, 13.5)]), {0}, 10.0, 3.0)[0] is False
+    assert isolated(SimpleNamespace(diagnosis_events=[ev(0, 10.5)]), {0, 1}, 10.0, 3.0)[0] is False
+
+
+def test_smallest_isolated_fault_is_just_above_the_threshold_in_still_air():
+    from vtolft_ros.core.scenario import load_scenario as load
+    from vtolft_ros.studies.diagnosis_sweep import one
+    base = load("case2")
+    r = one(base, "1", 0.0, 1, 6.0, 3.0, 0.01, 0.3)
+    th = base.params.diagnosis.threshold
+    assert r["v_min"] is not None and th - 0.01 < r["v_min"] < 2 * th
+    assert r["v_fail"] < r["v_min"] and r["delay_at_v_min_s"] <= 3.0

@@ -57,6 +57,13 @@ def cmd_sweep(args) -> int:
                 crit=crit, tol=args.tol, scenario=args.scenario, probes=args.probes,
                 progress=None if args.quiet else _progress("sweep"))
     info = res["info"]
+    if args.diagnosis:   # the fault estimator's envelope (studies/diagnosis_sweep.py), appended to SUMMARY.md
+        from .diagnosis_sweep import diagnosis_envelope
+        d = diagnosis_envelope(Path(args.out), _floats(args.wind, "--wind"), seeds=args.seeds, scenario=args.scenario,
+                               jobs=args.jobs)
+        with open(Path(args.out) / "SUMMARY.md", "a") as fh:
+            fh.write("\n" + d["markdown"])
+        print(f"diagnosis envelope: {len(d['rows'])} cells in {d['wall_s']:.1f} s -> diagnosis.csv, SUMMARY.md")
     print(f"wrote {Path(args.out) / 'SUMMARY.md'}, envelope.csv, {len(info['figures'])} heat map(s): "
           f"{len(res['rows'])} jobs, {info['vehicle_seconds']:.0f} vehicle-s in {info['wall_s']:.1f} s "
           f"({info['vehicle_seconds_per_wall_s']:.0f} vehicle-s per wall-s)")
@@ -89,6 +96,9 @@ def add_parsers(sub):
     s.add_argument("--dask", metavar="ADDRESS", help="run the chunks on this Dask scheduler (tcp://host:8786)")
     s.add_argument("--scenario", default="case2", help="base scenario: trajectory, preset, turbulence (default case2)")
     s.add_argument("--tol", type=float, default=0.01, help="bisection tolerance on v (default 0.01)")
+    s.add_argument("--diagnosis", action="store_true",
+                   help="also the fault estimator's envelope: the smallest fault on rotor 1 / rotors 1+2 it isolates "
+                        "per wind level (diagnosis.csv, a section of SUMMARY.md)")
     s.add_argument("--probes", type=int, default=1,
                    help="values tried per job and round: 1 = bisection (default); 3 = quartering (fewer, larger batches)")
     s.add_argument("--window", type=float, default=10.0, help="s after the onset that are judged (default 10)")
