@@ -462,6 +462,18 @@ def safe_publisher(node, msg_type, topic, qos, timeout_s: float = PUBLISH_BLOCK_
     return SafePublisher(node, node.create_publisher(msg_type, topic, qos), timeout_s)
 
 
+#: a node with ``drain_idle_s`` (the fault_estimator: a consumer the loop never waits for, so it may lag
+#: behind under load) keeps taking in its queued inputs after the stop until none came for that long
+def drain_inputs(ex, nodes, timeout_s: float = DRAIN_TIMEOUT_S) -> None:
+    lagging = [n for n in nodes if getattr(n, "drain_idle_s", None)]
+    if not lagging:
+        return
+    end = time.monotonic() + timeout_s
+    idle = max(n.drain_idle_s for n in lagging)
+    while time.monotonic() < end and any(time.monotonic() - n.last_input < idle for n in lagging):
+        ex.spin_until_future_complete(rclpy.task.Future(), timeout_sec=0.02)
+
+
 def run_node(factory, args=None, *, poll=0.05) -> int:
     """Init rclpy, build the node with ``factory()``, spin until signalled or ``node.finished``.
 
@@ -505,6 +517,11 @@ def run_nodes(factories, args=None, *, poll=0.05) -> int:
             blocked = exc
             print(f"[vtolft] {nodes[0].get_name() if len(nodes) == 1 else 'loop'}: {exc}", file=sys.stderr,
                   flush=True)
+        if blocked is None:
+            try:
+                drain_inputs(ex, nodes)
+            except PublishBlocked as exc:
+                blocked = exc
         code = next((int(getattr(n, "exit_code", 0)) for n in nodes if getattr(n, "exit_code", 0)), 0)
         if blocked is not None and not code:
             code = 4

@@ -62,6 +62,10 @@ class FaultEstimatorNode(VtolftNode):
         self.n_pub = 0
         self.stats = StepTimer()
         self.next_diag_ns = 0
+        # at the stop, take in what is still queued (the loop never waits for this node, so under load it
+        # may lag behind; the publishers' drain makes sure it has everything): run_nodes' drain_inputs
+        self.drain_idle_s = 0.5
+        self.last_input = time.monotonic()
         self.pub_est = self.create_publisher(JointState, "fault_estimate", LOOP_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", LOOP_QOS)
         self.when_outputs_matched([(self.pub_est, 0), (self.pub_diag, 0)], self._start)
@@ -175,6 +179,7 @@ class FaultEstimatorNode(VtolftNode):
         return self.q_last, self.u_hats[-1][1]
 
     def _drain(self):
+        self.last_input = time.monotonic()
         while self.pending:
             s = min(self.pending)
             f, tau = self.pending[s]
