@@ -133,3 +133,25 @@ def test_the_node_is_idle_for_a_controller_without_estimates(ctx):  # noqa: F811
         assert node.fe is None and not list(node.subscriptions)
     finally:
         node.destroy_node()
+
+
+def test_a_lagging_node_gets_topics_in_bursts_and_still_computes_every_tick(ctx):  # noqa: F811
+    """Under load the loop runs seconds ahead of this node (it never waits for it): its queued inputs
+    then arrive per topic in bursts (here: 4 s of odometry and position estimates before any rotor
+    command). No tick may be lost for want of an input the node dropped."""
+    node = make(FaultEstimatorNode, ctx, scenario="case2")
+    try:
+        node._start()
+        att, pos = _inputs(800)
+        for t_ns, u in pos:
+            node.on_pos_est(vec(t_ns, u))
+        for t_ns, _f, _tau, q in att:
+            node.on_odometry(odom(t_ns, q))
+        for t_ns, f, tau, _q in att:
+            node.on_cmd(cmd(t_ns, f))
+            node.on_att_est(vec(t_ns, tau))
+        assert node.fe.n == len(att) and node.skipped == 0
+        ref = _reference(att, pos, load_scenario("case2").params)
+        assert tuple(node.pub_est.msgs[-1].position) == pytest.approx(ref[(len(att) - 1) // 4 * 4].v, abs=1e-12)
+    finally:
+        node.destroy_node()

@@ -35,8 +35,11 @@ from . import guard as G
 from .common import LOOP_QOS, StepTimer, VtolftNode, run_node, subscribe_fast, subscribe_odometry
 
 #: ticks waiting for their inputs are bounded (a missing message cannot grow memory): beyond this
-#: many the oldest is computed with the newest inputs there are, or dropped, and counted
-MAX_PENDING = 400
+#: many the oldest is computed with the newest inputs there are, or dropped, and counted. Generous: the
+#: loop never waits for this node, so on a loaded machine it may lag seconds behind (its queued inputs
+#: then arrive per topic in bursts), and a bound that drops inputs it still needs stalls every later tick
+MAX_PENDING = 4000          # 20 s of attitude ticks; the same bound for the odometry kept per stamp
+MAX_POSITION_ESTIMATES = 2400   # 20 s of position ticks
 
 
 class FaultEstimatorNode(VtolftNode):
@@ -140,8 +143,8 @@ class FaultEstimatorNode(VtolftNode):
             self.guard.reject("position_controller/estimate", str(exc))
             return
         self.u_hats.append((s, u))
-        if len(self.u_hats) > 64:
-            del self.u_hats[:32]
+        if len(self.u_hats) > MAX_POSITION_ESTIMATES:
+            del self.u_hats[:MAX_POSITION_ESTIMATES // 2]
         self._drain()
 
     def on_odometry(self, msg):
@@ -163,14 +166,23 @@ class FaultEstimatorNode(VtolftNode):
         k = math.floor(t_ns * 1e-9 * self.pos_rate + 1e-6)
         return int(round(k * 1e9 / self.pos_rate))
 
+    def _u_hat_at(self, need):
+        """The position estimate stamped ``need`` (+-1 us), dropping the older ones (they are not needed again)."""
+        uh = self.u_hats
+        i = 0
+        while i < len(uh) and uh[i][0] < need - 1000:
+            i += 1
+        if i:
+            del uh[:i]
+        return uh[0][1] if uh and abs(uh[0][0] - need) <= 1000 else None
+
     def _inputs(self, s):
         """(q, u_hat) for the tick at stamp s, or None while one is still missing."""
         if not self.u_hats:
             return None
         if self.mode == "lockstep":
             q = self.odom.get(s)
-            need = self._required_pos_stamp(s)
-            u = next((u for st, u in reversed(self.u_hats) if abs(st - need) <= 1000), None)
+            u = self._u_hat_at(self._required_pos_stamp(s))
             if q is None or u is None:
                 return None
             return q, u
