@@ -18,7 +18,7 @@ from vtolft_ros.nodes.attitude_controller import AttitudeControllerNode
 from vtolft_ros.nodes.fault_estimator import FaultEstimatorNode
 from vtolft_ros.nodes.position_controller import PositionControllerNode
 
-FAULT_TOPICS = {"fault", "fault_active", "disturbance/force", "disturbance/torque", "rotor_thrust"}
+FAULT_TOPICS = {"fault", "fault_active", "disturbance/force", "disturbance/torque", "rotor_thrust", "ground_truth/odometry"}
 CORE = Path(__file__).resolve().parents[1] / "vtolft_ros" / "core"
 
 

@@ -32,7 +32,7 @@ from sensor_msgs.msg import JointState
 from ..core import fault_estimator as FE
 from . import convert as C
 from . import guard as G
-from .common import LOOP_QOS, StepTimer, VtolftNode, run_node, subscribe_fast, subscribe_odometry
+from .common import LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher, subscribe_fast, subscribe_odometry
 
 #: ticks waiting for their inputs are bounded (a missing message cannot grow memory): beyond this
 #: many the oldest is computed with the newest inputs there are, or dropped, and counted. Generous: the
@@ -69,8 +69,8 @@ class FaultEstimatorNode(VtolftNode):
         # may lag behind; the publishers' drain makes sure it has everything): run_nodes' drain_inputs
         self.drain_idle_s = 0.5
         self.last_input = time.monotonic()
-        self.pub_est = self.create_publisher(JointState, "fault_estimate", LOOP_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", LOOP_QOS)
+        self.pub_est = safe_publisher(self, JointState, "fault_estimate", LOOP_QOS)
+        self.pub_diag = safe_publisher(self, DiagnosticArray, "/diagnostics", LOOP_QOS)
         self.when_outputs_matched([(self.pub_est, 0), (self.pub_diag, 0)], self._start)
 
     def _start(self):
@@ -92,6 +92,7 @@ class FaultEstimatorNode(VtolftNode):
     # -- inputs ---------------------------------------------------------------------------------------
     def _stamp(self, msg):
         s = G.check_stamp(msg.header.stamp)
+        self.check_stamp_not_ahead(s)
         # realtime: the controllers stamp with the sim clock at their wall-clock ticks, so two ticks can
         # share a stamp when /clock has not moved in between (a new tick, not a repeat)
         if s < self.last_t or (s == self.last_t and self.mode == "lockstep"):
@@ -133,6 +134,7 @@ class FaultEstimatorNode(VtolftNode):
     def on_pos_est(self, msg):
         try:
             s = G.check_stamp(msg.header.stamp)
+            self.check_stamp_not_ahead(s)
             v = msg.vector
             u = (float(v.x), float(v.y), float(v.z))
             if not G.all_finite(u):
@@ -150,6 +152,7 @@ class FaultEstimatorNode(VtolftNode):
     def on_odometry(self, msg):
         try:
             s = G.check_stamp(msg.header.stamp)
+            self.check_stamp_not_ahead(s)
             _p, _v, q, _w, _renorm = G.check_odometry(msg)
         except G.Rejected as exc:
             self.guard.reject("odometry", str(exc))
