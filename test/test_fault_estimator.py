@@ -112,7 +112,8 @@ def test_zero_commands_leave_the_estimate_unobservable_not_undefined():
 def test_saturation_holds_the_estimate_and_lowers_the_confidence():
     """While a rotor saturates, the estimates absorb a command mismatch the diagnosis cannot see
     (here a torque offset): the estimate is held instead of following it."""
-    fe, syn = make(), SyntheticEstimates()
+    cfg = dataclasses.replace(CFG, sat_hold=0.05)          # the hold is optional (default: off)
+    fe, syn = make(cfg), SyntheticEstimates()
     q, v = (1.0, 0.0, 0.0, 0.0), (0.3, 0.0, 0.0, 0.0)
     f_ok, f_sat = (3.7, 2.6, 2.6, 2.6), (5.4, 2.6, 2.0, 2.6)
     held = None
@@ -125,11 +126,11 @@ def test_saturation_holds_the_estimate_and_lowers_the_confidence():
         syn.advance(f, v)
         if k == 599:
             assert out.v == pytest.approx(v, abs=1e-6)
-        if held is None and out.saturation > CFG.sat_hold:
+        if held is None and out.saturation > cfg.sat_hold:
             held = out.v
         elif held is not None:
             assert out.v == held
-            assert max(out.confidence) < 1.0 - CFG.sat_hold
+            assert max(out.confidence) < 1.0 - cfg.sat_hold
     assert held == pytest.approx(v, abs=0.01)
 
 

@@ -59,8 +59,9 @@ Confounders and their treatment
   the estimate lags (the detection delay below includes it).
 - saturation: with a rotor at 0 or f_max the controllers' torque/thrust commands differ from
   A f by an amount this module does not see, and the estimates absorb it. A saturation indicator
-  (1 at a tick with a rotor within ``sat_tolerance`` of a bound) is filtered like F; while it is
-  above ``sat_hold`` the estimate is held (not updated) and the confidence is lowered.
+  (1 at a tick with a rotor within ``sat_tolerance`` of a bound) is filtered like F (S, the share
+  of saturated ticks in the estimators' memory); it lowers the confidence by S, and while it is
+  above ``sat_hold`` (default 1: never) the estimate is held (not updated).
 - near-zero commands: v_i is unobservable when F_i ~ 0 (w_i ~ 0 too); below ``min_command`` the
   rotor's estimate is held and its confidence is 0 (the output stays in [0, v_max]).
 - attitude tracking error (R != R_c), omega_c' in tau_u, vertical drag, ground contact before

@@ -166,11 +166,11 @@ class DiagnosisParams:
     (0.0035, case2 in 4 m/s wind) = 0.035; ``noise_floor`` = the largest no-fault residual r,
     0.035 N, rounded up to 0.05 N (no-fault confidence >= 0.67); ``hold_s`` = 0.2 s, the attitude
     estimator's time constant alpha_a of the experiment (a blip shorter than the estimators' own
-    memory is not taken for a fault); ``sat_hold`` = 0.01: with a saturation excess of the order
-    of a rotor's thrust, the share S of saturated ticks in the estimators' memory moves v^ by about
-    S, so holding above 0.01 keeps that error at a fifth of the 0.05 target (one saturated tick
-    leaves S = 0.008 and is let through; a burst is not). None of the bundled lockstep runs
-    saturates; realtime runs on a loaded machine do, in bursts.
+    memory is not taken for a fault); ``sat_hold`` = 1 (no hold): saturation lowers the confidence
+    by its share S of the estimators' memory instead. Holding (0.002-0.05 tried) froze the estimate
+    at its start-up value for a whole run with the onboard sensor profile, whose noise puts rotors
+    at a limit on 3-4 % of the ticks (settled error 0.23 against 0.02 without the hold), and left
+    plateaus in loaded realtime runs; no bundled lockstep run without sensor noise saturates.
     """
     enabled: bool = _p(True, "", "compute the fault estimate (fault_estimator node, in-process loop)")
     threshold: float = _p(0.035, "", "detection threshold on the estimated loss of effectiveness v_i^", 0.0, 1.0,
@@ -187,9 +187,9 @@ class DiagnosisParams:
                             1000.0, lo_open=True)
     sat_tolerance: float = _p(1e-6, "N", "a rotor command within this of 0 or rotor_thrust_max counts as saturated",
                               0.0, 1000.0)
-    sat_hold: float = _p(0.01, "", "hold the estimate while the filtered saturation indicator exceeds this (the "
-                         "share of the estimators' memory from saturated ticks; one saturated tick peaks at 0.008)",
-                         0.0, 1.0)
+    sat_hold: float = _p(1.0, "", "hold the estimate while the filtered saturation indicator (the share of the "
+                         "estimators' memory from saturated ticks) exceeds this; 1 = never hold, saturation only "
+                         "lowers the confidence", 0.0, 1.0)
     v_max: float = _p(0.99, "", "upper bound of the estimate (v_i < 1: a dead rotor is outside the model)", 0.0, 1.0,
                       lo_open=True)
     publish_rate_hz: float = _p(50.0, "Hz", "rate of the fault_estimate topic (the estimate is computed at every "
