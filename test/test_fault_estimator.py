@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The core fault estimator (vtolft_ros.core.fault_estimator): exact recovery, bounds, symmetry, detector.
 
 Synthetic residuals are made the way the dynamics estimators make them: the true lumped residual
@@ -226,7 +227,7 @@ def test_body_z_projection_sees_the_drag_along_body_z_and_world_z_does_not():
     for horiz in (True, False):
         fe = make(dataclasses.replace(CFG, drag_horizontal=horiz))
         for k in range(3000):
-            out = fe.step(k * DT, (2.6, 2.6, 2.6, 2.6), (0.0, 0.0, 0.0), drag, q)
+            fe.step(k * DT, (2.6, 2.6, 2.6, 2.6), (0.0, 0.0, 0.0), drag, q)
         res[horiz] = fe.raw
     assert res[True] == pytest.approx((0.0,) * 4, abs=1e-12)
     b3x = 2.0 * (q[1] * q[3] + q[0] * q[2])

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The fault_estimator node's handlers, in-process (nodekit: own context, not spun, recording publishers).
 
 Inputs arrive per topic in any interleaving; the node must compute each attitude tick, in stamp

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The passive scheme: no controller, estimator, mixer or diagnostic reads the fault vector.
 
 Only the plant (which applies it), the recorder and the analysis may. Checked on the real nodes'

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Score the fault diagnosis (``fault_estimate`` and its /diagnostics events) against the plant's truth.
 
 The truth is the fault vector in force (``fault_active``), which only the plant, the recorder and

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Per-rotor loss-of-effectiveness diagnosis from the two dynamics estimators (a diagnostic only).
 
 The paper's scheme is passive: the estimators absorb a rotor fault into the lumped disturbances

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """fault_estimator node: which rotor lost how much, from the controllers' estimates (a diagnostic only).
 
 Subscribes: ``rotor_thrust_cmd`` (after the mixer's saturation), ``attitude_controller/estimate``

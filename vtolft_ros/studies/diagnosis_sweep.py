@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The diagnosis envelope: the smallest loss of effectiveness the fault estimator isolates, per wind level.
 
 For each fault set (rotor 1, rotors 1+2), mean wind (along +x) and turbulence seed, on the sweep's
