@@ -319,7 +319,7 @@ def test_ros2_launch_realtime_stops_cleanly_on_sigint_and_its_bag_analyses(launc
     assert proc.returncode == 0, text[-4000:]
     assert "user interrupted with ctrl-c" in text     # stopped by the SIGINT, not by the end of the run
     assert not BAD.search(text), text[-4000:]
-    assert text.count("process has finished cleanly") == 5, text[-3000:]   # recorder, 3 nodes, scenario_player
+    assert text.count("process has finished cleanly") == 6, text[-3000:]   # recorder, 3 nodes, fault_estimator, scenario_player
     assert not _processes_mentioning(str(out)), "processes of the launch are still running"
     assert (out / "bag" / "metadata.yaml").is_file()
     a = subprocess.run([sys.executable, "-m", "vtolft_ros.cli", "analyze", str(out / "bag"), "--json"],
