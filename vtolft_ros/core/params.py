@@ -163,7 +163,8 @@ class DiagnosisParams:
     fault-free part of every bundled scenario, turbulence seeds 1-5, after the detector arms; the
     README's fault diagnosis section has the figures and the command that repeats them):
     ``threshold`` = 10 x the largest no-fault standard deviation of the unbounded estimate
-    (0.0035, case2 in 4 m/s wind) = 0.035; ``noise_floor`` = the largest no-fault residual r,
+    (0.00375, case2 in 4 m/s wind, preset alpha_p = 0.16 s) = 0.038; ``noise_floor`` = the largest
+    no-fault residual r,
     0.035 N, rounded up to 0.05 N (no-fault confidence >= 0.67); ``hold_s`` = 0.2 s, the attitude
     estimator's time constant alpha_a of the experiment (a blip shorter than the estimators' own
     memory is not taken for a fault); ``sat_hold`` = 1 (no hold): saturation lowers the confidence
@@ -173,7 +174,7 @@ class DiagnosisParams:
     plateaus in loaded realtime runs; no bundled lockstep run without sensor noise saturates.
     """
     enabled: bool = _p(True, "", "compute the fault estimate (fault_estimator node, in-process loop)")
-    threshold: float = _p(0.035, "", "detection threshold on the estimated loss of effectiveness v_i^", 0.0, 1.0,
+    threshold: float = _p(0.038, "", "detection threshold on the estimated loss of effectiveness v_i^", 0.0, 1.0,
                           lo_open=True)
     hold_s: float = _p(0.2, "s", "v_i^ must stay at or above the threshold this long to count as an onset", 0.0, 60.0)
     clear_ratio: float = _p(0.5, "", "a detected fault clears when v_i^ < threshold x clear_ratio for hold_s", 0.0, 1.0)
