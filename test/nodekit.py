@@ -1,11 +1,12 @@
 # SPDX-License-Identifier: Apache-2.0
 """Node objects under test without DDS publishing: a private rclpy context and recording publishers.
 
-Shared by the handler tests (test_reliability_nodes.py) and the fuzz tests (test_fuzz.py).
+Shared by the node handler, hostile-input, realism, diagnosis and fuzz tests.
 """
 
 import pytest
 import rclpy
+from builtin_interfaces.msg import Time
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 
@@ -47,3 +48,22 @@ def make(cls, ctx, **params):
         if name.startswith("pub_"):
             setattr(node, name, FakePub(getattr(node, name).msg_type))
     return node
+
+
+@pytest.fixture
+def nodes(ctx):
+    """A factory ``nodes(cls, **params)`` of nodes made with :func:`make`, all destroyed after the test."""
+    made = []
+
+    def factory(cls, **params):
+        n = make(cls, ctx, **params)
+        made.append(n)
+        return n
+    yield factory
+    for n in made:
+        n.destroy_node()
+
+
+def stamp(t_ns):
+    """A builtin_interfaces Time of ``t_ns`` nanoseconds."""
+    return Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))

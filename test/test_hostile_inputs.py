@@ -20,7 +20,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -29,7 +28,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
-from nodekit import FakePub, ctx, make  # noqa: F401  (ctx is a fixture)
+from nodekit import FakePub, ctx, make, nodes, stamp  # noqa: F401  (ctx and nodes are fixtures)
 from vtolft_ros.errors import BagError, ConfigError, RunError
 from vtolft_ros.nodes import guard as G
 from vtolft_ros.nodes.attitude_controller import AttitudeControllerNode
@@ -39,23 +38,6 @@ from vtolft_ros.nodes.position_controller import PositionControllerNode
 PY = sys.executable
 WALL_CLOCK_NS = 1_765_000_000 * 1_000_000_000     # a stamp from a node left at use_sim_time:=false
 FAR_FUTURE_NS = 1_000_000 * 1_000_000_000
-
-
-@pytest.fixture
-def nodes(ctx):
-    made = []
-
-    def factory(cls, **params):
-        n = make(cls, ctx, **params)
-        made.append(n)
-        return n
-    yield factory
-    for n in made:
-        n.destroy_node()
-
-
-def stamp(t_ns):
-    return Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
 
 
 def cmd(t_ns, effort=(2.0, 2.0, 2.0, 2.0)):

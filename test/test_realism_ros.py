@@ -14,7 +14,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.parameter import Parameter
 
-from nodekit import ctx, make  # noqa: F401  (ctx is a fixture)
+from nodekit import ctx, make, nodes  # noqa: F401  (ctx and nodes are fixtures)
 from test_realism import expected_wind
 from vtolft_ros.analysis import analyze_bag
 from vtolft_ros.analysis.analyze import Options
@@ -108,19 +108,6 @@ def test_composed_run_with_gusts_intermittent_faults_and_mass_error(tmp_path):
 
 # ------------------------------------------------------------------------------------------------
 # model.* on the controllers, vehicle.* on the plant
-
-@pytest.fixture
-def nodes(ctx):
-    made = []
-
-    def factory(cls, **params):
-        n = make(cls, ctx, **params)
-        made.append(n)
-        return n
-    yield factory
-    for n in made:
-        n.destroy_node()
-
 
 def _set_via_service(node, name, value):
     """What `ros2 param set <node> <name> <value>` does: the node's set_parameters service callback."""

@@ -14,7 +14,6 @@ import subprocess
 import sys
 
 import pytest
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import QuaternionStamped, Transform, Twist, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
@@ -22,7 +21,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from nodekit import ctx, make  # noqa: F401  (ctx is a fixture)
+from nodekit import ctx, make, nodes, stamp  # noqa: F401  (ctx and nodes are fixtures)
 from vtolft_ros.nodes import guard as G
 from vtolft_ros.nodes.attitude_controller import AttitudeControllerNode
 from vtolft_ros.nodes.common import StartupError
@@ -33,23 +32,6 @@ PY = sys.executable
 NAN, INF = math.nan, math.inf
 
 
-
-
-@pytest.fixture
-def nodes(ctx):
-    made = []
-
-    def factory(cls, **params):
-        n = make(cls, ctx, **params)
-        made.append(n)
-        return n
-    yield factory
-    for n in made:
-        n.destroy_node()
-
-
-def stamp(t_ns):
-    return Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
 
 
 def odom(t_ns, p=(0.0, 0.0, 1.0), v=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0)):
