@@ -69,8 +69,13 @@ while fault.get_subscription_count() < 2 or odo.get_subscription_count() < 3:   
     spin(0.05)
 print("attacker ready", flush=True)
 if mode == "lockstep":
-    def echo(data):
+    echoed = set()
+    def echo(data):                  # each loop message once, with its stamp (not the attacker's own echoes)
         m = deserialize_message(data, Odometry)
+        s = (m.header.stamp.sec, m.header.stamp.nanosec)
+        if s in echoed:
+            return
+        echoed.add(s)
         m.pose.pose.position.z += 1.0
         odo.publish(m)
         got["n"] += 1

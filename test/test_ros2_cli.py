@@ -245,7 +245,8 @@ def test_topic_pub_fault_then_late_joiners_get_it_at_once(live_run, tmp_path):
         # as a user types it (the daemon discovers the publisher's QoS; stopped at the end of the module)
         echo = ros2("topic", "echo", "--once", f"{NS}/fault_active", timeout=30).stdout
         assert _wait_text(log, "recorder ready", 30, rec), log.read_text()
-        time.sleep(1.0)
+        # the latched sample arrives once discovery has matched the plant's writer, not at a fixed time
+        assert _wait_text(log, f"first message on {NS}/fault_active", 30, rec), log.read_text()
     finally:
         os.killpg(rec.pid, signal.SIGINT)
         try:

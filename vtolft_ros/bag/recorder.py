@@ -261,6 +261,7 @@ class RecorderNode:
                 except Exception:  # graph query failed: record without offered QoS rather than drop data
                     qos = "[]"
                 writer.add_topic(topic, type_name, qos)
+                print(f"first message on {topic}", flush=True)     # once per topic: the log shows what arrived
             writer.write(topic, data, max(now, 0))
             if fox is not None:
                 fox.log(data, log_time=max(now, 0))
