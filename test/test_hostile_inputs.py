@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 
 import pytest
-import yaml
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -28,6 +27,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
+from runkit import crash_scenario
 from nodekit import FakePub, ctx, make, nodes, stamp  # noqa: F401  (ctx and nodes are fixtures)
 from vtolft_ros.errors import BagError, ConfigError, RunError
 from vtolft_ros.nodes import guard as G
@@ -307,15 +307,6 @@ def test_d5_an_explicit_domain_id_held_by_another_run_is_refused(ros_domain_id):
 
 # ------------------------------------------------------------------------------------------------
 # defects 9 and 13: exit codes, bounded --duration / --time-scale, cannot keep up
-
-def crash_scenario(tmp_path) -> Path:
-    doc = yaml.safe_load((Path(__file__).parent.parent / "config" / "scenarios" / "hover.yaml").read_text())
-    doc.update(name="hover-crash", duration=8.0, steady_state_start=2.0,
-               faults=[{"t": 3.0, "value": [0.9, 0.9, 0.0, 0.0]}])
-    p = tmp_path / "hover-crash.yaml"
-    p.write_text(yaml.safe_dump(doc))
-    return p
-
 
 def test_d9_a_crashed_vehicle_exits_3(tmp_path, capsys):
     from vtolft_ros.cli import EXIT_CRASHED, main

@@ -19,13 +19,12 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
-import yaml
 
 from test_reliability_run import (assert_finalised, finish, leftovers, pid_of, start_run, summary_of,
                                   wait_started)
+from runkit import crash_scenario
 from vtolft_ros.core.scenario import load_scenario
 from vtolft_ros.core.simulation import simulate
 from vtolft_ros.orchestrate import DomainLease
@@ -118,15 +117,6 @@ def stop(proc: subprocess.Popen) -> str:
     if proc.poll() is None:
         proc.kill()
     return proc.communicate(timeout=30)[0]
-
-
-def crash_scenario(tmp_path: Path) -> Path:
-    doc = yaml.safe_load((Path(__file__).parent.parent / "config" / "scenarios" / "hover.yaml").read_text())
-    doc.update(name="hover-crash", duration=8.0, steady_state_start=2.0,
-               faults=[{"t": 3.0, "value": [0.9, 0.9, 0.0, 0.0]}])
-    p = tmp_path / "hover-crash.yaml"
-    p.write_text(yaml.safe_dump(doc))
-    return p
 
 
 @pytest.fixture(scope="module")
