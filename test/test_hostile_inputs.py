@@ -241,9 +241,13 @@ def test_d15_setpoint_age_at_start_counts_from_the_first_odometry(nodes, monkeyp
 
 
 # ------------------------------------------------------------------------------------------------
-# defect 3: the analysis uses what the loop used (the first message of a repeated stamp)
+# defect 3: the analysis uses what the loop used (the first published message of a repeated stamp)
 
-def test_d3_duplicated_and_spoofed_messages_leave_the_metrics_equal(tmp_path):
+@pytest.mark.parametrize("received", ["after", "before"])
+def test_d3_duplicated_and_spoofed_messages_leave_the_metrics_equal(tmp_path, received):
+    """The copies are published after the loop's message (an echo cannot precede what it echoes); the
+    recorder receives them after it ("after"), or, where the loop's publisher was preempted while
+    delivering, before it ("before": recorded first, with a later send timestamp)."""
     from vtolft_ros.analysis.analyze import analyze_bag
     from vtolft_ros.bag.reader import BagReader
     from vtolft_ros.bag.sim_bag import write_sim_bag
@@ -262,14 +266,18 @@ def test_d3_duplicated_and_spoofed_messages_leave_the_metrics_equal(tmp_path):
     for topic, log_ns, data in src.messages(raw=True):
         if not w.has_topic(topic):
             w.add_topic(topic, src.topics[topic], src.qos_profiles.get(topic) or None)
-        w.write(topic, data, log_ns)
+        copy = None
         if topic == "/vtol/odometry":        # an echo with the same stamp, 1 m higher and moving
-            t_ns = log_ns
-            w.write(topic, O.odometry(t_ns, (0.0, 0.0, 2.0, 0.5, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
-                    log_ns)
+            copy = O.odometry(log_ns, (0.0, 0.0, 2.0, 0.5, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
             echoed += 1
         elif topic == "/vtol/rotor_thrust":  # and a spoofed actual thrust for the energy
-            w.write(topic, O.joint_state(log_ns, effort=(5.0, 5.0, 5.0, 5.0)), log_ns)
+            copy = O.joint_state(log_ns, effort=(5.0, 5.0, 5.0, 5.0))
+        sent = 10_000 + log_ns                # wall-clock send times; the copy is sent 50 us later
+        if copy is not None and received == "before":
+            w.write(topic, copy, log_ns, sent + 50_000)
+        w.write(topic, data, log_ns, sent)
+        if copy is not None and received == "after":
+            w.write(topic, copy, log_ns, sent + 50_000)
     w.close()
     shutil.copy(clean / "vtolft_run.json", spoofed / "vtolft_run.json")
     a, _ = analyze_bag(clean)

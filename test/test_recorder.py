@@ -164,6 +164,7 @@ def test_sigint_finalises_bag_with_exact_counts_and_sim_time(tmp_path, ros):
         pubs["/clock"].publish(clock)
         _all_acked({"/clock": pubs["/clock"]})
         time.sleep(0.5)  # the recorder's time source has taken /clock = 100 s
+        wall0 = time.time_ns()
         for i in range(n):
             o = Odometry()
             o.pose.pose.position.x = float(i)
@@ -172,6 +173,7 @@ def test_sigint_finalises_bag_with_exact_counts_and_sim_time(tmp_path, ros):
             v.vector.z = float(i)
             pubs["/vtol/thrust_setpoint"].publish(v)
             pubs["/vtol/rotor_thrust"].publish(JointState(name=["rotor_1"], effort=[float(i)]))
+        wall1 = time.time_ns()
         _all_acked(pubs)
         time.sleep(0.3)
         assert rec.stop(signal.SIGINT) == 0
@@ -179,6 +181,16 @@ def test_sigint_finalises_bag_with_exact_counts_and_sim_time(tmp_path, ros):
     finally:
         rec.kill()
     assert "recorder finished: %d messages" % (3 * n + 1) in "".join(rec.out)
+    # publish time = the middleware's send timestamp (wall clock, as rosbag2 records it), not the log time
+    from vtolft_ros.bag.reader import McapScan
+    scan = McapScan(out / "bag_0.mcap")
+    sent: dict[str, list[int]] = {}
+    for channel, m in scan.iter_raw(file_order=True):
+        sent.setdefault(channel.topic, []).append(m.publish_time)
+    for topic in topics:
+        assert len(sent[topic]) == n
+        assert all(wall0 <= t <= wall1 for t in sent[topic]), topic
+        assert sent[topic] == sorted(sent[topic]), topic     # one publisher: in send order
     assert sorted(p.name for p in out.iterdir()) == ["bag_0.mcap", "metadata.yaml"]
 
     r = open_bag(out)

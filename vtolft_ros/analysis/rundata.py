@@ -13,10 +13,12 @@ objects kept); the per-stamp joins are then done on sorted numpy stamp arrays. A
 decoded with the bag's own schema and compared; a topic whose bytes do not match the expected
 layout is decoded with the schema decoder throughout (slower, same result).
 
-Joins: a stamp that occurs twice on a topic keeps its **first** message (in recording order), as the
-nodes do (odometry stamps must increase strictly, rotor commands and setpoints must not go back): a
-publisher echoing a loop topic with the same stamps cannot change what the analysis sees, because the
-loop used the first one too.
+Joins: a stamp that occurs twice on a topic keeps its **first published** message (the earliest publish
+time, which the recorder takes from the middleware's send timestamp; ties, e.g. bags whose publish time
+is the receive time, in recording order), as the nodes keep the first they receive (odometry stamps
+must increase strictly, rotor commands and setpoints must not go back). A publisher echoing a loop
+topic with the same stamps publishes after the loop did, so its copies cannot change what the analysis
+sees, even where the recorder received a copy first.
 """
 
 from __future__ import annotations
@@ -138,19 +140,21 @@ class _Topic:
     def __init__(self, width):
         self.width = width
         self.stamps = array("q")
+        self.sent = array("q")          # publish time (ns): orders the messages of one stamp
         self.values = array("d")
         self.skipped = 0
         self.skip_reason = ""
 
     def table(self):
-        """(unique sorted stamps, values rows) keeping the first message of a repeated stamp."""
+        """(unique sorted stamps, values rows) keeping the first published message of a repeated stamp."""
         st = np.frombuffer(self.stamps, dtype=np.int64) if len(self.stamps) else np.zeros(0, np.int64)
         v = (np.frombuffer(self.values, dtype=np.float64) if len(self.values) else np.zeros(0)).reshape(-1, self.width)
         if len(st) == 0:
             return st, v
         if len(st) < 2 or bool(np.all(st[1:] > st[:-1])):   # the usual case: no copy
             return st, v
-        order = np.argsort(st, kind="stable")      # stable: equal stamps stay in recording order
+        sent = np.frombuffer(self.sent, dtype=np.int64)
+        order = np.lexsort((sent, st))             # by stamp, then publish time; stable: ties in recording order
         st, v = st[order], v[order]
         keep = np.ones(len(st), bool)
         keep[1:] = st[1:] != st[:-1]
@@ -247,7 +251,7 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
             raise BagError(f"bag {bag_path}: message on {topic!r} at log time {log_ns} ns does not decode with its "
                            f"schema ({type(e).__name__}: {e}); the data or schema is corrupt") from e
 
-    for topic, log_ns, data in rd.messages(list(by_topic), raw=True):
+    for topic, log_ns, sent_ns, data in rd.timed_messages(list(by_topic), raw=True):
         key = by_topic[topic]
         mode = fast.get(topic)
         try:
@@ -315,6 +319,7 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
             b.skip_reason = f"{len(row)} values instead of {b.width}"
             continue
         b.stamps.append(s)
+        b.sent.append(sent_ns)
         b.values.extend(row)
     for key, b in bufs.items():
         if b.skipped:

@@ -408,6 +408,13 @@ class BagReader:
     def messages(self, topics: Iterable[str] | str | None = None, *, raw: bool = False
                  ) -> Iterator[tuple[str, int, Any]]:
         """Yield ``(topic, log_time_ns, message)`` in log-time order; ``raw=True`` gives the CDR bytes."""
+        for topic, log_ns, _pub_ns, msg in self.timed_messages(topics, raw=raw):
+            yield topic, log_ns, msg
+
+    def timed_messages(self, topics: Iterable[str] | str | None = None, *, raw: bool = False
+                       ) -> Iterator[tuple[str, int, int, Any]]:
+        """Like :meth:`messages`, with the publish time: ``(topic, log_time_ns, publish_time_ns, message)``
+        (rosbag2 since Jazzy and the vtolft recorder write the middleware's send timestamp there)."""
         wanted = self._check_topics(topics)
         for scan in self._scans:
             ids = [cid for cid, c in scan.channels.items() if wanted is None or c.topic in wanted]
@@ -417,7 +424,7 @@ class BagReader:
             factory = None if raw else _decoder_factory()
             for channel, m in scan.iter_raw(ids):
                 if raw:
-                    yield channel.topic, m.log_time, m.data
+                    yield channel.topic, m.log_time, m.publish_time, m.data
                     continue
                 dec = decoders.get(channel.id)
                 if dec is None:
@@ -428,7 +435,7 @@ class BagReader:
                     raise BagError(f"bag {self.path}: message on {channel.topic!r} at log time {m.log_time} ns does "
                                    f"not decode with its schema ({type(e).__name__}: {e}); the data or schema is "
                                    "corrupt") from e
-                yield channel.topic, m.log_time, msg
+                yield channel.topic, m.log_time, m.publish_time, msg
 
     def read_series(self, topics: Sequence[str], extract: Mapping[str, Callable[[Any], Any]]
                     ) -> dict[str, tuple[Any, Any]]:

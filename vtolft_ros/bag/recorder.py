@@ -37,9 +37,16 @@ logged at its stamp instead: the lockstep plant sends ``/clock`` at 40 Hz (as ``
 does) and the sim runs on between two of them (stamps ahead), and a recorder that lags the loop
 (behind the composed lockstep loop, or under load) receives messages after its clock passed their
 stamps (stamps behind); this keeps 200 Hz messages apart on the bag's timeline and makes it the same
-whatever the lag. Stamps further away, and unstamped messages, keep the receive time. Publish time is set
-equal to the log time: rclpy's EventsExecutor fails (``SystemError``) on raw subscriptions whose
-callback takes the message info, so the DDS source timestamp is not available.
+whatever the lag. Stamps further away, and unstamped messages, keep the receive time. Publish time is
+the middleware's send (source) timestamp from the message info, wall clock, as rosbag2 writes it since
+Jazzy (ros2/rosbag2#1531); the receive time where the middleware gives none. It orders the
+publications of one stamp even where a second publisher's copy was received first (a peer echoing a
+loop topic: the analysis keeps the first *published* message of a stamp).
+
+The message info needs rclpy's SingleThreadedExecutor (the EventsExecutor raises ``SystemError`` on
+raw subscriptions whose callback takes it). Its per-wake-up cost (~0.2 ms) is amortised: each
+callback drains what else is queued on its subscription (up to 1000 messages) with
+``take_message``, ~3 us per message.
 
 A topic's channel is created when its first message arrives, with the QoS
 profiles its publishers offer at that moment (as rosbag2 does); topics that never received a
@@ -67,6 +74,8 @@ from vtolft_ros.errors import BagError, VtolftError
 __all__ = ["main", "RecorderNode", "qos_profiles_yaml_from_endpoints"]
 
 _SPIN_TIMEOUT_S = 0.1
+#: most queued messages one callback takes from its subscription (then the executor serves the others)
+_DRAIN_MAX = 1000
 _STAMP = struct.Struct("<iI")
 #: with sim time, a stamped message whose header stamp is within this of the last /clock (ahead: the sim
 #: advanced between two /clock messages, lockstep sends /clock at 40 Hz; behind: the recorder lags the loop,
@@ -205,7 +214,11 @@ class RecorderNode:
             self._start_foxglove(port)
         for topic, cls in classes.items():
             q = latched_qos if contract.is_latched(topic, namespace) else qos
-            self._subs.append(n.create_subscription(cls, topic, self._callback_for(topic, cls), q, raw=True))
+            callback, holder = self._callback_for(topic, cls)
+            sub = n.create_subscription(cls, topic, callback, q, raw=True)
+            if hasattr(getattr(sub, "handle", None), "take_message"):   # rclpy's own take (its executors use it)
+                holder.append(sub)
+            self._subs.append(sub)
 
     def _start_foxglove(self, port: int) -> None:
         """Serve every recorded topic live over the Foxglove WebSocket protocol on 127.0.0.1:``port``.
@@ -241,13 +254,16 @@ class RecorderNode:
         return [str(v) for v in value]
 
     def _callback_for(self, topic: str, cls: Any = None):
+        """(callback(data, info), holder): the subscription's callback; put the subscription in ``holder``
+        so the callback can drain its queue."""
         writer, type_name = self.writer, self.topic_types[topic]
         handle = self._clock.handle           # Clock.now() without building a Time object per message
         refine = self._sim_time and cls is not None and _has_header(cls)
         unpack_stamp = _STAMP.unpack_from
         fox = self._fox.get(topic)
+        holder: list[Any] = []
 
-        def callback(data: bytes) -> None:
+        def record(data: bytes, info: Any) -> None:
             with handle:
                 now = handle.get_now().nanoseconds
             if refine and len(data) >= 12 and data[1] == 1:   # little-endian CDR: the header stamp at byte 4
@@ -262,11 +278,26 @@ class RecorderNode:
                     qos = "[]"
                 writer.add_topic(topic, type_name, qos)
                 print(f"first message on {topic}", flush=True)     # once per topic: the log shows what arrived
-            writer.write(topic, data, max(now, 0))
+            log_ns = max(now, 0)
+            sent = info.get("source_timestamp") if info else None
+            writer.write(topic, data, log_ns, sent if sent and sent > 0 else log_ns)
             if fox is not None:
-                fox.log(data, log_time=max(now, 0))
+                fox.log(data, log_time=log_ns)
 
-        return callback
+        def callback(data: bytes, info: Any) -> None:
+            record(data, info)
+            if not holder:
+                return
+            sub = holder[0]
+            sub_handle, msg_type = sub.handle, sub.msg_type
+            for _ in range(_DRAIN_MAX):           # what else is queued, without an executor wake-up each
+                with sub_handle:
+                    got = sub_handle.take_message(msg_type, True)
+                if got is None:
+                    return
+                record(got[0], got[1])
+
+        return callback, holder
 
     def finish(self) -> dict[str, int]:
         """Stop receiving, add never-published topics, close the bag; returns per-topic counts."""
@@ -291,12 +322,9 @@ class RecorderNode:
 
 
 def _make_executor(context: Any) -> Any:
-    try:
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
-    except Exception:  # not in this rclpy build
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor(context=context)
+    # not the EventsExecutor: it cannot pass the message info (the send timestamps) to raw subscriptions
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor(context=context)
 
 
 def _close_quietly(rec: RecorderNode | None) -> None:
