@@ -34,8 +34,8 @@ pytestmark = pytest.mark.slow
 METRICS = ("md_m", "sd_m", "rmse_m", "max_error_m", "ec_n", "ct_s")
 
 #: a second rclpy process in the run's domain. lockstep: one valid extra fault (defect 7), a
-#: wall-clock-stamped wind (8), a far-future odometry (1) and an echo of every odometry with the
-#: same stamp, 1 m higher (3). realtime: far-future and wall-clock rotor commands (1), a
+#: wall-clock-stamped wind (8), a far-future odometry (1) and echoes of every odometry with the
+#: same stamp, 1 m higher, re-echoing its own (3 copies per stamp) (3). realtime: far-future and wall-clock rotor commands (1), a
 #: wall-clock wind (8), then a flood of wind messages, valid and NaN (2).
 ATTACKER = r'''
 import math, sys, time
@@ -68,13 +68,13 @@ while fault.get_subscription_count() < 2 or odo.get_subscription_count() < 3:   
     spin(0.05)
 print("attacker ready", flush=True)
 if mode == "lockstep":
-    echoed = set()
-    def echo(data):                  # each loop message once, with its stamp (not the attacker's own echoes)
+    copies = {}
+    def echo(data):                  # each loop message and its own echoes: up to 3 copies per stamp
         m = deserialize_message(data, Odometry)
         s = (m.header.stamp.sec, m.header.stamp.nanosec)
-        if s in echoed:
+        if copies.get(s, 0) >= 3:
             return
-        echoed.add(s)
+        copies[s] = copies.get(s, 0) + 1
         m.pose.pose.position.z += 1.0
         odo.publish(m)
         got["n"] += 1
@@ -124,8 +124,11 @@ def lockstep_runs(tmp_path_factory):
     """Start the lockstep runs together: hostile peer (case2), crash, orchestrator SIGKILL."""
     tmp = tmp_path_factory.mktemp("hostile")
     lease = DomainLease()
+    # the hostile run as users start it: lockstep composed (the loop's messages reach the controllers
+    # in-process before any other process sees them; with one process per node an echo can overtake
+    # the plant's message to a controller, a limit stated in the README)
     runs = {"hostile": (tmp / "hostile", start_run(tmp / "hostile", "case2", "--duration", "22", "--no-report",
-                                                   "--domain-id", str(lease.id)))}
+                                                   "--domain-id", str(lease.id), "--composed"))}
     attacker = start_attacker("lockstep", lease.id)
     runs["crash"] = (tmp / "crash", start_run(tmp / "crash", str(crash_scenario(tmp)), "--no-report"))
     runs["orphans"] = (tmp / "orphans", start_run(tmp / "orphans", "hover", "--duration", "600", "--no-report"))
@@ -159,7 +162,7 @@ def test_d1_d3_d7_d8_hostile_peer_in_lockstep_leaves_the_flight_and_metrics_as_c
     # as the attacker manages to echo on a loaded machine)
     assert rej["attitude_controller"]["odometry"] > 100
     assert_finalised(out / "bag")
-    plant_log = (out / "logs" / "plant_simulator.log").read_text()
+    plant_log = (out / "logs" / "loop.log").read_text()             # the composed loop holds the plant
     assert "ahead of the plant's sim time" in plant_log
 
 
