@@ -556,3 +556,49 @@ def test_sim_writer_bytes_are_exact_cdr(tmp_path_factory, names, pos, vel, eff, 
         type_name = "sensor_msgs/msg/JointState" if topic == "/js" else "std_msgs/msg/Float64MultiArray"
         decoded = ts.deserialize_cdr(raw, type_name)  # raises on any length mismatch
         assert norm(decoded, type(orig)) == norm(orig, type(orig))
+
+
+def _chunked_bag(path: Path, n_chunks: int, pack: bool = True) -> None:
+    """14 topics (as a recorder of the loop), one chunk per 14 messages (a flush each time)."""
+    w = BagWriter(path, flush_interval_s=None)
+    if not pack:
+        w._chunk_indexes = None  # the plain mcap objects (the test of the packing)
+    topics = [f"/vtol/t{i}" for i in range(14)]
+    for t in topics:
+        w.add_topic(t, "std_msgs/msg/String", "[]")
+    for c in range(n_chunks):
+        for i, t in enumerate(topics):
+            w.write(t, b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", c * 100 + i, c * 100 + i)
+        w.flush()
+    w.close()
+
+
+def test_chunk_indexes_are_kept_packed_and_write_the_same_file(tmp_path):
+    """A long recording grows by its summary's chunk indexes (one per flush_interval): kept as bytes
+    (~0.3 kB) instead of mcap's ChunkIndex objects (~1.5 kB with 14 channels), same file."""
+    import tracemalloc
+
+    _chunked_bag(tmp_path / "a" / "bag", 300, pack=True)
+    _chunked_bag(tmp_path / "b" / "bag", 300, pack=False)
+    assert (tmp_path / "a" / "bag" / "bag_0.mcap").read_bytes() == (tmp_path / "b" / "bag" / "bag_0.mcap").read_bytes()
+    summary = make_reader(open(tmp_path / "a" / "bag" / "bag_0.mcap", "rb")).get_summary()
+    assert len(summary.chunk_indexes) == 300
+    assert all(len(ci.message_index_offsets) == 14 for ci in summary.chunk_indexes)
+
+    w = BagWriter(tmp_path / "c", flush_interval_s=None)
+    topics = [f"/vtol/t{i}" for i in range(14)]
+    for t in topics:
+        w.add_topic(t, "std_msgs/msg/String", "[]")
+    data = b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00"
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        for c in range(2000):
+            for i, t in enumerate(topics):
+                w.write(t, data, c * 100 + i, c * 100 + i)
+            w.flush()
+        per_chunk = (tracemalloc.get_traced_memory()[0] - base) / 2000
+    finally:
+        tracemalloc.stop()
+        w.close()
+    assert per_chunk < 600, f"{per_chunk:.0f} B per chunk"

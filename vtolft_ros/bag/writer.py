@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import yaml
+from mcap.data_stream import RecordBuilder
 from mcap.writer import CompressionType, Writer as McapWriter
 
 from vtolft_ros import __version__
@@ -263,6 +264,20 @@ class _Topic:
 _TOPIC_RE = re.compile(r"^/[A-Za-z0-9_~{}/]*$")
 
 
+class _PackedRecord:
+    """An MCAP record serialized once; ``write`` appends the same bytes its source record would."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, record: Any) -> None:
+        builder = RecordBuilder()
+        record.write(builder)
+        self.data = builder.end()
+
+    def write(self, stream: Any) -> None:
+        stream.write(self.data)
+
+
 class BagWriter:
     """Write one rosbag2 MCAP bag directory. Not thread-safe beyond an internal lock per call.
 
@@ -306,6 +321,10 @@ class BagWriter:
                                 enable_crcs=True)
         self._mcap.start(profile="ros2", library=LIBRARY)
         self._file.flush()
+        # the summary's chunk indexes, kept until close: packed to their bytes as each chunk is written
+        index = getattr(self._mcap, "_Writer__chunk_indices", None)
+        self._chunk_indexes: list | None = index if isinstance(index, list) else None
+        self._packed = 0
 
     # -- API ------------------------------------------------------------------------------------------
 
@@ -378,6 +397,8 @@ class BagWriter:
                                    publish_time=pub_time, sequence=t.sequence & 0xFFFFFFFF)
             t.sequence += 1
             t.count += 1
+            if self._chunk_indexes is not None and len(self._chunk_indexes) > self._packed:
+                self._pack_chunk_indexes()          # the message closed a full chunk
             self._start = log_time if self._start is None else min(self._start, log_time)
             self._end = log_time if self._end is None else max(self._end, log_time)
             now = time.monotonic()
@@ -446,6 +467,22 @@ class BagWriter:
         except OSError as e:
             raise BagError(f"cannot write to {self.part_path}: {e}; check free disk space") from e
         self._chunk_opened_at = None
+        self._pack_chunk_indexes()
+
+    def _pack_chunk_indexes(self) -> None:
+        """Replace the chunk indexes written since the last call by their serialized records.
+
+        mcap's writer keeps one ``ChunkIndex`` (a dataclass with a dict of per-channel offsets, ~1.5 kB
+        with 14 channels) per chunk until :meth:`close` writes the summary, which only calls each one's
+        ``write``; the record's bytes (~0.3 kB) write the same summary. A recorder closes a chunk every
+        ``flush_interval``, so this is what its memory grows by over a long recording.
+        """
+        index = self._chunk_indexes
+        if index is None:
+            return
+        while self._packed < len(index):
+            index[self._packed] = _PackedRecord(index[self._packed])
+            self._packed += 1
 
     def _metadata(self) -> dict[str, Any]:
         files = [{"path": self.mcap_name, "start_ns": self._start, "end_ns": self._end,
