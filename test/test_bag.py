@@ -28,9 +28,10 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 
 from vtolft_ros.bag import msgdefs
 from vtolft_ros.bag.reader import BagReader, McapScan, open_bag
-from vtolft_ros.bag.writer import (BagWriter, SimBagWriter, parse_qos_profiles_yaml, qos_profiles_yaml,
-                                   write_metadata_from_mcap)
+from vtolft_ros.bag.writer import BagWriter, parse_qos_profiles_yaml, qos_profiles_yaml, write_metadata_from_mcap
 from vtolft_ros.errors import BagError
+
+from bagkit import MessageBagWriter
 
 SHARE = Path(sys.prefix) / "share"
 N = 40  # messages per topic in the main fixture
@@ -161,7 +162,7 @@ def expected_messages():
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("bags") / "run1"
-    with SimBagWriter(path, qos_profiles_yaml=qos_profiles_yaml(depth=7)) as w:
+    with MessageBagWriter(path, qos_profiles_yaml=qos_profiles_yaml(depth=7)) as w:
         for topic, t, msg in expected_messages():
             w.write_message(topic, msg, t)
     return path
@@ -337,7 +338,7 @@ def test_type_hash_and_unknown_types():
 
 def _write_numbered(path: Path, n: int, *, chunk_size: int = 4000, flush_interval_s=None, times=None,
                     keep_open: bool = False):
-    w = SimBagWriter(path, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
+    w = MessageBagWriter(path, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
     for i in range(n):
         msg = Vector3Stamped(vector=Vector3(x=float(i)))
         w.write_message("/vtol/a" if i % 3 else "/vtol/b", msg, times[i] if times is not None else T0 + i * 1000)
@@ -489,7 +490,7 @@ def test_writer_errors_and_idempotent_close(tmp_path):
     r = open_bag(tmp_path / "w")  # a bag without messages is valid
     assert r.message_counts == {"/x": 0} and not r.truncated
     with pytest.raises(BagError, match="not a generated ROS message class"):
-        SimBagWriter(tmp_path / "s").write_message("/y", object(), T0)
+        MessageBagWriter(tmp_path / "s").write_message("/y", object(), T0)
 
 
 def test_storage_tmp_false_writes_final_name_directly(tmp_path):
@@ -521,7 +522,7 @@ def test_bounded_strings_bounded_arrays_and_inline_comments(tmp_path):
     info = ParticipantEntitiesInfo(gid=Gid(data=list(range(16))), node_entities_info_seq=[
         NodeEntitiesInfo(node_namespace="/vtol", node_name="plant", reader_gid_seq=[Gid()], writer_gid_seq=[])])
     shape = SolidPrimitive(type=SolidPrimitive.BOX, dimensions=[1.0, 2.0, 3.0])
-    with SimBagWriter(tmp_path / "b") as w:
+    with MessageBagWriter(tmp_path / "b") as w:
         w.write_message("/p", info, T0)
         w.write_message("/s", shape, T0 + 1)
     read = open_bag(tmp_path / "b").messages()
@@ -529,7 +530,7 @@ def test_bounded_strings_bounded_arrays_and_inline_comments(tmp_path):
     assert got == {"/p": norm(info, type(info)), "/s": norm(shape, type(shape))}
 
 
-# Property: whatever the sequence lengths, SimBagWriter stores exactly the CDR bytes (rosbags is strict
+# Property: whatever the sequence lengths, MessageBagWriter stores exactly the CDR bytes (rosbags is strict
 # about the length, rmw_serialize over-reports it for float64 sequences). ROS strings cannot hold NUL.
 from hypothesis import given, settings, strategies as st  # noqa: E402
 
@@ -541,7 +542,7 @@ _ros_text = st.text(alphabet=st.characters(blacklist_characters="\x00", blacklis
 @given(names=st.lists(_ros_text, max_size=4), pos=st.lists(_floats, max_size=3),
        vel=st.lists(_floats, max_size=3), eff=st.lists(_floats, max_size=3), frame=_ros_text,
        data=st.lists(_floats, max_size=5))
-def test_sim_writer_bytes_are_exact_cdr(tmp_path_factory, names, pos, vel, eff, frame, data):
+def test_message_writer_bytes_are_exact_cdr(tmp_path_factory, names, pos, vel, eff, frame, data):
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -549,7 +550,7 @@ def test_sim_writer_bytes_are_exact_cdr(tmp_path_factory, names, pos, vel, eff, 
     js.header.frame_id = frame
     fa = Float64MultiArray(data=data)
     path = tmp_path_factory.mktemp("prop") / "b"
-    with SimBagWriter(path) as w:
+    with MessageBagWriter(path) as w:
         w.write_message("/js", js, T0)
         w.write_message("/fa", fa, T0 + 1)
     for (topic, _, raw), orig in zip(open_bag(path).messages(raw=True), (js, fa)):

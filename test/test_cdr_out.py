@@ -1,10 +1,11 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The nodes' direct CDR serializers and fast readers agree with rclpy's (de)serialisation.
+"""The wire codecs (vtolft_ros.wire) agree with rclpy's (de)serialisation and are exact CDR.
 
-Every serializer in vtolft_ros.nodes.cdr_out must produce bytes that rclpy deserializes into
+Every encoder in vtolft_ros.wire must produce bytes that rclpy deserializes into
 exactly the message the matching vtolft_ros.nodes.convert builder makes (rclpy's own output is
 not byte-comparable: it leaves padding bytes uninitialised, and pads JointState at the end), and
-that the bag's fast parsers read back. The fast readers the nodes subscribe with must see the
+that the parsers read back, and that rosbags (strict about the length) decodes and re-encodes to
+the same bytes (exact size, zero padding). The fast readers the nodes subscribe with must see the
 fields rclpy's deserialisation sees, and hand anything else to it.
 """
 
@@ -14,8 +15,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 
-from vtolft_ros.analysis import _cdr
-from vtolft_ros.nodes import cdr_out as O
+from vtolft_ros import wire as O
 from vtolft_ros.nodes import convert as C
 from vtolft_ros.nodes.common import FAST_READERS
 
@@ -23,6 +23,13 @@ finite = st.floats(-1e9, 1e9, allow_nan=False)
 stamps = st.integers(0, (2**31 - 1) * 1_000_000_000 + 999_999_999)
 vec3 = st.tuples(finite, finite, finite)
 frames = st.sampled_from([C.WORLD, C.BODY, "", "map", "a_rather_long_frame_name/with/slashes"])
+
+
+def _exact(data: bytes, type_name: str) -> bool:
+    """rosbags (strict about the length) decodes ``data`` and re-encodes it to the same bytes (zero padding)."""
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    return bytes(ts.serialize_cdr(ts.deserialize_cdr(data, type_name), type_name)) == data
 
 
 def _types():
@@ -41,7 +48,8 @@ def test_vector3_stamped(t_ns, v, frame):
     data = O.vector3_stamped(t_ns, v, frame)
     assert deserialize_message(data, Vector3Stamped) == C.vector3_stamped(t_ns, v, frame)
     assert len(data) == len(serialize_message(C.vector3_stamped(t_ns, v, frame)))
-    assert _cdr.parse_vector3_stamped(data) == (t_ns, tuple(float(x) for x in v))
+    assert _exact(data, "geometry_msgs/msg/Vector3Stamped")
+    assert O.parse_vector3_stamped(data) == (t_ns, tuple(float(x) for x in v))
 
 
 @settings(max_examples=200, deadline=None)
@@ -50,7 +58,7 @@ def test_quaternion_stamped(t_ns, q, frame):
     QuaternionStamped, *_ = _types()
     data = O.quaternion_stamped(t_ns, q, frame)
     assert deserialize_message(data, QuaternionStamped) == C.quaternion_stamped(t_ns, q, frame)
-    assert _cdr.parse_quaternion_stamped(data) == (t_ns, tuple(q))
+    assert O.parse_quaternion_stamped(data) == (t_ns, tuple(q))
 
 
 @settings(max_examples=200, deadline=None)
@@ -62,28 +70,47 @@ def test_odometry(t_ns, x):
     data = O.odometry(t_ns, x)
     assert deserialize_message(data, Odometry) == C.odometry(t_ns, x)
     assert len(data) == len(serialize_message(C.odometry(t_ns, x)))
-    s, (p, q, _vb, w) = _cdr.parse_odometry(data)
+    assert _exact(data, "nav_msgs/msg/Odometry")
+    s, (p, q, _vb, w) = O.parse_odometry(data)
     assert (s, p, q, w) == (t_ns, tuple(x[0:3]), tuple(x[6:10]), tuple(x[10:13]))
 
 
 @settings(max_examples=200, deadline=None)
-@given(stamps, st.tuples(finite, finite, finite, finite), st.booleans(), frames)
-def test_joint_state(t_ns, values, as_effort, frame):
+@given(stamps, st.tuples(finite, finite, finite, finite), st.tuples(finite, finite, finite, finite),
+       st.sampled_from(["effort", "position", "both"]), frames)
+def test_joint_state(t_ns, values, other, which, frame):
     *_, JointState, _ = _types()
-    kw = {"effort": values} if as_effort else {"position": values}
+    kw = {"effort": values, "position": other} if which == "both" else {which: values}
     data = O.joint_state(t_ns, frame, **kw)
     assert deserialize_message(data, JointState) == C.joint_state(t_ns, frame, **kw)
-    parse = _cdr.parse_joint_state_effort if as_effort else _cdr.parse_joint_state_position
-    assert parse(data) == (t_ns, tuple(values))
+    assert _exact(data, "sensor_msgs/msg/JointState")
+    if which == "both":      # the fault estimate: v^ in position, confidence in effort
+        assert O.parse_joint_state_position_effort(data) == (t_ns, (*other, *values))
+    else:
+        parse = O.parse_joint_state_effort if which == "effort" else O.parse_joint_state_position
+        assert parse(data) == (t_ns, tuple(values))
 
 
-def test_joint_state_takes_exactly_one_array_of_four():
+def test_joint_state_takes_arrays_of_four():
     with pytest.raises(ValueError):
         O.joint_state(0, effort=(1.0, 2.0, 3.0))
     with pytest.raises(ValueError):
         O.joint_state(0)
     with pytest.raises(ValueError):
-        O.joint_state(0, effort=(1.0,) * 4, position=(1.0,) * 4)
+        O.joint_state(0, effort=(1.0,) * 4, position=(1.0,) * 5)
+
+
+_text = st.text(alphabet=st.characters(blacklist_characters="\x00", blacklist_categories=("Cs",)), max_size=12)
+
+
+@settings(max_examples=100, deadline=None)
+@given(stamps, _text, st.integers(0, 3), _text, st.dictionaries(_text, _text, max_size=4))
+def test_diagnostics(t_ns, name, level, message, values):
+    from diagnostic_msgs.msg import DiagnosticArray
+    data = O.diagnostics(t_ns, name, level, message, values)
+    assert deserialize_message(data, DiagnosticArray) == C.diagnostics(t_ns, name, level, message, values)
+    assert _exact(data, "diagnostic_msgs/msg/DiagnosticArray")
+    assert O.parse_diagnostics(data) == (t_ns, [(level, name, message, {str(k): str(v) for k, v in values.items()})])
 
 
 @settings(max_examples=200, deadline=None)
@@ -93,7 +120,8 @@ def test_reference(t_ns, p, v, a):
     data = O.reference(t_ns, (p, v, a))
     assert deserialize_message(data, MultiDOFJointTrajectory) == C.reference(t_ns, (p, v, a))
     assert len(data) == len(serialize_message(C.reference(t_ns, (p, v, a))))
-    s, vals = _cdr.parse_reference(data)
+    assert _exact(data, "trajectory_msgs/msg/MultiDOFJointTrajectory")
+    s, vals = O.parse_reference(data)
     assert s == t_ns
     assert C.from_reference(deserialize_message(data, MultiDOFJointTrajectory)) == (
         tuple(p), tuple(v), tuple(a))

@@ -3,7 +3,7 @@
 
 from hypothesis import given, settings, strategies as st
 
-from vtolft_ros.nodes.common import _fast_odometry
+from vtolft_ros.nodes.common import fast_odometry
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
 
@@ -23,7 +23,7 @@ def test_fast_odometry_equals_rclpy_deserialisation(vals, sec, nsec, frame, chil
     m.twist.covariance = cov[::-1]
     data = serialize_message(m)
     ref = deserialize_message(data, Odometry)
-    fast = _fast_odometry(data)
+    fast = fast_odometry(data)
     assert fast is not None
     assert (fast.header.stamp.sec, fast.header.stamp.nanosec) == (ref.header.stamp.sec, ref.header.stamp.nanosec)
     for a, b in ((fast.pose.pose.position, ref.pose.pose.position), (fast.twist.twist.linear, ref.twist.twist.linear),
@@ -34,5 +34,5 @@ def test_fast_odometry_equals_rclpy_deserialisation(vals, sec, nsec, frame, chil
 
 
 def test_garbage_bytes_are_not_taken_for_odometry():
-    assert _fast_odometry(b"\x00\x01\x00\x00" + b"\xff" * 7) is None
-    assert _fast_odometry(b"") is None
+    assert fast_odometry(b"\x00\x01\x00\x00" + b"\xff" * 7) is None
+    assert fast_odometry(b"") is None

@@ -106,7 +106,7 @@ async def _subscribe_odometry(port: int, n: int = 20, timeout: float = 60.0):
 
 
 def test_live_view_serves_odometry_and_the_run_bag_reads_with_foxglove(foxglove_reader, tmp_path):
-    from vtolft_ros.analysis._cdr import parse_odometry
+    from vtolft_ros.wire import parse_odometry
     from vtolft_ros.bag.msgdefs import message_definition
     port = _free_port()
     out = tmp_path / "run"

@@ -504,14 +504,14 @@ def small_bag(tmp_path_factory):
     """A real bag written by the package's writer: a few sim ticks of loop messages, many small chunks."""
     from diagnostic_msgs.msg import DiagnosticArray  # noqa: F401  (type used via convert)
 
-    from vtolft_ros.bag.writer import SimBagWriter
+    from bagkit import MessageBagWriter
     from vtolft_ros.core.scenario import load_scenario as ls
     from vtolft_ros.core.simulation import simulate
     from vtolft_ros.nodes import convert as C
 
     res = simulate(ls("case1"), duration=0.06)
     out = tmp_path_factory.mktemp("fuzzbag") / "bag"
-    with SimBagWriter(out, chunk_size=1000) as w:
+    with MessageBagWriter(out, chunk_size=1000) as w:
         pos = res.pos
         for i, t in enumerate(pos["t"]):
             ns = C.to_ns(t)

@@ -145,7 +145,7 @@ def test_d7_only_scheduled_inputs_count_for_the_barriers(nodes):
 
 def test_d7_the_schedule_player_marks_its_messages_and_the_plant_reads_the_mark_from_bytes(nodes):
     from vtolft_ros.nodes.plant_simulator import _marked
-    from vtolft_ros.orchestrate import SchedulePlayer
+    from vtolft_ros.nodes.scenario_player import SchedulePlayer
 
     class FakeNode:
         def create_publisher(self, ty, topic, qos):
@@ -254,7 +254,7 @@ def test_d3_duplicated_and_spoofed_messages_leave_the_metrics_equal(tmp_path, re
     from vtolft_ros.bag.writer import BagWriter
     from vtolft_ros.core.scenario import load_scenario
     from vtolft_ros.core.simulation import simulate
-    from vtolft_ros.nodes import cdr_out as O
+    from vtolft_ros import wire as O
 
     sc = load_scenario("hover")
     res = simulate(sc, duration=12.0)
@@ -384,7 +384,7 @@ def small_fs(tmp_path):
 def make_part(bagdir: Path, seconds: float = 6.0) -> float:
     """A recorder's .part file (a writer that never closed) with `seconds` of odometry; returns its end (s)."""
     from vtolft_ros.bag.writer import BagWriter
-    from vtolft_ros.nodes import cdr_out as O
+    from vtolft_ros import wire as O
     w = BagWriter(bagdir, chunk_size=64 * 1024)
     w.add_topic("/vtol/odometry", "nav_msgs/msg/Odometry")
     n = int(seconds * 280)

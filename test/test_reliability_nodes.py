@@ -362,7 +362,7 @@ def test_plant_rejects_bad_commands_faults_and_wind(nodes):
 def test_plant_checks_the_envelope_against_the_reference_in_use(nodes, capsys):
     """The position controller's published reference (here an external one 60 m away), not the scenario's
     trajectory, decides the envelope check: the run ends as diverged at the first position tick."""
-    from vtolft_ros.nodes import cdr_out as O
+    from vtolft_ros import wire as O
     n = nodes(PlantSimulatorNode, scenario="case1")
     far = ((60.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     n.on_reference(O.reference(1_000_000_000, far))           # stamped after tick 0: not in use at tick 0

@@ -259,11 +259,11 @@ def test_topic_pub_fault_then_late_joiners_get_it_at_once(live_run, tmp_path):
     stamp_ns = msg["header"]["stamp"]["sec"] * 10**9 + msg["header"]["stamp"]["nanosec"]
     assert stamp_ns > 0, "the plant's own report of the fault it applied, stamped with its sim time"
     assert rec.returncode == 0, log.read_text()
-    from vtolft_ros.analysis import _cdr
+    from vtolft_ros import wire
     from vtolft_ros.bag.reader import BagReader
     msgs = list(BagReader(bag).messages(raw=True))
     assert len(msgs) == 1, log.read_text()
-    t_ns, pos = _cdr.parse_joint_state_position(msgs[0][2])
+    t_ns, pos = wire.parse_joint_state_position(msgs[0][2])
     assert pos == pytest.approx((0.3, 0.0, 0.0, 0.0)) and t_ns == stamp_ns
 
 

@@ -105,7 +105,7 @@ def test_clock_at_40_hz_and_log_times_follow_the_stamps(case3_run):
     stamped message at its stamp when that is within 1 s of the last /clock (never before its stamp)."""
     out, _ = case3_run
     from mcap.reader import make_reader
-    from vtolft_ros.analysis._cdr import _header
+    from vtolft_ros.wire import header
     clock, ahead, exact, total = [], 0, 0, 0
     with open(next((out / "bag").glob("*.mcap")), "rb") as f:
         for _s, ch, m in make_reader(f).iter_messages():
@@ -113,7 +113,7 @@ def test_clock_at_40_hz_and_log_times_follow_the_stamps(case3_run):
                 sec, nsec = struct.unpack_from("<iI", m.data, 4)
                 clock.append(sec * 1_000_000_000 + nsec)
             elif ch.topic == "/vtol/rotor_thrust_cmd":
-                stamp, _ = _header(m.data)
+                stamp, _ = header(m.data)
                 total += 1
                 ahead += m.log_time < stamp
                 exact += m.log_time == stamp

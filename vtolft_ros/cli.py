@@ -15,70 +15,17 @@ Errors are reported as one line ``vtolft: error: ...`` and exit status 2; no tra
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import sys
 from pathlib import Path
 
 from .errors import EXIT_CANNOT_KEEP_UP, EXIT_CRASHED, VtolftError  # noqa: F401  (documented here)
-
-
-def _clean(obj):
-    """JSON-safe: non-finite floats become null."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
-
-
-def print_summary(summary: dict, as_json: bool, stream=None):
-    stream = stream or sys.stdout
-    if as_json:
-        stream.write(json.dumps(_clean(summary)) + "\n")
-        return
-
-    def f(v, unit="", fmt="{:.4f}"):
-        return "n/a" if v is None else fmt.format(v) + unit
-    lines = [
-        f"scenario     {summary['scenario']}   controller {summary['controller']}",
-        f"duration     {f(summary['duration_s'], ' s', '{:.2f}')}   end: {summary.get('end_reason', '')}",
-        f"MD / SD      {f(summary['md_m'], ' m')} / {f(summary['sd_m'], ' m')}   (pooled signed error components, "
-        f"t >= steady-state start)",
-        f"RMSE / max   {f(summary['rmse_m'], ' m')} / {f(summary['max_error_m'], ' m')}   (of |p - p0|)",
-        f"CT           {f(summary['ct_s'], ' s', '{:.2f}')}   EC {f(summary['ec_n'], ' N', '{:.3f}')}   "
-        f"crashed: {summary['crashed']}",
-    ]
-    if summary.get("mt_position_us") is not None:
-        lines.append(f"MT           position {f(summary['mt_position_us'], ' us', '{:.1f}')}, attitude "
-                     f"{f(summary.get('mt_attitude_us'), ' us', '{:.1f}')}")
-    if summary.get("sensors") or summary.get("model_error", "none") != "none":
-        lines.append(f"realism      sensors: {summary.get('sensors') or 'off (true state)'}; controller model "
-                     f"error: {summary.get('model_error', 'none')}")
-    if summary.get("real_time_factor"):
-        lines.append(f"speed        {summary['real_time_factor']:.1f}x real time")
-    if summary.get("bag"):
-        lines.append(f"bag          {summary['bag']}")
-    stream.write("\n".join(lines) + "\n")
-
-
-def realism_summary(sc) -> dict:
-    """The summary lines about the measured state and the controllers' model error."""
-    return {"sensors": sc.sensors.describe() if sc.sensors is not None else None,
-            "model_error": sc.describe_model_error()}
-
-
-def sensors_argument(parser):
-    parser.add_argument("--sensors", metavar="PROFILE", help="measured state for the controllers: off, mocap or "
-                        "onboard (vtolft_ros/core/sensors.py; default: the scenario's sensors section, usually off)")
+from .orchestrate import check_duration, sensors_argument
+from .summary import crash_exit, print_summary, realism_summary
 
 
 def cmd_sim(args) -> int:
     from .core.scenario import load_scenario
     from .core.simulation import simulate
-    from .orchestrate import check_duration
     sc = load_scenario(args.scenario)
     check_duration(args.duration)
     if args.sensors is not None:
@@ -94,15 +41,6 @@ def cmd_sim(args) -> int:
         summary["bag"] = str(write_sim_bag(res, sc, Path(args.out)))
     print_summary(summary, args.json)
     return crash_exit(summary)
-
-
-def crash_exit(summary: dict) -> int:
-    """0, or EXIT_CRASHED (3) with a line on stderr if the vehicle crashed or left the envelope."""
-    if summary.get("crashed"):
-        print(f"vtolft: the vehicle crashed ({summary.get('crash_reason') or summary.get('end_reason')}) at "
-              f"t = {summary.get('duration_s')} s: exit {EXIT_CRASHED}", file=sys.stderr, flush=True)
-        return EXIT_CRASHED
-    return 0
 
 
 def _check_conditions(sc, controller, allow: bool):

@@ -39,7 +39,9 @@ from pathlib import Path
 
 import yaml
 
+from .core.schedule import schedule_plan
 from .errors import EXIT_CANNOT_KEEP_UP, ConfigError, RunError, VtolftError
+from .summary import crash_exit, json_safe, print_summary
 from .topics import ALL_TOPICS, DEFAULT_NAMESPACE, resolve
 
 NODES = ("position_controller", "attitude_controller", "plant_simulator")
@@ -237,7 +239,7 @@ class Proc:
         return self.p.returncode
 
 
-def _wait_line(proc: Proc, needle: str, timeout: float, run=None) -> bool:
+def wait_line(proc: Proc, needle: str, timeout: float, run=None) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if needle in proc.text():
@@ -250,62 +252,6 @@ def _wait_line(proc: Proc, needle: str, timeout: float, run=None) -> bool:
 
 # ------------------------------------------------------------------------------------------------
 # the run
-
-def schedule_plan(scenario):
-    """Scenario events as (t, kind, value) sorted, and the plant's barriers (t, cumulative count)."""
-    ev = [(t, "fault", v) for t, v in scenario.fault_events()] + [(t, "wind", v) for t, v in scenario.wind_events()]
-    ev.sort(key=lambda e: (e[0], e[1]))
-    barriers, n = [], 0
-    for t, _k, _v in ev:
-        n += 1
-        if barriers and abs(barriers[-1][0] - t) < 1e-12:
-            barriers[-1] = (t, n)
-        else:
-            barriers.append((t, n))
-    return ev, barriers
-
-
-class SchedulePlayer:
-    """Plays a scenario's fault/wind events (``schedule_plan``) on the real ``fault`` and ``wind``
-    topics of ``node``: each event once the sim time reaches it, the t = 0 ones as soon as called
-    (the plant holds at each event's time until they arrive: its input barriers)."""
-
-    def __init__(self, node, events, qos=None):
-        from geometry_msgs.msg import Vector3Stamped
-        from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
-
-        from .nodes.common import LOOP_QOS
-        from .nodes.guard import SCHEDULE_MARK, SCHEDULE_WIND_FRAME
-        # the schedule marker: only marked messages count towards the plant's lockstep input barriers
-        self._fault_msg = lambda data: Float64MultiArray(  # noqa: E731
-            layout=MultiArrayLayout(dim=[MultiArrayDimension(label=SCHEDULE_MARK, size=len(data), stride=len(data))]),
-            data=data)
-        self._wind_frame = SCHEDULE_WIND_FRAME
-        self.pub_fault = node.create_publisher(Float64MultiArray, "fault", qos or LOOP_QOS)
-        self.pub_wind = node.create_publisher(Vector3Stamped, "wind", qos or LOOP_QOS)
-        self.events = list(events)
-        self.next = 0
-
-    def matched(self, readers: int = 1) -> bool:
-        """Both topics have at least ``readers`` subscribers (the plant, and the recorder if any)."""
-        return (self.pub_fault.get_subscription_count() >= readers
-                and self.pub_wind.get_subscription_count() >= readers)
-
-    def play(self, t: float) -> int:
-        """Publish every event due at sim time ``t`` (s; < 0 before the first /clock); returns how many."""
-        from .nodes.cdr_out import vector3_stamped
-        n = 0
-        ev = self.events
-        while self.next < len(ev) and (ev[self.next][0] <= t + 1e-9 or ev[self.next][0] == 0.0):
-            _te, kind, val = ev[self.next]
-            if kind == "fault":
-                self.pub_fault.publish(self._fault_msg([float(v) for v in val]))
-            else:
-                self.pub_wind.publish(vector3_stamped(int(round(max(t, 0.0) * 1e9)), val, self._wind_frame))
-            self.next += 1
-            n += 1
-        return n
-
 
 def _sensors_param(sens) -> str:
     """The plant's ``sensors`` parameter for a scenario's measured state: a profile or a scenario file's own."""
@@ -327,9 +273,9 @@ def apply_param_overrides(params, items, where: str = "--param"):
         if not eq or not key:
             raise ConfigError(f"{where} {item!r}: expected group.name=value, e.g. position.alpha_p=0.3")
         group, dot, name = key.partition(".")
-        if not dot or group not in P._GROUP_CLASSES:
+        if not dot or group not in P.GROUP_CLASSES:
             raise ConfigError(f"{where} {item!r}: unknown parameter group {group!r}; parameters are group.name "
-                              f"with group one of {', '.join(P._GROUP_CLASSES)}")
+                              f"with group one of {', '.join(P.GROUP_CLASSES)}")
         try:
             value = yaml.safe_load(text)
         except yaml.YAMLError as exc:
@@ -526,6 +472,7 @@ class Run:
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock
         from .nodes.common import LOOP_QOS, make_executor
+        from .nodes.scenario_player import SchedulePlayer
 
         env = self._env(domain)
         os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH")})
@@ -567,7 +514,7 @@ class Run:
         bar = None
         try:
             self._start("recorder", rec_params, env)
-            if not _wait_line(self.procs["recorder"], "recorder ready", 30.0, self):
+            if not wait_line(self.procs["recorder"], "recorder ready", 30.0, self):
                 if self.interrupted:
                     raise self._interrupted("while starting")
                 raise RunError(self._died("recorder", "did not become ready"))
@@ -902,8 +849,7 @@ def _end_line(text: str) -> dict:
 
 
 def _jsonable(obj):
-    from .cli import _clean
-    return _clean(obj)
+    return json_safe(obj)
 
 
 #: the keys `vtolft sim --json` prints, which `vtolft run` prints too (plus its own)
@@ -921,6 +867,11 @@ def summarize_bag(bag: Path, info: dict) -> dict:
 
 # ------------------------------------------------------------------------------------------------
 # CLI
+
+def sensors_argument(parser):
+    parser.add_argument("--sensors", metavar="PROFILE", help="measured state for the controllers: off, mocap or "
+                        "onboard (vtolft_ros/core/sensors.py; default: the scenario's sensors section, usually off)")
+
 
 def add_run_parser(sub):
     from .core.params import CONTROLLERS
@@ -952,7 +903,6 @@ def add_run_parser(sub):
                    help="do not start the fault_estimator (the fault diagnosis; it never changes the loop's results)")
     r.add_argument("--allow-violations", action="store_true", help="run even if the parameters violate the "
                    "paper's conditions")
-    from .cli import sensors_argument
     sensors_argument(r)
     r.set_defaults(func=cmd_run)
 
@@ -1025,7 +975,6 @@ def validate_run_args(args):
 
 
 def cmd_run(args) -> int:
-    from .cli import print_summary
     sc, controller, out = validate_run_args(args)
     progress = not args.no_progress and sys.stderr.isatty()
     run = Run(sc, controller, args.mode, out, namespace=args.namespace, domain_id=args.domain_id,
@@ -1049,5 +998,4 @@ def cmd_run(args) -> int:
         print(f"bag written to {summary['bag']}")
         if summary.get("report"):
             print(f"report written to {summary['report']}")
-    from .cli import crash_exit
     return crash_exit(summary)

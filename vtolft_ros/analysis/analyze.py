@@ -168,9 +168,9 @@ def analyze_bag(bag, options: Options | None = None):
 
 
 def _peek_info(p: Path) -> dict:
-    from .rundata import _bag_info
+    from .rundata import bag_info
     try:
-        return _bag_info(p)
+        return bag_info(p)
     except OSError:
         return {}
 

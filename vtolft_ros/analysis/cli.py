@@ -13,6 +13,8 @@ from __future__ import annotations
 import json
 import sys
 
+from ..summary import json_safe, print_summary
+
 
 def _metric_options(p):
     g = p.add_argument_group("metric settings (default: the bag's vtolft_run.json, else the documented defaults)")
@@ -43,14 +45,12 @@ def _options(args):
 
 
 def _print_json(obj):
-    from ..cli import _clean
-    sys.stdout.write(json.dumps(_clean(obj)) + "\n")
+    sys.stdout.write(json.dumps(json_safe(obj)) + "\n")
 
 
 def _text(result) -> str:
     import io
 
-    from ..cli import print_summary
     buf = io.StringIO()
     print_summary(result, False, buf)
     L = [buf.getvalue().rstrip("\n")]

@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 
 from ..errors import BagError, ConfigError
+from ..summary import json_safe
 
 #: (key, column header, unit, how to rank: value -> sort key; None = unknown)
 METRICS = (("md_m", "MD", "m", abs), ("sd_m", "SD", "m", None), ("ct_s", "CT", "s", None), ("ec_n", "EC", "N", None),
@@ -161,13 +162,9 @@ def compare_bags(bags, out_dir=None, options=None) -> dict:
                    f"over the same window; CT = first time |e| < {st['ct_threshold_m']:g} m held {st['ct_hold_s']:g} s;"
                    " EC = mean total actual rotor thrust (N); MT = mean control step compute time (us).", ""]
             (out / "compare.md").write_text("\n".join(doc))
-            (out / "compare.json").write_text(json.dumps(_clean(res | {"out": str(out)}), indent=2) + "\n")
+            (out / "compare.json").write_text(json.dumps(json_safe(res | {"out": str(out)}), indent=2) + "\n")
         except OSError as e:
             raise BagError(f"cannot write the comparison to {out}: {e.strerror or e}; give a writable --out DIR") from e
         res["out"] = str(out)
     return res
 
-
-def _clean(obj):
-    from ..cli import _clean as c
-    return c(obj)

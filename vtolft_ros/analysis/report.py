@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 from ..errors import BagError
+from ..summary import json_safe
 
 DEFINITIONS = """\
 - **Tracking error** e = p - p0 at each position tick (120 Hz): the true position p (odometry, or
@@ -201,7 +202,6 @@ def write_report(bag_path, out_dir=None, options=None, *, result=None, rundata=N
 
     ``result``/``rundata`` (from :func:`analyze_bag`) skip the second analysis when already done.
     """
-    from ..cli import _clean
     from .analyze import analyze_bag, default_report_dir
     from .figures import write_all
     if result is None or rundata is None:
@@ -210,7 +210,7 @@ def write_report(bag_path, out_dir=None, options=None, *, result=None, rundata=N
     try:
         out.mkdir(parents=True, exist_ok=True)
         figs = write_all(rundata, result, out, result.setdefault("warnings", [])) if figures else []
-        (out / "analysis.json").write_text(json.dumps(_clean(result), indent=2) + "\n")
+        (out / "analysis.json").write_text(json.dumps(json_safe(result), indent=2) + "\n")
         md = out / "report.md"
         md.write_text(render_markdown(result, figs))
     except OSError as e:

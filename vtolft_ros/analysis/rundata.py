@@ -7,7 +7,7 @@
 filtered command q_c, rotor commands, actual thrusts, tau_u^, true disturbances, wind.
 
 Streaming and memory: one pass over the bag; each message's few numbers go straight from its CDR
-bytes (:mod:`._cdr`) into flat ``array('d')`` buffers per topic (8 bytes a number, no message
+bytes (:mod:`vtolft_ros.wire`) into flat ``array('d')`` buffers per topic (8 bytes a number, no message
 objects kept); the per-stamp joins are then done on sorted numpy stamp arrays. A 10-minute bag
 (~1.6 M messages) needs ~100 MB beyond the interpreter. The first message of every topic is also
 decoded with the bag's own schema and compared; a topic whose bytes do not match the expected
@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import wire
 from ..errors import BagError
 from ..topics import DEFAULT_NAMESPACE
-from . import _cdr
 
 _DIAG_NAME = "vtolft/fault_estimator"   # = core.fault_estimator.DIAG_NAME
 
@@ -66,7 +66,7 @@ OPTIONAL = ("ground_truth/odometry", "rotor_thrust_cmd", "position_controller/es
             "disturbance/torque", "fault_active", "wind_active", "fault_estimate")
 
 # key -> (fast parser, generic extractor from a decoded message, values per row (None = variable))
-_V3 = (_cdr.parse_vector3_stamped, lambda m: (_ns(m.header), (m.vector.x, m.vector.y, m.vector.z)), 3)
+_V3 = (wire.parse_vector3_stamped, lambda m: (_ns(m.header), (m.vector.x, m.vector.y, m.vector.z)), 3)
 
 
 def _g_odometry(m):
@@ -76,7 +76,7 @@ def _g_odometry(m):
 
 def _g_reference(m):
     if not m.points or not m.points[0].transforms:
-        raise _cdr._empty()
+        raise wire.EmptyReference()
     pt = m.points[0]
     tr = pt.transforms[0].translation
     vel = pt.velocities[0].linear if pt.velocities else None
@@ -96,22 +96,22 @@ def _g_diag(m):
 
 
 _KINDS = {
-    "odometry": (_cdr.parse_odometry, _g_odometry, 13),
-    "ground_truth/odometry": (_cdr.parse_odometry, _g_odometry, 13),
-    "reference": (_cdr.parse_reference, _g_reference, 9),
-    "rotor_thrust": (_cdr.parse_joint_state_effort, lambda m: (_ns(m.header), tuple(m.effort)), 4),
-    "rotor_thrust_cmd": (_cdr.parse_joint_state_effort, lambda m: (_ns(m.header), tuple(m.effort)), 4),
+    "odometry": (wire.parse_odometry, _g_odometry, 13),
+    "ground_truth/odometry": (wire.parse_odometry, _g_odometry, 13),
+    "reference": (wire.parse_reference, _g_reference, 9),
+    "rotor_thrust": (wire.parse_joint_state_effort, lambda m: (_ns(m.header), tuple(m.effort)), 4),
+    "rotor_thrust_cmd": (wire.parse_joint_state_effort, lambda m: (_ns(m.header), tuple(m.effort)), 4),
     "position_controller/estimate": _V3,
     "attitude_controller/estimate": _V3,
-    "attitude_controller/q_c_filtered": (_cdr.parse_quaternion_stamped, _g_quat, 4),
-    "attitude_setpoint": (_cdr.parse_quaternion_stamped, _g_quat, 4),
+    "attitude_controller/q_c_filtered": (wire.parse_quaternion_stamped, _g_quat, 4),
+    "attitude_setpoint": (wire.parse_quaternion_stamped, _g_quat, 4),
     "thrust_setpoint": _V3,
     "disturbance/force": _V3,
     "disturbance/torque": _V3,
     "wind_active": _V3,
-    "fault_estimate": (_cdr.parse_joint_state_position_effort, lambda m: (_ns(m.header), (*m.position, *m.effort)), 8),
-    "fault_active": (_cdr.parse_joint_state_position, lambda m: (_ns(m.header), tuple(m.position)), None),
-    "diagnostics": (_cdr.parse_diagnostics, _g_diag, None),
+    "fault_estimate": (wire.parse_joint_state_position_effort, lambda m: (_ns(m.header), (*m.position, *m.effort)), 8),
+    "fault_active": (wire.parse_joint_state_position, lambda m: (_ns(m.header), tuple(m.position)), None),
+    "diagnostics": (wire.parse_diagnostics, _g_diag, None),
 }
 
 
@@ -245,7 +245,7 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
                            f"layout nor a usable schema; the data or schema is corrupt")
         try:
             return _KINDS[key][1](dec(data))
-        except _cdr.CdrError:
+        except wire.CdrError:
             raise
         except Exception as e:
             raise BagError(f"bag {bag_path}: message on {topic!r} at log time {log_ns} ns does not decode with its "
@@ -258,7 +258,7 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
             if mode is None:          # first message of the topic: check the layout parser against the schema
                 try:
                     got = _KINDS[key][0](data)
-                except _cdr.CdrError as e:
+                except wire.CdrError as e:
                     got = e
                 if generic(topic) is None:
                     fast[topic] = True
@@ -267,7 +267,7 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
                 else:
                     try:
                         ref = decode_generic(topic, key, data, log_ns)
-                    except _cdr.CdrError as e:
+                    except wire.CdrError as e:
                         ref = e
                     if isinstance(ref, Exception) or isinstance(got, Exception):
                         ok = isinstance(ref, Exception) and getattr(got, "empty", False)
@@ -286,13 +286,13 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
             elif mode:
                 try:
                     s, vals = _KINDS[key][0](data)
-                except _cdr.CdrError as e:
+                except wire.CdrError as e:
                     if getattr(e, "empty", False):
                         raise
                     s, vals = decode_generic(topic, key, data, log_ns)
             else:
                 s, vals = decode_generic(topic, key, data, log_ns)
-        except _cdr.CdrError as e:   # a reference without a point: nothing to use
+        except wire.CdrError as e:   # a reference without a point: nothing to use
             b = bufs.get(key)
             if b is not None:
                 b.skipped += 1
@@ -372,7 +372,7 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
         diag = {"t": dst * 1e-9, "v": dv[:, 0:4].copy(), "conf": dv[:, 4:8].copy()}
     counts = {name[k]: len(b.stamps) for k, b in bufs.items()}
     del tab, odom, ref, th, bufs
-    info = _bag_info(Path(bag_path))
+    info = bag_info(Path(bag_path))
     # by stamp: the bag's log-time order is the recorder's receive order where it lagged the loop by > 1 s
     faults.sort(key=lambda f: f[0])
     # (ground_truth/odometry exists only when the controllers got a measured state)
@@ -392,7 +392,7 @@ def _add_meas(series, meas, stamps):
     series["w_meas"] = _lookup(meas, stamps, 3, slice(10, 13))
 
 
-def _bag_info(path: Path) -> dict:
+def bag_info(path: Path) -> dict:
     """The run description the orchestrator / `vtolft sim --out` stored with the bag (if any)."""
     d = path if path.is_dir() else path.parent
     for cand in (d / "vtolft_run.json", d.parent / "run.json"):

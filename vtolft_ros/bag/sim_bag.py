@@ -2,7 +2,9 @@
 """Write an in-process run (``vtolft sim --out``) as the same rosbag2 MCAP bag the ROS loop records.
 
 Same topics, types, frames and stamps as the three-process lockstep loop (log time = sim time),
-so ``vtolft analyze`` and any rosbag2/MCAP tool read both alike.
+so ``vtolft analyze`` and any rosbag2/MCAP tool read both alike. The messages are encoded by
+:mod:`vtolft_ros.wire`, the codecs the nodes publish with: the same bytes as the ROS loop (exact
+length, zero padding), no rclpy needed.
 """
 
 from __future__ import annotations
@@ -12,10 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import wire as W
+from ..core import fault_estimator as FE
 from ..errors import BagError
 from ..topics import (ATTITUDE_ESTIMATE, ATTITUDE_SETPOINT, CLOCK, DEFAULT_NAMESPACE, DIAGNOSTICS, DISTURBANCE_FORCE,
                       DISTURBANCE_TORQUE, FAULT_ACTIVE, FAULT_ESTIMATE, GROUND_TRUTH, ODOMETRY, POSITION_ESTIMATE, Q_C_FILTERED, REFERENCE_USED,
-                      ROTOR_COMMAND, ROTOR_THRUST, THRUST_SETPOINT, WIND_ACTIVE, resolve)
+                      ROTOR_COMMAND, ROTOR_THRUST, THRUST_SETPOINT, WIND_ACTIVE, Topic, resolve)
+from .writer import BagWriter, qos_profiles_yaml
 
 
 def realism_info(scenario) -> dict:
@@ -34,82 +39,82 @@ def realism_info(scenario) -> dict:
 
 def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPACE) -> Path:
     """Write ``result`` (a SimResult) as a bag directory ``out``; returns its path."""
-    from rosgraph_msgs.msg import Clock
-
-    from ..nodes import convert as C
-    from .writer import SimBagWriter
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise BagError(f"{out} exists and is not empty; choose another --out (recorded bags are never overwritten)")
-    r = lambda topic: resolve(topic, namespace)  # noqa: E731
     pos, att = result.pos, result.att
-    items = []  # (t_ns, order, topic, msg)
+    items: list[tuple[int, int, Topic, bytes]] = []  # (t_ns, order, topic, CDR bytes)
     state_at = {}
     meas_at = {}      # with sensors on: what the controllers got (odometry); state_at is then ground truth
     sensors = "p_meas" in pos
     for i, t in enumerate(pos["t"]):
-        ns = C.to_ns(t)
+        ns = W.to_ns(t)
         x = (*pos["p"][i], *pos["v"][i], *pos["q"][i], *pos["w"][i])
         state_at[ns] = x
         if sensors:
             meas_at[ns] = (*pos["p_meas"][i], *pos["v_meas"][i], *pos["q_meas"][i], *pos["w_meas"][i])
-        items.append((ns, 2, r(ATTITUDE_SETPOINT), C.quaternion_stamped(ns, pos["q_c_raw"][i])))
-        items.append((ns, 2, r(THRUST_SETPOINT), C.vector3_stamped(ns, (0.0, 0.0, pos["thrust"][i]), C.BODY)))
-        items.append((ns, 2, r(REFERENCE_USED), C.reference(ns, (tuple(pos["p0"][i]), tuple(pos["p0d"][i]),
+        items.append((ns, 2, ATTITUDE_SETPOINT, W.quaternion_stamped(ns, pos["q_c_raw"][i])))
+        items.append((ns, 2, THRUST_SETPOINT, W.vector3_stamped(ns, (0.0, 0.0, pos["thrust"][i]), W.BODY)))
+        items.append((ns, 2, REFERENCE_USED, W.reference(ns, (tuple(pos["p0"][i]), tuple(pos["p0d"][i]),
                                                                    tuple(pos["p0dd"][i])))))
-        items.append((ns, 2, r(POSITION_ESTIMATE), C.vector3_stamped(ns, pos["u_hat"][i], C.WORLD)))
-        items.append((ns, 4, r(WIND_ACTIVE), C.vector3_stamped(ns, pos["wind"][i], C.WORLD)))
+        items.append((ns, 2, POSITION_ESTIMATE, W.vector3_stamped(ns, pos["u_hat"][i], W.WORLD)))
+        items.append((ns, 4, WIND_ACTIVE, W.vector3_stamped(ns, pos["wind"][i], W.WORLD)))
     for i, t in enumerate(att["t"]):
-        ns = C.to_ns(t)
+        ns = W.to_ns(t)
         state_at[ns] = (*att["p"][i], *att["v"][i], *att["q"][i], *att["w"][i])
         if sensors:
             meas_at[ns] = (*att["p_meas"][i], *att["v_meas"][i], *att["q_meas"][i], *att["w_meas"][i])
-        items.append((ns, 3, r(ROTOR_COMMAND), C.joint_state(ns, effort=att["rotor_cmd"][i])))
-        items.append((ns, 3, r(ATTITUDE_ESTIMATE), C.vector3_stamped(ns, att["tau_hat"][i], C.BODY)))
-        items.append((ns, 3, r(Q_C_FILTERED), C.quaternion_stamped(ns, att["q_c"][i])))
-        items.append((ns, 4, r(ROTOR_THRUST), C.joint_state(ns, effort=att["rotor_thrust"][i])))
-        items.append((ns, 4, r(DISTURBANCE_FORCE), C.vector3_stamped(ns, att["dist_force"][i], C.WORLD)))
-        items.append((ns, 4, r(DISTURBANCE_TORQUE), C.vector3_stamped(ns, att["dist_torque"][i], C.BODY)))
+        items.append((ns, 3, ROTOR_COMMAND, W.joint_state(ns, effort=att["rotor_cmd"][i])))
+        items.append((ns, 3, ATTITUDE_ESTIMATE, W.vector3_stamped(ns, att["tau_hat"][i], W.BODY)))
+        items.append((ns, 3, Q_C_FILTERED, W.quaternion_stamped(ns, att["q_c"][i])))
+        items.append((ns, 4, ROTOR_THRUST, W.joint_state(ns, effort=att["rotor_thrust"][i])))
+        items.append((ns, 4, DISTURBANCE_FORCE, W.vector3_stamped(ns, att["dist_force"][i], W.WORLD)))
+        items.append((ns, 4, DISTURBANCE_TORQUE, W.vector3_stamped(ns, att["dist_torque"][i], W.BODY)))
     # the fault diagnosis, as the fault_estimator node publishes it (same rate, same events)
-    from ..core import fault_estimator as FE
     est = att.get("fault_est")
     if est is not None and len(est) and not np.isnan(est[0][0]):
         prm = scenario.params
         rate, pub = prm.attitude.rate_hz, prm.diagnosis.publish_rate_hz
         for i, t in enumerate(att["t"]):
             if FE.publish_due(t, rate, pub):
-                ns = C.to_ns(t)
-                items.append((ns, 3, r(FAULT_ESTIMATE), C.joint_state(ns, position=est[i], effort=att["fault_conf"][i])))
+                ns = W.to_ns(t)
+                items.append((ns, 3, FAULT_ESTIMATE, W.joint_state(ns, position=est[i], effort=att["fault_conf"][i])))
         for e in result.diagnosis_events:
-            ns = C.to_ns(e[2])
-            items.append((ns, 3, r(DIAGNOSTICS), C.diagnostics(ns, FE.DIAG_NAME, 1 if e[0] == "onset" else 0,
+            ns = W.to_ns(e[2])
+            items.append((ns, 3, DIAGNOSTICS, W.diagnostics(ns, FE.DIAG_NAME, 1 if e[0] == "onset" else 0,
                                                                 FE.event_text(e), FE.event_values(e))))
         tc = FE.estimator_time_constants(result.controller, prm)
         d = prm.diagnosis
-        t_end_ns = C.to_ns(result.duration_s)
-        items.append((t_end_ns, 5, r(DIAGNOSTICS), C.diagnostics(t_end_ns, FE.DIAG_NAME, 0, "in-process", {
+        t_end_ns = W.to_ns(result.duration_s)
+        items.append((t_end_ns, 5, DIAGNOSTICS, W.diagnostics(t_end_ns, FE.DIAG_NAME, 0, "in-process", {
             "threshold": repr(d.threshold), "clear_ratio": repr(d.clear_ratio), "hold_s": repr(d.hold_s),
             "settle_s": repr(d.arm_factor * (tc[0] + tc[1]))})))
     for ns, x in state_at.items():
-        items.append((ns, 0, r(CLOCK), Clock(clock=C.stamp(ns))))
-        items.append((ns, 1, r(ODOMETRY), C.odometry(ns, meas_at[ns] if sensors else x)))
+        items.append((ns, 0, CLOCK, W.clock(ns)))
+        items.append((ns, 1, ODOMETRY, W.odometry(ns, meas_at[ns] if sensors else x)))
         if sensors:
-            items.append((ns, 1, r(GROUND_TRUTH), C.odometry(ns, x)))
+            items.append((ns, 1, GROUND_TRUTH, W.odometry(ns, x)))
     for t, v in result.faults:
-        ns = C.to_ns(t)
-        items.append((ns, 0, r(FAULT_ACTIVE), C.joint_state(ns, position=v)))
-    t_end = C.to_ns(result.duration_s)
+        ns = W.to_ns(t)
+        items.append((ns, 0, FAULT_ACTIVE, W.joint_state(ns, position=v)))
+    t_end = W.to_ns(result.duration_s)
     for name, key in (("vtolft/position_controller", "position"), ("vtolft/attitude_controller", "attitude")):
-        items.append((t_end, 5, r(DIAGNOSTICS), C.diagnostics(t_end, name, 0, "in-process", {
+        items.append((t_end, 5, DIAGNOSTICS, W.diagnostics(t_end, name, 0, "in-process", {
             "compute_time_mean_us": repr(float(result.step_time_us.get(key, float("nan")))),
             "controller": result.controller})))
-    items.append((t_end, 5, r(DIAGNOSTICS), C.diagnostics(t_end, "vtolft/plant_simulator", 2 if result.crashed else 0,
+    items.append((t_end, 5, DIAGNOSTICS, W.diagnostics(t_end, "vtolft/plant_simulator", 2 if result.crashed else 0,
                                                           result.end_reason, {"end_reason": result.end_reason})))
     items.sort(key=lambda it: (it[0], it[1]))
     out.mkdir(parents=True, exist_ok=True)
-    with SimBagWriter(out) as w:
-        for ns, _o, topic, msg in items:
-            w.write_message(topic, msg, ns)
+    latched = qos_profiles_yaml(depth=1, durability="transient_local")   # offered as the plant offers it
+    with BagWriter(out) as w:
+        names: dict[Topic, str] = {}
+        for ns, _o, topic, data in items:
+            name = names.get(topic)
+            if name is None:
+                name = names[topic] = resolve(topic, namespace)
+                w.add_topic(name, topic.type, latched if topic.latched else None)
+            w.write(name, data, ns)
     info = {"scenario": scenario.name, "controller": result.controller, "mode": "in-process",
             "duration_s": result.duration_s, "steady_state_start": scenario.steady_state_start,
             "ct_threshold": scenario.ct_threshold, "ct_hold": scenario.ct_hold, "namespace": namespace,

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ConfigError
+from ..summary import json_safe
 from . import EXTRA_PARTS, PARTS
 
 
@@ -54,7 +55,6 @@ def command_line(args) -> str:
 
 
 def cmd_bench(args) -> int:
-    from ..cli import _clean
     from . import runner
     parts = parse_parts(args.only)
     keep = Path(args.keep) if args.keep else None
@@ -64,10 +64,10 @@ def cmd_bench(args) -> int:
     doc["meta"]["command"] = command_line(args)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(_clean(doc), indent=2) + "\n")
+        Path(args.out).write_text(json.dumps(json_safe(doc), indent=2) + "\n")
     if args.json:
         # the JSON on stdout, the table on stderr (so both are seen, and stdout stays parseable)
-        sys.stdout.write(json.dumps(_clean(doc)) + "\n")
+        sys.stdout.write(json.dumps(json_safe(doc)) + "\n")
         print(runner.render(doc), file=sys.stderr)
     else:
         print(runner.render(doc))

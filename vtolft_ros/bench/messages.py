@@ -2,7 +2,7 @@
 """Per-message CPU cost of the loop's message types, without DDS, on the paths the nodes use, beside
 the generic rclpy path.
 
-The nodes publish bytes made by :mod:`vtolft_ros.nodes.cdr_out` (``publish(bytes)``: no message
+The nodes publish bytes made by :mod:`vtolft_ros.wire` (``publish(bytes)``: no message
 object, no rclpy serialization) and read their critical-path inputs with the fast readers of
 :mod:`vtolft_ros.nodes.common` (``raw=True`` subscriptions); ``/clock`` is deserialized by every
 node's time source. The generic path is a :mod:`vtolft_ros.nodes.convert` message object,
@@ -29,9 +29,9 @@ CRITICAL = ("odometry", "attitude_setpoint", "thrust_setpoint", "rotor_thrust_cm
 
 
 def _builders():
-    """name -> (cdr_out builder, convert builder), both taking a stamp in ns."""
+    """name -> (wire encoder, convert builder), both taking a stamp in ns."""
     from rosgraph_msgs.msg import Clock
-    from ..nodes import cdr_out as O
+    from .. import wire as O
     from ..nodes import convert as C
     x = (0.1, 0.2, 1.0, 0.3, -0.1, 0.05, 0.99, 0.01, 0.02, 0.1, 0.01, 0.02, 0.03)
     ref = ((0.5, 0.0, 1.0), (0.0, 0.25, 0.0), (-0.125, 0.0, 0.0))
@@ -61,9 +61,9 @@ def _builders():
 def _reader(name, cls):
     """The nodes' reader of a subscribed message (None: nobody in the loop parses it)."""
     from rclpy.serialization import deserialize_message
-    from ..nodes.common import FAST_READERS, _fast_odometry
+    from ..nodes.common import FAST_READERS, fast_odometry
     if name == "odometry":
-        return _fast_odometry
+        return fast_odometry
     if name == "clock":
         return lambda data: deserialize_message(data, cls)
     if name in ("attitude_setpoint", "thrust_setpoint", "rotor_thrust_cmd"):
@@ -85,7 +85,7 @@ def bench_messages(quick: bool) -> dict:
     from rclpy.serialization import deserialize_message, serialize_message
     n = 500 if quick else 3000
     out = {"per_message_us": {}, "notes": [
-        "build_us: the nodes' vtolft_ros.nodes.cdr_out serializer (bytes, published as they are); read_us: the "
+        "build_us: the nodes' vtolft_ros.wire encoder (bytes, published as they are); read_us: the "
         "subscribers' reader (fast CDR reader; /clock: rclpy deserialization); rclpy_*: a vtolft_ros.nodes.convert "
         "message object with rclpy.serialization, for comparison; loop_ms_per_sim_s: rate x (build + readers x read)"]}
     total = generic = 0.0

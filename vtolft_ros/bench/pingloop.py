@@ -32,7 +32,7 @@ so ``critical`` vs ``full`` separates the cost of the round trips from that of t
 baseline runs the recorder executable beside the ``full`` pattern.
 
 Same QoS (:data:`vtolft_ros.nodes.common.LOOP_QOS`), same executor (:func:`make_executor`), same
-message serializers (:mod:`vtolft_ros.nodes.cdr_out`), the same odometry reader
+message serializers (:mod:`vtolft_ros.wire`), the same odometry reader
 (:func:`vtolft_ros.nodes.common.subscribe_odometry`) and the same start handshake (a process takes
 inputs only once its outputs are matched) as the nodes; the values are constants.
 """
@@ -46,7 +46,7 @@ import signal
 import sys
 import time
 
-from ..nodes import cdr_out as O
+from .. import wire as O
 
 PLANT_HZ, POS_HZ, ATT_HZ = 600.0, 120.0, 200.0
 

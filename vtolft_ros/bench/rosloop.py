@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..core.schedule import schedule_plan
 from ..errors import RunError
-from ..orchestrate import (MODULES, NODES, DomainLease, Proc, Run, _wait_line, ament_env, node_command,
-                           schedule_plan, write_params)
+from ..orchestrate import MODULES, NODES, DomainLease, Proc, Run, wait_line, ament_env, node_command, write_params
 from ..topics import ALL_TOPICS, DEFAULT_NAMESPACE, resolve
 
 NS = DEFAULT_NAMESPACE
@@ -68,7 +68,7 @@ def _observer(name: str, topics: list, result: Path, env: dict, logdir: Path) ->
     for t in topics:
         cmd += ["--topic", t]
     p = Proc(name, cmd, logdir / f"{name}.log", env)
-    if not _wait_line(p, "observer ready", 30.0):
+    if not wait_line(p, "observer ready", 30.0):
         p.stop()
         raise RunError(f"bench observer did not start: {p.tail()}")
     return p
@@ -162,7 +162,7 @@ def lockstep_no_recorder(work: Path, duration: float, controller: str = "propose
     from rosgraph_msgs.msg import Clock
     from ..core.scenario import load_scenario
     from ..nodes.common import LOOP_QOS, make_executor
-    from ..orchestrate import SchedulePlayer
+    from ..nodes.scenario_player import SchedulePlayer
 
     sc = load_scenario(scenario)
     events, _ = schedule_plan(sc)
@@ -254,7 +254,7 @@ def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: 
                 "types": [t.type for t in ALL_TOPICS], "use_sim_time": True, "qos_depth": 0}}}))
             rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(rfile), "-r",
                                                               f"__ns:={NS}"], logs / "recorder.log", env)
-            if not _wait_line(rec, "recorder ready", 30.0):
+            if not wait_line(rec, "recorder ready", 30.0):
                 raise RunError(f"recorder did not start: {rec.tail()}")
         for role in ("pos", "att", "plant"):
             cmd = _py("vtolft_ros.bench.pingloop") + [role, "--ns", NS, "--duration", str(duration),
@@ -525,7 +525,7 @@ def bench_recorder(work: Path, quick: bool) -> dict:
     try:
         rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(pfile)],
                    logs / "recorder.log", env)
-        if not _wait_line(rec, "recorder ready", 30.0):
+        if not wait_line(rec, "recorder ready", 30.0):
             raise RunError(f"recorder did not start: {rec.tail()}")
         cmd = _py("vtolft_ros.bench.flood") + ["--prefix", "/bench"]
         cmd += [x for r, c in steps for x in ("--step", f"{r}:{c}")]

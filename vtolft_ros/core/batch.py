@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import ConfigError
 from .command_filter import discretise_second_order
 from .params import Params
-from .pid import conversion as pid_conversion, _lpf_coeff
+from .pid import conversion as pid_conversion, lpf_coeff
 from .plant import initial_state
 from .envelope import envelope_code
 from .simulation import loop_divisors
@@ -341,7 +341,7 @@ class _PidPos(_Rows):
         self.tan_tilt = math.tan(math.radians(gn.tilt_max_deg))
         self.a_min, self.a_max = gn.thr_min * acc, gn.thr_max * acc
         self.acc_ff = gn.acc_feedforward
-        self.d_beta = _lpf_coeff(gn.vel_d_cutoff_hz, self.dt)
+        self.d_beta = lpf_coeff(gn.vel_d_cutoff_hz, self.dt)
         self.arw = tuple(2.0 / k if k > 0.0 else 0.0 for k in self.kv[:2])
         self.vint = np.zeros((3, n))
         self.vprev = np.zeros((3, n))
@@ -422,7 +422,7 @@ class _PidAtt(_Rows):
         self.ka, self.kp, self.ki, self.kd = tuple(gn.att_p), tuple(gn.rate_p), tuple(gn.rate_i), tuple(gn.rate_d)
         self.i_lim = gn.rate_i_limit
         self.w_max = tuple(math.radians(x) for x in gn.rate_max_deg)
-        self.d_beta = _lpf_coeff(gn.rate_d_cutoff_hz, self.dt)
+        self.d_beta = lpf_coeff(gn.rate_d_cutoff_hz, self.dt)
         self.l, self.c, self.fm = v.arm_length, v.yaw_moment_coeff, v.rotor_thrust_max
         self.ifr = math.radians(400.0)
         self.rint = np.zeros((3, n))

@@ -215,8 +215,8 @@ class Params:
 
 
 GROUPS = {f.name: f.type for f in dataclasses.fields(Params)}
-_GROUP_CLASSES = {"vehicle": VehicleParams, "position": PositionGains, "attitude": AttitudeGains, "plant": PlantParams,
-                  "observer": ObserverGains, "pid": PidGains, "diagnosis": DiagnosisParams}
+GROUP_CLASSES = {"vehicle": VehicleParams, "position": PositionGains, "attitude": AttitudeGains, "plant": PlantParams,
+                 "observer": ObserverGains, "pid": PidGains, "diagnosis": DiagnosisParams}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -285,10 +285,10 @@ def params_from_dict(data: dict, where: str = "params") -> Params:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping of parameter groups, got {type(data).__name__}")
-    unknown = sorted(map(str, set(data) - set(_GROUP_CLASSES)))
+    unknown = sorted(map(str, set(data) - set(GROUP_CLASSES)))
     if unknown:
-        raise ConfigError(f"{where}: unknown parameter group(s) {', '.join(unknown)}; known: {', '.join(_GROUP_CLASSES)}")
-    return Params(**{g: make_group(cls, data.get(g), f"{where}: {g}") for g, cls in _GROUP_CLASSES.items()})
+        raise ConfigError(f"{where}: unknown parameter group(s) {', '.join(unknown)}; known: {', '.join(GROUP_CLASSES)}")
+    return Params(**{g: make_group(cls, data.get(g), f"{where}: {g}") for g, cls in GROUP_CLASSES.items()})
 
 
 def unflatten(flat: dict) -> dict:
@@ -297,7 +297,7 @@ def unflatten(flat: dict) -> dict:
     for key, value in flat.items():
         group, _, name = key.partition(".")
         if not name:
-            raise ConfigError(f"parameter {key!r}: expected 'group.name' (groups: {', '.join(_GROUP_CLASSES)})")
+            raise ConfigError(f"parameter {key!r}: expected 'group.name' (groups: {', '.join(GROUP_CLASSES)})")
         out.setdefault(group, {})[name] = value
     return out
 
@@ -305,7 +305,7 @@ def unflatten(flat: dict) -> dict:
 def flatten(params: Params) -> dict:
     """Params -> {'group.field': value} (ROS parameter names); tuples become lists."""
     out = {}
-    for g in _GROUP_CLASSES:
+    for g in GROUP_CLASSES:
         grp = getattr(params, g)
         for f in dataclasses.fields(grp):
             v = getattr(grp, f.name)
@@ -316,7 +316,7 @@ def flatten(params: Params) -> dict:
 def describe() -> dict:
     """{'group.field': metadata dict (unit, description, min, max, default)} for declaring ROS parameters."""
     out = {}
-    for g, cls in _GROUP_CLASSES.items():
+    for g, cls in GROUP_CLASSES.items():
         default = cls()
         for f in dataclasses.fields(cls):
             d = dict(f.metadata)
@@ -332,7 +332,7 @@ def replace(params: Params, **groups) -> Params:
         grp = getattr(params, g)
         merged = {f.name: getattr(grp, f.name) for f in dataclasses.fields(grp)}
         merged.update(over)
-        kwargs[g] = make_group(_GROUP_CLASSES[g], merged, g)
+        kwargs[g] = make_group(GROUP_CLASSES[g], merged, g)
     return dataclasses.replace(params, **kwargs)
 
 

@@ -89,7 +89,7 @@ def si_gains(vehicle, gains) -> dict:
             "rate_d": tuple(s * k for s, k in zip(tq, gains.rate_d))}
 
 
-def _lpf_coeff(cutoff_hz: float, dt: float) -> float:
+def lpf_coeff(cutoff_hz: float, dt: float) -> float:
     """Exact discretisation of a first-order low-pass: y += b (x - y), b = 1 - exp(-2 pi fc dt)."""
     return 1.0 - exp(-2.0 * pi * cutoff_hz * dt)
 
@@ -115,14 +115,14 @@ class PidPositionController:
         self.a_max = gains.thr_max * acc
         self.acc_ff = gains.acc_feedforward
         self.d_cutoff_hz = gains.vel_d_cutoff_hz
-        self.d_beta = _lpf_coeff(gains.vel_d_cutoff_hz, dt)
+        self.d_beta = lpf_coeff(gains.vel_d_cutoff_hz, dt)
         self.arw = tuple(2.0 / k if k > 0.0 else 0.0 for k in self.kv[:2])
         self.reset()
 
     def set_dt(self, dt: float):
         """The next step's period (s; realtime: the measured one): integrator, derivative and its low-pass."""
         self.dt = dt
-        self.d_beta = _lpf_coeff(self.d_cutoff_hz, dt)
+        self.d_beta = lpf_coeff(self.d_cutoff_hz, dt)
 
     def reset(self):
         self.vint = [0.0, 0.0, 0.0]
@@ -224,7 +224,7 @@ class PidAttitudeController:
         self.i_lim = gains.rate_i_limit
         self.w_max = tuple(radians(x) for x in gains.rate_max_deg)
         self.d_cutoff_hz = gains.rate_d_cutoff_hz
-        self.d_beta = _lpf_coeff(gains.rate_d_cutoff_hz, dt)
+        self.d_beta = lpf_coeff(gains.rate_d_cutoff_hz, dt)
         self.mixer = Mixer(vehicle.arm_length, vehicle.yaw_moment_coeff, vehicle.rotor_thrust_max)
         self.l, self.c, self.f_max = vehicle.arm_length, vehicle.yaw_moment_coeff, vehicle.rotor_thrust_max
         self.i_factor_rate = radians(400.0)
@@ -233,7 +233,7 @@ class PidAttitudeController:
     def set_dt(self, dt: float):
         """The next step's period (s; realtime: the measured one): integrator, derivative and its low-pass."""
         self.dt = dt
-        self.d_beta = _lpf_coeff(self.d_cutoff_hz, dt)
+        self.d_beta = lpf_coeff(self.d_cutoff_hz, dt)
 
     def reset(self):
         self.rint = [0.0, 0.0, 0.0]

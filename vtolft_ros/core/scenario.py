@@ -360,8 +360,8 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
     if not isinstance(overrides, dict):
         raise ConfigError(f"{where}.params: expected a mapping of parameter groups")
     for g, v in overrides.items():
-        if g not in P._GROUP_CLASSES:
-            raise ConfigError(f"{where}.params: unknown parameter group {g!r}; known: {', '.join(P._GROUP_CLASSES)}")
+        if g not in P.GROUP_CLASSES:
+            raise ConfigError(f"{where}.params: unknown parameter group {g!r}; known: {', '.join(P.GROUP_CLASSES)}")
         if not isinstance(v, dict):
             raise ConfigError(f"{where}.params.{g}: expected a mapping of parameters, got {v!r}")
     try:

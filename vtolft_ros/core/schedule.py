@@ -200,3 +200,18 @@ class Schedule:
             else:
                 break
         return val
+
+
+def schedule_plan(scenario):
+    """What a run plays on the fault and wind topics: the scenario's events ``(t s, "fault"|"wind", value)``
+    sorted by time, and the plant's lockstep input barriers ``(t s, cumulative number of events up to t)``."""
+    ev = [(t, "fault", v) for t, v in scenario.fault_events()] + [(t, "wind", v) for t, v in scenario.wind_events()]
+    ev.sort(key=lambda e: (e[0], e[1]))
+    barriers, n = [], 0
+    for t, _k, _v in ev:
+        n += 1
+        if barriers and abs(barriers[-1][0] - t) < 1e-12:
+            barriers[-1] = (t, n)
+        else:
+            barriers.append((t, n))
+    return ev, barriers

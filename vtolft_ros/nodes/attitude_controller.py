@@ -35,7 +35,7 @@ from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
 
 from ..core.controllers import make_attitude_controller
-from . import cdr_out as O
+from .. import wire as O
 from . import convert as C
 from . import guard as G
 from .common import LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher, subscribe_fast, subscribe_odometry

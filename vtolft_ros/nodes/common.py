@@ -37,6 +37,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..core import params as P
 from ..core.scenario import load_scenario
 from ..errors import ConfigError, VtolftError
+from ..wire import (STAMP, CdrError, parse_joint_state_effort, parse_odometry, parse_quaternion_stamped,
+                    parse_vector3_stamped)
 
 #: QoS of every loop topic: reliable, volatile, keep all. Lockstep and the bag must lose nothing: a
 #: slow reader (the recorder under load) gets back-pressure instead of overwritten samples.
@@ -58,8 +60,6 @@ class StartupError(VtolftError):
 class VtolftNode(Node):
     """Base node: declares the core parameters and the common ones, validates, rebuilds on change."""
 
-    #: which core parameter groups this node uses (all are declared; these are validated)
-    GROUPS = tuple(P._GROUP_CLASSES)
     #: the name the vehicle group is declared under: "vehicle" (the plant: the truth) or "model"
     #: (a controller: its nominal model of the vehicle)
     VEHICLE_AS = "vehicle"
@@ -105,7 +105,7 @@ class VtolftNode(Node):
         for k in unknown:
             close = difflib.get_close_matches(k, declared, n=1, cutoff=0.6)
             parts.append(f"{k} (did you mean {close[0]}?)" if close else k)
-        groups = sorted({k.partition(".")[0] for k in unknown if "." in k} & set(P._GROUP_CLASSES))
+        groups = sorted({k.partition(".")[0] for k in unknown if "." in k} & set(P.GROUP_CLASSES))
         if groups:
             known = ", ".join(n for n in sorted(declared) if n.partition(".")[0] in groups)
         else:
@@ -570,11 +570,10 @@ class _NS:
         self.__dict__.update(kw)
 
 
-def _fast_odometry(data):
+def fast_odometry(data):
     """An object with Odometry's attribute layout for the fields the controllers read, straight from
     the CDR bytes (~3 us instead of ~36 us for rclpy's deserialisation); None if the bytes are not
     the expected layout (the caller then deserialises normally)."""
-    from ..analysis._cdr import CdrError, parse_odometry
     try:
         t_ns, (p, q, vb, w) = parse_odometry(data)
     except (CdrError, Exception):
@@ -592,11 +591,9 @@ def subscribe_odometry(node, callback, rate_hz: float, qos=None):
     """Subscribe to ``odometry`` serialized; in lockstep skip, undecoded, the stamps that are not one
     of this node's ticks (the plant publishes odometry at 280 Hz for a 120 Hz and a 200 Hz loop),
     and decode the rest with the fast CDR reader. ``callback`` gets an Odometry-like object."""
-    import struct
-
     from nav_msgs.msg import Odometry
     from rclpy.serialization import deserialize_message
-    stamp_struct = struct.Struct("<iI")
+    stamp_struct = STAMP
     lockstep = node.mode == "lockstep"
 
     def on_raw(data):
@@ -605,7 +602,7 @@ def subscribe_odometry(node, callback, rate_hz: float, qos=None):
             x = (sec * 1_000_000_000 + nsec) * 1e-9 * rate_hz
             if abs(x - round(x)) * 1e9 / rate_hz >= 1000.0:
                 return
-        msg = _fast_odometry(data)
+        msg = fast_odometry(data)
         if msg is None:
             try:
                 msg = deserialize_message(data, Odometry)
@@ -627,19 +624,16 @@ def _stamp_ns_obj(t_ns):
 
 
 def _fast_quaternion_stamped(data):
-    from ..analysis._cdr import parse_quaternion_stamped
     t_ns, (w, x, y, z) = parse_quaternion_stamped(data)
     return _NS(header=_stamp_ns_obj(t_ns), quaternion=_NS(w=w, x=x, y=y, z=z))
 
 
 def _fast_vector3_stamped(data):
-    from ..analysis._cdr import parse_vector3_stamped
     t_ns, (x, y, z) = parse_vector3_stamped(data)
     return _NS(header=_stamp_ns_obj(t_ns), vector=_NS(x=x, y=y, z=z))
 
 
 def _fast_joint_state_effort(data):
-    from ..analysis._cdr import parse_joint_state_effort
     t_ns, effort = parse_joint_state_effort(data)
     return _NS(header=_stamp_ns_obj(t_ns), effort=effort)
 
@@ -656,8 +650,6 @@ def subscribe_fast(node, msg_type, topic: str, callback, qos=None):
     the CDR bytes (1-2 us instead of 10-15 us for rclpy's conversion). Bytes of another layout
     (big-endian, corrupt) are deserialized normally; undecodable ones are counted as rejected input."""
     from rclpy.serialization import deserialize_message
-
-    from ..analysis._cdr import CdrError
     name = f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
     fast = FAST_READERS[name]
 

@@ -15,14 +15,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from ..core.quaternion import rotate, rotate_inv
-
-WORLD = "world"
-BODY = "base_link"
-ROTORS = ["rotor_1", "rotor_2", "rotor_3", "rotor_4"]
-
-
-def to_ns(t: float) -> int:
-    return int(round(t * 1e9))
+from ..wire import BODY, ROTORS, WORLD, to_ns  # noqa: F401  (the loop's frames and stamps, used as C.WORLD ...)
 
 
 def stamp(t_ns: int) -> Time:

@@ -60,7 +60,8 @@ from ..core.sensors import SensorModel, sensors_from_spec
 from ..core.simulation import loop_divisors
 from ..core.wind import WindField
 from ..errors import ConfigError
-from . import cdr_out as O
+from .. import wire as O
+from ..wire import CdrError, parse_reference
 from . import convert as C
 from . import guard as G
 from .common import LATCHED_QOS, LOOP_QOS, PublishBlocked, StartupError, VtolftNode, run_node, safe_publisher, subscribe_fast
@@ -279,7 +280,6 @@ class PlantSimulatorNode(VtolftNode):
 
     def on_reference(self, data):
         """The reference the position controller used (serialized): kept for the envelope check."""
-        from ..analysis._cdr import CdrError, parse_reference
         try:
             t_ns, ref = parse_reference(data)
             p0 = tuple(float(x) for x in ref[0])

@@ -31,7 +31,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ..core.controllers import make_position_controller
 from ..core.trajectory import make_trajectory
-from . import cdr_out as O
+from .. import wire as O
 from . import convert as C
 from . import guard as G
 from .common import subscribe_odometry, LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher

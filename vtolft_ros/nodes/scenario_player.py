@@ -6,7 +6,7 @@
 event of the scenario (steps, and ramps as steps of 0.05 s) on ``fault`` (Float64MultiArray, v_i)
 and ``wind`` (Vector3Stamped, mean wind, m/s, world) once the sim time reaches it; the t = 0 events
 as soon as ``readers`` subscribers (the plant, plus the recorder if one runs) hear both topics.
-The events are :class:`vtolft_ros.orchestrate.SchedulePlayer`'s, the same code `vtolft run` plays
+The events are :class:`SchedulePlayer`'s (below), the same code `vtolft run` plays
 in-process. In lockstep the plant holds at each scheduled time until the inputs for it have
 arrived (its input barriers, given by the launch file), so they act at exactly the scheduled step,
 as in `vtolft sim`. It keeps running (idle) after the last event, until SIGINT.
@@ -18,14 +18,55 @@ from __future__ import annotations
 
 import sys
 
+from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
+from .. import wire
 from ..core.scenario import load_scenario
+from ..core.schedule import schedule_plan
 from ..errors import VtolftError
 from .common import LOOP_QOS, StartupError, run_node
+from .guard import SCHEDULE_MARK, SCHEDULE_WIND_FRAME
+
+
+class SchedulePlayer:
+    """Plays a scenario's fault/wind events (``schedule_plan``) on the real ``fault`` and ``wind``
+    topics of ``node``: each event once the sim time reaches it, the t = 0 ones as soon as called
+    (the plant holds at each event's time until they arrive: its input barriers)."""
+
+    def __init__(self, node, events, qos=None):
+        # the schedule marker: only marked messages count towards the plant's lockstep input barriers
+        self._fault_msg = lambda data: Float64MultiArray(  # noqa: E731
+            layout=MultiArrayLayout(dim=[MultiArrayDimension(label=SCHEDULE_MARK, size=len(data), stride=len(data))]),
+            data=data)
+        self._wind_frame = SCHEDULE_WIND_FRAME
+        self.pub_fault = node.create_publisher(Float64MultiArray, "fault", qos or LOOP_QOS)
+        self.pub_wind = node.create_publisher(Vector3Stamped, "wind", qos or LOOP_QOS)
+        self.events = list(events)
+        self.next = 0
+
+    def matched(self, readers: int = 1) -> bool:
+        """Both topics have at least ``readers`` subscribers (the plant, and the recorder if any)."""
+        return (self.pub_fault.get_subscription_count() >= readers
+                and self.pub_wind.get_subscription_count() >= readers)
+
+    def play(self, t: float) -> int:
+        """Publish every event due at sim time ``t`` (s; < 0 before the first /clock); returns how many."""
+        n = 0
+        ev = self.events
+        while self.next < len(ev) and (ev[self.next][0] <= t + 1e-9 or ev[self.next][0] == 0.0):
+            _te, kind, val = ev[self.next]
+            if kind == "fault":
+                self.pub_fault.publish(self._fault_msg([float(v) for v in val]))
+            else:
+                self.pub_wind.publish(wire.vector3_stamped(int(round(max(t, 0.0) * 1e9)), val, self._wind_frame))
+            self.next += 1
+            n += 1
+        return n
 
 
 class ScenarioPlayerNode(Node):
@@ -41,7 +82,6 @@ class ScenarioPlayerNode(Node):
             sc = load_scenario(name)
         except VtolftError as exc:
             raise StartupError(f"parameter scenario: {exc}") from None
-        from ..orchestrate import SchedulePlayer, schedule_plan
         events, _barriers = schedule_plan(sc)
         self.player = SchedulePlayer(self, events)
         self.t = -1.0
