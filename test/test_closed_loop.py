@@ -13,9 +13,7 @@ pytestmark = pytest.mark.slow
 
 def _series(res, kind):
     """(t, dict) of the position-tick ('pos') or attitude-tick ('att') samples of a run."""
-    s = getattr(res, kind, None)
-    if not isinstance(s, dict):
-        s = res.series
+    s = getattr(res, kind)
     return np.asarray(s["t"], float), s
 
 

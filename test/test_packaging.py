@@ -50,11 +50,6 @@ def _module_exists(module):
         return False
 
 
-def _skip_unless_module(module):
-    if not _module_exists(module):
-        pytest.skip(f"{module} does not exist yet")
-
-
 def _source_configs():
     files = sorted((REPO / "config").glob("*.yaml")) + sorted((REPO / "config" / "scenarios").glob("*.yaml"))
     return [p.relative_to(REPO / "config") for p in files]
@@ -242,7 +237,6 @@ def test_ros2_run_helper(tmp_path):
 @venv_only
 @pytest.mark.parametrize("name", sorted(EXECUTABLES))
 def test_venv_wrapper_imports_module(name, tmp_path):
-    _skip_unless_module(EXECUTABLES[name])
     import vtolft_ros
     exe, module = _wrapper_check(Path(sys.prefix) / "lib" / PKG / name, _fresh_env(), tmp_path)
     assert exe.parent.parent.resolve() == Path(sys.prefix).resolve()
@@ -300,7 +294,6 @@ def test_pip_prefix_ament_and_config_dir(pip_prefix, tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("name", sorted(EXECUTABLES))
 def test_pip_prefix_wrapper_imports_module(name, pip_prefix, tmp_path):
-    _skip_unless_module(EXECUTABLES[name])
     # no <prefix>/bin/python3 in a bare --prefix: VTOLFT_PYTHON selects the interpreter
     env = _fresh_env(PYTHONPATH=str(_purelib(pip_prefix)), VTOLFT_PYTHON=sys.executable)
     exe, module = _wrapper_check(pip_prefix / "lib" / PKG / name, env, tmp_path)

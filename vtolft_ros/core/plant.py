@@ -256,31 +256,3 @@ class Plant:
                 wx + s6 * (dwx1 + 2.0 * (dwx2 + dwx3) + dwx4),
                 wy + s6 * (dwy1 + 2.0 * (dwy2 + dwy3) + dwy4),
                 wz + s6 * (dwz1 + 2.0 * (dwz2 + dwz3) + dwz4)]
-
-    def _deriv(self, x, T, tau, wind):
-        """Right-hand side of eqs. (1)-(4) (reference form; :meth:`_rk4` inlines it)."""
-        m, J = self.m, self.J
-        vx, vy, vz = x[3], x[4], x[5]
-        q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
-        wx, wy, wz = x[10], x[11], x[12]
-        ax, ay, az = vx - wind[0], vy - wind[1], vz - wind[2]
-        k = -self.cd * sqrt(ax * ax + ay * ay + az * az) / m
-        tm = T / m
-        # (2): v' = -g e3 + T/m R e3 + d_t/m
-        dvx = tm * 2.0 * (q1 * q3 + q0 * q2) + k * ax
-        dvy = tm * 2.0 * (q2 * q3 - q0 * q1) + k * ay
-        dvz = tm * (q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3) - self.g + k * az
-        if self.ground and x[2] <= 0.0 and dvz <= 0.0:
-            # resting on the ground: the normal force and friction cancel the net force
-            vx = vy = vz = dvx = dvy = dvz = 0.0
-        # (3): q' = P(q) w
-        dq0 = 0.5 * (-q1 * wx - q2 * wy - q3 * wz)
-        dq1 = 0.5 * (q0 * wx - q3 * wy + q2 * wz)
-        dq2 = 0.5 * (q3 * wx + q0 * wy - q1 * wz)
-        dq3 = 0.5 * (-q2 * wx + q1 * wy + q0 * wz)
-        # (4): J w' = -w x Jw + tau + d_tau
-        jx, jy, jz = J[0] * wx, J[1] * wy, J[2] * wz
-        dwx = (tau[0] - (wy * jz - wz * jy)) / J[0]
-        dwy = (tau[1] - (wz * jx - wx * jz)) / J[1]
-        dwz = (tau[2] - (wx * jy - wy * jx)) / J[2]
-        return (vx, vy, vz, dvx, dvy, dvz, dq0, dq1, dq2, dq3, dwx, dwy, dwz)

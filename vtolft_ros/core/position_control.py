@@ -54,7 +54,6 @@ class ProposedPositionController:
         self.u_bar = gains.u_bar
         self.du_bar = gains.delta_u_bar
         self.estimator = estimator
-        self.dt = 1.0 / gains.rate_hz
 
     def reset(self):
         if self.estimator is not None:
@@ -63,7 +62,6 @@ class ProposedPositionController:
     def set_dt(self, dt: float):
         """The next step's period (s): realtime mode gives the measured one (the estimator's
         discretisation stays exact); lockstep never calls it (1 / rate_hz)."""
-        self.dt = dt
         if self.estimator is not None:
             self.estimator.set_dt(dt)
 
