@@ -132,9 +132,12 @@ setup(
             "wheel",
             # vtolft sweep --dask is tested with a LocalCluster
             "dask[distributed]",
-            # the WebSocket client of the Foxglove live-view test; ruff for the lint test
+            # the WebSocket client of the Foxglove live-view test; ruff and mypy (with the PyYAML stubs)
+            # for the lint and type-check tests (ruff.toml, mypy.ini)
             "websockets",
             "ruff",
+            "mypy",
+            "types-PyYAML",
         ],
         "dask": ["dask[distributed]"],
     },

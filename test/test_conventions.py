@@ -1,12 +1,14 @@
 # SPDX-License-Identifier: Apache-2.0
 """ROS packaging conventions: license, package.xml, dependencies, lint (ruff for ament_flake8/pep257), SPDX.
 
-ruff's rule set and why it differs from ament_flake8 / ament_pep257 is written down in ruff.toml.
+ruff's rule set and why it differs from ament_flake8 / ament_pep257 is written down in ruff.toml; mypy's
+settings (which files, which checks) in mypy.ini.
 """
 
 from __future__ import annotations
 
 import ast
+import importlib.util
 import json
 import os
 import shutil
@@ -128,6 +130,17 @@ def test_ruff_passes_with_the_configured_rules():
         pytest.fail("ruff is not installed: it is in the test extra (pip install -e '.[test]')")
     proc = subprocess.run([ruff, "check", "--no-cache", "."], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
+
+
+def test_mypy_passes_on_core_and_wire(tmp_path):
+    """The type checker on the files mypy.ini names (the pure core and the wire codecs); fails on any error."""
+    if importlib.util.find_spec("mypy") is None:
+        pytest.fail("mypy is not installed: it is in the test extra (pip install -e '.[test]')")
+    proc = subprocess.run([sys.executable, "-m", "mypy", "--config-file", str(REPO / "mypy.ini"),
+                           "--cache-dir", str(tmp_path / "mypy-cache")],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
+    assert "Success: no issues found" in proc.stdout, proc.stdout
 
 
 def test_every_python_file_has_the_spdx_header():

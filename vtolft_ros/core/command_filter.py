@@ -70,11 +70,13 @@ class QuaternionCommandFilter:
         self.dt = dt
 
     def reset(self):
-        self.x = None
+        self.x: tuple | None = None
         self.xd = (0.0, 0.0, 0.0, 0.0)
 
     def output(self):
         x, xd = self.x, self.xd
+        if x is None:
+            raise ValueError("the command filter has no state before its first step()")
         n = sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
         q = (x[0] / n, x[1] / n, x[2] / n, x[3] / n)
         d = (xd[0] / n, xd[1] / n, xd[2] / n, xd[3] / n)

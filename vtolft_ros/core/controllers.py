@@ -29,6 +29,7 @@ def make_position_controller(name: str, params: Params):
     if name == "pid":
         from .pid import PidPositionController
         return PidPositionController(params.vehicle, params.pid, dt)
+    est: DynamicsEstimator3 | DisturbanceObserver3 | None
     if name == "nonsingular" or not params.position.estimator:
         est = None
     elif name == "observer":
@@ -44,6 +45,7 @@ def make_attitude_controller(name: str, params: Params):
     if name == "pid":
         from .pid import PidAttitudeController
         return PidAttitudeController(params.vehicle, params.pid, dt)
+    est: DynamicsEstimator3 | DisturbanceObserver3 | None
     if name == "nonsingular" or not params.attitude.estimator:
         est = None
     elif name == "observer":

@@ -127,8 +127,8 @@ class FaultEstimator:
         self.hs = self.S = 0.0        # saturation indicator, filtered the same way as F
         self.f_prev = z4
         self.sat_prev = 0.0
-        self.v = z4
-        self.raw = z4                 # unbounded per-rotor solution w_i / F_i (0 where unobservable)
+        self.v: tuple[float, ...] = z4
+        self.raw: tuple[float, ...] = z4                 # unbounded per-rotor solution w_i / F_i (0 where unobservable)
         self.t0 = None                # time of the first tick (the detector arms arm_s after it)
         self.conf = z4
         self.r = 0.0
@@ -212,7 +212,7 @@ class FaultEstimator:
     def _detect(self, t, v, conf):
         cfg = self.cfg
         th, hold, clear, cmin = cfg.threshold, cfg.hold_s, cfg.threshold * cfg.clear_ratio, cfg.min_confidence
-        events = ()
+        events: tuple[tuple, ...] = ()
         for i in range(4):
             if not self.active[i]:
                 if v[i] >= th and conf[i] >= cmin:

@@ -20,7 +20,8 @@ def tracking_metrics(t, p, p0, t_ss: float) -> dict:
     t = np.asarray(t, float)
     e = np.asarray(p, float) - np.asarray(p0, float)
     mask = t >= t_ss - 1e-9
-    out = {"md_m": None, "sd_m": None, "rmse_m": None, "max_error_m": None, "per_axis": {}}
+    per_axis: dict[str, dict[str, float]] = {}
+    out: dict[str, object] = {"md_m": None, "sd_m": None, "rmse_m": None, "max_error_m": None, "per_axis": per_axis}
     if not mask.any():
         return out
     es = e[mask]
@@ -29,7 +30,7 @@ def tracking_metrics(t, p, p0, t_ss: float) -> dict:
     out.update(md_m=float(pooled.mean()), sd_m=float(pooled.std()), rmse_m=float(np.sqrt(np.mean(n * n))),
                max_error_m=float(n.max()))
     for i, ax in enumerate("xyz"):
-        out["per_axis"][ax] = {"mean_m": float(es[:, i].mean()), "std_m": float(es[:, i].std()),
+        per_axis[ax] = {"mean_m": float(es[:, i].mean()), "std_m": float(es[:, i].std()),
                                "max_abs_m": float(np.abs(es[:, i]).max())}
     return out
 

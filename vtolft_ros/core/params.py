@@ -34,7 +34,8 @@ def _p(default, unit: str, desc: str, lo: float | None = None, hi: float | None 
        lo_open: bool = False, choices: tuple | None = None):
     meta = {"unit": unit, "description": desc, "min": lo, "max": hi, "lo_open": lo_open, "choices": choices}
     if isinstance(default, (list, tuple)):
-        return field(default_factory=lambda d=tuple(default): d, metadata=meta)
+        frozen = tuple(default)
+        return field(default_factory=lambda: frozen, metadata=meta)
     return field(default=default, metadata=meta)
 
 
@@ -259,7 +260,7 @@ def _coerce(cls, name: str, value: Any, default: Any, where: str):
     return check_number(value, key)
 
 
-def make_group(cls, values: dict, where: str):
+def make_group(cls, values: dict | None, where: str):
     """Build one parameter group from a dict, rejecting unknown keys (typos) and bad values."""
     if values is None:
         values = {}

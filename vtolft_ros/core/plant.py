@@ -55,12 +55,13 @@ class Plant:
         self.dt = 1.0 / plant_params.rate_hz
         self.motor_beta = 1.0 - exp(-self.dt / self.tau_m) if self.tau_m > 0 else 1.0
         self.state = PlantState(state)
-        self.motor = (0.0, 0.0, 0.0, 0.0)   # thrust after saturation and lag, before faults
+        self.motor: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)   # thrust after saturation and lag, before faults
         self.thrust_actual = (0.0, 0.0, 0.0, 0.0)
         self.airborne = state[2] > 0.05
         self.ever_airborne = self.airborne
-        self.crashed = None   # reason string once crashed
-        self._dist_inputs = None
+        self.crashed: str | None = None   # reason string once crashed
+        #: (state before the step, motor thrusts, actual thrusts, wind) of the last step
+        self._dist_inputs: tuple | None = None
         self.last_wind = (0.0, 0.0, 0.0)
 
     def step(self, f_cmd, fault, wind):

@@ -212,7 +212,7 @@ def parse_gusts(spec, where: str, duration: float) -> tuple:
         return ()
     if not isinstance(spec, list):
         raise ConfigError(f"{where}: expected a list of gusts ({{type: sine, ...}} or {{type: 1-cosine, ...}})")
-    out = []
+    out: list[SineGust | OneCosineGust] = []
     keys = {"sine": {"type", "amplitude", "period", "phase", "offset", "start", "end"},
             "1-cosine": {"type", "amplitude", "length", "speed", "start"}}
     for i, g in enumerate(spec):
@@ -312,6 +312,7 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
         make_trajectory(traj, f"{where}.trajectory")  # validate now
     except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigError(f"{where}.trajectory: {exc}") from None
+    assert isinstance(traj, dict)   # make_trajectory raised a ConfigError for anything else
     init = data.get("initial", {}) or {}
     if not isinstance(init, dict) or set(init) - {"position", "euler_deg"}:
         raise ConfigError(f"{where}.initial: expected {{position: [x, y, z] m, euler_deg: [roll, pitch, yaw]}}")

@@ -85,7 +85,8 @@ class Schedule:
             if "value" not in e:
                 raise ConfigError(f"{w}: needs 'value'")
             value = validate(e["value"], f"{w}.value")
-            wins = None
+            #: the windows [(on, off) s], or ("periodic", period s, duty, until s), or None (a step or ramp)
+            wins: list[tuple[float, float]] | tuple[str, float, float, float] | None = None
             if "windows" in e:
                 if set(e) & {"t", "ramp", "period", "duty", "until"}:
                     raise ConfigError(f"{w}: 'windows' takes only 'value' beside it (the windows give the times)")
@@ -130,7 +131,7 @@ class Schedule:
                     _seconds(x, f"{w}.{k}")
             if t < last_t:
                 raise ConfigError(f"{w}.t = {t}: entries must be in time order (previous t = {last_t})")
-            last_t = t if wins is None or wins[0] == "periodic" else wins[-1][0]
+            last_t = wins[-1][0] if isinstance(wins, list) else t
             self.entries.append((float(t), value, float(ramp)))
             self.windows.append(wins)
 
@@ -184,7 +185,7 @@ class Schedule:
                     out.append((tj, tuple(c + a * (v - c) for c, v in zip(cur, val))))
                 cur = out[-1][1]
         # merge events at the same time (last wins), keep order
-        merged = []
+        merged: list[tuple[float, tuple]] = []
         for t, v in out:
             if merged and abs(merged[-1][0] - t) < 1e-12:
                 merged[-1] = (t, v)
@@ -207,7 +208,8 @@ def schedule_plan(scenario):
     sorted by time, and the plant's lockstep input barriers ``(t s, cumulative number of events up to t)``."""
     ev = [(t, "fault", v) for t, v in scenario.fault_events()] + [(t, "wind", v) for t, v in scenario.wind_events()]
     ev.sort(key=lambda e: (e[0], e[1]))
-    barriers, n = [], 0
+    barriers: list[tuple[float, int]] = []
+    n = 0
     for t, _k, _v in ev:
         n += 1
         if barriers and abs(barriers[-1][0] - t) < 1e-12:

@@ -155,11 +155,12 @@ class SensorModel:
         #: no noise at all: the measurement is the (delayed, held) true state itself
         self.exact = not any((params.position_std, params.velocity_std, params.attitude_std, params.rate_std,
                               params.rate_bias_walk))
-        self._rows = []
+        self._rows: list = []
         self._ri = 0
         self._bias = np.zeros(3)
-        self.buf = deque()          # (tick j, true state, noise row) of the samples not yet superseded
-        self._last = self._last_out = None
+        self.buf: deque[tuple[int, tuple, list]] = deque()          # (tick j, true state, noise row) of the samples not yet superseded
+        self._last: tuple | None = None
+        self._last_out: tuple | None = None
 
     def _noise_block(self):
         """Per sample: [dp(3), dv(3), dq(4), dw + bias(3)] for the next _BLOCK samples."""

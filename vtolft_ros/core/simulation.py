@@ -126,7 +126,7 @@ class ClosedLoop:
         # the fault diagnosis: reads the controllers' outputs (and their nominal model), feeds nothing back
         self.diag = make_fault_estimator(self.controller, self.model_params)
         self.diag_out = None
-        self.diag_events = []
+        self.diag_events: list[tuple] = []
         self.t_diag = 0.0
         self.fault_events = scenario.fault_events()
         self.wind_events = scenario.wind_events()
@@ -211,8 +211,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     dur = scenario.duration if duration is None else duration
     n = int(round(dur / loop.dt))
     meas = loop.sensors is not None
-    pos = {k: [] for k in POS_SERIES + (("t_sample", "x_meas") if meas else ())}
-    att = {k: [] for k in ATT_SERIES + (("t_sample", "x_meas") if meas else ())}
+    pos: dict[str, list] = {k: [] for k in POS_SERIES + (("t_sample", "x_meas") if meas else ())}
+    att: dict[str, list] = {k: [] for k in ATT_SERIES + (("t_sample", "x_meas") if meas else ())}
     faults = []
     plant = loop.plant
     end_reason = "completed"
@@ -225,7 +225,7 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
         x = plant.state
         loop.tick()
         if loop.stopped:           # envelope violation at this position tick: the run ends at t
-            end_reason = "crashed: " + plant.crashed
+            end_reason = f"crashed: {plant.crashed}"
             break
         if record:
             if loop.fault is not last_fault:
@@ -270,7 +270,7 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
         if progress is not None and k % every == 0:
             progress(t)
         if plant.crashed is not None:
-            end_reason = "crashed: " + plant.crashed
+            end_reason = f"crashed: {plant.crashed}"
             break
     wall = time.perf_counter() - wall0
     res = SimResult(scenario=scenario.name, controller=loop.controller, duration_s=round(loop.k * loop.dt, 9),

@@ -85,7 +85,7 @@ _KEYS = {"circle": {"radius", "omega", "phase"}, "hover": set(), "figure_eight":
 _COMMON = {"center", "climb_height", "climb_rate"}
 
 
-def make_trajectory(spec: dict, where: str = "trajectory") -> Trajectory:
+def make_trajectory(spec: object, where: str = "trajectory") -> Trajectory:
     """Build a trajectory from ``{type: circle, radius: ..., ...}``; unknown keys are errors."""
     if not isinstance(spec, dict) or "type" not in spec:
         raise ConfigError(f"{where}: expected a mapping with 'type' (one of {', '.join(TRAJECTORIES)})")

@@ -49,7 +49,7 @@ class Turbulence:
         self.a = tuple(exp(-max(params.airspeed, 1e-3) * dt / L) for L in params.length_scale)
         self.b = tuple(s * sqrt(1.0 - a * a) for s, a in zip(params.sigma, self.a))
         self.rng = np.random.default_rng(params.seed)
-        self._noise = []
+        self._noise: list[float] = []
         self._i = 0
         # start in the stationary distribution
         self.x = tuple(s * n for s, n in zip(params.sigma, self._normals())) if self.enabled else (0.0, 0.0, 0.0)
