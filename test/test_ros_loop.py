@@ -146,6 +146,66 @@ def test_bag_decodes_with_rosbags_and_mcap_ros2(case3_run):
     assert len(n_rosbags) >= 15
 
 
+def _by_stamp(bag):
+    """topic -> {header stamp ns: first message bytes with that stamp} (/clock: its time)."""
+    from vtolft_ros.bag.reader import open_bag
+    out = {}
+    for topic, _t, raw in open_bag(bag).messages(raw=True):
+        raw = bytes(raw)
+        sec, nsec = struct.unpack_from("<iI", raw, 4)
+        out.setdefault(topic, {}).setdefault(sec * 1_000_000_000 + nsec, raw)
+    return out
+
+
+def _value_words(msgs):
+    """Offsets of the 8-byte aligned words (after the 4-byte encapsulation) that vary between ``msgs``
+    of one topic: its float64 values; everything else (frames, names, lengths, padding) is layout."""
+    first = msgs[0]
+    return sorted({i for m in msgs[1:] if len(m) == len(first)
+                   for i in range(4, len(first), 8) if m[i:i + 8] != first[i:i + 8]})
+
+
+def _differs_beyond_float_noise(a: bytes, b: bytes, value_words, tol: float = 1e-6):
+    """None if ``a`` and ``b`` have the same length, identical layout bytes, and float64 values (the words
+    at ``value_words``) within ``tol`` (relative, absolute below 1); else what differs."""
+    if len(a) != len(b):
+        return f"length {len(a)} != {len(b)}"
+    words = set(value_words)
+    for i in range(4, len(a), 8):
+        wa, wb = a[i:i + 8], b[i:i + 8]
+        if wa == wb:
+            continue
+        if i not in words or len(wa) < 8:
+            return f"layout bytes at offset {i}: {wa.hex()} vs {wb.hex()}"
+        x, y = struct.unpack("<d", wa)[0], struct.unpack("<d", wb)[0]
+        if not (np.isfinite(x) and np.isfinite(y) and abs(x - y) <= tol * max(1.0, abs(x))):
+            return f"value at offset {i}: {x!r} vs {y!r}"
+    return None
+
+
+def test_sim_bag_holds_the_bytes_the_ros_loop_publishes(case3_run, case3_sim, tmp_path):
+    """`vtolft sim --out` (the wire codecs) writes what the ROS loop's bag holds: for every topic and stamp
+    both have, the same length and the same bytes (frames, joint names, sequence lengths, zero padding),
+    except float64 values within 1e-6 (the two runs agree to 1e-6, not bit for bit). Diagnostics differ
+    by design (compute times, counters)."""
+    from vtolft_ros.bag.sim_bag import write_sim_bag
+    out, _ = case3_run
+    sc, res = case3_sim
+    ros = _by_stamp(out / "bag")
+    sim = _by_stamp(write_sim_bag(res, sc, tmp_path / "sim"))
+    assert set(sim) <= set(ros), set(sim) - set(ros)
+    compared = 0
+    for topic in sorted(set(sim) - {"/diagnostics"}):
+        common = sorted(set(sim[topic]) & set(ros[topic]))[:400]
+        assert common, topic
+        values = _value_words([sim[topic][ns] for ns in common])
+        for ns in common:
+            why = _differs_beyond_float_noise(ros[topic][ns], sim[topic][ns], values)
+            assert why is None, f"{topic} at {ns} ns: {why}"
+        compared += len(common)
+    assert compared > 4000
+
+
 def _node(name, *ros_args, timeout=30):
     return subprocess.run([PY, "-m", f"vtolft_ros.nodes.{name}", "--ros-args", *ros_args],
                           capture_output=True, text=True, timeout=timeout)
