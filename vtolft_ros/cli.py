@@ -22,6 +22,9 @@ from .errors import EXIT_CANNOT_KEEP_UP, EXIT_CRASHED, VtolftError  # noqa: F401
 from .orchestrate import check_duration, sensors_argument
 from .summary import crash_exit, print_summary, realism_summary
 
+# The commands import the core, the bag writer and the other subcommands' modules inside their functions:
+# building the parser (`vtolft --help`, every start) loads no numpy, mcap or rclpy.
+
 
 def cmd_sim(args) -> int:
     from .core.scenario import load_scenario

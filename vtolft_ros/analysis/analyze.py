@@ -17,8 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import BagError, ConfigError
+from ..core.quaternion import quat_conj, quat_mul
+from ..core.scenario import load_preset, load_scenario
+from ..core.simulation import run_metrics
+from ..errors import BagError, ConfigError, VtolftError
+from ..topics import DEFAULT_NAMESPACE
 from . import signals as S
+from .diagnosis import score_run
+from .rundata import bag_info, load_run
 
 DEFAULT_STEADY_STATE_START = 10.0
 DEFAULT_CT_THRESHOLD = 0.1
@@ -112,17 +118,14 @@ def _f_max(bag, info: dict, override) -> tuple[float, str]:
             return v, f"vehicle.rotor_thrust_max in {r / 'params' / 'plant_simulator.yaml'}"
         except Exception:  # noqa: BLE001 - fall through to the next source
             pass
-    from ..errors import VtolftError
     if info.get("scenario"):
         try:
-            from ..core.scenario import load_scenario
             sc = load_scenario(str(info["scenario"]))
             return float(sc.params.vehicle.rotor_thrust_max), f"vehicle.rotor_thrust_max of scenario {sc.name}"
         except (VtolftError, OSError, ValueError):
             pass
     if info.get("preset"):
         try:
-            from ..core.scenario import load_preset
             return float(load_preset(str(info["preset"])).vehicle.rotor_thrust_max), \
                 f"vehicle.rotor_thrust_max of preset {info['preset']}"
         except (VtolftError, OSError, ValueError):
@@ -153,8 +156,6 @@ def _merge_faults(faults):
 
 def analyze_bag(bag, options: Options | None = None):
     """(result dict, RunData) for the bag directory or .mcap file ``bag``."""
-    from ..topics import DEFAULT_NAMESPACE
-    from .rundata import load_run
     opts = (options or Options()).validate()
     p = Path(bag)
     if not p.exists():
@@ -168,7 +169,6 @@ def analyze_bag(bag, options: Options | None = None):
 
 
 def _peek_info(p: Path) -> dict:
-    from .rundata import bag_info
     try:
         return bag_info(p)
     except OSError:
@@ -177,7 +177,6 @@ def _peek_info(p: Path) -> dict:
 
 def analyze_run(rd, options: Options | None = None) -> dict:
     """The analysis of loaded run data (see the module docstring for the keys)."""
-    from ..core.simulation import run_metrics
     opts = (options or Options()).validate()
     info = dict(rd.info or {})
     warnings = list(rd.warnings)
@@ -310,7 +309,6 @@ def analyze_run(rd, options: Options | None = None) -> dict:
                      "attitude_ticks": int(len(att["t"])), "truncated": bool(rd.truncated),
                      "topics_missing": sorted(missing)},
                partial=partial, warnings=warnings)
-    from .diagnosis import score_run
     out["diagnosis"] = score_run(rd, t_last)   # None without a fault_estimate in the bag
     return out
 
@@ -324,7 +322,6 @@ def _realism(info: dict, pos: dict, att: dict, t_ss: float) -> dict:
            "vehicle_truth": info.get("vehicle_truth"), "vehicle_model": info.get("vehicle_model"),
            "gusts": info.get("gusts") or []}
     if "p_meas" in pos and len(pos["t"]):
-        from ..core.quaternion import quat_conj, quat_mul
         win = pos["t"] >= t_ss - 1e-9
         e_meas = np.linalg.norm(pos["p_meas"] - pos["p0"], axis=1)
         dq = [quat_mul(quat_conj(a), b) for a, b in zip(att["q"], att["q_meas"])]

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from ..errors import BagError, ConfigError
 from ..summary import json_safe
+from .analyze import analyze_bag
 
 #: (key, column header, unit, how to rank: value -> sort key; None = unknown)
 METRICS = (("md_m", "MD", "m", abs), ("sd_m", "SD", "m", None), ("ct_s", "CT", "s", None), ("ec_n", "EC", "N", None),
@@ -109,7 +110,6 @@ def markdown_table(rows) -> str:
 
 def compare_bags(bags, out_dir=None, options=None) -> dict:
     """Analyse ``bags`` and compare them; writes compare.md + compare_error.png to ``out_dir`` if given."""
-    from .analyze import analyze_bag
     bags = [str(b) for b in bags]
     if len(bags) < 2:
         raise ConfigError("compare needs at least two bags")

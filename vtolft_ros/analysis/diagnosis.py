@@ -31,6 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.fault_estimator import estimator_time_constants
+from ..core.params import DiagnosisParams
+
 DEFAULT_SETTLE_S = 3.0   #: without the run's own figure: >= 5 (alpha_a + alpha_p) of the shipped presets (2.25 s / 2.5 s)
 TARGET_ERROR = 0.05      #: the issue's target for the settled estimate
 TARGET_DELAY_S = 1.0     #: the issue's aim for the detection delay
@@ -38,7 +41,6 @@ TARGET_DELAY_S = 1.0     #: the issue's aim for the detection delay
 
 def _threshold(diagnostics: dict):
     """(threshold, clear_ratio, settle_s) the run's fault_estimator reported (defaults if it did not)."""
-    from ..core.params import DiagnosisParams
     st = diagnostics.get("vtolft/fault_estimator", {}) if diagnostics else {}
     d = DiagnosisParams()
     try:
@@ -154,7 +156,6 @@ def score_run(rd, t_end: float, settle_s: float | None = None) -> dict | None:
 
 def settle_time(controller: str, params) -> float:
     """The run's settled-window offset: arm_factor x (alpha_a + alpha_p) of its estimators."""
-    from ..core.fault_estimator import estimator_time_constants
     tc = estimator_time_constants(controller, params)
     return DEFAULT_SETTLE_S if tc is None else params.diagnosis.arm_factor * (tc[0] + tc[1])
 

@@ -13,6 +13,8 @@ from pathlib import Path
 
 from ..errors import BagError
 from ..summary import json_safe
+from .analyze import analyze_bag, default_report_dir
+from .diagnosis import markdown as diag_md
 
 DEFINITIONS = """\
 - **Tracking error** e = p - p0 at each position tick (120 Hz): the true position p (odometry, or
@@ -173,7 +175,6 @@ def render_markdown(result: dict, figures: list) -> str:
               "|---|---|---|---|---|---|---|---|---|", *rows]
     L.append("")
     if "diagnosis" in r:
-        from .diagnosis import markdown as diag_md
         L += diag_md(r["diagnosis"])
     captions = {"diagnosis.png": "Fault diagnosis: estimated vs true loss of effectiveness per rotor",
                 "trajectory.png": "3-D trajectory and reference (cf. paper Figs. 2, 8, 13)",
@@ -202,7 +203,6 @@ def write_report(bag_path, out_dir=None, options=None, *, result=None, rundata=N
 
     ``result``/``rundata`` (from :func:`analyze_bag`) skip the second analysis when already done.
     """
-    from .analyze import analyze_bag, default_report_dir
     from .figures import write_all
     if result is None or rundata is None:
         result, rundata = analyze_bag(bag_path, options)

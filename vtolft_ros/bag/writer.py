@@ -39,6 +39,7 @@ from mcap.writer import CompressionType, Writer as McapWriter
 
 from vtolft_ros import __version__
 from vtolft_ros.bag import msgdefs
+from vtolft_ros.bag.reader import McapScan
 from vtolft_ros.errors import BagError
 
 __all__ = ["BagWriter", "write_metadata_from_mcap", "qos_profile", "qos_profiles_yaml",
@@ -495,8 +496,6 @@ class BagWriter:
 
 def _rewrite_part(part: Path, target: Path) -> None:
     """Copy the completed messages of a ``.part`` MCAP into a complete MCAP at ``target``."""
-    from vtolft_ros.bag.reader import McapScan  # local import: reader imports nothing from here at load
-
     scan = McapScan(part)
     tmp = target.with_name(target.name + ".recovering")
     try:
@@ -530,8 +529,6 @@ def write_metadata_from_mcap(bagdir: str | os.PathLike) -> Path:
     summary and indexes) and the ``.part`` file is then deleted. Topic QoS and type hashes are taken
     from the channel metadata (type hash from the installed ``.json`` if missing).
     """
-    from vtolft_ros.bag.reader import McapScan
-
     bag = Path(bagdir)
     if not bag.is_dir():
         raise BagError(f"{bag} is not a bag directory (it {'does not exist' if not bag.exists() else 'is a file'}); "

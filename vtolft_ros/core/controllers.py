@@ -15,6 +15,7 @@ from .attitude_control import ProposedAttitudeController
 from .estimator import DynamicsEstimator3
 from .observer import DisturbanceObserver3
 from .params import CONTROLLERS, Params
+from .pid import PidAttitudeController, PidPositionController
 from .position_control import ProposedPositionController
 
 
@@ -27,7 +28,6 @@ def make_position_controller(name: str, params: Params):
     _check(name)
     dt = 1.0 / params.position.rate_hz
     if name == "pid":
-        from .pid import PidPositionController
         return PidPositionController(params.vehicle, params.pid, dt)
     est: DynamicsEstimator3 | DisturbanceObserver3 | None
     if name == "nonsingular" or not params.position.estimator:
@@ -43,7 +43,6 @@ def make_attitude_controller(name: str, params: Params):
     _check(name)
     dt = 1.0 / params.attitude.rate_hz
     if name == "pid":
-        from .pid import PidAttitudeController
         return PidAttitudeController(params.vehicle, params.pid, dt)
     est: DynamicsEstimator3 | DisturbanceObserver3 | None
     if name == "nonsingular" or not params.attitude.estimator:

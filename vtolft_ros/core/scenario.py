@@ -39,7 +39,7 @@ from ..errors import ConfigError
 from . import params as P
 from .schedule import Schedule, validate_fault, validate_wind
 from .trajectory import Trajectory, make_trajectory
-from .sensors import SensorParams, sensors_from_spec
+from .sensors import SensorParams, sample_divisor, sensors_from_spec
 from .wind import OneCosineGust, SineGust, TurbulenceParams
 
 #: model_error factors (scenario key -> VehicleParams field); 1.0 = the controllers' model is exact
@@ -370,7 +370,6 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
     except ConfigError as exc:
         raise ConfigError(f"{where}.params.{exc}") from None
     if sensors is not None:
-        from .sensors import sample_divisor
         try:
             sample_divisor(sensors, params.plant.rate_hz)
         except ConfigError as exc:

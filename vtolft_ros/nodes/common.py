@@ -35,10 +35,11 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core import params as P
-from ..core.scenario import load_scenario
+from ..core.scenario import apply_model_error, load_scenario
 from ..errors import ConfigError, VtolftError
 from ..wire import (STAMP, CdrError, parse_joint_state_effort, parse_odometry, parse_quaternion_stamped,
                     parse_vector3_stamped)
+from . import guard as G
 
 #: QoS of every loop topic: reliable, volatile, keep all. Lockstep and the bag must lose nothing: a
 #: slow reader (the recorder under load) gets back-pressure instead of overwritten samples.
@@ -119,7 +120,6 @@ class VtolftNode(Node):
         """Time sanity of an input stamp (:func:`guard.check_not_ahead`) against this node's sim clock
         (the last /clock), with the controllers' tolerance for the mode; raises guard.Rejected. The clock
         is only read when the stamp looks ahead of the last reading (it only moves forward)."""
-        from . import guard as G
         tol = G.FUTURE_TOL_CONTROLLER_S[self.mode]
         if s_ns - getattr(self, "_clock_seen_ns", 0) <= tol * 1e9:
             return
@@ -179,7 +179,6 @@ class VtolftNode(Node):
 
     def _model_base(self, base: P.Params) -> P.Params:
         """A controller's starting model: the vehicle (scenario, or a params file's vehicle.*) x model_error."""
-        from ..core.scenario import apply_model_error
         overrides = getattr(self, "_parameter_overrides", {}) or {}
         veh = {k[8:]: _plain(v.value) for k, v in overrides.items() if k.startswith("vehicle.")}
         try:

@@ -20,6 +20,10 @@ import csv
 import time
 from pathlib import Path
 
+from ..core.scenario import load_scenario
+from ..core.simulation import simulate
+from .sweep import derived_scenario, fault_mask
+
 FIELDS = ("faults", "wind_mps", "seed", "v_min", "v_fail", "delay_at_v_min_s", "evaluations")
 
 
@@ -37,8 +41,6 @@ def isolated(res, faulty: set, onset: float, window: float) -> tuple[bool, float
 
 
 def one(base, label: str, wind: float, seed: int, onset: float, window: float, tol: float, v_hi: float) -> dict:
-    from ..core.simulation import simulate
-    from .sweep import derived_scenario, fault_mask
     faulty = {i for i, m in enumerate(fault_mask(label)) if m}
     n = 0
 
@@ -70,7 +72,6 @@ def diagnosis_envelope(out: Path, winds, fault_sets=("1", "1+2"), seeds=1, scena
     import os
     from concurrent.futures import ProcessPoolExecutor
 
-    from ..core.scenario import load_scenario
     base = load_scenario(scenario)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -18,6 +18,12 @@ import math
 
 import numpy as np
 
+from ..core.batch import Batch, RowSpec
+from ..core.metrics import convergence_time
+from ..core.scenario import load_scenario
+from .presets import seed_variants
+from .sweep import LossCriterion, LossTracker, REASONS, bisect_thresholds
+
 BASE = "case3-ex1"
 ONSET = 20.0
 OTHER = (0.0, 0.0, 0.0)        # v2, v3, v4 from the onset: the scenarios' 20 s entry is (v1, 0, 0, 0)
@@ -29,10 +35,6 @@ class FaultLevel:
     """Batched windows after the 20 s v1 step for every turbulence setting of Case III (one controller)."""
 
     def __init__(self, controller: str, seeds, params=None):
-        from ..core.batch import Batch, RowSpec
-        from ..core.scenario import load_scenario
-        from .presets import seed_variants
-        from .sweep import LossCriterion
         self.crit = LossCriterion()
         base = load_scenario(BASE)
         self.base = base
@@ -55,7 +57,6 @@ class FaultLevel:
 
     def evaluate(self, idx, v, traces: bool = False) -> dict:
         """Rows ``idx`` (indices into the variants) with v1 = ``v`` from 20 s: lost, reason, max |e| (and traces)."""
-        from .sweep import REASONS, LossTracker
         idx = np.asarray(idx, dtype=np.int64)
         b = self.snap.take(idx)
         b.set_fault_events([[(ONSET, (float(x),) + OTHER)] for x in v])
@@ -96,7 +97,6 @@ class FaultLevel:
     def thresholds(self, tol: float = 0.01, hi: float = HI, probes: int = 3) -> list:
         """Tolerated v1 per variant by bisection (``probes`` = 3: quartering, fewer batches): [{"seed", "v_max",
         "v_lost"}]. ``hi`` (assumed lost, never run) is above the static hover limit 0.525."""
-        from .sweep import bisect_thresholds
         ok, bad, lost0, _ev = bisect_thresholds(lambda j, v: self.evaluate(j, v)["lost"], len(self.variants), 0.0,
                                                 hi, tol, probes)
         return [{"seed": lab, "v_max": float(o), "v_lost": float(b), "nominal_lost": bool(l0)}
@@ -104,7 +104,6 @@ class FaultLevel:
 
     def grid(self, values=V_GRID) -> list:
         """Peak error and recovery time at each v1 of ``values`` for every variant: [{"v", "seed", ...}]."""
-        from ..core.metrics import convergence_time
         n = len(self.variants)
         idx = np.tile(np.arange(n), len(values))
         vv = np.repeat(np.asarray(values, float), n)

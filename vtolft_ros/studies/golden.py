@@ -19,6 +19,10 @@ import math
 import sys
 from pathlib import Path
 
+from ..core.params import CONTROLLERS
+from ..core.scenario import list_scenarios, load_scenario
+from ..core.simulation import simulate
+
 KEYS = ("md_m", "sd_m", "rmse_m", "max_error_m", "ec_n", "ct_s", "crashed")
 #: relative tolerance on the floating metrics (and an absolute floor for values near 0); CT to 1e-6 s
 TOLERANCE = {"rel": 1e-6, "abs": 1e-9, "ct_abs": 1e-6}
@@ -26,15 +30,11 @@ TOLERANCE = {"rel": 1e-6, "abs": 1e-9, "ct_abs": 1e-6}
 
 def pairs():
     """Every bundled scenario x every controller, in a fixed order."""
-    from ..core.params import CONTROLLERS
-    from ..core.scenario import list_scenarios
     return [(s, c) for s in sorted(list_scenarios()) for c in CONTROLLERS]
 
 
 def summary(scenario, controller, params=None) -> dict:
     """The pinned part of the summary of one in-process run (``params`` overrides the scenario's preset)."""
-    from ..core.scenario import load_scenario
-    from ..core.simulation import simulate
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     s = simulate(sc, controller=controller, params=params).summary()
     return {k: s[k] for k in KEYS}

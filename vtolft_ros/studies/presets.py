@@ -31,6 +31,11 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from ..core import params as P
+from ..core.batch import simulate_batch
+from ..core.metrics import convergence_time, tracking_metrics
+from ..core.scenario import load_scenario
+
 PRINTED = {"alpha_p": 4.0, "k4": 5.0}
 #: the readings of the printed alpha_p = 4 (s)
 READINGS = {4.0: "as printed: a 4 s filter", 0.25: "a bandwidth of 4 1/s (1/4 s; also the paper's Section 5 value)",
@@ -66,8 +71,6 @@ def seed_variants(sc, seeds=SEEDS):
 def batch_summaries(scenarios, controller, params, duration=None, row_gains=None):
     """Summary metrics (md_m, sd_m, rmse_m, max_error_m, ct_s, ec_n, crashed, end_s) of each scenario, run as one
     batch (same controller and parameters), with the scalar core's metric definitions."""
-    from ..core.batch import simulate_batch
-    from ..core.metrics import convergence_time, tracking_metrics
     res = simulate_batch(list(scenarios), controller, params, duration, row_gains=row_gains)
     out = []
     for sc, r in zip(scenarios, res):
@@ -93,8 +96,6 @@ def change(c) -> float:
 def evaluate(cands, seeds=SEEDS) -> list:
     """Conditions and the runs of candidates on Cases I-III, all admissible candidates in ONE batch (per-row
     alpha_p and kappa4, vtolft_ros.core.batch.Batch.set_row_gains). Worker: picklable in and out."""
-    from ..core import params as P
-    from ..core.scenario import load_scenario
     t0 = time.perf_counter()
     scs = [load_scenario(c) for c in CASES]
     base = scs[1].params

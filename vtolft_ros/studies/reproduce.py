@@ -45,6 +45,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis.diagnosis import reproduction_entry, reproduction_section
+from ..bag.sim_bag import write_sim_bag
+from ..core.params import check_conditions
+from ..core.scenario import load_preset, load_scenario
+from ..core.schedule import Schedule, validate_fault
+from ..core.simulation import simulate
+from ..errors import ConfigError
+from . import fault_level as FL, presets
+from .presets import seed_variants
 from .sweep import LossCriterion, assess_trace
 
 # the paper's numbers, exactly as printed
@@ -78,8 +87,6 @@ ENERGY_TOL = 0.05                           # "similar energy": EC within 5 %
 
 def v45_scenario():
     """case3-ex1 with rotor 1's 35 % loss from 20 s raised to 45 % (derived programmatically)."""
-    from ..core.scenario import load_scenario
-    from ..core.schedule import Schedule, validate_fault
     base = load_scenario("case3-ex1")
     entries = []
     changed = 0
@@ -97,14 +104,11 @@ def v45_scenario():
 
 
 def load(name):
-    from ..core.scenario import load_scenario
     return v45_scenario() if name == "case3-v45" else load_scenario(name)
 
 
 def _run_one(item: dict) -> dict:
     """Worker: simulate one (scenario, controller), write its bag, return summary + compact series."""
-    from ..core.params import check_conditions
-    from ..core.simulation import simulate
     t0 = time.perf_counter()
     out = {"key": item["key"], "scenario": item["scenario"], "controller": item["controller"]}
     try:
@@ -116,7 +120,6 @@ def _run_one(item: dict) -> dict:
         out["condition_violations"] = list(rep.violations)
         res = simulate(sc, controller=item["controller"], duration=dur)
         out["summary"] = res.summary()
-        from ..analysis.diagnosis import reproduction_entry   # the fault diagnosis (its own section)
         out["diagnosis"] = reproduction_entry(res, sc, item["out"], item["key"], item["controller"])
         out["faults"] = [(float(t), tuple(v)) for t, v in res.faults]
         out["fault_events"] = [(float(t), tuple(v)) for t, v in sc.fault_events() if t > 0]
@@ -134,7 +137,6 @@ def _run_one(item: dict) -> dict:
         out["ct"] = {"threshold_m": sc.ct_threshold, "hold_s": sc.ct_hold}
         if item.get("bags"):
             try:
-                from ..bag.sim_bag import write_sim_bag
                 bag = Path(item["out"]) / "bags" / f"{item['key']}__{item['controller']}"
                 out["bag"] = str(write_sim_bag(res, sc, bag))
             except Exception as exc:      # noqa: BLE001 - reported in the report, the numbers stand
@@ -155,8 +157,6 @@ QUICK_SEEDS = (1,)
 
 def _seed_run(item: dict) -> dict:
     """Worker: one (scenario variant, controller) in the scalar core; summary and loss assessments only."""
-    from ..core.simulation import simulate
-    from .presets import seed_variants
     out = {"key": item["key"], "controller": item["controller"], "seed": item["seed"]}
     try:
         sc = dict((lab, v) for lab, v in seed_variants(load(item["scenario"]), item["seeds"]))[item["seed"]]
@@ -178,7 +178,6 @@ def _seed_run(item: dict) -> dict:
 def run_seeds(runs, jobs: int, seeds, quick: bool = False, progress=None) -> dict:
     """{(key, controller): [per-variant results]} for every comparison of ``runs`` over turbulence off + ``seeds``
     (scenarios without turbulence: their one run)."""
-    from .presets import seed_variants
     items = []
     for key, scn, ctrls in runs:
         labels = [lab for lab, _v in seed_variants(load(scn), seeds)]
@@ -657,7 +656,6 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
         for Lo in (r or {}).get("loss", []):
             L.append(f"| {k} | {c} | {Lo['onset_s']:g} | {Lo['fault']} | {Lo['reason']} | {_fmt(Lo['max_error_m'], '.3f')} | "
                      f"{_fmt(Lo['tail_mean_m'], '.3f')} |")
-    from ..analysis.diagnosis import reproduction_section
     L += ["", *reproduction_section(R)]
     L += ["", "## Runs", "", "| run | controller | duration (s) | end | bag | wall (s) |", "|---|---|---|---|---|---|"]
     for (k, c), r in R.items():
@@ -680,13 +678,11 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
 
 def section_preset_study(out: Path, jobs: int, quick: bool, progress=None, seeds=SEEDS):
     """Section 1: the preset study (skipped in --quick)."""
-    from . import presets
     if quick:
         return None, ["## Preset study", "", "Skipped in --quick (run `vtolft reproduce` without --quick)."]
     st = presets.preset_study(jobs=jobs, seeds=seeds, progress=progress)
     lines = presets.markdown(st)
     ch = st["chosen"]
-    from ..core.scenario import load_preset
     shipped = load_preset("paper-experiment")
     if ch is not None and (ch["alpha_p"], ch["k4"]) == (shipped.position.alpha_p, shipped.attitude.k4):
         lines.append(f"The shipped working preset `paper-experiment` has these values (alpha_p = "
@@ -699,7 +695,6 @@ def section_preset_study(out: Path, jobs: int, quick: bool, progress=None, seeds
 
 def section_fault_level(out: Path, jobs: int, quick: bool, seeds=SEEDS):
     """Section 4: tolerated v1 per seed for proposed and PID, and the figure (skipped in --quick)."""
-    from . import fault_level as FL
     if quick:
         return None, ["## Fault level (envelope)", "", "Skipped in --quick."]
     ctrls = ("proposed", "pid")
@@ -752,12 +747,10 @@ def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: boo
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if bags and (out / "bags").exists() and any((out / "bags").iterdir()):
-        from ..errors import ConfigError
         raise ConfigError(f"{out / 'bags'} already holds bags; choose a new --out (bags are never overwritten)")
     if only is not None:
         unknown = set(only) - {k for k, _s, _c in RUNS}
         if unknown:
-            from ..errors import ConfigError
             raise ConfigError(f"unknown comparison(s) {sorted(unknown)}; known: {[k for k, _s, _c in RUNS]}")
     runs = [r for r in RUNS if only is None or r[0] in only]
     n = jobs or os.cpu_count() or 1

@@ -32,6 +32,11 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from ..errors import ConfigError
+
+# The core (and with it numpy) is imported inside the functions: `vtolft` imports this module at start-up
+# for its add_parser, and `vtolft --help` should not pay for it.
+
 CONTROLLERS = ("proposed", "nonsingular", "observer", "pid")
 
 #: the study's grid: axis -> levels (the bandwidth axis: (noise factor, alpha) pairs)
@@ -312,7 +317,6 @@ def render(agg, grid, meta) -> str:
 def robustness(out: Path, *, seeds: int = 2, duration: float | None = None, jobs: int | None = None,
                quick: bool = False, bench: bool = True, axes=None, progress=None) -> dict:
     """Run the study (``axes``: a subset of GRID's) and write its report; returns {'rows', 'agg', 'report', 'meta'}."""
-    from ..errors import ConfigError
     if seeds < 1:
         raise ConfigError(f"--seeds {seeds}: must be >= 1")
     grid = QUICK_GRID if quick else GRID

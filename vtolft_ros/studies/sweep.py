@@ -51,6 +51,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.batch import Batch, RowSpec, check_supported
+from ..core.params import CONTROLLERS
+from ..core.plant import initial_state
+from ..core.scenario import load_scenario
+from ..core.schedule import Schedule, validate_fault, validate_wind
 from ..errors import ConfigError
 
 REASONS = ("tracking", "crashed", "excursion", "not recovered", "incomplete")
@@ -271,8 +276,6 @@ def fault_mask(label: str) -> tuple:
 # one chunk of jobs (one controller): runs in a worker process or a Dask worker
 
 def _base_rows(base, winds_seeds):
-    from ..core.batch import RowSpec
-    from ..core.plant import initial_state
     x0 = initial_state(base.initial_position, tuple(math.radians(a) for a in base.initial_euler_deg))
     rows = []
     for w, seed in winds_seeds:
@@ -291,8 +294,6 @@ class ChunkRunner:
     """
 
     def __init__(self, controller: str, jobs, crit: LossCriterion, scenario: str = "case2", params=None):
-        from ..core.batch import Batch
-        from ..core.scenario import load_scenario
         self.crit = crit
         self.base = load_scenario(scenario)
         self.params = params or self.base.params
@@ -327,7 +328,6 @@ class ChunkRunner:
 
         Returns {"lost", "reason" (str), "max_error_m"} arrays aligned with ``idx`` (and "traces": a list of
         (t, e) per entry if ``traces``; then rows are not dropped early)."""
-        from ..core.batch import Batch
         keys, uniq = {}, []
         inv = np.empty(len(idx), dtype=np.int64)
         for a, (j, vv) in enumerate(zip(idx, v)):
@@ -429,7 +429,6 @@ def derived_scenario(base, fault_label: str, v: float, wind: float, onset: float
     """The Scenario a sweep job is equivalent to (for simulate(), the ROS loop, or a bag): ``base`` with no
     fault until ``onset``, then ``v`` on the rotors of ``fault_label``; wind ``wind`` m/s along +x from t = 0;
     turbulence seed ``seed``."""
-    from ..core.schedule import Schedule, validate_fault, validate_wind
     fv = [float(v) * m for m in fault_mask(fault_label)]
     return dataclasses.replace(
         base, name=name or f"{base.name}-sweep-r{fault_label}-v{v:g}-w{wind:g}-t{onset:g}-s{seed}",
@@ -444,8 +443,6 @@ def derived_scenario(base, fault_label: str, v: float, wind: float, onset: float
 
 def make_specs(controllers, fault_sets, winds, onsets, seeds, n_workers, crit: LossCriterion, scenario="case2",
                tol=0.01, hi=0.99, base_seed=None, probes=1):
-    from ..core.batch import check_supported
-    from ..core.scenario import load_scenario
     base = load_scenario(scenario)
     check_supported(base)
     s0 = base.turbulence.seed if base_seed is None else base_seed
@@ -500,8 +497,6 @@ def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, win
           onsets=DEFAULT_ONSETS, seeds=1, jobs=None, dask_address=None, crit: LossCriterion | None = None,
           tol=0.01, scenario="case2", progress=None, figures=True, probes=1) -> dict:
     """Run the sweep and write ``out``/envelope.csv, envelope_<controller>.png, SUMMARY.md, sweep.json."""
-    from ..core.scenario import load_scenario
-    from ..core.params import CONTROLLERS
     crit = crit or LossCriterion()
     for c in controllers:
         if c not in CONTROLLERS:
