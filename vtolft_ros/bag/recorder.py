@@ -62,7 +62,6 @@ from __future__ import annotations
 
 import importlib
 import signal
-import struct
 import sys
 import traceback
 from typing import Any
@@ -70,13 +69,13 @@ from typing import Any
 from vtolft_ros import topics as contract
 from vtolft_ros.bag.writer import BagWriter, INFINITE_NS, qos_profile, qos_profiles_yaml
 from vtolft_ros.errors import BagError, VtolftError
+from vtolft_ros.wire import STAMP
 
 __all__ = ["main", "RecorderNode", "qos_profiles_yaml_from_endpoints"]
 
 _SPIN_TIMEOUT_S = 0.1
 #: most queued messages one callback takes from its subscription (then the executor serves the others)
 _DRAIN_MAX = 1000
-_STAMP = struct.Struct("<iI")
 #: with sim time, a stamped message whose header stamp is within this of the last /clock (ahead: the sim
 #: advanced between two /clock messages, lockstep sends /clock at 40 Hz; behind: the recorder lags the loop,
 #: e.g. behind the composed lockstep loop) is logged at its stamp
@@ -259,7 +258,7 @@ class RecorderNode:
         writer, type_name = self.writer, self.topic_types[topic]
         handle = self._clock.handle           # Clock.now() without building a Time object per message
         refine = self._sim_time and cls is not None and _has_header(cls)
-        unpack_stamp = _STAMP.unpack_from
+        unpack_stamp = STAMP.unpack_from
         fox = self._fox.get(topic)
         holder: list[Any] = []
 
