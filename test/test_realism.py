@@ -53,17 +53,17 @@ def test_latency_delays_the_controllers_input_by_exactly_d_steps(delay, rate):
     for k in range(900):
         truth.append(tuple(loop.plant.state))
         loop.tick()
-        if k % loop.pos_div == 0 or k % loop.att_div == 0:
+        if loop.due.control:
             seen.append((k, loop.meas_tick))
     pos_calls, att_calls = iter(loop.pos.calls), iter(loop.att.calls)
     for k, j in seen:
         expect_j = max(0, (k - delay) // div * div)
         assert j == expect_j, (k, j, expect_j)
         x = truth[j]
-        if k % loop.pos_div == 0:
+        if loop.schedule.due(k).position:
             p, v = next(pos_calls)
             assert p == x[0:3] and v == x[3:6]      # exactly, not approximately
-        if k % loop.att_div == 0:
+        if loop.schedule.due(k).attitude:
             q, w = next(att_calls)
             assert q == x[6:10] and w == x[10:13]
     # the delay is visible: the input at tick k differs from the truth at k once the vehicle moves

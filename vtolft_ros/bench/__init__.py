@@ -6,7 +6,7 @@ Parts (``--only``):
 ``controller``  step time of every controller's position and attitude law (median, p99) on the
                 inputs of a short closed-loop run, beside the paper's MT (216 us);
 ``inprocess``   real-time factor of the in-process loop (``paper-sim``, ``case2``) beside the bare
-                600 Hz tick loop with the same modulo checks and no physics or control;
+                600 Hz tick loop with the same event check and schedule look-up, no physics or control;
 ``messages``    CPU cost of building, serializing and deserializing each loop message (no DDS), and
                 what it adds up to per simulated second at the loop's rates;
 ``lockstep``    real-time factor of ``vtolft run`` as users run it (lockstep default: the ``loop``

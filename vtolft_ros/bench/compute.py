@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import math
 import os
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ..core.loop_schedule import EVENT_TOL_S, LoopSchedule, next_events
 from ..core.scenario import load_scenario
 
 PAPER_MT_US = 216.0
@@ -105,23 +107,27 @@ def _bench_diagnosis(sc, res, passes: int) -> dict:
 # -------------------------------------------------------------------------------------------------
 # in-process loop
 
-def bare_loop(n: int, pos_div: int, att_div: int, events) -> float:
-    """The in-process loop's skeleton: the same tick loop, event check and modulo checks, trivial work.
+def bare_loop(n: int, schedule, events) -> float:
+    """The in-process loop's skeleton: the same tick loop, event check and schedule look-up as
+    :meth:`vtolft_ros.core.simulation.ClosedLoop.tick`, trivial work in place of control and physics.
 
-    Returns the wall time (s) of ``n`` ticks.
+    ``schedule``: the run's :class:`~vtolft_ros.core.loop_schedule.LoopSchedule`; ``events``: its fault and
+    wind events, time-sorted. Returns the wall time (s) of ``n`` ticks.
     """
     x = (0.0,) * 13
     ne = len(events)
     ei = 0
-    dt = 1.0 / (pos_div * 120.0)
+    ev_next = events[0][0] if ne else math.inf
+    dt = schedule.dt
     acc = 0.0
     w0 = time.perf_counter()
     for k in range(n):
         t = k * dt
-        while ei < ne and events[ei][0] <= t + 1e-9:
-            ei += 1
-        att_due = k % att_div == 0
-        if k % pos_div == 0:        # position tick: envelope check + position step
+        if t + EVENT_TOL_S >= ev_next:       # phase events
+            ei = next_events(events, ei, t)
+            ev_next = events[ei][0] if ei < ne else math.inf
+        pos_due, att_due, _ctl, _sense, _clock, _status = schedule.due(k)
+        if pos_due:        # position tick: envelope check + position step
             acc += x[0] + x[1]
         if att_due:
             acc += x[6]
@@ -159,7 +165,7 @@ def _breakdown(sc, duration: float) -> dict:
 
 
 def bench_inprocess(quick: bool) -> dict:
-    from ..core.simulation import loop_divisors, simulate
+    from ..core.simulation import simulate
     out = {"scenarios": {}}
     reps = 3
     out["repetitions"] = reps
@@ -172,10 +178,10 @@ def bench_inprocess(quick: bool) -> dict:
         res = min(runs, key=lambda r: r.wall_time_s)
         rtf = res.duration_s / res.wall_time_s
         rtf_med = float(np.median([r.duration_s / r.wall_time_s for r in runs]))
-        pos_div, att_div = loop_divisors(sc.params)
-        n = int(round(dur * sc.params.plant.rate_hz))
+        schedule = LoopSchedule(sc.params)
+        n = schedule.ticks(dur)
         ev = sorted(list(sc.fault_events()) + list(sc.wind_events()), key=lambda e: e[0])
-        walls = [bare_loop(n, pos_div, att_div, ev) for _ in range(3)]
+        walls = [bare_loop(n, schedule, ev) for _ in range(3)]
         bare_rtf = dur / min(walls)
         out["scenarios"][name] = {"duration_s": res.duration_s, "wall_s": res.wall_time_s, "real_time_factor": rtf,
                                   "real_time_factor_median": rtf_med,

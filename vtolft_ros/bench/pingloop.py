@@ -47,6 +47,8 @@ import sys
 import time
 
 from .. import wire as O
+from ..core.loop_schedule import LoopSchedule
+from ..core.params import Params
 
 PLANT_HZ, POS_HZ, ATT_HZ = 600.0, 120.0, 200.0
 
@@ -97,9 +99,9 @@ class PlantLike(_Base):
             self.pub_wind = n.create_publisher(Vector3Stamped, "wind_active", self.qos)
         n.create_subscription(JointState, "rotor_thrust_cmd", self.on_cmd, self.qos)
         self.dt = 1.0 / PLANT_HZ
-        self.pos_div, self.att_div = int(PLANT_HZ / POS_HZ), int(PLANT_HZ / ATT_HZ)
+        # the plant node's tick plan (default parameters: PLANT_HZ, POS_HZ, ATT_HZ)
+        self.schedule = LoopSchedule(Params(), clock_div=int(clock_div))
         self.n_ticks = int(round(duration / self.dt))
-        self.clock_div = int(clock_div)
         self.k = 0
         self.waiting = None
         self.cmd_stamp = None
@@ -137,14 +139,13 @@ class PlantLike(_Base):
 
     def run_ticks(self):
         C, x = self.C, self.x
-        pos_div, att_div = self.pos_div, self.att_div
+        due_at = self.schedule.due
         while self.k < self.n_ticks:
             k = self.k
             t_ns = int(round(k * 1e9 * self.dt))
-            pos_due = k % pos_div == 0
-            att_due = k % att_div == 0
-            if pos_due or att_due:
-                if k % self.clock_div == 0:
+            pos_due, att_due, ctl_due, _sense, clock_due, _status = due_at(k)
+            if ctl_due:
+                if clock_due:
                     self.pub_clock.publish(O.clock(t_ns))
                 self.pub_odom.publish(O.odometry(t_ns, x))
             if self.deferred:

@@ -31,7 +31,7 @@ from .params import Params
 from .pid import conversion as pid_conversion, lpf_coeff
 from .plant import initial_state
 from .envelope import envelope_code
-from .simulation import loop_divisors
+from .loop_schedule import EVENT_TOL_S, LoopSchedule
 from .wind import Turbulence
 
 _TRAJ_KINDS = ("circle", "hover", "figure_eight")
@@ -584,7 +584,7 @@ class Batch(_Rows):
         self = cls()
         n = len(rows)
         self.controller, self.params = controller, params
-        self.pos_div, self.att_div = loop_divisors(params)
+        self.schedule = LoopSchedule(params)     # the tick plan, shared with the scalar loop
         self.dt = 1.0 / params.plant.rate_hz
         v, pl = params.vehicle, params.plant
         self.m, self.g, self.J = v.mass, v.gravity, tuple(v.inertia)
@@ -715,7 +715,7 @@ class Batch(_Rows):
         new.turb_id = np.concatenate([b.turb_id + off for b, off in zip(batches, offs)])
         new.tags = [t for b in batches for t in b.tags]
         new._ev_wait = 0
-        if len({int(x) % (b0.pos_div * b0.att_div) for x in new.k}) > 1:
+        if len({b0.schedule.phase(int(x)) for x in new.k}) > 1:
             raise ConfigError("batch.concat: rows' tick phases differ (loops would not be due together)")
         return new
 
@@ -742,7 +742,7 @@ class Batch(_Rows):
             i = getattr(self, ii)
             while True:
                 nxt = tt[i, rows]
-                due = nxt <= t + 1e-9
+                due = nxt <= t + EVENT_TOL_S
                 if not due.any():
                     break
                 cur = getattr(self, target)
@@ -753,12 +753,13 @@ class Batch(_Rows):
         self._ev_wait = int(min(slack / self.dt, 1e9)) - 2 if math.isfinite(slack) else 1 << 40
 
     def tick(self, record=None):
-        """One plant tick for every row (events, due loops, plant step). Returns True on a position tick."""
+        """One plant tick for every row on the schedule (:mod:`vtolft_ros.core.loop_schedule`): events, due loops,
+        plant step. Returns True on a position tick."""
         k0 = int(self.k[0])
         t = self.k * self.dt
         self._apply_events(t)
         X = self.X
-        pos_due = k0 % self.pos_div == 0
+        pos_due, att_due, _ctl, _sense, _clock, _status = self.schedule.due(k0)
         if pos_due:
             ref = self.traj(t)
             self.ref0 = np.array(ref[0])
@@ -768,11 +769,11 @@ class Batch(_Rows):
             qc, thrust = self.pos.step((X[0], X[1], X[2]), (X[3], X[4], X[5]), ref[0], ref[1], ref[2])
             self.qc = np.array(qc)
             self.thrust = thrust
-        if k0 % self.att_div == 0:
+        if att_due:
             self.cmd = self.att.step((X[6], X[7], X[8], X[9]), (X[10], X[11], X[12]), self.qc, self.thrust)
         wind = self.wmean + self.turb[self.turb_id, self.k].T
         fa = self._plant_step(self.cmd, self.fault, wind)
-        if k0 % self.att_div == 0:
+        if att_due:
             live = self.end_k < 0          # as simulate(): samples before the row's end time
             self.ec_sum = self.ec_sum + np.where(live, ((fa[0] + fa[1]) + fa[2]) + fa[3], 0.0)
             self.ec_n = self.ec_n + live

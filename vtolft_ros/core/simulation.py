@@ -1,13 +1,13 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The in-process closed loop: the exact multi-rate schedule of the ROS 2 lockstep loop.
+"""The in-process closed loop, on the schedule of :mod:`vtolft_ros.core.loop_schedule` (shared with the ROS 2
+lockstep loop, so both runs agree to rounding).
 
 At plant tick k (t = k dt, dt = 1/plant rate): fault and wind events with time <= t take effect;
-if the position loop is due (k divisible by plant_rate/120), the state at t is checked against the
+if the position loop is due, the state at t is checked against the
 flight envelope with the reference of this tick (vtolft_ros.core.envelope: a violation ends the run
 at t) and the position loop computes on the state at t; then,
 if the attitude loop is due, it computes on the same state with the newest attitude setpoint;
-then the plant advances one RK4 step with the rotor commands held (zero-order hold). The ROS 2
-lockstep loop (vtolft_ros.nodes) reproduces this order, so both runs agree to rounding.
+then the plant advances one RK4 step with the rotor commands held (zero-order hold).
 
 "The state" the controllers compute on is the true state, or with a scenario's ``sensors`` the
 measurement of :mod:`vtolft_ros.core.sensors` (noisy, delayed, sampled), taken on the plant side
@@ -34,6 +34,7 @@ from ..errors import ConfigError
 from .controllers import make_attitude_controller, make_position_controller
 from .envelope import DIVERGENCE_M, TOUCHDOWN_REF_Z, check_envelope  # noqa: F401 (re-exported)
 from .fault_estimator import make_fault_estimator
+from .loop_schedule import EVENT_TOL_S, LoopSchedule, loop_divisors, next_events  # noqa: F401 (loop_divisors re-exported)
 from .metrics import convergence_time, energy_consumption, tracking_metrics
 from .plant import Plant, initial_state
 from .scenario import Scenario, apply_model_error
@@ -41,18 +42,6 @@ from .sensors import SensorModel
 from .wind import WindField
 
 _NAN4 = (math.nan,) * 4
-
-
-def loop_divisors(params):
-    """(plant steps per position tick, per attitude tick); errors if the rates do not divide."""
-    pr, pp, pa = params.plant.rate_hz, params.position.rate_hz, params.attitude.rate_hz
-    out = []
-    for name, r in (("position.rate_hz", pp), ("attitude.rate_hz", pa)):
-        d = pr / r
-        if abs(d - round(d)) > 1e-9 or round(d) < 1:
-            raise ConfigError(f"{name} = {r} Hz must divide plant.rate_hz = {pr} Hz (so loops fall on plant steps)")
-        out.append(int(round(d)))
-    return tuple(out)
 
 
 POS_SERIES = ("t", "p", "v", "q", "w", "wind", "p0", "p0d", "p0dd", "q_c_raw", "thrust", "u_hat")
@@ -112,13 +101,15 @@ class ClosedLoop:
         prm = self.params
         #: the controllers' nominal model (the truth x the scenario's model_error factors)
         self.model_params = apply_model_error(prm, scenario.model_error)
-        self.pos_div, self.att_div = loop_divisors(prm)
         self.dt = 1.0 / prm.plant.rate_hz
         self.traj = scenario.trajectory()
         x0 = initial_state(scenario.initial_position, tuple(math.radians(a) for a in scenario.initial_euler_deg))
         self.plant = Plant(prm.vehicle, prm.plant, x0)
         self.wind = WindField(scenario.turbulence, self.dt, gusts=scenario.gusts)
         self.sensors = SensorModel(scenario.sensors, prm.plant.rate_hz) if scenario.sensors is not None else None
+        #: the tick plan (which loops are due at tick k)
+        self.schedule = LoopSchedule(prm, sense_div=self.sensors.div if self.sensors is not None else None)
+        self.due = self.schedule.due(0)   #: what was due at the latest tick()
         self.meas = x0           #: the state the controllers computed on at the latest loop tick
         self.meas_tick = 0       #: the plant tick of its sample (stamp meas_tick * dt)
         self.pos = make_position_controller(self.controller, self.model_params)
@@ -132,6 +123,7 @@ class ClosedLoop:
         self.wind_events = scenario.wind_events()
         self.fault = (0.0, 0.0, 0.0, 0.0)
         self._fi = self._wi = 0
+        self._ev_next = self._next_event_time()
         self.k = 0
         self.q_c = (1.0, 0.0, 0.0, 0.0)
         self.thrust = 0.0
@@ -146,32 +138,44 @@ class ClosedLoop:
         self.n_att = 0
         self.stopped = False      #: True once the envelope check ended the run (at time self.k * self.dt)
 
+    def _next_event_time(self) -> float:
+        fe, we, fi, wi = self.fault_events, self.wind_events, self._fi, self._wi
+        return min(fe[fi][0] if fi < len(fe) else math.inf, we[wi][0] if wi < len(we) else math.inf)
+
     def apply_events(self, t):
+        """Phase ``events``: the fault and wind events due at sim time t take effect, in order."""
+        if t + EVENT_TOL_S < self._ev_next:     # none due (the test of next_events, on the earliest event)
+            return
         fe, we = self.fault_events, self.wind_events
-        while self._fi < len(fe) and fe[self._fi][0] <= t + 1e-9:
-            self.fault = fe[self._fi][1]
-            self._fi += 1
-        while self._wi < len(we) and we[self._wi][0] <= t + 1e-9:
-            self.wind.set_mean(we[self._wi][1])
-            self._wi += 1
+        i, j = self._fi, next_events(fe, self._fi, t)
+        if j > i:
+            self.fault = fe[j - 1][1]
+            self._fi = j
+        i, j = self._wi, next_events(we, self._wi, t)
+        for e in we[i:j]:
+            self.wind.set_mean(e[1])
+        self._wi = j
+        self._ev_next = self._next_event_time()
 
     def tick(self):
-        """One plant tick: events, due controllers, one plant step. Returns True on an attitude tick.
+        """One plant tick on the schedule (:mod:`vtolft_ros.core.loop_schedule`): events, due controllers, one
+        plant step. Returns True on an attitude tick (``self.due``: what was due).
 
         On a position tick the envelope is checked first (state at t, the reference of this tick): on a
         violation ``plant.crashed`` is set, ``stopped`` becomes True and the tick ends there (no control,
         no plant step; ``k`` stays at the tick, so the run's end time is t)."""
         k = self.k
         t = k * self.dt
-        self.apply_events(t)
+        if t + EVENT_TOL_S >= self._ev_next:     # phase events (apply_events' own test, inline: the hot path)
+            self.apply_events(t)
         x = self.plant.state
-        att_due = k % self.att_div == 0
-        pos_due = k % self.pos_div == 0
+        due = self.due = self.schedule.due(k)
+        pos_due, att_due, ctl_due, sense_due, _clock, _status = due
         sens = self.sensors
         if sens is not None:
-            if k % sens.div == 0:
+            if sense_due:
                 sens.record(k, x)
-            if pos_due or att_due:
+            if ctl_due:
                 self.meas_tick, x = sens.measured(k)
                 self.meas = x
         if pos_due:
@@ -218,7 +222,6 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     end_reason = "completed"
     wall0 = time.perf_counter()
     every = max(1, n // 100)
-    pos_div, att_div = loop.pos_div, loop.att_div
     last_fault = None
     for k in range(n):
         t = k * loop.dt
@@ -231,7 +234,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
             if loop.fault is not last_fault:
                 faults.append((t, loop.fault))
                 last_fault = loop.fault
-            if k % pos_div == 0:
+            due = loop.due        # this tick's plan
+            if due.position:
                 ref = loop.ref
                 pos["t"].append(t)
                 pos["p"].append(x[0:3])
@@ -248,7 +252,7 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                 if meas:
                     pos["t_sample"].append(loop.meas_tick * loop.dt)
                     pos["x_meas"].append(loop.meas)
-            if k % att_div == 0:
+            if due.attitude:
                 att["t"].append(t)
                 att["p"].append(x[0:3])
                 att["v"].append(x[3:6])

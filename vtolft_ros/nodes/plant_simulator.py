@@ -57,7 +57,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from ..core.plant import Plant, initial_state
 from ..core.envelope import check_envelope
 from ..core.sensors import SensorModel, sensors_from_spec
-from ..core.simulation import loop_divisors
+from ..core.loop_schedule import LoopSchedule, clock_divisor, loop_divisors
 from ..core.wind import WindField
 from ..errors import ConfigError
 from .. import wire as O
@@ -144,11 +144,11 @@ class PlantSimulatorNode(VtolftNode):
             raise StartupError(f"parameter start_delay = {self.start_delay!r}: must be a finite number >= 0 (s)")
         prm = self.params
         try:
-            self.pos_div, self.att_div = loop_divisors(prm)
+            # (the /clock rate is checked in both modes; realtime publishes /clock with every odometry)
+            clock_div = clock_divisor(float(gp("clock_rate").value), prm.plant.rate_hz, loop_divisors(prm)[0])
         except ConfigError as exc:
             raise StartupError(str(exc)) from None
         self.dt = 1.0 / prm.plant.rate_hz
-        self.clock_div = self._clock_divisor(float(gp("clock_rate").value), prm.plant.rate_hz, self.pos_div)
         sc = self.scenario
         x0 = initial_state(sc.initial_position, tuple(math.radians(a) for a in sc.initial_euler_deg))
         self.plant = Plant(prm.vehicle, prm.plant, x0)
@@ -159,6 +159,9 @@ class PlantSimulatorNode(VtolftNode):
             self.sensors = SensorModel(sens, prm.plant.rate_hz) if sens is not None else None
         except ConfigError as exc:
             raise StartupError(str(exc)) from None
+        #: the tick plan, shared with the in-process loop (vtolft_ros.core.loop_schedule)
+        self.schedule = LoopSchedule(prm, sense_div=self.sensors.div if self.sensors is not None else None,
+                                     clock_div=clock_div if self.mode == "lockstep" else None)
         self.n_ticks = int(round(self.duration / self.dt)) if self.duration > 0 else None
         self.k = 0
         self.phase = "start"
@@ -211,17 +214,6 @@ class PlantSimulatorNode(VtolftNode):
         self.create_subscription(MultiDOFJointTrajectory, "reference", self.on_reference, LOOP_QOS, raw=True)
         self.get_logger().info(f"plant at {prm.plant.rate_hz:g} Hz, mode {self.mode}, scenario {sc.name}, "
                                f"duration {self.duration:g} s")
-
-    @staticmethod
-    def _clock_divisor(rate: float, plant_hz: float, pos_div: int) -> int:
-        """Plant ticks per lockstep /clock message; the rate must divide the plant rate on position ticks."""
-        div = plant_hz / rate if math.isfinite(rate) and rate > 0 else 0.0
-        if div < 1 - 1e-9 or abs(div - round(div)) > 1e-9 or round(div) % pos_div:
-            raise StartupError(
-                f"parameter clock_rate = {rate!r} Hz: must be > 0 and the plant rate ({plant_hz:g} Hz) divided by a "
-                f"whole multiple of {pos_div} (a /clock on position ticks), e.g. "
-                f"{', '.join(f'{plant_hz / (pos_div * m):g}' for m in (1, 3, 6, 12))} Hz")
-        return int(round(div))
 
     # -- inputs ---------------------------------------------------------------------------------
     def now_ns(self) -> int:
@@ -413,8 +405,8 @@ class PlantSimulatorNode(VtolftNode):
                     self.barriers.pop(0)
                     continue
                 self.phase = "start"
-                self.begin_tick(k, t_ns)
-                self.phase = "await_cmd" if k % self.att_div == 0 else "step"
+                due = self.begin_tick(k, t_ns)
+                self.phase = "await_cmd" if due.attitude else "step"   # lockstep: the attitude tick waits here
             if self.phase == "await_cmd":
                 cmd = self.cmd
                 if cmd is None or abs(cmd[0] - t_ns) > 1000:
@@ -429,19 +421,21 @@ class PlantSimulatorNode(VtolftNode):
                     return
 
     def begin_tick(self, k, t_ns):
+        """Phases ``events``, ``sense`` and ``control`` of tick k (vtolft_ros.core.loop_schedule): inputs take
+        effect, the sensor samples, the controllers' input goes out (odometry). Returns what is due at k."""
         self.take_user_inputs()
         if self.pending_fault is not None:
             self.fault, self.pending_fault = self.pending_fault, None
         if self.pending_wind is not None:
             self.wind.set_mean(self.pending_wind)
             self.pending_wind = None
-        pos_due = k % self.pos_div == 0
+        due = self.schedule.due(k)
         sens = self.sensors
-        if sens is not None and k % sens.div == 0:
+        if due.sense:
             sens.record(k, self.plant.state)
-        if pos_due or k % self.att_div == 0:
+        if due.control:
             # the controllers' input first (the critical path), then what only the bag needs
-            if self.mode == "realtime" or k % self.clock_div == 0:
+            if due.clock:
                 self.pub_clock.publish(O.clock(t_ns))
             if sens is None:
                 self.pub_odom.publish(O.odometry(t_ns, self.plant.state))
@@ -454,12 +448,15 @@ class PlantSimulatorNode(VtolftNode):
         if self.fault != self.fault_published:
             self.pub_fault.publish(O.joint_state(t_ns, position=self.fault))
             self.fault_published = self.fault
+        return due
 
     def step_tick(self, k, t_ns):
-        """One plant step; on a position tick the envelope check first (state at this tick, the reference in use):
-        a violation sets plant.crashed and ends the run at this tick (no step, k unchanged)."""
+        """Phase ``plant`` of tick k: one plant step; on a position tick the envelope check first (state at this
+        tick, the reference in use): a violation sets plant.crashed and ends the run at this tick (no step, k
+        unchanged). Then the tick's recorded outputs (on position / attitude ticks) and the status."""
         plant = self.plant
-        if k % self.pos_div == 0 and plant.crashed is None:
+        due = self.schedule.due(k)
+        if due.position and plant.crashed is None:
             reason = check_envelope(plant, self.envelope_reference(k))
             if reason:
                 plant.crashed = reason
@@ -467,13 +464,13 @@ class PlantSimulatorNode(VtolftNode):
         w = self.wind.step(k * self.dt)
         plant.step(self.rotor_cmd, self.fault, w)
         out = self.deferred
-        if k % self.att_div == 0:
+        if due.attitude:
             out.append((self.pub_thrust, O.joint_state(t_ns, effort=plant.thrust_actual)))
             out.append((self.pub_df, O.vector3_stamped(t_ns, plant.disturbance_force, C.WORLD)))
             out.append((self.pub_dt, O.vector3_stamped(t_ns, plant.disturbance_torque, C.BODY)))
-        if k % self.pos_div == 0:
+        if due.position:
             out.append((self.pub_wind, O.vector3_stamped(t_ns, w, C.WORLD)))
-        if k % int(round(1.0 / self.dt)) == 0:
+        if due.status:
             vals = {"t": f"{k * self.dt:.3f}", "inputs_received": self.inputs_received, "user_inputs": self.user_inputs,
                     "thrust_cut": self.cmd_cut}
             level, message = G.OK, "running"

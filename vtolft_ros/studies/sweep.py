@@ -304,7 +304,7 @@ class ChunkRunner:
         pre = Batch.from_rows(_base_rows(self.base, ws), controller, self.params,
                               horizon_s=max(self.onsets) + crit.window + 1.0)
         self.dt = dt = pre.dt
-        lcm = pre.pos_div * pre.att_div
+        lcm = pre.schedule.period
         self.veh_ticks = 0
         self.snaps = {}
         for on in self.onsets:
