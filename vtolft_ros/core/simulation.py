@@ -30,11 +30,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConfigError
 from .controllers import make_attitude_controller, make_position_controller
 from .envelope import DIVERGENCE_M, TOUCHDOWN_REF_Z, check_envelope  # noqa: F401 (re-exported)
 from .fault_estimator import make_fault_estimator
-from .loop_schedule import EVENT_TOL_S, LoopSchedule, loop_divisors, next_events  # noqa: F401 (loop_divisors re-exported)
+from .loop_schedule import EVENT_TOL_S, LoopSchedule, next_events
 from .metrics import convergence_time, energy_consumption, tracking_metrics
 from .plant import Plant, initial_state
 from .scenario import Scenario, apply_model_error
