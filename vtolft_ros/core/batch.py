@@ -1,10 +1,12 @@
 # SPDX-License-Identifier: Apache-2.0
 """Batched (vectorised) closed loop: N vehicles with the same controller and parameters, numpy over N.
 
-The same control laws, plant, RK4, wind and multi-rate schedule as :func:`vtolft_ros.core.simulation.simulate`,
+The same control laws, plant, RK4, wind and multi-rate schedule (:mod:`vtolft_ros.core.loop_schedule`, the same
+tick plan object) as :func:`vtolft_ros.core.simulation.simulate`,
 written with every scalar of the scalar core replaced by an array over the vehicles ("rows") and every
 floating-point operation in the same order, so a row reproduces the scalar run to rounding (the tests
-require 1e-9; in practice the difference is a few ulp, from numpy's vs libm's sin/cos/exp). Rows may
+require 1e-9, and test_batch_kernels compares each kernel with the scalar one over every controller and plant
+option; in practice the difference is a few ulp, from numpy's vs libm's sin/cos/exp). Rows may
 differ in trajectory, initial state, fault and wind schedules and turbulence seed, but share the
 controller, the parameter set and the tick pattern (each row's tick k advances together; rows may start at
 different ticks as long as their loop phases agree, which :meth:`Batch.take` snapshots rely on).
