@@ -274,3 +274,45 @@ def test_the_loops_share_the_tick_plan():
     pos_ticks = sum(bool(b.tick()) for _ in range(60))
     assert pos_ticks == 6
     assert math.isclose(b.time()[0], 60 / 600.0)
+
+
+def _spy(log, name, fn):
+    def wrapped(*a, **kw):
+        log.append(name)
+        return fn(*a, **kw)
+    return wrapped
+
+
+def test_the_in_process_loop_and_the_batch_act_in_the_plans_order():
+    """Per tick, the phases that act are exactly those due, in ORDER: events (when one is due), sensor sample,
+    controllers' input, position law, attitude law, plant step (the in-process loop with sensors and a fault
+    event; the batch without sensors)."""
+    from vtolft_ros.core.sensors import SensorParams
+    from vtolft_ros.core.simulation import ClosedLoop
+    from vtolft_ros.studies.sweep import derived_scenario
+    sc = derived_scenario(load_scenario("case2"), "1", 0.3, 2.0, 0.05, 1, duration=0.2)
+    loop = ClosedLoop(sc.with_sensors(SensorParams(rate_hz=300.0, latency_steps=2)))
+    log: list = []
+    loop.apply_events = _spy(log, "events", loop.apply_events)
+    loop.sensors.record = _spy(log, "sense", loop.sensors.record)
+    loop.sensors.measured = _spy(log, "control", loop.sensors.measured)
+    loop.pos.step = _spy(log, "position", loop.pos.step)
+    loop.att.step = _spy(log, "attitude", loop.att.step)
+    loop.plant.step = _spy(log, "plant", loop.plant.step)
+    ev_ticks = {round(t / loop.dt) for t, _v in sc.fault_events() + sc.wind_events()}
+    assert 30 in ev_ticks
+    for k in range(60):
+        log.clear()
+        loop.tick()
+        d = loop.schedule.due(k)
+        want = [p for p, on in zip(ORDER, ((k in ev_ticks), d.sense, d.control, d.position, d.attitude, True)) if on]
+        assert log == want, (k, log, want)
+    b = _batch(Params(), 2)
+    b.pos.step = _spy(log, "position", b.pos.step)
+    b.att.step = _spy(log, "attitude", b.att.step)
+    b._plant_step = _spy(log, "plant", b._plant_step)
+    for k in range(30):
+        log.clear()
+        b.tick()
+        d = b.schedule.due(k)
+        assert log == [p for p, on in zip(ORDER[3:], (d.position, d.attitude, True)) if on], (k, log)
