@@ -17,7 +17,7 @@ from hypothesis import given, settings, strategies as st
 
 from vtolft_ros.core import batch as B
 from vtolft_ros.core.controllers import make_attitude_controller, make_position_controller
-from vtolft_ros.core.loop_schedule import ORDER, LoopSchedule, clock_divisor, loop_divisors
+from vtolft_ros.core.loop_schedule import ORDER, LoopSchedule, clock_divisor, is_tick, loop_divisors
 from vtolft_ros.core.mixer import Mixer, thrusts_from_wrench
 from vtolft_ros.core.params import CONTROLLERS, Params, replace
 from vtolft_ros.core.plant import Plant
@@ -229,7 +229,8 @@ RATES = st.sampled_from([(600.0, 120.0, 200.0), (600.0, 600.0, 600.0), (1200.0, 
        ks=st.lists(st.integers(0, 10**7), min_size=1, max_size=30))
 def test_tick_plan_is_its_definition(rates, sense_div, clock_mult, ks):
     """due(k) is what the schedule defines (every pos_div / att_div / sense_div / clock_div / plant-rate ticks;
-    /clock only on loop ticks), whatever k, and the loops' pattern repeats every `period` ticks."""
+    /clock only on loop ticks), whatever k, the loops' pattern repeats every `period` ticks, and the stamp of tick
+    k is a position / attitude tick for the controller nodes (is_tick) exactly when due(k) says so."""
     prm = replace(Params(), plant={"rate_hz": rates[0]}, position={"rate_hz": rates[1]}, attitude={"rate_hz": rates[2]})
     pd, ad = loop_divisors(prm)
     cd = None if clock_mult is None else clock_divisor(rates[0] / (pd * clock_mult), rates[0], pd)
@@ -243,6 +244,9 @@ def test_tick_plan_is_its_definition(rates, sense_div, clock_mult, ks):
         assert d.clock == (d.control and (cd is None or k % cd == 0))
         assert d.status == (k % round(rates[0]) == 0)
         assert s.due(k + s.period)[:3] == d[:3] and s.phase(k + s.period) == s.phase(k)
+        # the controller nodes tell their ticks from the plant's stamp of tick k: the same ticks
+        t_ns = int(round(k * 1e9 * s.dt))
+        assert is_tick(t_ns, rates[1]) == d.position and is_tick(t_ns, rates[2]) == d.attitude
 
 
 def test_tick_plan_order_and_refusals():

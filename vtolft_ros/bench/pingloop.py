@@ -47,15 +47,10 @@ import sys
 import time
 
 from .. import wire as O
-from ..core.loop_schedule import LoopSchedule
+from ..core.loop_schedule import LoopSchedule, is_tick
 from ..core.params import Params
 
 PLANT_HZ, POS_HZ, ATT_HZ = 600.0, 120.0, 200.0
-
-
-def _is_tick(t_ns: int, rate_hz: float) -> bool:
-    x = t_ns * 1e-9 * rate_hz
-    return abs(x - round(x)) * 1e9 / rate_hz < 1000.0
 
 
 class _Base:
@@ -197,7 +192,7 @@ class PosLike(_Base):
     def on_odom(self, msg):
         C = self.C
         t_ns = C.stamp_ns(msg.header.stamp)
-        if not _is_tick(t_ns, POS_HZ):
+        if not is_tick(t_ns, POS_HZ):
             return
         C.from_odometry(msg)
         self.pub_att.publish(O.quaternion_stamped(t_ns, (1.0, 0.0, 0.0, 0.0)))
@@ -254,7 +249,7 @@ class AttLike(_Base):
 
     def on_odom(self, msg):
         t_ns = self.C.stamp_ns(msg.header.stamp)
-        if _is_tick(t_ns, ATT_HZ):
+        if is_tick(t_ns, ATT_HZ):
             self.pending = (t_ns, msg)
             self._try()
 

@@ -134,6 +134,17 @@ class LoopSchedule:
         return int(round(duration_s * self.plant_hz))
 
 
+#: a stamp within this of a loop tick's time is that tick (ns; the plant stamps tick k with round(k dt 1e9) ns)
+TICK_TOL_NS = 1000.0
+
+
+def is_tick(t_ns: int, rate_hz: float) -> bool:
+    """Does the stamp ``t_ns`` (ns) fall on a tick of a loop at ``rate_hz`` (within :data:`TICK_TOL_NS`)? How the
+    controller nodes, which see the plant's stamps and not k, tell their own ticks in the ``control`` phase."""
+    x = t_ns * 1e-9 * rate_hz
+    return abs(x - round(x)) * 1e9 / rate_hz < TICK_TOL_NS
+
+
 def next_events(events, i: int, t: float) -> int:
     """Index past the events of the time-sorted list ``events`` [(time_s, value), ...] from ``i`` that are due at
     sim time ``t`` (phase ``events``); the caller applies ``events[i:returned]`` in order."""

@@ -41,7 +41,7 @@ from . import guard as G
 from .common import LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher, subscribe_fast, subscribe_odometry
 from .realtime import RealtimeLoop
 from ..core.failsafe import LEVEL, failsafe_phase, failsafe_thrust, hover_rotor_thrusts
-from .position_controller import is_tick
+from ..core.loop_schedule import is_tick
 
 #: setpoints waiting for their partner (attitude or thrust) are bounded: a publisher of only one
 #: half (or of random stamps) cannot grow memory

@@ -35,6 +35,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..core import params as P
+from ..core.loop_schedule import is_tick
 from ..core.scenario import apply_model_error, load_scenario
 from ..errors import ConfigError, VtolftError
 from ..wire import (STAMP, CdrError, parse_joint_state_effort, parse_odometry, parse_quaternion_stamped,
@@ -598,8 +599,7 @@ def subscribe_odometry(node, callback, rate_hz: float, qos=None):
     def on_raw(data):
         if lockstep and len(data) >= 12:
             sec, nsec = stamp_struct.unpack_from(data, 4)
-            x = (sec * 1_000_000_000 + nsec) * 1e-9 * rate_hz
-            if abs(x - round(x)) * 1e9 / rate_hz >= 1000.0:
+            if not is_tick(sec * 1_000_000_000 + nsec, rate_hz):
                 return
         msg = fast_odometry(data)
         if msg is None:

@@ -37,12 +37,7 @@ from . import guard as G
 from .common import subscribe_odometry, LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher
 from .realtime import RealtimeLoop
 from ..core.failsafe import LEVEL
-
-
-def is_tick(t_ns: int, rate_hz: float) -> bool:
-    """True if the stamp falls on a tick of a loop at ``rate_hz`` (within 1 us)."""
-    x = t_ns * 1e-9 * rate_hz
-    return abs(x - round(x)) * 1e9 / rate_hz < 1000.0
+from ..core.loop_schedule import is_tick
 
 
 class PositionControllerNode(VtolftNode):
