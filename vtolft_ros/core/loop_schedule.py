@@ -3,7 +3,8 @@
 
 The one definition of the loop's timing, used by the in-process loop (:class:`~vtolft_ros.core.simulation.ClosedLoop`
 and ``simulate()``'s recording), the batched loop (:class:`~vtolft_ros.core.batch.Batch`), the plant node
-(``nodes/plant_simulator.py``, lockstep and realtime) and the bench's bare loop (``bench/compute.py``).
+(``nodes/plant_simulator.py``, lockstep and realtime) and the bench's bare and ping loops (``bench/compute.py``,
+``bench/pingloop.py``).
 
 At plant tick k (sim time t = k dt, dt = 1 / ``plant.rate_hz``), in this order (:data:`ORDER`):
 
@@ -15,7 +16,8 @@ At plant tick k (sim time t = k dt, dt = 1 / ``plant.rate_hz``), in this order (
    ``clock`` is due);
 4. ``position`` (every ``pos_div`` ticks): the flight-envelope check on the TRUE state at t against
    this tick's reference (a violation ends the run at t: no control, no plant step), then the
-   position law (eq. 11 or the PID) on the controllers' input;
+   position law (eq. 11 or the PID) on the controllers' input (the plant node, whose controllers run
+   elsewhere, checks the same state when it steps: the same verdict, the run ends at t);
 5. ``attitude`` (every ``att_div`` ticks): the attitude law (eq. 24 or the PID) on the same input
    with the newest attitude setpoint, then the fault diagnosis; the plant node waits here (lockstep)
    for the rotor command stamped t;
@@ -23,7 +25,8 @@ At plant tick k (sim time t = k dt, dt = 1 / ``plant.rate_hz``), in this order (
 
 The samples a run records (the in-process series, the plant node's outputs, the batch's record
 callback) are those of the position and attitude ticks. ``status`` is due once per simulated second
-(the plant node's ``/diagnostics``).
+(the plant node's ``/diagnostics``). The controller nodes see the plant's stamps, not k: :func:`is_tick`
+tells them their ticks, the same ones (tested against :meth:`LoopSchedule.due`).
 
 Divisors: ``pos_div`` = plant rate / position rate, ``att_div`` = plant rate / attitude rate; a rate
 that does not divide the plant rate is a :class:`~vtolft_ros.errors.ConfigError`. The pattern of
@@ -50,8 +53,9 @@ _MAX_TABLE = 1 << 20
 
 
 class Due(NamedTuple):
-    """What is due at one plant tick (the fields in the order they act; events and the plant step are due
-    at every tick). Unpack it (``pos, att, ctl, sense, clock, status = schedule.due(k)``) on hot paths."""
+    """What is due at one plant tick (events and the plant step are due at every tick; the order in which the
+    phases act is :data:`ORDER`). Unpack it (``pos, att, ctl, sense, clock, status = schedule.due(k)``) on hot
+    paths."""
     position: bool   #: envelope check, then the position law
     attitude: bool   #: the attitude law (and the fault diagnosis)
     control: bool    #: position or attitude: the controllers' input is taken (odometry published)
