@@ -110,10 +110,10 @@ class LoopSchedule:
         self.period = math.lcm(self.pos_div, self.att_div)
         divs = [self.period, self.status_div] + [d for d in (sense_div, clock_div) if d]
         self._n = math.lcm(*divs)
-        self._plan = None
+        self._plan: list[Due] | None = None
         if self._n <= _MAX_TABLE:
             # the distinct Due values are few: share them (the table is a list of references)
-            shared = {}
+            shared: dict[Due, Due] = {}
             self._plan = [shared.setdefault(d, d) for d in map(self._compute, range(self._n))]
 
     def _compute(self, k: int) -> Due:
@@ -121,7 +121,7 @@ class LoopSchedule:
         att = k % self.att_div == 0
         ctl = pos or att
         sd, cd = self.sense_div, self.clock_div
-        return Due(pos, att, ctl, bool(sd) and k % sd == 0, ctl and (not cd or k % cd == 0),
+        return Due(pos, att, ctl, sd is not None and k % sd == 0, ctl and (cd is None or k % cd == 0),
                    k % self.status_div == 0)
 
     def due(self, k: int) -> Due:
