@@ -43,10 +43,9 @@ Jazzy (ros2/rosbag2#1531); the receive time where the middleware gives none. It 
 publications of one stamp even where a second publisher's copy was received first (a peer echoing a
 loop topic: the analysis keeps the first *published* message of a stamp).
 
-The message info needs rclpy's SingleThreadedExecutor (the EventsExecutor raises ``SystemError`` on
-raw subscriptions whose callback takes it). Its per-wake-up cost (~0.2 ms) is amortised: each
-callback drains what else is queued on its subscription (up to 1000 messages) with
-``take_message``, ~3 us per message.
+The recorder spins with :class:`TakeAllSpinner` (rclpy's wait set and ``take_message``, everything
+queued per wake-up, with the message info); on SIGINT/SIGTERM it first takes what the middleware
+already received, then closes the bag.
 
 A topic's channel is created when its first message arrives, with the QoS
 profiles its publishers offer at that moment (as rosbag2 does); topics that never received a
@@ -71,7 +70,7 @@ from vtolft_ros.bag.writer import BagWriter, INFINITE_NS, qos_profile, qos_profi
 from vtolft_ros.errors import BagError, VtolftError
 from vtolft_ros.wire import STAMP
 
-__all__ = ["main", "RecorderNode", "qos_profiles_yaml_from_endpoints"]
+__all__ = ["main", "RecorderNode", "TakeAllSpinner", "qos_profiles_yaml_from_endpoints"]
 
 _SPIN_TIMEOUT_S = 0.1
 #: most queued messages one callback takes from its subscription (then the executor serves the others)
@@ -213,11 +212,7 @@ class RecorderNode:
             self._start_foxglove(port)
         for topic, cls in classes.items():
             q = latched_qos if contract.is_latched(topic, namespace) else qos
-            callback, holder = self._callback_for(topic, cls)
-            sub = n.create_subscription(cls, topic, callback, q, raw=True)
-            if hasattr(getattr(sub, "handle", None), "take_message"):   # rclpy's own take (its executors use it)
-                holder.append(sub)
-            self._subs.append(sub)
+            self._subs.append(n.create_subscription(cls, topic, self._callback_for(topic, cls), q, raw=True))
 
     def _start_foxglove(self, port: int) -> None:
         """Serve every recorded topic live over the Foxglove WebSocket protocol on 127.0.0.1:``port``.
@@ -253,16 +248,14 @@ class RecorderNode:
         return [str(v) for v in value]
 
     def _callback_for(self, topic: str, cls: Any = None):
-        """(callback(data, info), holder): the subscription's callback; put the subscription in ``holder``
-        so the callback can drain its queue."""
+        """The subscription's callback(data, info): writes the CDR bytes with their log and send times."""
         writer, type_name = self.writer, self.topic_types[topic]
         handle = self._clock.handle           # Clock.now() without building a Time object per message
         refine = self._sim_time and cls is not None and _has_header(cls)
         unpack_stamp = STAMP.unpack_from
         fox = self._fox.get(topic)
-        holder: list[Any] = []
 
-        def record(data: bytes, info: Any) -> None:
+        def callback(data: bytes, info: Any) -> None:
             with handle:
                 now = handle.get_now().nanoseconds
             if refine and len(data) >= 12 and data[1] == 1:   # little-endian CDR: the header stamp at byte 4
@@ -283,20 +276,7 @@ class RecorderNode:
             if fox is not None:
                 fox.log(data, log_time=log_ns)
 
-        def callback(data: bytes, info: Any) -> None:
-            record(data, info)
-            if not holder:
-                return
-            sub = holder[0]
-            sub_handle, msg_type = sub.handle, sub.msg_type
-            for _ in range(_DRAIN_MAX):           # what else is queued, without an executor wake-up each
-                with sub_handle:
-                    got = sub_handle.take_message(msg_type, True)
-                if got is None:
-                    return
-                record(got[0], got[1])
-
-        return callback, holder
+        return callback
 
     def finish(self) -> dict[str, int]:
         """Stop receiving, add never-published topics, close the bag; returns per-topic counts."""
@@ -320,10 +300,71 @@ class RecorderNode:
         return {t: counts.get(t, 0) for t in self.topic_types}
 
 
-def _make_executor(context: Any) -> Any:
-    # not the EventsExecutor: it cannot pass the message info (the send timestamps) to raw subscriptions
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor(context=context)
+class TakeAllSpinner:
+    """The recorder's executor: wait on the node's subscriptions, then take *everything* queued on each
+    ready one (up to ``_DRAIN_MAX`` per wake-up), with its message info.
+
+    rclpy's EventsExecutor cannot pass the message info (the send timestamps) to raw subscriptions
+    (``SystemError``), and its SingleThreadedExecutor runs one callback per wake-up through its task
+    machinery (~0.1-0.4 ms each: the recorder took 1.7x the CPU and, in a loaded realtime run, fell
+    behind by tens of MB of queued samples). This does what those executors do with rclpy's wait set
+    and ``take_message``, without tasks: a few us per message. Non-raw subscriptions (the node's
+    ``/clock`` time source) get the deserialized message.
+    """
+
+    def __init__(self, node: Any, context: Any) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+
+        self._rclpy = rclpy_implementation
+        self.node = node
+        self.context = context
+
+    def spin_once(self, timeout_s: float) -> int:
+        """Wait up to ``timeout_s`` for messages; take what is queued; returns how many were taken."""
+        from contextlib import ExitStack
+
+        from rclpy.exceptions import InvalidHandle
+
+        subs = []
+        with ExitStack() as stack:
+            for sub in self.node.subscriptions:
+                try:
+                    stack.enter_context(sub.handle)
+                except InvalidHandle:
+                    continue
+                subs.append(sub)
+            if not subs:
+                return 0
+            stack.enter_context(self.context.handle)
+            ws = self._rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.context.handle)
+            ws.clear_entities()
+            for sub in subs:
+                ws.add_subscription(sub.handle)
+            ws.wait(max(int(timeout_s * 1e9), 0))
+            ready = set(ws.get_ready_entities("subscription"))
+        taken = 0
+        for sub in subs:
+            if sub.handle.pointer in ready:
+                taken += self._take_all(sub)
+        return taken
+
+    @staticmethod
+    def _take_all(sub: Any) -> int:
+        handle, msg_type, raw, callback = sub.handle, sub.msg_type, sub.raw, sub.callback
+        with_info = raw       # the recorder's own subscriptions take (data, info); the time source takes msg
+        for n in range(_DRAIN_MAX):
+            try:
+                with handle:
+                    got = handle.take_message(msg_type, raw)
+            except Exception:   # destroyed meanwhile (finish)
+                return n
+            if got is None:
+                return n
+            if with_info:
+                callback(got[0], got[1])
+            else:
+                callback(got[0])
+        return _DRAIN_MAX
 
 
 def _close_quietly(rec: RecorderNode | None) -> None:
@@ -354,8 +395,7 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         rec = RecorderNode()
-        executor = _make_executor(rclpy.get_default_context())
-        executor.add_node(rec.node)
+        spinner = TakeAllSpinner(rec.node, rclpy.get_default_context())
         # VTOLFT_RT_PRIORITY / VTOLFT_RT_CPU: the same optional scheduling as the loop's nodes (a SCHED_FIFO
         # loop beside a normal-priority recorder starves it: unacknowledged samples pile up in the writers)
         from vtolft_ros.nodes.realtime import scheduling_from_env
@@ -364,18 +404,16 @@ def main(args: list[str] | None = None) -> int:
             print(f"recorder scheduling: {sched}", flush=True)
         print(f"recorder ready: {len(rec.topic_types)} topics -> {rec.writer.path}", flush=True)
         while not stop.done() and rclpy.ok():
-            executor.spin_until_future_complete(stop, timeout_sec=_SPIN_TIMEOUT_S)
+            spinner.spin_once(_SPIN_TIMEOUT_S)
             rec.writer.maybe_flush()
+        # stopped: first take what the middleware already received (nothing that arrived is lost)
+        while rclpy.ok() and spinner.spin_once(0.0):
+            pass
         counts = rec.finish()
         total = sum(counts.values())
         for topic, c in counts.items():
             print(f"recorded {c:8d}  {topic}", flush=True)
         print(f"recorder finished: {total} messages in {rec.writer.path}", flush=True)
-        try:
-            executor.remove_node(rec.node)
-            executor.shutdown()
-        except Exception:
-            pass
     except VtolftError as e:
         print(f"recorder error: {e}", file=sys.stderr, flush=True)
         code = 2
