@@ -613,7 +613,7 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
     L += ["## Verdicts", "",
           "Each claim is decided on every run of its comparison: turbulence off and seeds "
           f"{', '.join(map(str, seeds))} (N = 1 for the windless Case I). **holds**: in all N "
-          "runs, with the worst margin to the claim's threshold shown; **marginal**: in some but not most; **does not "
+          "runs, with the worst margin to the claim's threshold shown; **marginal**: in at least half but not all; **does not "
           "hold**: fails in more than half.", "",
           "| claim | verdict | holds in k/N, worst margin (threshold) |", "|---|---|---|"]
     for v in verdicts:
