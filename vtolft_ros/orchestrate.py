@@ -42,7 +42,8 @@ import yaml
 from .core.schedule import schedule_plan
 from .errors import EXIT_CANNOT_KEEP_UP, ConfigError, RunError, VtolftError
 from .summary import crash_exit, json_safe, print_summary
-from .topics import ALL_TOPICS, DEFAULT_NAMESPACE, resolve
+from .topics import (ALL_TOPICS, DEFAULT_NAMESPACE, ENDED, PLANT_STATUS, READY, RECORDER_STATUS,
+                     STATUS_TOPICS, parse_status, resolve)
 
 NODES = ("position_controller", "attitude_controller", "plant_simulator")
 MODULES = {"position_controller": "vtolft_ros.nodes.position_controller",
@@ -239,15 +240,73 @@ class Proc:
         return self.p.returncode
 
 
-def wait_line(proc: Proc, needle: str, timeout: float, run=None) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if needle in proc.text():
-            return True
-        if not proc.alive() or (run is not None and run.interrupted):
-            return False
-        time.sleep(0.05)
-    return False
+class StatusWatch:
+    """The latched run status of the processes (:data:`vtolft_ros.topics.STATUS_TOPICS`), heard through
+    ``node``: what the orchestrator waits for (the recorder's ``ready``, the plant's ``ended`` report)
+    instead of reading their logs. ``latest[rel]`` is the last report (a dict, see
+    :func:`vtolft_ros.topics.parse_status`) of topic ``rel`` (e.g. ``"plant_simulator/status"``)."""
+
+    def __init__(self, node, topics=STATUS_TOPICS):
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        from .nodes.common import LATCHED_QOS
+        self.latest: dict = {}
+        self._subs = []
+        for t in topics:
+            def on_status(msg, rel=t.name):
+                rep = parse_status((kv.key, kv.value) for kv in msg.values)
+                rep["message"] = msg.message
+                self.latest[rel] = rep
+            self._subs.append(node.create_subscription(DiagnosticStatus, t.name, on_status, LATCHED_QOS))
+
+    def state(self, topic) -> str | None:
+        """The state (``ready``, ``running``, ``ended``, ...) last reported on ``topic`` (a Topic), or None."""
+        return (self.latest.get(topic.name) or {}).get("state")
+
+    def report(self, topic) -> dict:
+        return dict(self.latest.get(topic.name) or {})
+
+
+class Listener:
+    """An rclpy context and node of its own in ``domain`` (for code that runs processes without a
+    :class:`Run`, e.g. the bench): spin it while waiting for a :class:`StatusWatch`."""
+
+    def __init__(self, domain: int, namespace: str = DEFAULT_NAMESPACE, name: str = "vtolft_listener"):
+        import rclpy
+        from .nodes.common import make_executor
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"     # as the processes of a run (localhost only)
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node(name, namespace=namespace, context=self.ctx, enable_rosout=False,
+                                      start_parameter_services=False)
+        self.ex = make_executor(self.ctx)
+        self.ex.add_node(self.node)
+        self.status = StatusWatch(self.node)
+
+    def spin(self, seconds: float):
+        import rclpy
+        fut = rclpy.task.Future()
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_until_future_complete(fut, timeout_sec=min(0.02, max(1e-3, end - time.monotonic())))
+
+    def wait_state(self, topic, state: str, proc: Proc | None, timeout: float, interrupted=lambda: False) -> bool:
+        """Spin until ``topic`` reports ``state``; False on timeout, if ``proc`` died, or ``interrupted()``."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.status.state(topic) == state:
+                return True
+            if (proc is not None and not proc.alive()) or interrupted():
+                return False
+            self.spin(0.05)
+        return self.status.state(topic) == state
+
+    def close(self):
+        try:
+            self.node.destroy_node()
+            self.ex.shutdown()
+        finally:
+            self.ctx.try_shutdown()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -364,14 +423,15 @@ def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, names
     return paths
 
 
-def write_recorder_params(path: Path, bag: Path, namespace=DEFAULT_NAMESPACE, foxglove_port: int = 0) -> Path:
-    """The recorder's params file: every topic of the contract under ``namespace`` into ``bag`` (and live
-    on the Foxglove WebSocket port ``foxglove_port`` if > 0)."""
-    topics = [resolve(t, namespace) for t in ALL_TOPICS]
-    types = [t.type for t in ALL_TOPICS]
+def write_recorder_params(path: Path, bag: Path, namespace=DEFAULT_NAMESPACE, foxglove_port: int = 0, *,
+                          topics=None, use_sim_time: bool = True) -> Path:
+    """The recorder's params file: every topic of the contract under ``namespace`` (or ``topics``, a list of
+    (absolute name, type)) into ``bag`` (and live on the Foxglove WebSocket port ``foxglove_port`` if > 0)."""
+    if topics is None:
+        topics = [(resolve(t, namespace), t.type) for t in ALL_TOPICS]
     Path(path).write_text(yaml.safe_dump({"/**": {"ros__parameters": {
-        "output": str(bag), "topics": topics, "types": types, "use_sim_time": True, "qos_depth": 0,
-        "foxglove_port": int(foxglove_port or 0)}}}))
+        "output": str(bag), "topics": [n for n, _ in topics], "types": [ty for _, ty in topics],
+        "use_sim_time": bool(use_sim_time), "qos_depth": 0, "foxglove_port": int(foxglove_port or 0)}}}))
     return Path(path)
 
 
@@ -388,8 +448,10 @@ def run_description(sc, controller: str, mode: str, duration: float, namespace=D
 class Run:
     def __init__(self, scenario, controller: str, mode: str, out: Path, *, namespace=DEFAULT_NAMESPACE,
                  domain_id=None, duration=None, time_scale=1.0, progress=True, stall_timeout=10.0,
-                 allow_violations=False, composed=False, foxglove_port=0, diagnosis=None):
+                 allow_violations=False, composed=False, foxglove_port=0, diagnosis=None, record=True):
         self.foxglove_port = int(foxglove_port or 0)
+        #: start the recorder (False: the loop alone, as the bench measures it; no bag, no analysis)
+        self.record = bool(record)
         self.sc, self.controller, self.mode, self.out = scenario, controller, mode, Path(out)
         self.composed = bool(composed)
         from .core.fault_estimator import estimator_time_constants
@@ -414,6 +476,8 @@ class Run:
         self._plant_ended = False       # the plant reported its end: later WARNs are the shutdown's
         self._warned: dict = {}
         self._bar = None
+        #: (result, rundata) of the bag's analysis once a recorded run finished (the report reuses it)
+        self.analysis = None
 
     def _on_signal(self, signum, frame):
         self.interrupted = signal.Signals(signum).name
@@ -428,7 +492,7 @@ class Run:
         bag = out / "bag"
         if out.exists() and not out.is_dir():
             raise ConfigError(f"--out {out}: exists and is not a directory; give a run directory")
-        if bag.exists():
+        if bag.exists() and self.record:
             raise ConfigError(f"{bag} already exists; choose another --out (recorded runs are never overwritten)")
         try:
             (out / "params").mkdir(parents=True, exist_ok=True)
@@ -482,9 +546,10 @@ class Run:
         scen_file.write_text(Path(sc.source).read_text() if sc.source and Path(sc.source).is_file() else "")
         write_node_params(out / "params", sc, self.controller, self.mode, namespace=self.ns, duration=self.duration,
                           time_scale=self.time_scale, stall_timeout=self.stall_timeout,
-                          allow_violations=self.allow_violations, recorder_present=True, composed=self.composed,
+                          allow_violations=self.allow_violations, recorder_present=self.record, composed=self.composed,
                           diagnosis=self.diagnosis)
-        rec_params = write_recorder_params(out / "params" / "recorder.yaml", bag, self.ns, self.foxglove_port)
+        rec_params = write_recorder_params(out / "params" / "recorder.yaml", bag, self.ns, self.foxglove_port) \
+            if self.record else None
         info = run_description(sc, self.controller, self.mode, self.duration, self.ns, composed=self.composed,
                                domain_id=domain)
 
@@ -494,6 +559,7 @@ class Run:
         ex.add_node(node)
         clock = {"t": -1.0, "wall": None}
         player = SchedulePlayer(node, events)
+        status = StatusWatch(node)
 
         def on_clock(m):
             # play what is due at once: in lockstep the plant holds at each scheduled time until it arrives
@@ -513,11 +579,18 @@ class Run:
         wall_start = wall_end = None
         bar = None
         try:
-            self._start("recorder", rec_params, env)
-            if not wait_line(self.procs["recorder"], "recorder ready", 30.0, self):
-                if self.interrupted:
-                    raise self._interrupted("while starting")
-                raise RunError(self._died("recorder", "did not become ready"))
+            if self.record:
+                self._start("recorder", rec_params, env)
+                t_end = time.monotonic() + 30.0
+                while status.state(RECORDER_STATUS) != READY:   # its latched status: every subscription exists
+                    if self.interrupted:
+                        raise self._interrupted("while starting")
+                    rec = self.procs["recorder"]
+                    if not rec.alive() or time.monotonic() > t_end:
+                        raise RunError(self._died("recorder", _exit_text(rec.p.returncode) if not rec.alive() else
+                                                  f"did not report ready on {resolve(RECORDER_STATUS, self.ns)} "
+                                                  "within 30 s"))
+                    spin(0.05)
             if self.foxglove_port:
                 self._print(f"vtolft: Foxglove live view on ws://127.0.0.1:{self.foxglove_port} (Foxglove: Open "
                             "connection > Foxglove WebSocket; layout share/vtolft_ros/foxglove/vtolft.json)")
@@ -531,7 +604,7 @@ class Run:
                 self._start("plant_simulator", out / "params" / "plant_simulator.yaml", env)
             # wait until the plant and the recorder hear our inputs
             t_end = time.monotonic() + 30.0
-            while not player.matched(2):
+            while not player.matched(2 if self.record else 1):
                 self._check_alive()
                 if self.interrupted:
                     raise self._interrupted("while starting")
@@ -566,7 +639,11 @@ class Run:
                 if not plant.alive():
                     # the loop proper ended with the last /clock (not counting the plant's shutdown)
                     wall_end = clock_wall if wall_start else time.monotonic()
-                    end_info = _end_line(plant.text())
+                    # its end report, published (latched) before it exited: at most a spin away
+                    t_wait = time.monotonic() + 2.0
+                    while status.state(PLANT_STATUS) != ENDED and time.monotonic() < t_wait:
+                        spin(0.02)
+                    end_info = status.report(PLANT_STATUS) if status.state(PLANT_STATUS) == ENDED else {}
                     if end_info.get("cannot_keep_up") or plant.p.returncode == EXIT_CANNOT_KEEP_UP:
                         raise RunError(f"{self.plant_proc}: {end_info.get('end_reason', 'cannot keep up')}",
                                        exit_code=EXIT_CANNOT_KEEP_UP)
@@ -581,7 +658,8 @@ class Run:
                 if time.monotonic() - last_change > self.stall_timeout + 5.0:
                     raise RunError(f"the loop stalled: sim time stuck at {t:.3f} s for {self.stall_timeout + 5:g} s "
                                    f"(logs in {out / 'logs'})" + self._stopped_hint() + self._rejection_hints())
-            spin(1.0)   # let the recorder take in the last messages
+            if self.record:
+                spin(1.0)   # let the recorder take in the last messages
         except RunError as exc:
             failure = exc
         finally:
@@ -593,6 +671,11 @@ class Run:
                 rclpy.shutdown()
             except Exception:
                 pass
+        loop_wall = end_info.get("loop_wall_s")     # the plant's own measure of its loop (start to end)
+        if not loop_wall and wall_start and wall_end and wall_end > wall_start:
+            loop_wall = wall_end - wall_start
+        if not self.record:
+            return self._unrecorded_result(end_info, failure, loop_wall, domain)
         bag_state = finalise_bag(bag, t_reached=clock["t"] if clock["t"] >= 0 else None)
         info["end_reason"] = end_info.get("end_reason") or (f"failed: {failure}" if failure else "unknown")
         info["crashed"] = bool(end_info.get("crashed"))
@@ -609,10 +692,7 @@ class Run:
             if isinstance(failure, RunInterrupted):
                 raise RunInterrupted(msg, failure.signum)
             raise RunError(msg, exit_code=getattr(failure, "exit_code", 2))
-        summary = summarize_bag(bag, info)
-        loop_wall = end_info.get("loop_wall_s")     # the plant's own measure of its loop (start to end)
-        if not loop_wall and wall_start and wall_end and wall_end > wall_start:
-            loop_wall = wall_end - wall_start
+        summary, self.analysis = summarize_bag(bag, info)
         summary["real_time_factor"] = end_info.get("t", 0.0) / loop_wall if loop_wall else None
         summary["mode"] = self.mode
         summary["composed"] = self.composed
@@ -623,6 +703,20 @@ class Run:
         if not write_json(out / "summary.json", _jsonable(summary)):
             self._print(f"vtolft: warning: could not write {out / 'summary.json'} (disk full?)")
         return summary
+
+    def _unrecorded_result(self, end_info: dict, failure, loop_wall, domain) -> dict:
+        """The result of a run without the recorder: the plant's end report (nothing to analyse)."""
+        if failure is not None:
+            if isinstance(failure, RunInterrupted):
+                raise failure
+            raise RunError(str(failure), exit_code=getattr(failure, "exit_code", 2))
+        t = end_info.get("t")
+        return {"scenario": self.sc.name, "controller": self.controller, "duration_s": t,
+                "end_reason": end_info.get("end_reason"), "crashed": end_info.get("crashed") is not None,
+                "crash_reason": end_info.get("crashed"), "mode": self.mode, "composed": self.composed,
+                "domain_id": domain, "real_time_factor": t / loop_wall if t and loop_wall else None,
+                "inputs_rejected": self.rejection_summary(), "inputs_superseded": self.superseded_summary(),
+                "bag": None}
 
     def _check_alive(self, t: float | None = None):
         for name, p in self.procs.items():
@@ -838,16 +932,6 @@ def write_json(path: Path, data) -> bool:
         return False
 
 
-def _end_line(text: str) -> dict:
-    for line in reversed(text.splitlines()):
-        if line.startswith("VTOLFT_END "):
-            try:
-                return json.loads(line[len("VTOLFT_END "):])
-            except ValueError:
-                return {}
-    return {}
-
-
 def _jsonable(obj):
     return json_safe(obj)
 
@@ -857,12 +941,13 @@ SUMMARY_KEYS = ("scenario", "controller", "duration_s", "md_m", "sd_m", "rmse_m"
                 "crashed", "crash_reason", "end_reason", "per_axis", "mt_position_us", "mt_attitude_us")
 
 
-def summarize_bag(bag: Path, info: dict) -> dict:
+def summarize_bag(bag: Path, info: dict):
     """The `vtolft sim` summary of a recorded run: the numbers `vtolft analyze` computes from the same
-    bag (one implementation; ``info`` is the run description already written beside the bag)."""
+    bag (one implementation; ``info`` is the run description already written beside the bag), and the
+    analysis it came from, ``(result, rundata)``, for the report (each run is analysed once)."""
     from .analysis.analyze import Options, analyze_bag
-    result, _rd = analyze_bag(bag, Options(namespace=info.get("namespace", DEFAULT_NAMESPACE)))
-    return {k: result.get(k) for k in SUMMARY_KEYS}
+    result, rd = analyze_bag(bag, Options(namespace=info.get("namespace", DEFAULT_NAMESPACE)))
+    return {k: result.get(k) for k in SUMMARY_KEYS}, (result, rd)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -990,7 +1075,8 @@ def cmd_run(args) -> int:
     if not args.no_report:
         from .analysis import write_report
         try:
-            summary["report"] = str(write_report(summary["bag"], out / "report"))
+            result, rundata = run.analysis      # the analysis the summary came from: one pass per run
+            summary["report"] = str(write_report(summary["bag"], out / "report", result=result, rundata=rundata))
         except VtolftError as exc:   # the run and its bag stand; say why there is no report
             print(f"vtolft: warning: no report: {exc}", file=sys.stderr)
     print_summary(summary, args.json)

@@ -72,7 +72,77 @@ ALL_TOPICS = (ODOMETRY, GROUND_TRUTH, CLOCK, ATTITUDE_SETPOINT, THRUST_SETPOINT,
               ATTITUDE_ESTIMATE, Q_C_FILTERED, ROTOR_COMMAND, ROTOR_THRUST, DISTURBANCE_FORCE, DISTURBANCE_TORQUE, FAULT_IN, WIND_IN,
               FAULT_ACTIVE, WIND_ACTIVE, FAULT_ESTIMATE, DIAGNOSTICS)
 
+#: the run status of the processes (latched: reliable, transient local, keep last 1), what an
+#: orchestrator (``vtolft run``, the bench, a launch file's event handler, a script) waits for instead of
+#: reading logs. ``diagnostic_msgs/msg/DiagnosticStatus``: ``message`` the state in words, ``values``
+#: the fields of :data:`STATUS_FIELDS` (key ``state`` first; nested counters as ``superseded.<topic>``).
+#: Not recorded by ``vtolft run`` (the run's end is in ``vtolft_run.json`` beside the bag).
+RECORDER_STATUS = Topic("recorder/status", "diagnostic_msgs/msg/DiagnosticStatus", "recorder",
+                        "once, when every subscription exists",
+                        "state `ready` (values: topics, output): from then on every message of the recorded "
+                        "topics is taken; not recorded", latched=True)
+PLANT_STATUS = Topic("plant_simulator/status", "diagnostic_msgs/msg/DiagnosticStatus", "plant_simulator",
+                     "on change: `waiting`, `running`, `ended`",
+                     "the run's state; at the end (values): end_reason, t (s of sim time reached), crashed, "
+                     "exit_code, loop_wall_s (wall s of the loop proper), cannot_keep_up, superseded.<topic>, "
+                     "flood_periods.<topic>; not recorded", latched=True)
+STATUS_TOPICS = (RECORDER_STATUS, PLANT_STATUS)
+
+#: the status states
+READY, WAITING, RUNNING, ENDED = "ready", "waiting", "running", "ended"
+
+#: typed fields of a status message (any other key is text; ``superseded.*`` and ``flood_periods.*`` are counts)
+STATUS_FIELDS = {"state": str, "end_reason": str, "t": float, "crashed": str, "exit_code": int,
+                 "loop_wall_s": float, "cannot_keep_up": bool, "topics": int, "output": str}
+_COUNT_PREFIXES = ("superseded.", "flood_periods.")
+
 DEFAULT_NAMESPACE = "/vtol"
+
+
+def status_values(report: dict) -> list:
+    """A status report (flat fields, ``None`` for "none", nested ``{name: count}`` dicts) as the
+    ``(key, value)`` text pairs of a DiagnosticStatus: floats exact (``repr``), booleans ``true``/``false``,
+    None as the empty string, dict ``d`` under key ``k`` as ``k.<name>`` pairs."""
+    out = []
+    for k, v in report.items():
+        if isinstance(v, dict):
+            out.extend((f"{k}.{n}", str(int(c))) for n, c in sorted(v.items()))
+        elif v is None:
+            out.append((k, ""))
+        elif isinstance(v, bool):
+            out.append((k, "true" if v else "false"))
+        elif isinstance(v, float):
+            out.append((k, repr(v)))
+        else:
+            out.append((k, str(v)))
+    return out
+
+
+def parse_status(pairs) -> dict:
+    """The inverse of :func:`status_values` for the typed :data:`STATUS_FIELDS` (a value that does not
+    parse is kept as text; an empty one is None)."""
+    out: dict = {}
+    for k, v in pairs:
+        prefix = next((p for p in _COUNT_PREFIXES if k.startswith(p)), None)
+        if prefix is not None:
+            try:
+                out.setdefault(prefix[:-1], {})[k[len(prefix):]] = int(v)
+            except ValueError:
+                pass
+            continue
+        ty = STATUS_FIELDS.get(k, str)
+        if v == "" and ty is not str or (v == "" and k == "crashed"):
+            out[k] = None
+        elif ty is bool:
+            out[k] = v == "true"
+        elif ty in (int, float):
+            try:
+                out[k] = ty(v)
+            except ValueError:
+                out[k] = v
+        else:
+            out[k] = v
+    return out
 
 
 def resolve(topic: Topic, namespace: str = DEFAULT_NAMESPACE) -> str:
@@ -84,7 +154,7 @@ def resolve(topic: Topic, namespace: str = DEFAULT_NAMESPACE) -> str:
 
 def is_latched(name: str, namespace: str = DEFAULT_NAMESPACE) -> bool:
     """True if the absolute topic ``name`` is a latched contract topic (under ``namespace`` or any other)."""
-    for t in ALL_TOPICS:
+    for t in (*ALL_TOPICS, *STATUS_TOPICS):
         if t.latched and (name == resolve(t, namespace) or (not t.name.startswith("/") and name.endswith("/" + t.name))):
             return True
     return False
@@ -93,7 +163,7 @@ def is_latched(name: str, namespace: str = DEFAULT_NAMESPACE) -> bool:
 def markdown_table(namespace: str = DEFAULT_NAMESPACE) -> str:
     """The README's topic table (a test keeps the README in sync with this list)."""
     rows = ["| topic | type | publisher | rate | content, units, frame |", "|---|---|---|---|---|"]
-    for t in ALL_TOPICS:
+    for t in (*ALL_TOPICS, *STATUS_TOPICS):
         rate = f"{t.rate}; **latched**" if t.latched else t.rate
         rows.append(f"| `{resolve(t, namespace)}` | `{t.type}` | {t.publisher} | {rate} | {t.description} |")
     return "\n".join(rows)

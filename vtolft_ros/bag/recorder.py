@@ -51,7 +51,9 @@ A topic's channel is created when its first message arrives, with the QoS
 profiles its publishers offer at that moment (as rosbag2 does); topics that never received a
 message are added at the end with no offered profiles (``[]``).
 
-Prints ``recorder ready ...`` on stdout once every subscription exists. SIGINT/SIGTERM finish the
+Once every subscription exists it publishes state ``ready`` on the latched ``recorder/status``
+(``diagnostic_msgs/msg/DiagnosticStatus``, :data:`vtolft_ros.topics.RECORDER_STATUS`, under the node's
+namespace; what an orchestrator waits for) and logs ``recorder ready ...`` on stdout (for people). SIGINT/SIGTERM finish the
 bag (``.part`` renamed, ``metadata.yaml`` written), print per-topic counts and exit 0. SIGKILL
 leaves ``<name>_0.mcap.part`` readable by :mod:`vtolft_ros.bag.reader` (all but the last
 ``flush_interval``); :func:`vtolft_ros.bag.writer.write_metadata_from_mcap` turns it into a normal bag.
@@ -144,7 +146,7 @@ class RecorderNode:
         from rclpy.parameter import Parameter
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-        # publishes nothing: no /rosout, no parameter services (parameters come from --ros-args)
+        # publishes only its latched status: no /rosout, no parameter services (parameters come from --ros-args)
         self.node = Node("vtolft_recorder", enable_rosout=False, start_parameter_services=False)
         n = self.node
         n.declare_parameter("output", "")
@@ -213,6 +215,20 @@ class RecorderNode:
         for topic, cls in classes.items():
             q = latched_qos if contract.is_latched(topic, namespace) else qos
             self._subs.append(n.create_subscription(cls, topic, self._callback_for(topic, cls), q, raw=True))
+
+    def publish_ready(self) -> None:
+        """State ``ready`` on the latched ``recorder/status`` (reliable, transient local, keep last 1)."""
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         history=HistoryPolicy.KEEP_LAST, depth=1)
+        self._status_pub = self.node.create_publisher(DiagnosticStatus, contract.RECORDER_STATUS.name, qos)
+        values = contract.status_values({"state": contract.READY, "topics": len(self.topic_types),
+                                         "output": str(self.writer.path)})
+        self._status_pub.publish(DiagnosticStatus(
+            level=b"\x00", name="vtolft/recorder", hardware_id="vtolft_ros",
+            message=f"recording {len(self.topic_types)} topics to {self.writer.path}",
+            values=[KeyValue(key=k, value=v) for k, v in values]))
 
     def _start_foxglove(self, port: int) -> None:
         """Serve every recorded topic live over the Foxglove WebSocket protocol on 127.0.0.1:``port``.
@@ -402,6 +418,7 @@ def main(args: list[str] | None = None) -> int:
         sched = scheduling_from_env()
         if sched:
             print(f"recorder scheduling: {sched}", flush=True)
+        rec.publish_ready()
         print(f"recorder ready: {len(rec.topic_types)} topics -> {rec.writer.path}", flush=True)
         while not stop.done() and rclpy.ok():
             spinner.spin_once(_SPIN_TIMEOUT_S)

@@ -7,14 +7,15 @@ Step i publishes COUNT messages at RATE msg/s (aggregate) round-robin on the top
 ``PREFIX/s<i>/<kind>`` (kinds: Odometry, Vector3Stamped, QuaternionStamped, JointState, the loop's
 types), with the loop's QoS, so the bag's per-topic counts tell the loss of each step. It waits
 until every topic is matched (the recorder subscribed) before the first step and pauses 0.5 s
-between steps. Prints ``FLOOD_END {json}``: per step the target rate, the achieved rate, messages
-published and publish errors.
+between steps. Writes to ``--result`` (JSON; and logs ``FLOOD_END {json}``): per step the target
+rate, the achieved rate, messages published and publish errors.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -33,11 +34,20 @@ def _messages(C, t_ns):
             C.quaternion_stamped(t_ns, (1.0, 0.0, 0.0, 0.0)), C.joint_state(t_ns, effort=(4.0, 4.0, 4.0, 4.0))]
 
 
+def _write(path, out: dict):
+    print("FLOOD_END " + json.dumps(out), flush=True)     # the log, for people
+    if path:
+        with open(path + ".tmp", "w") as fh:
+            json.dump(out, fh)
+        os.replace(path + ".tmp", path)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m vtolft_ros.bench.flood")
     ap.add_argument("--prefix", default="/bench")
     ap.add_argument("--step", action="append", required=True, help="RATE:COUNT (repeatable, in order)")
     ap.add_argument("--timeout", type=float, default=30.0, help="s to wait for the recorder to subscribe")
+    ap.add_argument("--result", help="JSON file to write the result to")
     a = ap.parse_args(argv)
     steps = [(float(s.split(":")[0]), int(s.split(":")[1])) for s in a.step]
 
@@ -59,7 +69,7 @@ def main(argv=None) -> int:
         while not all(p.get_subscription_count() >= 1 for ps in pubs for p in ps):
             if time.monotonic() > end:
                 out["error"] = "the recorder did not subscribe to every topic"
-                print("FLOOD_END " + json.dumps(out), flush=True)
+                _write(a.result, out)
                 return 3
             time.sleep(0.05)
         time.sleep(0.3)
@@ -89,7 +99,7 @@ def main(argv=None) -> int:
             out["steps"].append({"rate_target": rate, "published": sent, "errors": errors, "wall_s": wall,
                                  "rate_achieved": sent / wall if wall > 0 else None})
             time.sleep(0.5)
-        print("FLOOD_END " + json.dumps(out), flush=True)
+        _write(a.result, out)
         return 0
     finally:
         node.destroy_node()

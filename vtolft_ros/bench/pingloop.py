@@ -8,8 +8,8 @@ one ROS domain):
     Ticks at the plant rate (600 Hz sim). On every position (120 Hz) or attitude (200 Hz) tick it
     publishes a stamped ``nav_msgs/Odometry`` on ``odometry`` (and ``/clock`` every ``--clock-div``
     ticks, 15 = 40 Hz as the lockstep plant does); on attitude ticks it waits for the ``rotor_thrust_cmd`` JointState
-    stamped with that tick before going on. Prints ``PING_END {json}`` (sim time, wall time of the
-    loop proper, real-time factor) and exits.
+    stamped with that tick before going on. Writes its result (sim time, wall time of the loop proper,
+    real-time factor) to ``--result`` (JSON), logs it (``PING_END {json}``) and exits.
 ``pos``
     On odometry stamped on a 120 Hz tick, replies with ``attitude_setpoint`` (QuaternionStamped) and
     ``thrust_setpoint`` (Vector3Stamped) of the same stamp.
@@ -18,7 +18,7 @@ one ROS domain):
     <= t, then replies with ``rotor_thrust_cmd`` (JointState, 4 efforts) stamped t.
 ``timers``
     Bare steady-clock timers at ``--rate`` Hz (default 120 and 200) for ``--duration`` wall s, on
-    the same executor: prints ``TIMERS_END {rate: [wall marks]}`` (the realtime jitter floor).
+    the same executor: writes ``{rate: [wall marks]}`` to ``--result`` (the realtime jitter floor).
 ``observe``
     Records the wall arrival time and the stamp of each message on the given topics (realtime
     period jitter as seen by a subscriber; /clock progress); on SIGINT/SIGTERM writes them to
@@ -40,6 +40,7 @@ inputs only once its outputs are matched) as the nodes; the values are constants
 from __future__ import annotations
 
 import argparse
+import os
 import json
 import math
 import signal
@@ -161,8 +162,9 @@ class PlantLike(_Base):
         self.t1 = time.perf_counter()
         sim = self.n_ticks * self.dt
         wall = self.t1 - self.t0
-        print("PING_END " + json.dumps({"t": sim, "wall_s": wall, "real_time_factor": sim / wall if wall > 0 else None,
-                                        "ticks": self.n_ticks, "window": [self.t0, self.t1, sim]}), flush=True)
+        self.result = {"t": sim, "wall_s": wall, "real_time_factor": sim / wall if wall > 0 else None,
+                       "ticks": self.n_ticks, "window": [self.t0, self.t1, sim]}
+        print("PING_END " + json.dumps(self.result), flush=True)
         if self.future is not None and not self.future.done():
             self.future.set_result(True)
 
@@ -311,7 +313,7 @@ class Timers(_Base):
         self.future = None
 
     def _done(self):
-        print("TIMERS_END " + json.dumps(self.marks), flush=True)
+        self.result = self.marks
         if self.future is not None and not self.future.done():
             self.future.set_result(True)
 
@@ -327,7 +329,8 @@ def main(argv=None) -> int:
     ap.add_argument("--subscribers", type=int, default=2, help="plant: odometry subscribers to wait for (3: a "
                     "recorder beside the two controller-likes)")
     ap.add_argument("--topic", action="append", default=[], help="observe: TOPIC:pkg/msg/Type (repeatable)")
-    ap.add_argument("--result", help="observe: JSON file to write the arrival times to")
+    ap.add_argument("--result", help="JSON file to write the result to (plant: the loop's figures; observe: the "
+                    "arrival times; timers: the timer marks)")
     ap.add_argument("--timeout", type=float, default=120.0, help="wall seconds after which to give up")
     a = ap.parse_args(argv)
 
@@ -358,9 +361,11 @@ def main(argv=None) -> int:
                 print(f"pingloop {a.role}: timed out after {a.timeout:g} s", file=sys.stderr, flush=True)
                 code = 3
                 break
-        if a.role == "observe" and a.result:
-            with open(a.result, "w") as fh:
-                json.dump(obj.arrivals, fh)
+        result = obj.arrivals if a.role == "observe" else getattr(obj, "result", None)
+        if a.result and result is not None:
+            with open(a.result + ".tmp", "w") as fh:
+                json.dump(result, fh)
+            os.replace(a.result + ".tmp", a.result)
     finally:
         obj.node.destroy_node()
         try:

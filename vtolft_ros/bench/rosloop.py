@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..core.schedule import schedule_plan
 from ..errors import RunError
-from ..orchestrate import MODULES, NODES, DomainLease, Proc, Run, wait_line, ament_env, node_command, write_params
-from ..topics import ALL_TOPICS, DEFAULT_NAMESPACE, resolve
+from ..orchestrate import (MODULES, NODES, DomainLease, Listener, Proc, Run, ament_env, node_command,
+                           write_recorder_params)
+from ..topics import DEFAULT_NAMESPACE, READY, RECORDER_STATUS
 
 NS = DEFAULT_NAMESPACE
 LOCKSTEP_SCENARIO = "case2"
@@ -46,14 +46,36 @@ def _py(module: str) -> list:
     return [sys.executable, "-m", module]
 
 
-def _end_json(text: str, tag: str) -> dict:
-    for line in reversed(text.splitlines()):
-        if line.startswith(tag + " "):
-            try:
-                return json.loads(line[len(tag) + 1:])
-            except ValueError:
-                return {}
-    return {}
+def _result(path: Path) -> dict:
+    """The JSON result file a bench process wrote at its end ({} if it wrote none)."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _wait_subscribed(domain: int, node_name: str, topics: list, proc: Proc, timeout: float) -> bool:
+    """Wait (through the ROS graph) until ``node_name`` subscribes to every topic; False if ``proc`` died."""
+    ls = Listener(domain, name="bench_listener")
+    try:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and proc.alive():
+            if all(any(i.node_name == node_name for i in ls.node.get_subscriptions_info_by_topic(t)) for t in topics):
+                return True
+            ls.spin(0.05)
+        return False
+    finally:
+        ls.close()
+
+
+def _wait_recorder(domain: int, rec: Proc, namespace: str = "/"):
+    """Wait for the recorder's latched ``ready`` status (every subscription exists)."""
+    ls = Listener(domain, namespace, name="bench_listener")
+    try:
+        if not ls.wait_state(RECORDER_STATUS, READY, rec, 30.0):
+            raise RunError(f"recorder did not report ready: {rec.tail()}")
+    finally:
+        ls.close()
 
 
 def _wait_exit(proc: Proc, timeout: float):
@@ -68,7 +90,8 @@ def _observer(name: str, topics: list, result: Path, env: dict, logdir: Path) ->
     for t in topics:
         cmd += ["--topic", t]
     p = Proc(name, cmd, logdir / f"{name}.log", env)
-    if not wait_line(p, "observer ready", 30.0):
+    if not _wait_subscribed(int(env["ROS_DOMAIN_ID"]), "bench_observer", [t.partition(":")[0] for t in topics], p,
+                            30.0):
         p.stop()
         raise RunError(f"bench observer did not start: {p.tail()}")
     return p
@@ -91,9 +114,11 @@ def _rtf(window):
 # lockstep: the real loop through vtolft run (with the recorder)
 
 def lockstep_run(work: Path, duration: float, controller: str = "proposed", scenario: str = LOCKSTEP_SCENARIO,
-                 composed: bool = True) -> dict:
-    """``vtolft run`` in lockstep (recorder included; ``composed``: the default, the ``loop`` executable,
-    else ``--no-composed``, one process per node); RTF from its summary and from /clock arrivals."""
+                 composed: bool = True, record: bool = True) -> dict:
+    """``vtolft run`` in lockstep (:class:`vtolft_ros.orchestrate.Run`, the real executables: ``composed``,
+    the default, the ``loop`` executable, else ``--no-composed``, one process per node); ``record``: with
+    the recorder as users run it, else the loop alone (no recorder, no fault_estimator: no bag). RTF from
+    the plant's end report and from the /clock arrivals at an observer process."""
     from ..core.scenario import load_scenario
     sc = load_scenario(scenario)
     lease = DomainLease()
@@ -104,134 +129,35 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
     t0 = time.perf_counter()
     try:
         summary = Run(sc, controller, "lockstep", work / "run", duration=duration, progress=False,
-                      domain_id=lease.id, composed=composed).execute()
+                      domain_id=lease.id, composed=composed, record=record,
+                      diagnosis=None if record else False).execute()
     finally:
         obs.stop(signal.SIGINT, 10.0)
         lease.release()
     total = time.perf_counter() - t0
-    arrivals = json.loads(obs_file.read_text()) if obs_file.exists() else {}
+    arrivals = _result(obs_file)
     window = _clock_window(arrivals)
     bag_loss = None
-    try:
-        meta = yaml.safe_load((Path(summary["bag"]) / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-        bag_loss = _bag_loss({t["topic_metadata"]["name"]: t["message_count"]
-                              for t in meta["topics_with_message_count"]}, duration)
-    except (OSError, KeyError, TypeError, ValueError):
-        pass
+    if record:
+        try:
+            meta = yaml.safe_load((Path(summary["bag"]) / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+            bag_loss = _bag_loss({t["topic_metadata"]["name"]: t["message_count"]
+                                  for t in meta["topics_with_message_count"]}, duration)
+        except (OSError, KeyError, TypeError, ValueError):
+            pass
     return {"scenario": scenario, "controller": controller, "duration_s": summary.get("duration_s"),
-            "bag_loss": bag_loss, "composed": summary.get("composed"),
+            "bag_loss": bag_loss, "composed": summary.get("composed"), "recorder": record,
             "real_time_factor_summary": summary.get("real_time_factor"),
             "real_time_factor": _rtf(window) or summary.get("real_time_factor"), "window": window,
             "wall_total_s": total, "end_reason": summary.get("end_reason"),
             "mt_position_us": summary.get("mt_position_us"), "mt_attitude_us": summary.get("mt_attitude_us")}
 
 
-# -------------------------------------------------------------------------------------------------
-# lockstep without the recorder: the three node processes and a minimal orchestrator here
-
-def _write_node_params(sc, controller, duration, pdir: Path, recorder: bool) -> dict:
-    events, barriers = schedule_plan(sc)
-    common = {"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name, "controller": controller,
-              "mode": "lockstep", "use_sim_time": True, "recorder_present": recorder}
-    files = {}
-    for n in NODES:
-        extra = dict(common)
-        if n == "plant_simulator":
-            extra.update(duration=float(duration), wait_subscribers=2, stall_timeout=10.0, time_scale=1.0,
-                         input_barriers=[float(t) for t, _ in barriers] or [-1.0],
-                         input_barrier_counts=[int(c) for _, c in barriers] or [0])
-        files[n] = pdir / f"{n}.yaml"
-        write_params(files[n], n, sc.params, extra)
-    return files
-
-
-def _loop_params(files: dict, pdir: Path) -> Path:
-    """One params file for the ``loop`` executable: each node's parameters in its own section."""
-    merged = {f"{NS}/{n}": yaml.safe_load(f.read_text())["/**"] for n, f in files.items()}
-    out = pdir / "loop.yaml"
-    out.write_text(yaml.safe_dump(merged, sort_keys=False))
-    return out
-
-
 def lockstep_no_recorder(work: Path, duration: float, controller: str = "proposed",
                          scenario: str = LOCKSTEP_SCENARIO, composed: bool = False) -> dict:
-    """The loop without the recorder: the three node processes, or (``composed``) the ``loop``
-    executable, started and fed the schedule by a minimal orchestrator in this process."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-    from rosgraph_msgs.msg import Clock
-    from ..core.scenario import load_scenario
-    from ..nodes.common import LOOP_QOS, make_executor
-    from ..nodes.scenario_player import SchedulePlayer
-
-    sc = load_scenario(scenario)
-    events, _ = schedule_plan(sc)
-    (work / "params").mkdir(parents=True, exist_ok=True)
-    (work / "logs").mkdir(parents=True, exist_ok=True)
-    files = _write_node_params(sc, controller, duration, work / "params", recorder=False)
-    lease = DomainLease()
-    env = _env(lease.id)
-    for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH"):
-        os.environ[k] = env[k]
-    rclpy.init(domain_id=lease.id, signal_handler_options=SignalHandlerOptions.NO)
-    procs = {}
-    st = {"t": -1.0, "first": None, "last": None}
-    try:
-        node = rclpy.create_node("bench_orchestrator", namespace=NS, enable_rosout=False)
-        ex = make_executor()
-        ex.add_node(node)
-        player = SchedulePlayer(node, events)
-
-        def pump():
-            # as vtolft run: the t = 0 inputs go out as soon as the plant hears us (no /clock needed:
-            # the plant's one /clock at a barrier may precede our subscription's match)
-            if player.matched():
-                player.play(st["t"])
-
-        def on_clock(m):
-            now = time.perf_counter()
-            t = m.clock.sec + m.clock.nanosec * 1e-9
-            if st["first"] is None:
-                st["first"] = (t, now)
-            st["last"] = (t, now)
-            st["t"] = t
-            pump()
-        node.create_subscription(Clock, "/clock", on_clock, LOOP_QOS)
-        fut = rclpy.task.Future()
-        if composed:
-            cmd = node_command("loop") + ["--ros-args", "--params-file", str(_loop_params(files, work / "params")),
-                                          "-r", f"__ns:={NS}"]
-            procs["loop"] = Proc("loop", cmd, work / "logs" / "loop.log", env)
-        else:
-            for n in NODES:
-                cmd = node_command(n) + ["--ros-args", "--params-file", str(files[n]), "-r", f"__ns:={NS}"]
-                procs[n] = Proc(n, cmd, work / "logs" / f"{n}.log", env)
-        end = time.monotonic() + 30.0
-        while not player.matched():
-            ex.spin_until_future_complete(fut, timeout_sec=0.05)
-            if time.monotonic() > end or any(not p.alive() for p in procs.values()):
-                raise RunError("lockstep (no recorder): nodes did not connect; logs in " + str(work / "logs"))
-        plant = procs["loop" if composed else "plant_simulator"]
-        deadline = time.monotonic() + 60.0 + 10.0 * duration
-        while plant.alive():
-            pump()
-            ex.spin_until_future_complete(fut, timeout_sec=0.02)
-            if time.monotonic() > deadline:
-                raise RunError("lockstep (no recorder): the loop did not finish; logs in " + str(work / "logs"))
-        end_info = _end_json(plant.text(), "VTOLFT_END")
-    finally:
-        for n in ("loop", "plant_simulator", "position_controller", "attitude_controller"):
-            if n in procs:
-                procs[n].stop(signal.SIGINT, 5.0)
-        try:
-            rclpy.shutdown()
-        except Exception:
-            pass
-        lease.release()
-    first, last = st["first"], st["last"]
-    window = [first[1], last[1], last[0] - first[0]] if first and last and last[1] > first[1] else None
-    return {"scenario": scenario, "controller": controller, "duration_s": end_info.get("t"), "composed": composed,
-            "end_reason": end_info.get("end_reason"), "real_time_factor": _rtf(window), "window": window}
+    """The loop without the recorder (the three node processes, or ``composed``: the ``loop`` executable),
+    started by the same orchestrator as ``vtolft run``."""
+    return lockstep_run(work, duration, controller, scenario, composed, record=False)
 
 
 # -------------------------------------------------------------------------------------------------
@@ -248,23 +174,20 @@ def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: 
     rec = None
     try:
         if recorder:
-            rfile = work / "recorder.yaml"
-            rfile.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
-                "output": str(work / "bag"), "topics": [resolve(t, NS) for t in ALL_TOPICS],
-                "types": [t.type for t in ALL_TOPICS], "use_sim_time": True, "qos_depth": 0}}}))
+            rfile = write_recorder_params(work / "recorder.yaml", work / "bag", NS)
             rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(rfile), "-r",
                                                               f"__ns:={NS}"], logs / "recorder.log", env)
-            if not wait_line(rec, "recorder ready", 30.0):
-                raise RunError(f"recorder did not start: {rec.tail()}")
+            _wait_recorder(lease.id, rec, NS)
+        result = work / f"ping_{pattern}.json"
         for role in ("pos", "att", "plant"):
             cmd = _py("vtolft_ros.bench.pingloop") + [role, "--ns", NS, "--duration", str(duration),
                                                       "--pattern", pattern, "--timeout", str(60 + 10 * duration)]
-            if role == "plant" and recorder:
-                cmd += ["--subscribers", "3"]
+            if role == "plant":
+                cmd += ["--result", str(result)] + (["--subscribers", "3"] if recorder else [])
             procs[role] = Proc(f"ping_{role}", cmd, logs / f"ping_{pattern}_{role}.log", env)
         if not _wait_exit(procs["plant"], 90.0 + 10.0 * duration):
             raise RunError(f"bare ping loop ({pattern}) did not finish: {procs['plant'].tail()}")
-        res = _end_json(procs["plant"].text(), "PING_END")
+        res = _result(result)
         if not res:
             raise RunError(f"bare ping loop ({pattern}) failed: {procs['plant'].tail()}")
         if rec is not None:
@@ -404,12 +327,13 @@ def bare_timers(work: Path, duration: float, rates) -> dict:
     out = {}
     try:
         for r in rates:
-            cmd = _py("vtolft_ros.bench.pingloop") + ["timers", "--duration", str(duration), "--rate", str(r)]
+            cmd = _py("vtolft_ros.bench.pingloop") + ["timers", "--duration", str(duration), "--rate", str(r),
+                                                      "--result", str(work / f"timers_{r:g}.json")]
             procs[r] = Proc(f"timers_{r:g}", cmd, work / "logs" / f"timers_{r:g}.log", env)
         for r, p in procs.items():
             if not _wait_exit(p, 60.0 + duration):
                 raise RunError(f"bare timers did not finish: {p.tail()}")
-            marks = _end_json(p.text(), "TIMERS_END").get(f"{float(r):g}", [])
+            marks = _result(work / f"timers_{r:g}.json").get(f"{float(r):g}", [])
             out[f"{float(r):g}"] = _period_stats([(w, 0.0) for w in marks], 1.0 / r)
     finally:
         for p in procs.values():
@@ -518,21 +442,18 @@ def bench_recorder(work: Path, quick: bool) -> dict:
     bag = work / "recorder_bag"
     logs = work / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    pfile = work / "recorder.yaml"
-    pfile.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
-        "output": str(bag), "topics": [t for t, _ in tops], "types": [ty for _, ty in tops], "qos_depth": 0}}}))
+    pfile = write_recorder_params(work / "recorder.yaml", bag, topics=tops, use_sim_time=False)
     rec = fl = None
     try:
         rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(pfile)],
                    logs / "recorder.log", env)
-        if not wait_line(rec, "recorder ready", 30.0):
-            raise RunError(f"recorder did not start: {rec.tail()}")
-        cmd = _py("vtolft_ros.bench.flood") + ["--prefix", "/bench"]
+        _wait_recorder(lease.id, rec)
+        cmd = _py("vtolft_ros.bench.flood") + ["--prefix", "/bench", "--result", str(work / "flood.json")]
         cmd += [x for r, c in steps for x in ("--step", f"{r}:{c}")]
         fl = Proc("flood", cmd, logs / "flood.log", env)
         if not _wait_exit(fl, 60.0 + sum(c / r + 1.0 for r, c in steps)):
             raise RunError(f"flood publisher did not finish: {fl.tail()}")
-        pub = _end_json(fl.text(), "FLOOD_END")
+        pub = _result(work / "flood.json")
         if not pub.get("steps"):
             raise RunError(f"flood publisher failed: {fl.tail()}")
         # let the recorder drain: wait until the bag stops growing for 1.5 s (its flush interval is 0.5 s)

@@ -319,13 +319,14 @@ def resolve_namespace(node: Node, name: str) -> str:
     return node.resolve_topic_name(name)
 
 
-def make_executor():
+def make_executor(context=None):
+    """The nodes' executor (EventsExecutor where rclpy has it) on ``context`` (default: the global one)."""
     try:
         from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
+        return EventsExecutor(context=context)
     except Exception:  # pragma: no cover - older rclpy
         from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
 
 
 class Stopper:

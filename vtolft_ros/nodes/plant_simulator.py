@@ -24,8 +24,11 @@ tick have arrived. Optional input barriers (``input_barriers`` times with cumula
 messages for that time have arrived, so scheduled inputs act at exactly the scheduled step.
 realtime: paced to the wall clock (``time_scale`` x), holding the latest rotor command.
 
-When the run ends (duration reached, crash, divergence, stall) it prints one line
-``VTOLFT_END {json}`` on stdout and exits (status 0; 4 for a stall).
+Its run state is on the latched ``plant_simulator/status`` (``diagnostic_msgs/msg/DiagnosticStatus``,
+:data:`vtolft_ros.topics.PLANT_STATUS`): ``waiting`` (for its subscribers), ``running``, and, when the run
+ends (duration reached, crash, divergence, stall), ``ended`` with the end report (end_reason, t,
+crashed, exit_code, loop_wall_s, ...): what an orchestrator waits for. The same report is logged for
+people (one line ``VTOLFT_END {json}`` on stdout); then the node exits (status 0; 4 for a stall).
 
 Inputs are validated (:mod:`vtolft_ros.nodes.guard`): a rejected rotor command, fault or wind is
 counted (``/diagnostics``, level WARN for the period), warned about (throttled) and ignored; the
@@ -44,7 +47,7 @@ import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
@@ -60,6 +63,7 @@ from ..core.sensors import SensorModel, sensors_from_spec
 from ..core.loop_schedule import LoopSchedule, clock_divisor, loop_divisors
 from ..core.wind import WindField
 from ..errors import ConfigError
+from .. import topics as T
 from .. import wire as O
 from ..wire import CdrError, parse_reference
 from . import convert as C
@@ -199,6 +203,10 @@ class PlantSimulatorNode(VtolftNode):
         self.pub_fault = safe_publisher(self, JointState, "fault_active", LATCHED_QOS, self.stall_timeout)
         self.pub_wind = pub(Vector3Stamped, "wind_active")
         self.pub_diag = pub(DiagnosticArray, "/diagnostics")
+        # the run state, latched (never blocks: keep last 1); the orchestrator waits for "ended"
+        self.pub_status = self.create_publisher(DiagnosticStatus, T.PLANT_STATUS.name, LATCHED_QOS)
+        self.end_report = None
+        self.publish_status(T.WAITING, "waiting for the controllers' (and the recorder's) subscriptions")
         subscribe_fast(self, JointState, "rotor_thrust_cmd", self.on_cmd)
         # user inputs: raw, O(1) callbacks (a flood cannot starve the rotor commands); an unmarked message
         # waits for the next plant step, where only the latest one is decoded and used
@@ -344,6 +352,7 @@ class PlantSimulatorNode(VtolftNode):
         self._start_timer.cancel()
         self._last_progress = (time.monotonic(), 0)
         self.get_logger().info("starting")
+        self.publish_status(T.RUNNING, f"running: {self.mode}, duration {self.duration:g} s")
         if self.mode == "lockstep":
             self.run_ticks()
         else:
@@ -566,6 +575,13 @@ class PlantSimulatorNode(VtolftNode):
             t.join(timeout=5.0)
         self.flush_outputs()
 
+    def publish_status(self, state: str, message: str, report: dict | None = None, level: int = 0):
+        """The latched run status (:data:`vtolft_ros.topics.PLANT_STATUS`)."""
+        values = T.status_values({"state": state, **(report or {})})
+        self.pub_status.publish(DiagnosticStatus(
+            level=bytes([level]) if isinstance(level, int) else level, name="vtolft/plant_simulator",
+            message=message, hardware_id="vtolft_ros", values=[KeyValue(key=k, value=v) for k, v in values]))
+
     def end(self, reason: str, code: int = 0):
         if self.finished:
             return
@@ -584,10 +600,12 @@ class PlantSimulatorNode(VtolftNode):
         except PublishBlocked:
             pass   # the reason already says a subscriber stopped taking messages
         wall = time.perf_counter() - self.loop_wall0 if self.loop_wall0 is not None else None
-        print("VTOLFT_END " + json.dumps({"end_reason": reason, "t": t, "crashed": self.plant.crashed,
-                                          "loop_wall_s": wall, "cannot_keep_up": code == CANNOT_KEEP_UP,
-                                          "superseded": dict(self.guard.superseded),
-                                          "flood_periods": dict(self.guard.flood_periods)}), flush=True)
+        self.end_report = {"end_reason": reason, "t": t, "crashed": self.plant.crashed, "exit_code": code,
+                           "loop_wall_s": wall, "cannot_keep_up": code == CANNOT_KEEP_UP,
+                           "superseded": dict(self.guard.superseded),
+                           "flood_periods": dict(self.guard.flood_periods)}
+        self.publish_status(T.ENDED, reason, self.end_report, level)
+        print("VTOLFT_END " + json.dumps(self.end_report), flush=True)     # the log, for people
         if code:
             self.get_logger().error(reason)
         fut = getattr(self, "finish_future", None)
