@@ -239,8 +239,8 @@ def bench_lockstep(work: Path, quick: bool) -> dict:
         "ros_processes: vtolft run --no-composed (one process per node, recorder); real_time_factor from the "
         "/clock arrivals at an observer process over the loop proper, real_time_factor_summary is the run "
         "summary's; ros_no_recorder: the three node processes without the recorder, composed: the loop "
-        "executable without the recorder (a minimal orchestrator in the bench process plays the schedule for "
-        "both). cpu: CPU time of every process over the loop window, per simulated second, and the cores the "
+        "executable without the recorder (both started by vtolft run's orchestrator, orchestrate.Run, with "
+        "record=False: no recorder, no fault_estimator, no bag). cpu: CPU time of every process over the loop window, per simulated second, and the cores the "
         "rest of the machine used meanwhile."]}
 
     from .cpu import CpuSampler
