@@ -126,3 +126,15 @@ def test_bare_ping_loop_runs(tmp_path):
     from vtolft_ros.bench.rosloop import ping_loop
     r = ping_loop(tmp_path, 1.0, "full")
     assert r["ticks"] == 600 and r["t"] == pytest.approx(1.0) and r["real_time_factor"] > 0
+
+
+@pytest.mark.slow
+def test_lockstep_without_the_recorder_runs_the_loop_executable_through_the_run_orchestrator(tmp_path):
+    """The bench's no-recorder lockstep figure comes from orchestrate.Run and the `loop` executable users
+    run (no second orchestrator): the run completes from the plant's status report, and writes no bag."""
+    from vtolft_ros.bench.rosloop import lockstep_no_recorder
+    r = lockstep_no_recorder(tmp_path, 1.0, composed=True)
+    assert r["end_reason"] == "completed" and r["duration_s"] == pytest.approx(1.0), r
+    assert r["composed"] is True and r["recorder"] is False and r["real_time_factor"] > 0
+    assert not (tmp_path / "run" / "bag").exists()
+    assert (tmp_path / "run" / "logs" / "loop.log").is_file() and not (tmp_path / "run" / "logs" / "recorder.log").exists()

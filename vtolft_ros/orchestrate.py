@@ -648,7 +648,9 @@ class Run:
                         raise RunError(f"{self.plant_proc}: {end_info.get('end_reason', 'cannot keep up')}",
                                        exit_code=EXIT_CANNOT_KEEP_UP)
                     if plant.p.returncode != 0 or not end_info:
-                        reason = end_info.get("end_reason") or _exit_text(plant.p.returncode)
+                        reason = end_info.get("end_reason") or _exit_text(plant.p.returncode) + (
+                            f" without reporting its end on {resolve(PLANT_STATUS, self.ns)}"
+                            if plant.p.returncode == 0 else "")
                         raise RunError(self._died(self.plant_proc, reason) + self._stopped_hint()
                                        + self._rejection_hints())
                     break
