@@ -359,8 +359,12 @@ def test_d13_realtime_loop_that_cannot_keep_up_ends_with_exit_5(nodes, capsys):
     n.realtime_loop()
     out = capsys.readouterr().out
     assert CANNOT_KEEP_UP == 5 and n.exit_code == 5
-    end = json.loads(out.split("VTOLFT_END ", 1)[1].splitlines()[0])
+    # the end report the orchestrator reads (the latched plant_simulator/status), and the log line for people
+    from vtolft_ros.topics import ENDED, parse_status
+    end = parse_status((kv.key, kv.value) for kv in n.pub_status.msgs[-1].values)
+    assert end["state"] == ENDED and end["exit_code"] == 5
     assert end["cannot_keep_up"] and end["end_reason"].startswith("cannot keep up")
+    assert json.loads(out.split("VTOLFT_END ", 1)[1].splitlines()[0]) == n.end_report
 
 
 # ------------------------------------------------------------------------------------------------

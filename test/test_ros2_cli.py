@@ -190,6 +190,13 @@ def test_param_set_refused_with_the_reason_and_accepted_when_valid(live_run):
     assert "Set parameter successful" in accepted.stdout, accepted.stdout
 
 
+def test_topic_echo_shows_the_plants_latched_status(live_run):
+    """The run status the orchestrator waits for is an ordinary latched topic a user can echo."""
+    require_alive(live_run)
+    out = ros2("topic", "echo", "--once", f"{NS}/plant_simulator/status", timeout=60).stdout
+    assert "key: state" in out and "value: running" in out and "vtolft/plant_simulator" in out, out
+
+
 def test_param_dump_loads_back_as_a_params_file(live_run, tmp_path):
     """`ros2 param dump` of the running position controller (alpha_p = 0.3 from `vtolft run -p`, not
     the scenario's 0.25) starts `ros2 run vtolft_ros position_controller --ros-args --params-file` (in
