@@ -75,8 +75,13 @@ from vtolft_ros.wire import STAMP
 __all__ = ["main", "RecorderNode", "TakeAllSpinner", "qos_profiles_yaml_from_endpoints"]
 
 _SPIN_TIMEOUT_S = 0.1
-#: most queued messages one callback takes from its subscription (then the executor serves the others)
-_DRAIN_MAX = 1000
+#: most messages one wake-up of the spinner takes from one subscription (then the main loop flushes and
+#: checks for a signal)
+_DRAIN_MAX = 5000
+
+
+def _arrival_order(entry: tuple) -> tuple:
+    return entry[0], entry[1]
 #: with sim time, a stamped message whose header stamp is within this of the last /clock (ahead: the sim
 #: advanced between two /clock messages, lockstep sends /clock at 40 Hz; behind: the recorder lags the loop,
 #: e.g. behind the composed lockstep loop) is logged at its stamp
@@ -317,8 +322,9 @@ class RecorderNode:
 
 
 class TakeAllSpinner:
-    """The recorder's executor: wait on the node's subscriptions, then take *everything* queued on each
-    ready one (up to ``_DRAIN_MAX`` per wake-up), with its message info.
+    """The recorder's executor: wait on the node's subscriptions, take *everything* queued on all of them
+    (up to ``_DRAIN_MAX`` per subscription and wake-up) with the message info, and hand it to the
+    callbacks in the order the middleware received it.
 
     rclpy's EventsExecutor cannot pass the message info (the send timestamps) to raw subscriptions
     (``SystemError``), and its SingleThreadedExecutor runs one callback per wake-up through its task
@@ -358,29 +364,35 @@ class TakeAllSpinner:
                 ws.add_subscription(sub.handle)
             ws.wait(max(int(timeout_s * 1e9), 0))
             ready = set(ws.get_ready_entities("subscription"))
-        taken = 0
+        if not ready:
+            return 0
+        # everything queued, then handled in the order the middleware received it (its receive timestamp):
+        # the node's /clock (the time source, one of these subscriptions) advances with the data it stamps,
+        # whatever the backlog of each topic
+        batch: list[tuple[int, int, Any, Any, Any]] = []
         for sub in subs:
-            if sub.handle.pointer in ready:
-                taken += self._take_all(sub)
-        return taken
+            self._take(sub, batch)
+        batch.sort(key=_arrival_order)
+        for _recv, _n, sub, msg, info in batch:
+            if sub.raw:      # the recorder's own subscriptions take (data, info); the time source takes msg
+                sub.callback(msg, info)
+            else:
+                sub.callback(msg)
+        return len(batch)
 
     @staticmethod
-    def _take_all(sub: Any) -> int:
-        handle, msg_type, raw, callback = sub.handle, sub.msg_type, sub.raw, sub.callback
-        with_info = raw       # the recorder's own subscriptions take (data, info); the time source takes msg
-        for n in range(_DRAIN_MAX):
+    def _take(sub: Any, batch: list) -> None:
+        handle, msg_type, raw = sub.handle, sub.msg_type, sub.raw
+        for _ in range(_DRAIN_MAX):
             try:
                 with handle:
                     got = handle.take_message(msg_type, raw)
             except Exception:   # destroyed meanwhile (finish)
-                return n
+                return
             if got is None:
-                return n
-            if with_info:
-                callback(got[0], got[1])
-            else:
-                callback(got[0])
-        return _DRAIN_MAX
+                return
+            info = got[1]
+            batch.append(((info.get("received_timestamp") or 0) if info else 0, len(batch), sub, got[0], info))
 
 
 def _close_quietly(rec: RecorderNode | None) -> None:
