@@ -388,7 +388,9 @@ def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, names
     duration = sc.duration if duration is None else float(duration)
     common = {"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name, "controller": controller,
               "mode": mode, "use_sim_time": True, "recorder_present": bool(recorder_present),
-              "allow_violations": bool(allow_violations)}
+              "allow_violations": bool(allow_violations),
+              # every loop node: the controllers' realtime timers run at rate x time_scale, as the plant does
+              "time_scale": float(time_scale)}
     paths = {}
     nodes = (*NODES, DIAG_NODE) if diagnosis or composed else NODES
     for n in nodes:
@@ -399,7 +401,7 @@ def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, names
         if n == "plant_simulator":
             # the controllers, the recorder and (if it runs) the fault_estimator listen before the plant starts
             extra.update(duration=duration, wait_subscribers=(3 if recorder_present else 2) + (1 if diagnosis else 0),
-                         stall_timeout=float(stall_timeout), time_scale=float(time_scale),
+                         stall_timeout=float(stall_timeout),
                          input_barriers=[float(t) for t, _ in barriers] if mode == "lockstep" else [-1.0],
                          input_barrier_counts=[int(c) for _, c in barriers] if mode == "lockstep" else [0],
                          sensors=_sensors_param(sc.sensors))
