@@ -45,3 +45,22 @@ def test_the_controllers_run_their_timers_at_the_written_time_scale(tmp_path, no
         params = _flat(yaml.safe_load(paths[name].read_text())["/**"]["ros__parameters"])
         n = nodes(cls, **{k: v for k, v in params.items() if not isinstance(v, list) or v})
         assert n.time_scale == 0.5, name
+
+
+def test_a_run_gives_the_callers_ros_environment_back(tmp_path, monkeypatch):
+    """Run points this process's ROS_DOMAIN_ID at the run's leased domain; after it the caller's is back
+    (in the test suite, an in-process Run sent later ros2 CLI calls to the wrong domain: 7 failures)."""
+    import os
+
+    from vtolft_ros.orchestrate import Run
+
+    before = os.environ.get("ROS_DOMAIN_ID")
+
+    def fake_execute(self, bag, domain):
+        os.environ["ROS_DOMAIN_ID"] = str(domain)      # what _execute does first
+        return {"domain": domain}
+
+    monkeypatch.setattr(Run, "_execute", fake_execute)
+    got = Run(load_scenario("hover"), "proposed", "lockstep", tmp_path / "run").execute()
+    assert str(got["domain"]) != before
+    assert os.environ.get("ROS_DOMAIN_ID") == before

@@ -510,9 +510,17 @@ class Run:
         bag = self.prepare_out()
         lease = DomainLease(self.domain_id)
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        # _execute points this process's ROS environment at the run's domain (its own rclpy node needs it):
+        # give the caller its environment back (a test process or a study running several Runs)
+        saved_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH")}
         try:
             return self._execute(bag, lease.id)
         finally:
+            for k, v in saved_env.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
             for s, h in old.items():
                 signal.signal(s, h)
             lease.release()
