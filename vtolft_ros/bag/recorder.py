@@ -65,6 +65,7 @@ import importlib
 import signal
 import sys
 import traceback
+from contextlib import ExitStack
 from typing import Any
 
 from vtolft_ros import topics as contract
@@ -335,18 +336,17 @@ class TakeAllSpinner:
     """
 
     def __init__(self, node: Any, context: Any) -> None:
+        from rclpy.exceptions import InvalidHandle
         from rclpy.impl.implementation_singleton import rclpy_implementation
 
         self._rclpy = rclpy_implementation
+        self._invalid = InvalidHandle
         self.node = node
         self.context = context
 
     def spin_once(self, timeout_s: float) -> int:
         """Wait up to ``timeout_s`` for messages; take what is queued; returns how many were taken."""
-        from contextlib import ExitStack
-
-        from rclpy.exceptions import InvalidHandle
-
+        InvalidHandle = self._invalid
         subs = []
         with ExitStack() as stack:
             for sub in self.node.subscriptions:
