@@ -190,6 +190,19 @@ def test_param_set_refused_with_the_reason_and_accepted_when_valid(live_run):
     assert "Set parameter successful" in accepted.stdout, accepted.stdout
 
 
+def test_param_describe_shows_units_ranges_and_only_the_groups_the_node_uses(live_run):
+    """The plant's runtime options come from the parameter schema (unit, range, read-only) like its core
+    parameters; it declares the groups it flies with, never a controller's gains."""
+    node = f"{NS}/plant_simulator"
+    out = ros2("param", "describe", "--no-daemon", node, "stall_timeout", "plant.rate_hz").stdout
+    stall, rate = out.split("Parameter name: plant.rate_hz")
+    assert "[s]" in stall and "Read only: true" in stall and "Max value: 1000000.0" in stall, out
+    assert "[Hz]" in rate and "Min value: 600.0" in rate and "Max value: 60000.0" in rate, out
+    names = set(ros2("param", "list", "--no-daemon", node).stdout.split())
+    assert {"vehicle.mass", "plant.rate_hz", "position.rate_hz", "attitude.rate_hz", "stall_timeout"} <= names, names
+    assert not {n for n in names if n.startswith(("position.k", "attitude.k", "pid.", "model."))}, names
+
+
 def test_topic_echo_shows_the_plants_latched_status(live_run):
     """The run status the orchestrator waits for is an ordinary latched topic a user can echo."""
     require_alive(live_run)

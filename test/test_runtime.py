@@ -1,18 +1,32 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The runtime contract, in-process: the latched run status the orchestrator waits for (its codec and
-the plant's reports)."""
+"""The runtime contract, in-process: the latched run status the orchestrator waits for, the
+parameters each node declares (only the groups it uses, runtime options from the schema), and the
+one params-file writer giving each node only what it declares."""
 
 from __future__ import annotations
 
 import math
 
+import pytest
+import yaml
 from hypothesis import given
 from hypothesis import strategies as st
 from sensor_msgs.msg import JointState
 
 from nodekit import ctx, nodes, stamp  # noqa: F401  (ctx and nodes are fixtures)
 from vtolft_ros import topics as T
+from vtolft_ros.core import params as P
+from vtolft_ros.core.scenario import load_scenario
+from vtolft_ros.errors import ConfigError
+from vtolft_ros.nodes.attitude_controller import AttitudeControllerNode
+from vtolft_ros.nodes.common import StartupError
+from vtolft_ros.nodes.fault_estimator import FaultEstimatorNode
 from vtolft_ros.nodes.plant_simulator import PlantSimulatorNode
+from vtolft_ros.nodes.position_controller import PositionControllerNode
+
+CLASSES = {"plant_simulator": PlantSimulatorNode, "position_controller": PositionControllerNode,
+           "attitude_controller": AttitudeControllerNode, "fault_estimator": FaultEstimatorNode}
+
 
 # ------------------------------------------------------------------------------------------------
 # the status codec and the plant's end report
@@ -71,3 +85,109 @@ def test_plant_end_report_of_a_completed_run_has_the_sim_time_reached(nodes):
     rep = _last_status(n)
     assert rep["state"] == T.ENDED and rep["end_reason"] == "completed" and rep["exit_code"] == 0
     assert math.isclose(rep["t"], 0.01, abs_tol=1e-9) and rep["cannot_keep_up"] is False
+
+
+# ------------------------------------------------------------------------------------------------
+# each node declares only the groups it uses, and its options with their schema
+
+def _core_declared(node) -> set:
+    return {k for k in node._parameters if "." in k and not k.startswith("qos_overrides.")}
+
+
+@pytest.mark.parametrize("name", list(CLASSES))
+@pytest.mark.parametrize("controller", ["proposed", "observer", "pid"])
+def test_each_node_declares_exactly_the_core_groups_it_uses(nodes, name, controller):
+    n = nodes(CLASSES[name], controller=controller, scenario="hover")
+    va = P.vehicle_name(name)
+    want = {va + k[len("vehicle"):] if k.startswith("vehicle.") else k for k in P.node_keys(name, controller)}
+    assert _core_declared(n) == want
+    # the plant flies the truth; it never sees a controller's gains
+    groups = {k.partition(".")[0] for k in want}
+    if name == "plant_simulator":
+        assert groups == {"vehicle", "plant", "position", "attitude"} and "position.k1" not in want
+    else:
+        assert "plant" not in groups and "vehicle" not in groups
+    assert ("pid" in groups) == (controller == "pid" and name.endswith("_controller"))
+
+
+def test_undeclared_groups_of_a_params_file_are_taken_into_the_parameter_set(nodes):
+    # a whole preset given to the plant: the controllers' gains are not its parameters, but its
+    # parameter set (checked against the paper's conditions) holds them
+    n = nodes(PlantSimulatorNode, scenario="hover", **{"position.alpha_p": 0.3, "pid.vel_max": 4.0})
+    assert not n.has_parameter("position.alpha_p") and n.params.position.alpha_p == 0.3
+    assert n.params.pid.vel_max == 4.0
+    n.check_unknown_parameters()                  # core names: not a typo
+    bad = nodes(PlantSimulatorNode, scenario="hover", **{"position.alpha_pp": 0.3})
+    with pytest.raises(StartupError, match=r"position\.alpha_pp \(did you mean position\.alpha_p\?\)"):
+        bad.check_unknown_parameters()
+
+
+def test_runtime_options_are_declared_read_only_with_unit_and_range(nodes):
+    n = nodes(PlantSimulatorNode, scenario="hover")
+    d = n.describe_parameter("stall_timeout")
+    assert d.read_only and "[s]" in d.description and "range (0, 1e+06]" in d.description
+    assert d.floating_point_range[0].from_value == 0.0 and d.floating_point_range[0].to_value == 1e6
+    assert n.describe_parameter("wait_subscribers").integer_range[0].to_value == 1000
+    assert "one of: 'lockstep', 'realtime'" in n.describe_parameter("mode").additional_constraints
+    assert n.plant_options.duration == load_scenario("hover").duration      # the scenario's default
+    a = nodes(AttitudeControllerNode, scenario="hover", failsafe_descent_rate=0.4)
+    assert a.descent_rate == 0.4 and "[m/s]" in a.describe_parameter("failsafe_descent_rate").description
+
+
+@pytest.mark.parametrize("opts, match", [({"mode": "fast"}, r"mode = 'fast': must be one of 'lockstep', 'realtime'"),
+                                         ({"clock_rate": 0.0}, r"clock_rate = 0\.0: must be > 0 Hz"),
+                                         ({"recorder_pid": -1}, r"recorder_pid = -1: must be >= 0")])
+def test_a_bad_option_stops_the_node_with_the_schemas_reason(nodes, opts, match):
+    with pytest.raises(StartupError, match=match):
+        nodes(PlantSimulatorNode, scenario="hover", **opts)
+
+
+# ------------------------------------------------------------------------------------------------
+# the one params-file writer
+
+def _overrides(path, node: str, ns: str = T.DEFAULT_NAMESPACE) -> dict:
+    """The flat ROS parameters a params file gives ``node`` (its ``/**`` and own sections)."""
+    doc = yaml.safe_load(path.read_text())
+    out = {}
+    for key in ("/**", f"{ns}/{node}"):
+        rp = (doc.get(key) or {}).get("ros__parameters", {})
+        for k, v in rp.items():
+            if isinstance(v, dict):
+                out.update({f"{k}.{n}": x for n, x in v.items()})
+            else:
+                out[k] = v
+    return out
+
+
+@pytest.mark.parametrize("composed", [False, True])
+def test_each_params_file_holds_exactly_what_its_node_declares(nodes, tmp_path, composed):
+    from vtolft_ros.orchestrate import write_node_params
+    sc = load_scenario("case2")
+    paths = write_node_params(tmp_path, sc, "proposed", "realtime", time_scale=0.5, composed=composed,
+                              diagnosis=True)
+    for name, cls in CLASSES.items():
+        given = _overrides(paths["loop" if composed else name], name)
+        given.pop("use_sim_time")
+        n = nodes(cls, **given)
+        n.check_unknown_parameters()
+        # everything in the file is declared (nothing is given to a node that does not use it), and every
+        # core parameter the node declares is in the file (its values are the run's, not a default)
+        assert set(given) <= set(n._parameters), (name, set(given) - set(n._parameters))
+        assert _core_declared(n) <= set(given), (name, _core_declared(n) - set(given))
+        assert n.time_scale == 0.5        # every loop node runs its realtime timers at the run's time scale
+    assert n.params.diagnosis.enabled is True
+
+
+def test_the_writer_refuses_an_option_the_node_does_not_have_or_a_bad_value():
+    sc = load_scenario("hover")
+    with pytest.raises(ConfigError, match="position_controller: no runtime option 'stall_timeout'"):
+        P.node_parameters("position_controller", sc.params, "proposed", {"stall_timeout": 5.0})
+    with pytest.raises(ConfigError, match=r"stall_timeout = -1\.0: must be > 0 s"):
+        P.node_parameters("plant_simulator", sc.params, "proposed", {"stall_timeout": -1.0})
+
+
+def test_dump_params_is_the_writer_and_loads_back(tmp_path):
+    p = P.replace(P.Params(), position={"alpha_p": 0.3})
+    f = P.write_params_file(tmp_path / "p.yaml", {"/**": P.flatten(p)})
+    assert f.read_text() == P.dump_params(p)
+    assert P.load_params(f) == p

@@ -22,7 +22,6 @@ stderr and summarised in the result (``inputs_rejected``).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import fcntl
 import json
 import math
@@ -358,30 +357,22 @@ def check_namespace(ns: str) -> str:
     return ns
 
 
-def write_params(path: Path, node: str, params, extra: dict, vehicle_as: str = "vehicle"):
-    """A node's params file; ``vehicle_as="model"``: the vehicle group is written as the controller's ``model``."""
-    from .core import params as P
-    nested: dict = {}
-    for k, v in P.flatten(params).items():
-        g, _, n = k.partition(".")
-        if g == "vehicle":
-            g = vehicle_as
-        nested.setdefault(g, {})[n] = v
-    nested.update(extra)
-    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": nested}}, sort_keys=False))
-
-
 def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, namespace=DEFAULT_NAMESPACE,
                       duration=None, time_scale=1.0, stall_timeout=10.0, allow_violations=False,
                       recorder_present=True, composed=False, diagnosis=False) -> dict:
     """Write each node's params file (``<node>.yaml``, and ``loop.yaml`` if ``composed``) for a run of
-    ``sc``; returns {node: path}. Used by `vtolft run` and by ``launch/sim.launch.py``.
+    ``sc``; returns {node: path}. Used by `vtolft run`, the bench and ``launch/sim.launch.py``.
 
-    The plant gets the lockstep input barriers of the scenario's fault/wind schedule (the times at
-    which it holds until the scheduled inputs have arrived) and waits for the recorder's
-    subscriptions if ``recorder_present``, and for the fault_estimator's if ``diagnosis`` (it gets its
-    own file then; the composed loop always holds it, with ``diagnosis.enabled`` false without).
+    Each file holds exactly what its node declares (:func:`vtolft_ros.core.params.node_parameters`: the
+    core groups it uses, its runtime options, checked against the schema), written by the one params-file
+    writer (:func:`vtolft_ros.core.params.write_params_file`). The plant gets the lockstep input barriers of
+    the scenario's fault/wind schedule (the times at which it holds until the scheduled inputs have
+    arrived) and waits for the recorder's subscriptions if ``recorder_present``, and for the
+    fault_estimator's if ``diagnosis`` (it gets its own file then; the composed loop always holds it, with
+    ``diagnosis.enabled`` false without). The controllers get their nominal model (the vehicle x the
+    scenario's model_error) as ``model.*``.
     """
+    from .core import params as P
     params_dir = Path(params_dir)
     params_dir.mkdir(parents=True, exist_ok=True)
     _events, barriers = schedule_plan(sc)
@@ -391,37 +382,32 @@ def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, names
               "allow_violations": bool(allow_violations),
               # every loop node: the controllers' realtime timers run at rate x time_scale, as the plant does
               "time_scale": float(time_scale)}
-    paths = {}
+    paths, flat = {}, {}
     nodes = (*NODES, DIAG_NODE) if diagnosis or composed else NODES
     for n in nodes:
-        extra = dict(common)
-        paths[n] = params_dir / f"{n}.yaml"
+        opts = dict(common)
+        prm = sc.params if n == "plant_simulator" else sc.model_params()
         if n == DIAG_NODE and not diagnosis:
-            extra["diagnosis"] = {**dataclasses.asdict(sc.params.diagnosis), "enabled": False}
+            prm = P.replace(prm, diagnosis={"enabled": False})
         if n == "plant_simulator":
             # the controllers, the recorder and (if it runs) the fault_estimator listen before the plant starts
-            extra.update(duration=duration, wait_subscribers=(3 if recorder_present else 2) + (1 if diagnosis else 0),
-                         stall_timeout=float(stall_timeout),
-                         input_barriers=[float(t) for t, _ in barriers] if mode == "lockstep" else [-1.0],
-                         input_barrier_counts=[int(c) for _, c in barriers] if mode == "lockstep" else [0],
-                         sensors=_sensors_param(sc.sensors))
-            write_params(paths[n], n, sc.params, extra)
-        else:   # the controllers: their nominal model (the vehicle x the scenario's model_error)
-            write_params(paths[n], n, sc.model_params(), extra, vehicle_as="model")
+            opts.update(duration=duration, wait_subscribers=(3 if recorder_present else 2) + (1 if diagnosis else 0),
+                        stall_timeout=float(stall_timeout),
+                        input_barriers=[float(t) for t, _ in barriers] if mode == "lockstep" else [-1.0],
+                        input_barrier_counts=[int(c) for _, c in barriers] if mode == "lockstep" else [0],
+                        sensors=_sensors_param(sc.sensors))
+        flat[n] = P.node_parameters(n, prm, controller, opts)
+        paths[n] = P.write_params_file(params_dir / f"{n}.yaml", {"/**": flat[n]})
     if composed:
-        # one file: the shared groups under /**, each node's own parameters in its section
-        sections = {}
+        # one file: what all three nodes share under /**, each node's own parameters in its section
+        shared = {k: v for k, v in flat["position_controller"].items()
+                  if all(k in flat[n] and flat[n][k] == v for n in NODES)}
+        sections = {"/**": shared}
         for n in nodes:
-            sections[n] = yaml.safe_load(paths[n].read_text())["/**"]["ros__parameters"]
-        shared = {k: v for k, v in sections["position_controller"].items()
-                  if all(sections[n].get(k) == v for n in NODES)}
-        doc = {"/**": {"ros__parameters": shared}}
-        for n in nodes:
-            own = {k: v for k, v in sections[n].items() if k not in shared or shared[k] != v}
+            own = {k: v for k, v in flat[n].items() if k not in shared}
             if own:
-                doc[f"{namespace.rstrip('/')}/{n}"] = {"ros__parameters": own}
-        paths["loop"] = params_dir / "loop.yaml"
-        paths["loop"].write_text(yaml.safe_dump(doc, sort_keys=False))
+                sections[f"{namespace.rstrip('/')}/{n}"] = own
+        paths["loop"] = P.write_params_file(params_dir / "loop.yaml", sections)
     return paths
 
 
@@ -429,12 +415,14 @@ def write_recorder_params(path: Path, bag: Path, namespace=DEFAULT_NAMESPACE, fo
                           topics=None, use_sim_time: bool = True) -> Path:
     """The recorder's params file: every topic of the contract under ``namespace`` (or ``topics``, a list of
     (absolute name, type)) into ``bag`` (and live on the Foxglove WebSocket port ``foxglove_port`` if > 0)."""
+    from .core import params as P
     if topics is None:
         topics = [(resolve(t, namespace), t.type) for t in ALL_TOPICS]
-    Path(path).write_text(yaml.safe_dump({"/**": {"ros__parameters": {
-        "output": str(bag), "topics": [n for n, _ in topics], "types": [ty for _, ty in topics],
-        "use_sim_time": bool(use_sim_time), "qos_depth": 0, "foxglove_port": int(foxglove_port or 0)}}}))
-    return Path(path)
+    opts = P.make_options(P.RecorderOptions, {"output": str(bag), "topics": [n for n, _ in topics],
+                                              "types": [ty for _, ty in topics], "qos_depth": 0,
+                                              "foxglove_port": int(foxglove_port or 0)}, where="recorder")
+    values = {k: getattr(opts, k) for k in ("output", "topics", "types", "qos_depth", "foxglove_port")}
+    return P.write_params_file(path, {"/**": {**values, "use_sim_time": bool(use_sim_time)}})
 
 
 def run_description(sc, controller: str, mode: str, duration: float, namespace=DEFAULT_NAMESPACE, *,

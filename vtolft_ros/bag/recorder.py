@@ -155,13 +155,21 @@ class RecorderNode:
         # publishes only its latched status: no /rosout, no parameter services (parameters come from --ros-args)
         self.node = Node("vtolft_recorder", enable_rosout=False, start_parameter_services=False)
         n = self.node
-        n.declare_parameter("output", "")
-        n.declare_parameter("topics", Parameter.Type.STRING_ARRAY)
-        n.declare_parameter("types", Parameter.Type.STRING_ARRAY)
-        n.declare_parameter("namespace", contract.DEFAULT_NAMESPACE)
-        n.declare_parameter("qos_depth", 0)
-        n.declare_parameter("flush_interval", 0.5)
-        n.declare_parameter("foxglove_port", 0)
+        from rcl_interfaces.msg import ParameterDescriptor
+
+        from vtolft_ros.core import params as P
+        # its options from the parameter schema (core.params.RecorderOptions: units, descriptions, ranges)
+        for name, m in P.describe_options(P.RecorderOptions).items():
+            pd = ParameterDescriptor(description=m["description"] + (f" [{m['unit']}]" if m["unit"] else ""),
+                                     read_only=True)
+            default = m["default"]
+            n.declare_parameter(name, Parameter.Type.STRING_ARRAY if isinstance(default, tuple) else default, pd)
+        try:
+            P.make_options(P.RecorderOptions, {k: n.get_parameter(k).value for k in
+                                               ("namespace", "qos_depth", "flush_interval", "foxglove_port")},
+                           where="recorder parameters")
+        except VtolftError as exc:
+            raise BagError(f"parameter {exc}") from None
 
         output = str(n.get_parameter("output").value or "")
         if not output:

@@ -31,8 +31,9 @@ from ..errors import ConditionError, ConfigError
 
 
 def _p(default, unit: str, desc: str, lo: float | None = None, hi: float | None = None, *,
-       lo_open: bool = False, choices: tuple | None = None):
-    meta = {"unit": unit, "description": desc, "min": lo, "max": hi, "lo_open": lo_open, "choices": choices}
+       lo_open: bool = False, choices: tuple | None = None, items: type | None = None):
+    meta = {"unit": unit, "description": desc, "min": lo, "max": hi, "lo_open": lo_open, "choices": choices,
+            "items": items}
     if isinstance(default, (list, tuple)):
         frozen = tuple(default)
         return field(default_factory=lambda: frozen, metadata=meta)
@@ -218,6 +219,187 @@ class Params:
 GROUPS = {f.name: f.type for f in dataclasses.fields(Params)}
 GROUP_CLASSES = {"vehicle": VehicleParams, "position": PositionGains, "attitude": AttitudeGains, "plant": PlantParams,
                  "observer": ObserverGains, "pid": PidGains, "diagnosis": DiagnosisParams}
+
+
+# ----------------------------------------------------------------------------------------------
+# node runtime options: how a process runs (timeouts, rates, handshakes), not what is simulated.
+# Declared as ROS parameters under their own names (no group prefix: ``stall_timeout``), read-only,
+# with the same unit / description / range metadata as the groups above.
+
+#: longest sim time a run may be given (s)
+MAX_DURATION_S = 1e6
+
+
+@dataclass(frozen=True)
+class NodeOptions:
+    """What every loop node (controllers, plant, fault_estimator) is started with."""
+    scenario: str = _p("paper-sim", "", "bundled scenario name or scenario YAML path: trajectory, initial state, "
+                       "schedules, preset")
+    controller: str = _p("", "", f"controller: {', '.join(CONTROLLERS)} (empty = the scenario's)",
+                         choices=("", *CONTROLLERS))
+    mode: str = _p("lockstep", "", "lockstep: compute on each stamped state message (deterministic); realtime: own "
+                   "timers", choices=("lockstep", "realtime"))
+    allow_violations: bool = _p(False, "", "start even if the parameters violate the paper's conditions (warn "
+                                "instead)")
+    recorder_present: bool = _p(False, "", "lockstep: a recorder subscribes to every output; wait for it before "
+                                "taking inputs, so the bag holds every message")
+    recorder_pid: int = _p(0, "", "process id of the recorder (0 = unknown): a stopping node does not wait for the "
+                           "acknowledgements of a recorder that is gone", 0, 2**31 - 1)
+    time_scale: float = _p(1.0, "sim s / wall s", "realtime mode: sim seconds per wall second (the loops' wall-clock "
+                           "timers are scaled)", 0.0, 1000.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class PlantOptions:
+    """How plant_simulator runs a flight (its end, lockstep handshakes, realtime limits)."""
+    duration: float = _p(0.0, "s", "sim time to run; 0 = until stopped (default: the scenario's)", 0.0,
+                         MAX_DURATION_S)
+    input_barriers: tuple = _p((-1.0,), "s", "lockstep: sim times at which to hold until input_barrier_counts "
+                               "scheduled inputs have arrived (negative = none)", items=float)
+    input_barrier_counts: tuple = _p((0,), "", "cumulative number of scheduled fault/wind messages required at each "
+                                     "barrier", 0, 2**31 - 1, items=int)
+    wait_subscribers: int = _p(2, "", "start once odometry has this many subscribers", 0, 1000)
+    clock_rate: float = _p(40.0, "Hz", "lockstep: /clock rate, a divisor of the plant rate that falls on position "
+                           "ticks; realtime publishes /clock with every odometry", 0.0, 60000.0, lo_open=True)
+    start_delay: float = _p(0.2, "s", "wall time to wait after discovery before the first tick", 0.0, 60.0)
+    sensors: str = _p("", "", "measured state published on odometry (vtolft_ros.core.sensors): '' = the scenario's "
+                      "sensors section, off, mocap, onboard; when on, the true state goes to ground_truth/odometry")
+    stall_timeout: float = _p(10.0, "s", "lockstep: end the run with an error if no progress for this many wall "
+                              "seconds", 0.0, 1e6, lo_open=True)
+    max_lag: float = _p(2.0, "s", "realtime: wall s behind the wall clock (x time_scale) beyond which a loop that "
+                        "also runs at less than half the requested rate ends the run as 'cannot keep up' (exit 5); "
+                        "from 0.5 s behind it is reported (warning, /diagnostics WARN)", 0.0, 1e6, lo_open=True)
+    cmd_timeout: float = _p(0.5, "s", "realtime: sim s without a valid rotor_thrust_cmd during which the last "
+                            "command is held; then thrust is cut (all rotors 0) until commands return", 0.0, 1e6,
+                            lo_open=True)
+
+
+@dataclass(frozen=True)
+class PositionOptions:
+    """How position_controller runs."""
+    odometry_timeout: float = _p(0.5, "s", "realtime: sim s without valid odometry after which the controller stops "
+                                 "commanding and reports it", 0.0, 1e6, lo_open=True)
+
+
+@dataclass(frozen=True)
+class AttitudeOptions:
+    """How attitude_controller runs (its realtime failsafe, PX4-like)."""
+    setpoint_timeout: float = _p(1.0, "s", "realtime: sim s without a fresh setpoint pair before the failsafe (level "
+                                 "attitude at hover thrust, then a controlled descent); PX4 COM_OF_LOSS_T", 0.0, 1e6,
+                                 lo_open=True)
+    failsafe_hold: float = _p(2.0, "s", "realtime failsafe: sim s of level hover before the controlled descent", 0.0,
+                              1e6, lo_open=True)
+    failsafe_descent_rate: float = _p(0.7, "m/s", "realtime failsafe: descent speed; PX4 MPC_LAND_SPEED", 0.0, 100.0,
+                                      lo_open=True)
+    odometry_timeout: float = _p(0.5, "s", "realtime: sim s without valid odometry after which the controller stops "
+                                 "commanding and reports it", 0.0, 1e6, lo_open=True)
+
+
+@dataclass(frozen=True)
+class RecorderOptions:
+    """How the recorder (vtolft_ros.bag.recorder) records."""
+    output: str = _p("", "", "bag directory to write (required; must not exist)")
+    topics: tuple = _p((), "", "absolute names of the topics to record (default: every topic of vtolft_ros.topics "
+                       "under namespace)", items=str)
+    types: tuple = _p((), "", "their message types, one per topic (default: from vtolft_ros.topics)", items=str)
+    namespace: str = _p("/vtol", "", "vehicle namespace of the default topics (vtolft_ros.topics.DEFAULT_NAMESPACE)")
+    qos_depth: int = _p(0, "messages", "subscription history depth (0 = keep all: the loop's QoS, nothing lost)",
+                        0, 1_000_000)
+    flush_interval: float = _p(0.5, "s", "wall time after which an open chunk is written out (what a SIGKILL can "
+                               "lose)", 0.0, 3600.0, lo_open=True)
+    foxglove_port: int = _p(0, "", "serve every recorded topic live on this Foxglove WebSocket port (0 = off)", 0,
+                            65535)
+
+
+#: the runtime options each executable's node declares, beside :class:`NodeOptions` (which every loop node has)
+NODE_OPTIONS = {"plant_simulator": PlantOptions, "position_controller": PositionOptions,
+                "attitude_controller": AttitudeOptions, "fault_estimator": None, "recorder": RecorderOptions}
+
+
+def node_groups(node: str, controller: str) -> dict:
+    """The core parameter groups node ``node`` declares when it runs ``controller``: {group: None (every field)
+    or a tuple of the fields it uses}. A node declares only what it uses; the rest of its :class:`Params`
+    (which :func:`check_conditions` needs whole) comes from its scenario and params file."""
+    est = {"observer": None} if controller == "observer" else {"pid": None} if controller == "pid" else {}
+    table = {
+        "plant_simulator": {"vehicle": None, "plant": None, "position": ("rate_hz",), "attitude": ("rate_hz",)},
+        "position_controller": {"vehicle": None, "position": None, **est},
+        "attitude_controller": {"vehicle": None, "attitude": None, "position": ("rate_hz",), **est},
+        "fault_estimator": {"vehicle": None, "position": None, "attitude": None, "diagnosis": None,
+                            **({"observer": None} if controller == "observer" else {})},
+    }
+    if node not in table:
+        raise ConfigError(f"unknown node {node!r}; nodes with parameter groups: {', '.join(table)}")
+    return table[node]
+
+
+def node_keys(node: str, controller: str) -> list:
+    """The core parameter names (``group.field``) node ``node`` declares for ``controller``."""
+    out = []
+    for g, fields_ in node_groups(node, controller).items():
+        names = fields_ or tuple(f.name for f in dataclasses.fields(GROUP_CLASSES[g]))
+        out += [f"{g}.{n}" for n in names]
+    return out
+
+
+def make_options(cls, values: dict | None = None, where: str = "parameters"):
+    """Runtime options ``cls`` from {name: value} (others at their defaults), each checked against its
+    metadata: type (int, float, bool, str, lists of ``items``), range, choices. ConfigError names the
+    first bad one."""
+    values = dict(values or {})
+    fields_ = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields_))
+    if unknown:
+        raise ConfigError(f"{where}: unknown option(s) {', '.join(unknown)}; known: {', '.join(fields_)}")
+    default = cls()
+    out = {}
+    for name, value in values.items():
+        meta = fields_[name].metadata
+        d = getattr(default, name)
+
+        def one(v, ty, label):
+            if ty is bool:
+                if not isinstance(v, bool):
+                    raise ConfigError(f"{label}: expected true or false, got {v!r}")
+                return v
+            if ty is str:
+                if not isinstance(v, str):
+                    raise ConfigError(f"{label}: expected a string, got {v!r}")
+                if meta["choices"] is not None and v not in meta["choices"]:
+                    raise ConfigError(f"{label} = {v!r}: must be one of {', '.join(map(repr, meta['choices']))} "
+                                      f"({meta['description']})")
+                return v
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or (ty is int and not float(v).is_integer()):
+                raise ConfigError(f"{label}: expected {'an integer' if ty is int else 'a number'} "
+                                  f"({meta['unit'] or 'unitless'}), got {v!r}")
+            v = ty(v)
+            if not math.isfinite(v):
+                raise ConfigError(f"{label}: must be finite, got {v!r}")
+            lo, hi = meta["min"], meta["max"]
+            if lo is not None and (v < lo or (meta["lo_open"] and v == lo)):
+                raise ConfigError(f"{label} = {v!r}: must be {'>' if meta['lo_open'] else '>='} {lo:g} "
+                                  f"{meta['unit']} ({meta['description']})")
+            if hi is not None and v > hi:
+                raise ConfigError(f"{label} = {v!r}: must be <= {hi:g} {meta['unit']} ({meta['description']})")
+            return v
+        if isinstance(d, tuple):
+            if not isinstance(value, (list, tuple)):
+                raise ConfigError(f"{where}: {name}: expected a list, got {value!r}")
+            out[name] = tuple(one(v, meta["items"], f"{name}[{i}]") for i, v in enumerate(value))
+        else:
+            out[name] = one(value, type(d), name)
+    return cls(**out)
+
+
+def describe_options(cls) -> dict:
+    """{name: metadata dict (unit, description, min, max, choices, items, default)} of runtime options ``cls``."""
+    default = cls()
+    out = {}
+    for f in dataclasses.fields(cls):
+        d = dict(f.metadata)
+        d["default"] = getattr(default, f.name)
+        out[f.name] = d
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -407,13 +589,62 @@ def load_params(path: Path) -> Params:
     return params_from_dict(nested, where=str(path))
 
 
+def params_file_text(sections: dict) -> str:
+    """The one writer of ROS 2 params files: ``sections`` {node pattern (``/**``, ``/vtol/plant_simulator``):
+    {parameter name: value}} as params-file YAML; dotted names (``position.k1``) are written nested in
+    their group, tuples as lists."""
+    doc = {}
+    for node, values in sections.items():
+        nested: dict = {}
+        for k, v in values.items():
+            v = list(v) if isinstance(v, tuple) else v
+            g, dot, n = k.partition(".")
+            if dot:
+                nested.setdefault(g, {})[n] = v
+            else:
+                nested[k] = v
+        doc[node] = {"ros__parameters": nested}
+    return yaml.safe_dump(doc, sort_keys=False)
+
+
+def write_params_file(path: Path, sections: dict) -> Path:
+    """Write :func:`params_file_text` of ``sections`` to ``path``; returns the path."""
+    path = Path(path)
+    path.write_text(params_file_text(sections))
+    return path
+
+
 def dump_params(params: Params, node: str = "/**") -> str:
     """Params as a ROS 2 params-file YAML text."""
-    nested: dict = {}
-    for k, v in flatten(params).items():
-        g, _, n = k.partition(".")
-        nested.setdefault(g, {})[n] = v
-    return yaml.safe_dump({node: {"ros__parameters": nested}}, sort_keys=False)
+    return params_file_text({node: flatten(params)})
+
+
+def vehicle_name(node: str) -> str:
+    """The name ``node`` declares the vehicle group under: ``vehicle`` on the plant (the truth), ``model``
+    on the controllers and the fault_estimator (their nominal model of it)."""
+    return "vehicle" if node == "plant_simulator" else "model"
+
+
+def node_parameters(node: str, params: Params, controller: str, options: dict | None = None) -> dict:
+    """Exactly the parameters ``node`` declares when it runs ``controller``, as {ROS name: value}: the core
+    fields it uses (:func:`node_keys`; the vehicle under :func:`vehicle_name`) from ``params``, and
+    ``options`` (runtime options of :class:`NodeOptions` and the node's own class in :data:`NODE_OPTIONS`,
+    plus ROS's ``use_sim_time``), each checked against the schema."""
+    flat = flatten(params)
+    va = vehicle_name(node)
+    out = {}
+    for k in node_keys(node, controller):
+        out[va + k[len("vehicle"):] if k.startswith("vehicle.") else k] = flat[k]
+    classes = [NodeOptions] + ([NODE_OPTIONS[node]] if NODE_OPTIONS.get(node) else [])
+    for name, v in (options or {}).items():
+        cls = next((c for c in classes if name in {f.name for f in dataclasses.fields(c)}), None)
+        if cls is None and name != "use_sim_time":
+            raise ConfigError(f"{node}: no runtime option {name!r}; known: "
+                              f"{', '.join(f.name for c in classes for f in dataclasses.fields(c))}")
+        if cls is not None:
+            v = getattr(make_options(cls, {name: v}, where=node), name)
+        out[name] = list(v) if isinstance(v, tuple) else v
+    return out
 
 
 # ----------------------------------------------------------------------------------------------

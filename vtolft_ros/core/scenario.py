@@ -241,7 +241,7 @@ def parse_gusts(spec, where: str, duration: float) -> tuple:
 #: overflow or leave any simulated airspace)
 _TRAJ_LIMITS = {"radius": (0.0, 1e4, "m"), "amplitude": (0.0, 1e4, "m"), "omega": (0.0, 100.0, "rad/s"),
                 "phase": (-1e3, 1e3, "rad"), "climb_height": (-1e4, 1e4, "m"), "climb_rate": (0.0, 100.0, "1/s")}
-MAX_DURATION_S = 1e6
+MAX_DURATION_S = P.MAX_DURATION_S
 #: ramps are played as steps of Schedule.ramp_step (0.05 s): bound the number of events they make
 MAX_RAMP_EVENTS = 100_000
 

@@ -34,6 +34,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
 
+from ..core import params as P
 from ..core.controllers import make_attitude_controller
 from .. import wire as O
 from . import convert as C
@@ -53,16 +54,9 @@ class AttitudeControllerNode(VtolftNode):
 
     def __init__(self, **kw):
         super().__init__("attitude_controller", **kw)
-        self.setpoint_timeout = self.declare_duration(
-            "setpoint_timeout", 1.0, "realtime: sim s without a fresh setpoint pair before the failsafe (level "
-            "attitude at hover thrust, then a controlled descent); PX4 COM_OF_LOSS_T")
-        self.failsafe_hold = self.declare_duration(
-            "failsafe_hold", 2.0, "realtime failsafe: sim s of level hover before the controlled descent")
-        self.descent_rate = self.declare_duration(
-            "failsafe_descent_rate", 0.7, "realtime failsafe: descent speed (m/s); PX4 MPC_LAND_SPEED")
-        self.odometry_timeout = self.declare_duration(
-            "odometry_timeout", 0.5, "realtime: sim s without valid odometry after which the controller stops "
-            "commanding and reports it")
+        o = self.declare_options(P.AttitudeOptions)     # runtime options (core.params.AttitudeOptions)
+        self.setpoint_timeout, self.failsafe_hold = o.setpoint_timeout, o.failsafe_hold
+        self.descent_rate, self.odometry_timeout = o.failsafe_descent_rate, o.odometry_timeout
         self.rate = self.params.attitude.rate_hz
         self.pos_rate = self.params.position.rate_hz
         self.ctrl = make_attitude_controller(self.controller_name, self.params)

@@ -1,9 +1,15 @@
 # SPDX-License-Identifier: Apache-2.0
 """What every vtolft node shares: parameters from the core's dataclasses, validation, spinning.
 
-Parameters: every field of :class:`vtolft_ros.core.params.Params` is declared as ``group.field``
-with its unit, description and range in the descriptor; the defaults come from the node's
-scenario (its preset plus overrides), and a params file or ``-p`` overrides win. At start the full
+Parameters: the fields of :class:`vtolft_ros.core.params.Params` the node uses
+(:func:`vtolft_ros.core.params.node_groups`: the plant ``vehicle``, ``plant`` and the loop rates, a
+controller its own loop's group, ...) are declared as ``group.field`` with their unit, description and
+range in the descriptor; the defaults come from the node's scenario (its preset plus overrides), and a
+params file or ``-p`` overrides win. Parameters of the other groups in a params file (a whole preset
+given to every node) are taken into the node's parameter set (the paper's conditions are checked on the
+whole set) but not declared. Its runtime options (timeouts, rates, handshakes: the dataclasses
+:class:`~vtolft_ros.core.params.NodeOptions`, :class:`~vtolft_ros.core.params.PlantOptions`, ...) are
+declared from the same kind of schema under their own names, read-only. At start the full
 set is validated with the core's rules and the paper's conditions (exit status 2 with the reason
 if they fail); later ``set_parameters`` calls are validated the same way and refused with the
 reason if they would break a rule (the old value stays). Parameters given to a node that it does
@@ -24,13 +30,12 @@ topic and reports them in its ``/diagnostics`` status.
 from __future__ import annotations
 
 import difflib
-import math
 import signal
 import sys
 import time
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -60,7 +65,7 @@ class StartupError(VtolftError):
 
 
 class VtolftNode(Node):
-    """Base node: declares the core parameters and the common ones, validates, rebuilds on change."""
+    """Base node: declares the core parameters it uses and its runtime options, validates, rebuilds on change."""
 
     #: the name the vehicle group is declared under: "vehicle" (the plant: the truth) or "model"
     #: (a controller: its nominal model of the vehicle)
@@ -68,12 +73,12 @@ class VtolftNode(Node):
 
     def __init__(self, name: str, **kw):
         super().__init__(name, **kw)
+        #: the executable's node (its default name; the groups and options it declares follow from it)
+        self.kind = name
         self._declare_common()
         self.scenario = self._load_scenario()
+        self.controller_name = self.options.controller or self.scenario.controller
         self.params = self._declare_core(self.scenario.params)
-        self.controller_name = self.get_parameter("controller").value or self.scenario.controller
-        if self.controller_name not in P.CONTROLLERS:
-            raise StartupError(f"parameter controller: {self.controller_name!r} is not one of {', '.join(P.CONTROLLERS)}")
         self._check(self.params)
         self._pending_params = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -87,25 +92,56 @@ class VtolftNode(Node):
             raise StartupError(f"parameter {name}: {exc} (expected {type(default).__name__}"
                                f"{'; ' + descriptor.description if descriptor is not None else ''})") from None
 
-    def declare_duration(self, name: str, default: float, description: str) -> float:
-        """A read-only float parameter that must be finite and > 0 (a timeout, in seconds)."""
-        v = self.declare_checked(name, float(default), ParameterDescriptor(description=description,
-                                                                            read_only=True)).value
-        if not (isinstance(v, float) and math.isfinite(v) and v > 0):
-            raise StartupError(f"parameter {name} = {v!r}: must be a finite number > 0 (s); {description}")
-        return v
+    def declare_options(self, cls, defaults: dict | None = None):
+        """Declare the runtime options ``cls`` (a :mod:`vtolft_ros.core.params` options dataclass) as read-only
+        parameters under their own names, with unit, description and range in the descriptor (``defaults``
+        replace the schema's, e.g. the scenario's duration); returns the validated values (a ``cls``)."""
+        values = {}
+        for name, m in P.describe_options(cls).items():
+            default = (defaults or {}).get(name, m["default"])
+            default = list(default) if isinstance(default, tuple) else default
+            desc = m["description"] + (f" [{m['unit']}]" if m["unit"] else "")
+            pd = ParameterDescriptor(description=desc, read_only=True)
+            if m["choices"] is not None:
+                pd.additional_constraints = "one of: " + ", ".join(repr(c) for c in m["choices"])
+            if m["min"] is not None and m["max"] is not None and not isinstance(default, (bool, list)):
+                lo = "(" if m["lo_open"] else "["
+                pd.description += f"; range {lo}{m['min']:g}, {m['max']:g}]"
+                if isinstance(default, float):
+                    pd.floating_point_range = [FloatingPointRange(from_value=float(m["min"]),
+                                                                  to_value=float(m["max"]), step=0.0)]
+                elif isinstance(default, int):
+                    pd.integer_range = [IntegerRange(from_value=int(m["min"]), to_value=int(m["max"]), step=1)]
+            try:
+                param = self.declare_checked(name, default, pd)
+            except StartupError:
+                given = (getattr(self, "_parameter_overrides", {}) or {}).get(name)
+                try:     # the schema's own reason (rclpy's range message does not say what was wrong)
+                    P.make_options(cls, {name: _plain(given.value)} if given is not None else {})
+                except ConfigError as exc:
+                    raise StartupError(f"parameter {exc}") from None
+                raise
+            values[name] = _plain(param.value)
+        try:
+            return P.make_options(cls, values, where=f"node {self.get_name()} parameters")
+        except ConfigError as exc:
+            raise StartupError(f"parameter {exc}") from None
 
     def check_unknown_parameters(self):
-        """Refuse parameter overrides (params file, -p) for names this node never declared."""
+        """Refuse parameter overrides (params file, -p) for names this node never declared and that are no
+        core parameter either (core parameters of groups it does not use were taken into its parameter set)."""
         declared = set(self._parameters)
         overrides = getattr(self, "_parameter_overrides", {}) or {}
+        core = set(P.describe())
         unknown = sorted(k for k in overrides if k not in declared and not k.startswith("qos_overrides.")
-                         and not (self.VEHICLE_AS == "model" and k.startswith("vehicle.")))
+                         and not (self.VEHICLE_AS == "model" and k.startswith("vehicle."))
+                         and self._core_name(k) not in core)
         if not unknown:
             return
         parts = []
+        names = declared | {self._ros_name(k) for k in core}
         for k in unknown:
-            close = difflib.get_close_matches(k, declared, n=1, cutoff=0.6)
+            close = difflib.get_close_matches(k, names, n=1, cutoff=0.6)
             parts.append(f"{k} (did you mean {close[0]}?)" if close else k)
         groups = sorted({k.partition(".")[0] for k in unknown if "." in k} & set(P.GROUP_CLASSES))
         if groups:
@@ -132,34 +168,10 @@ class VtolftNode(Node):
         return time.monotonic() * self.time_scale
 
     def _declare_common(self):
-        d = self.declare_checked
-        d("scenario", "paper-sim", ParameterDescriptor(
-            description="bundled scenario name or scenario YAML path: trajectory, initial state, schedules, preset",
-            read_only=True))
-        d("controller", "", ParameterDescriptor(
-            description=f"controller: {', '.join(P.CONTROLLERS)} (empty = the scenario's)", read_only=True))
-        d("mode", "lockstep", ParameterDescriptor(
-            description="lockstep: compute on each stamped state message (deterministic); realtime: own timers",
-            read_only=True))
-        d("allow_violations", False, ParameterDescriptor(
-            description="start even if the parameters violate the paper's conditions (warn instead)", read_only=True))
-        d("recorder_present", False, ParameterDescriptor(
-            description="lockstep: a recorder subscribes to every output; wait for it before taking inputs, so "
-                        "the bag holds every message", read_only=True))
-        d("recorder_pid", 0, ParameterDescriptor(
-            description="process id of the recorder (0 = unknown): a stopping node does not wait for the "
-                        "acknowledgements of a recorder that is gone", read_only=True))
-        d("time_scale", 1.0, ParameterDescriptor(
-            description="realtime mode: sim seconds per wall second (the loops' wall-clock timers are scaled)",
-            read_only=True))
-        mode = self.get_parameter("mode").value
-        if mode not in MODES:
-            raise StartupError(f"parameter mode: {mode!r} is not one of {', '.join(MODES)}")
-        self.mode = mode
-        scale = self.get_parameter("time_scale").value
-        if not (isinstance(scale, float) and math.isfinite(scale) and scale > 0):
-            raise StartupError(f"parameter time_scale = {scale!r}: must be a finite number > 0 (sim s per wall s)")
-        self.time_scale = float(scale)
+        #: the options every loop node has (scenario, controller, mode, ...; core.params.NodeOptions)
+        self.options = self.declare_options(P.NodeOptions)
+        self.mode = self.options.mode
+        self.time_scale = self.options.time_scale
 
     def _load_scenario(self):
         try:
@@ -190,12 +202,20 @@ class VtolftNode(Node):
             raise StartupError(f"vehicle parameters given to {self.get_name()}: {exc}") from None
 
     def _declare_core(self, base: P.Params) -> P.Params:
+        """Declare the core parameters this node uses (:func:`P.node_groups`); the params file's values of the
+        others are taken into the returned parameter set without being declared."""
         meta = P.describe()
         if self.VEHICLE_AS == "model":
             base = self._model_base(base)
         flat = P.flatten(base)
         values = {}
+        used = set(P.node_keys(self.kind, self.controller_name))
+        overrides = getattr(self, "_parameter_overrides", {}) or {}
         for core_key, default in flat.items():
+            if core_key not in used:
+                given = overrides.get(self._ros_name(core_key))
+                values[core_key] = _plain(given.value) if given is not None else default
+                continue
             m = meta[core_key]
             key = self._ros_name(core_key)
             desc = f"{m['description']} [{m['unit'] or 'unitless'}]"

@@ -50,7 +50,6 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -69,7 +68,7 @@ from ..wire import CdrError, parse_reference
 from . import convert as C
 from . import guard as G
 from .common import LATCHED_QOS, LOOP_QOS, PublishBlocked, StartupError, VtolftNode, run_node, safe_publisher, subscribe_fast
-from ..core.scenario import MAX_DURATION_S
+from ..core import params as P
 from rclpy.serialization import deserialize_message
 
 #: node exit status when the realtime loop falls more than ``max_lag`` behind the wall clock
@@ -105,51 +104,20 @@ def _marked(topic: str, data: bytes) -> bool:
 class PlantSimulatorNode(VtolftNode):
     def __init__(self, **kw):
         super().__init__("plant_simulator", **kw)
-        d = self.declare_checked
-        d("duration", float(self.scenario.duration), ParameterDescriptor(
-            description="sim time to run (s); 0 = until stopped", read_only=True))
-        d("input_barriers", [-1.0], ParameterDescriptor(
-            description="lockstep: sim times (s) at which to hold until input_barrier_counts inputs have arrived",
-            read_only=True))
-        d("input_barrier_counts", [0], ParameterDescriptor(
-            description="cumulative number of fault/wind messages required at each barrier", read_only=True))
-        d("wait_subscribers", 2, ParameterDescriptor(
-            description="lockstep: start once odometry has this many subscribers", read_only=True))
-        d("clock_rate", 40.0, ParameterDescriptor(
-            description="lockstep: /clock rate (Hz), a divisor of the plant rate that falls on position ticks; "
-                        "realtime publishes /clock with every odometry", read_only=True))
-        d("start_delay", 0.2, ParameterDescriptor(description="s of wall time to wait after discovery", read_only=True))
-        d("sensors", "", ParameterDescriptor(
-            description="measured state published on odometry (vtolft_ros.core.sensors): '' = the scenario's "
-                        "sensors section, off, mocap, onboard; when on, the true state goes to ground_truth/odometry",
-            read_only=True))
-        self.stall_timeout = self.declare_duration(
-            "stall_timeout", 10.0, "lockstep: end the run with an error if no progress for this many wall seconds")
-        self.max_lag = self.declare_duration(
-            "max_lag", 2.0, "realtime: wall s behind the wall clock (x time_scale) beyond which a loop that also "
-            "runs at less than half the requested rate ends the run as 'cannot keep up' (exit 5); from 0.5 s "
-            "behind it is reported (warning, /diagnostics WARN)")
+        #: runtime options (core.params.PlantOptions: declared read-only, validated against the schema)
+        o = self.plant_options = self.declare_options(P.PlantOptions, {"duration": float(self.scenario.duration)})
+        self.stall_timeout, self.max_lag, self.cmd_timeout = o.stall_timeout, o.max_lag, o.cmd_timeout
         self.lag = 0.0                 # realtime: wall s behind the wall clock at the last tick
-        self.cmd_timeout = self.declare_duration(
-            "cmd_timeout", 0.5, "realtime: sim s without a valid rotor_thrust_cmd during which the last command is "
-            "held; then thrust is cut (all rotors 0) until commands return")
-        gp = self.get_parameter
-        self.duration = float(gp("duration").value)
-        if not (math.isfinite(self.duration) and 0 <= self.duration <= MAX_DURATION_S):
-            raise StartupError(f"parameter duration = {self.duration!r}: must be a finite number in [0, "
-                               f"{MAX_DURATION_S:g}] (s; 0 = until stopped)")
-        bt, bc = list(gp("input_barriers").value), list(gp("input_barrier_counts").value)
-        if len(bt) != len(bc):
+        self.duration = o.duration
+        if len(o.input_barriers) != len(o.input_barrier_counts):
             raise StartupError("input_barriers and input_barrier_counts must have the same length")
-        self.barriers = [(t, int(c)) for t, c in zip(bt, bc) if t >= 0.0]
-        self.wait_subscribers = int(gp("wait_subscribers").value)
-        self.start_delay = float(gp("start_delay").value)
-        if not (math.isfinite(self.start_delay) and self.start_delay >= 0):
-            raise StartupError(f"parameter start_delay = {self.start_delay!r}: must be a finite number >= 0 (s)")
+        self.barriers = [(t, int(c)) for t, c in zip(o.input_barriers, o.input_barrier_counts) if t >= 0.0]
+        self.wait_subscribers = o.wait_subscribers
+        self.start_delay = o.start_delay
         prm = self.params
         try:
             # (the /clock rate is checked in both modes; realtime publishes /clock with every odometry)
-            clock_div = clock_divisor(float(gp("clock_rate").value), prm.plant.rate_hz, loop_divisors(prm)[0])
+            clock_div = clock_divisor(o.clock_rate, prm.plant.rate_hz, loop_divisors(prm)[0])
         except ConfigError as exc:
             raise StartupError(str(exc)) from None
         self.dt = 1.0 / prm.plant.rate_hz
@@ -157,7 +125,7 @@ class PlantSimulatorNode(VtolftNode):
         x0 = initial_state(sc.initial_position, tuple(math.radians(a) for a in sc.initial_euler_deg))
         self.plant = Plant(prm.vehicle, prm.plant, x0)
         self.wind = WindField(sc.turbulence, self.dt, gusts=sc.gusts)
-        spec = gp("sensors").value
+        spec = o.sensors
         try:
             sens = sc.sensors if spec == "" else sensors_from_spec(spec, "parameter sensors")
             self.sensors = SensorModel(sens, prm.plant.rate_hz) if sens is not None else None
@@ -335,7 +303,7 @@ class PlantSimulatorNode(VtolftNode):
         if self.started or self.finished:
             return
         # both modes: start once the controllers (and the recorder) hear every output
-        extra = 1 if self.get_parameter("recorder_present").value else 0
+        extra = 1 if self.options.recorder_present else 0
         ready = (self.pub_odom.get_subscription_count() >= self.wait_subscribers
                  and self.count_publishers(self.resolve_topic_name("rotor_thrust_cmd")) >= 1
                  and all(p.get_subscription_count() >= extra for p in (
@@ -565,6 +533,13 @@ class PlantSimulatorNode(VtolftNode):
                                     "0) until commands return")
 
     # -- end ------------------------------------------------------------------------------------
+    def publish_status(self, state: str, message: str, report: dict | None = None, level: int = 0):
+        """The latched run status (:data:`vtolft_ros.topics.PLANT_STATUS`)."""
+        values = T.status_values({"state": state, **(report or {})})
+        self.pub_status.publish(DiagnosticStatus(
+            level=bytes([level]) if isinstance(level, int) else level, name="vtolft/plant_simulator",
+            message=message, hardware_id="vtolft_ros", values=[KeyValue(key=k, value=v) for k, v in values]))
+
     def on_shutdown(self):
         """Called by run_node on SIGINT/SIGTERM before the drain and destroy_node: stop the realtime
         thread and wait for it, so nothing publishes on a destroyed node (``InvalidHandle``) and the
@@ -574,13 +549,6 @@ class PlantSimulatorNode(VtolftNode):
         if t is not None and t is not threading.current_thread():
             t.join(timeout=5.0)
         self.flush_outputs()
-
-    def publish_status(self, state: str, message: str, report: dict | None = None, level: int = 0):
-        """The latched run status (:data:`vtolft_ros.topics.PLANT_STATUS`)."""
-        values = T.status_values({"state": state, **(report or {})})
-        self.pub_status.publish(DiagnosticStatus(
-            level=bytes([level]) if isinstance(level, int) else level, name="vtolft/plant_simulator",
-            message=message, hardware_id="vtolft_ros", values=[KeyValue(key=k, value=v) for k, v in values]))
 
     def end(self, reason: str, code: int = 0):
         if self.finished:

@@ -29,6 +29,7 @@ from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from diagnostic_msgs.msg import DiagnosticArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from ..core import params as P
 from ..core.controllers import make_position_controller
 from ..core.trajectory import make_trajectory
 from .. import wire as O
@@ -45,9 +46,7 @@ class PositionControllerNode(VtolftNode):
 
     def __init__(self, **kw):
         super().__init__("position_controller", **kw)
-        self.odometry_timeout = self.declare_duration(
-            "odometry_timeout", 0.5, "realtime: sim s without valid odometry after which the controller stops "
-            "commanding and reports it")
+        self.odometry_timeout = self.declare_options(P.PositionOptions).odometry_timeout
         self.rate = self.params.position.rate_hz
         self.traj = make_trajectory(self.scenario.trajectory_spec)
         self.ctrl = make_position_controller(self.controller_name, self.params)
