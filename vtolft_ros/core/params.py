@@ -312,21 +312,23 @@ class RecorderOptions:
 
 
 #: the runtime options each executable's node declares, beside :class:`NodeOptions` (which every loop node has)
-NODE_OPTIONS = {"plant_simulator": PlantOptions, "position_controller": PositionOptions,
-                "attitude_controller": AttitudeOptions, "fault_estimator": None, "recorder": RecorderOptions}
+NODE_OPTIONS: dict[str, type | None] = {"plant_simulator": PlantOptions, "position_controller": PositionOptions,
+                                        "attitude_controller": AttitudeOptions, "fault_estimator": None,
+                                        "recorder": RecorderOptions}
 
 
-def node_groups(node: str, controller: str) -> dict:
+def node_groups(node: str, controller: str) -> dict[str, tuple | None]:
     """The core parameter groups node ``node`` declares when it runs ``controller``: {group: None (every field)
     or a tuple of the fields it uses}. A node declares only what it uses; the rest of its :class:`Params`
     (which :func:`check_conditions` needs whole) comes from its scenario and params file."""
-    est = {"observer": None} if controller == "observer" else {"pid": None} if controller == "pid" else {}
-    table = {
+    est: dict[str, tuple | None] = ({"observer": None} if controller == "observer" else
+                                    {"pid": None} if controller == "pid" else {})
+    obs: dict[str, tuple | None] = {"observer": None} if controller == "observer" else {}
+    table: dict[str, dict[str, tuple | None]] = {
         "plant_simulator": {"vehicle": None, "plant": None, "position": ("rate_hz",), "attitude": ("rate_hz",)},
         "position_controller": {"vehicle": None, "position": None, **est},
         "attitude_controller": {"vehicle": None, "attitude": None, "position": ("rate_hz",), **est},
-        "fault_estimator": {"vehicle": None, "position": None, "attitude": None, "diagnosis": None,
-                            **({"observer": None} if controller == "observer" else {})},
+        "fault_estimator": {"vehicle": None, "position": None, "attitude": None, "diagnosis": None, **obs},
     }
     if node not in table:
         raise ConfigError(f"unknown node {node!r}; nodes with parameter groups: {', '.join(table)}")
@@ -635,7 +637,8 @@ def node_parameters(node: str, params: Params, controller: str, options: dict | 
     out = {}
     for k in node_keys(node, controller):
         out[va + k[len("vehicle"):] if k.startswith("vehicle.") else k] = flat[k]
-    classes = [NodeOptions] + ([NODE_OPTIONS[node]] if NODE_OPTIONS.get(node) else [])
+    own = NODE_OPTIONS.get(node)
+    classes: list = [NodeOptions] + ([own] if own is not None else [])
     for name, v in (options or {}).items():
         cls = next((c for c in classes if name in {f.name for f in dataclasses.fields(c)}), None)
         if cls is None and name != "use_sim_time":
