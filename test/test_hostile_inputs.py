@@ -328,7 +328,7 @@ def test_d9_a_crashed_vehicle_exits_3(tmp_path, capsys):
 def test_d13_duration_and_time_scale_are_bounded(capsys, nodes):
     from vtolft_ros.cli import build_parser
     from vtolft_ros.nodes.common import StartupError
-    from vtolft_ros.orchestrate import validate_run_args
+    from vtolft_ros.cli import validate_run_args
     try:   # a subprocess: before the fix this never ended
         r = subprocess.run([PY, "-m", "vtolft_ros.cli", "sim", "hover", "--duration", "1e300"], capture_output=True,
                            text=True, timeout=120)
@@ -527,17 +527,19 @@ def diag_msg(name, level, message, values):
     return C.diagnostics(0, name, level, message, values)
 
 
-def test_d15_no_relayed_warnings_once_the_plant_has_ended(tmp_path, capsys):
+def test_d15_no_relayed_warnings_once_the_plant_has_ended(tmp_path, caplog):
+    """The run relays the nodes' warnings to its logger (`vtolft run` shows them on stderr), not once the plant ended."""
     from vtolft_ros.core.scenario import load_scenario
     from vtolft_ros.orchestrate import Run
     run = Run(load_scenario("hover"), "proposed", "realtime", tmp_path / "r", progress=False)
     run._on_diagnostics(diag_msg("vtolft/position_controller", G.WARN, "odometry stale for 0.6 s", {}))
-    assert "odometry stale" in capsys.readouterr().err          # during the run: relayed
+    assert "odometry stale" in caplog.text          # during the run: relayed
+    caplog.clear()
     run._warned.clear()
     run._on_diagnostics(diag_msg("vtolft/plant_simulator", G.OK, "completed", {"end_reason": "completed"}))
     run._on_diagnostics(diag_msg("vtolft/attitude_controller", G.WARN, "odometry stale for 0.6 s: not commanding",
                                  {}))
-    assert "odometry stale" not in capsys.readouterr().err
+    assert "odometry stale" not in caplog.text
 
 
 def test_d15_a_stopped_process_is_named(tmp_path):

@@ -33,7 +33,8 @@ analyses its own bag, sits above both.
 
 Also checked: no import cycle between modules, nor between the top-level units (a subpackage or a
 top-level module), whether the import is at module level or inside a function; no private name
-(``_x``, not dunder) of another module imported or read as ``module._x``.
+(``_x``, not dunder) of another module imported or read as ``module._x``; no command-line code (an
+``argparse`` import, a ``print`` call) in the runtime layer.
 """
 
 from __future__ import annotations
@@ -260,6 +261,29 @@ def test_no_private_names_across_modules(graph):
     assert not private_imports(graph), "\n".join(private_imports(graph))
 
 
+def app_code(graph: dict, layer: str = "runtime") -> list:
+    """Command-line code in ``layer``: an ``argparse`` import or a ``print(...)`` call (the orchestrator reports
+    through ``logging`` and a progress callback; the app parses, prints and shows the progress bar)."""
+    out = []
+    for mod, info in graph.items():
+        if layer_of(mod) != layer:
+            continue
+        for node in ast.walk(ast.parse(info["path"].read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+                if any(n.split(".")[0] == "argparse" for n in names):
+                    out.append(f"{info['path'].name}:{node.lineno}: {mod} imports argparse")
+            elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print":
+                out.append(f"{info['path'].name}:{node.lineno}: {mod} calls print")
+    return sorted(out)
+
+
+def test_the_runtime_holds_no_command_line_code(graph):
+    """The orchestrator is the runtime: `vtolft run`'s options, progress bar and printing are the app's (cli)."""
+    found = app_code(graph)
+    assert not found, "\n".join(found)
+
+
 # -------------------------------------------------------------------------------- test of the test
 
 def _fake_package(tmp_path: Path, files: dict) -> Path:
@@ -289,6 +313,13 @@ def test_the_checks_catch_a_reversed_import_a_cycle_and_a_private_name(tmp_path)
                          "units": [["vtolft_ros.core", "vtolft_ros.nodes"]]}
     assert private_imports(g) == ["common.py:2: vtolft_ros.nodes.common imports the private vtolft_ros.wire._secret",
                                   "writer.py:2: vtolft_ros.bag.writer reads the private vtolft_ros.core.plant._hidden"]
+
+
+def test_the_app_code_check_finds_argparse_and_print_below_the_app(tmp_path):
+    root = _fake_package(tmp_path, {"orchestrate.py": "import argparse\n\n\ndef run():\n    print('x')\n",
+                                    "cli.py": "import argparse\nprint('ok')\n"})
+    assert app_code(import_graph(root)) == ["orchestrate.py:1: vtolft_ros.orchestrate imports argparse",
+                                            "orchestrate.py:5: vtolft_ros.orchestrate calls print"]
 
 
 def test_the_checks_pass_a_clean_package_and_resolve_relative_imports(tmp_path):

@@ -188,6 +188,12 @@ def test_param_set_refused_with_the_reason_and_accepted_when_valid(live_run):
         "the old value stays"
     accepted = ros2("param", "set", "--no-daemon", node, "attitude.k4", str(good))
     assert "Set parameter successful" in accepted.stdout, accepted.stdout
+    # the vehicle is the plant's: a controller refuses vehicle.* with the reason and names its model.*
+    refused = ros2("param", "set", "--no-daemon", node, "vehicle.mass", "2.0", check=False)
+    text = refused.stdout + refused.stderr
+    assert "Setting parameter failed" in text and "plant_simulator" in text and "model.mass" in text, text
+    assert "Double value is: 1.045" in ros2("param", "get", "--no-daemon", f"{NS}/plant_simulator",
+                                            "vehicle.mass").stdout
 
 
 def test_param_describe_shows_units_ranges_and_only_the_groups_the_node_uses(live_run):

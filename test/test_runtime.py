@@ -191,3 +191,14 @@ def test_dump_params_is_the_writer_and_loads_back(tmp_path):
     f = P.write_params_file(tmp_path / "p.yaml", {"/**": P.flatten(p)})
     assert f.read_text() == P.dump_params(p)
     assert P.load_params(f) == p
+
+
+def test_vtolft_shows_the_runs_warnings_on_stderr(capsys):
+    """The orchestrator reports through its logger; the command line shows what it reports on stderr."""
+    import logging
+
+    from vtolft_ros.cli import main
+    assert main(["list"]) == 0
+    capsys.readouterr()
+    logging.getLogger("vtolft_ros.orchestrate").warning("vtolft: warning: plant_simulator: odometry stale")
+    assert capsys.readouterr().err == "vtolft: warning: plant_simulator: odometry stale\n"

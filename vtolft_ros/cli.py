@@ -15,11 +15,14 @@ Errors are reported as one line ``vtolft: error: ...`` and exit status 2; no tra
 from __future__ import annotations
 
 import argparse
+import logging
+import math
+import signal
 import sys
+import time
 from pathlib import Path
 
-from .errors import EXIT_CANNOT_KEEP_UP, EXIT_CRASHED, VtolftError  # noqa: F401  (documented here)
-from .orchestrate import check_duration, sensors_argument
+from .errors import EXIT_CANNOT_KEEP_UP, EXIT_CRASHED, ConfigError, VtolftError  # noqa: F401  (documented here)
 from .summary import crash_exit, print_summary, realism_summary
 
 # The commands import the core, the bag writer and the other subcommands' modules inside their functions:
@@ -35,7 +38,8 @@ def cmd_sim(args) -> int:
         from .core.sensors import sensors_from_spec
         sc = sc.with_sensors(sensors_from_spec(args.sensors, "--sensors"))
     controller = args.controller or sc.controller
-    _check_conditions(sc, controller, args.allow_violations)
+    _check_conditions(sc, controller, args.allow_violations,
+                      f"scenario {sc.name} (preset {sc.preset}, controller {controller})")
     res = simulate(sc, controller=controller, duration=args.duration)
     summary = res.summary()
     summary.update(realism_summary(sc))
@@ -46,16 +50,16 @@ def cmd_sim(args) -> int:
     return crash_exit(summary)
 
 
-def _check_conditions(sc, controller, allow: bool):
+def _check_conditions(sc, controller, allow: bool, where: str):
     from .core.params import check_conditions
     # the controllers' design (gains against their nominal model) is what the paper's conditions are about
     rep = check_conditions(sc.model_params(), sc.a0_bar(), controller)
     if not rep.ok:
         if allow:
             for v in rep.violations:
-                print(f"vtolft: warning: {v}", file=sys.stderr)
+                print(f"vtolft: warning: {where}: {v}", file=sys.stderr)
         else:
-            rep.raise_if_violated(f"scenario {sc.name} (preset {sc.preset}, controller {controller})")
+            rep.raise_if_violated(where)
 
 
 def cmd_check(args) -> int:
@@ -95,6 +99,190 @@ def cmd_list(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------------------
+# vtolft run: the options, their checks, the progress bar and the summary (the run itself: orchestrate.Run)
+
+def sensors_argument(parser):
+    parser.add_argument("--sensors", metavar="PROFILE", help="measured state for the controllers: off, mocap or "
+                        "onboard (vtolft_ros/core/sensors.py; default: the scenario's sensors section, usually off)")
+
+
+def add_run_parser(sub):
+    from .core.params import CONTROLLERS
+    from .topics import DEFAULT_NAMESPACE
+    r = sub.add_parser("run", help="run a scenario as the ROS 2 three-process loop, recorded to an MCAP bag")
+    r.add_argument("scenario", help="bundled scenario name or scenario YAML path")
+    r.add_argument("--controller", choices=CONTROLLERS, help="controller (default: the scenario's)")
+    r.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    r.add_argument("--out", help="run directory (bag in OUT/bag; default runs/<scenario>-<controller>-<time>)")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
+    r.add_argument("--duration", type=float, help="override the scenario duration (s)")
+    r.add_argument("--time-scale", type=float, default=1.0, help="realtime mode: sim seconds per wall second")
+    r.add_argument("--domain-id", type=int, help="ROS domain id (default: a free one reserved for this run)")
+    r.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="vehicle namespace (default /vtol)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--composed", action=argparse.BooleanOptionalAction, default=None,
+                   help="the three nodes composed in one process (the `loop` executable; the recorder stays a "
+                        "process of its own): the default in lockstep (same bag and results, about twice as fast); "
+                        "--no-composed: one process per node (the default in realtime, where each loop keeps its "
+                        "own interpreter and GIL)")
+    r.add_argument("--foxglove", nargs="?", type=int, const=8765, default=0, metavar="PORT",
+                   help="serve the loop's topics live over the Foxglove WebSocket protocol on 127.0.0.1:PORT "
+                        "(default 8765): open it in Foxglove with 'Open connection'")
+    r.add_argument("--no-report", action="store_true", help="do not write OUT/report (report.md and figures)")
+    r.add_argument("--stall-timeout", type=float, default=10.0, help="wall seconds without progress that end the run")
+    r.add_argument("-p", "--param", action="append", default=[], metavar="GROUP.NAME=VALUE",
+                   help="override one parameter of the scenario's set (value as YAML), e.g. -p position.alpha_p=0.3; "
+                   "repeatable; validated with the scenario before anything starts")
+    r.add_argument("--no-diagnosis", action="store_true",
+                   help="do not start the fault_estimator (the fault diagnosis; it never changes the loop's results)")
+    r.add_argument("--allow-violations", action="store_true", help="run even if the parameters violate the "
+                   "paper's conditions")
+    sensors_argument(r)
+    r.set_defaults(func=cmd_run)
+
+
+def apply_param_overrides(params, items, where: str = "--param"):
+    """Params with ``group.name=value`` overrides (values parsed as YAML) applied and validated."""
+    import yaml
+
+    from .core import params as P
+    groups: dict = {}
+    for item in items or ():
+        key, eq, text = str(item).partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ConfigError(f"{where} {item!r}: expected group.name=value, e.g. position.alpha_p=0.3")
+        group, dot, name = key.partition(".")
+        if not dot or group not in P.GROUP_CLASSES:
+            raise ConfigError(f"{where} {item!r}: unknown parameter group {group!r}; parameters are group.name "
+                              f"with group one of {', '.join(P.GROUP_CLASSES)}")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{where} {item!r}: the value is not valid YAML ({exc})") from None
+        groups.setdefault(group, {})[name] = value
+    if not groups:
+        return params
+    try:
+        return P.replace(params, **groups)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+#: --time-scale range: beyond 100x the loop cannot keep up on any machine (it manages ~10x on 2 cores),
+#: below 0.01x a second of flight takes minutes
+TIME_SCALE_RANGE = (0.01, 100.0)
+
+
+def check_duration(value):
+    """--duration: None, or a number in (0, MAX_DURATION_S] as the scenario's own field."""
+    from .core.params import MAX_DURATION_S
+    if value is None:
+        return None
+    if not (math.isfinite(value) and 0 < value <= MAX_DURATION_S):
+        raise ConfigError(f"--duration {value:g}: must be a number > 0 and <= {MAX_DURATION_S:g} s (the scenario's "
+                          "duration limit)")
+    return float(value)
+
+
+def validate_run_args(args):
+    """Everything `vtolft run` needs, validated before any process starts: (scenario, controller, out)."""
+    from .core.scenario import load_scenario
+    from .orchestrate import check_namespace
+    sc = load_scenario(args.scenario)
+    controller = args.controller or sc.controller
+    if args.param:
+        sc = sc.with_params(apply_param_overrides(sc.params, args.param))
+    if args.sensors is not None:
+        from .core.sensors import sample_divisor, sensors_from_spec
+        sens = sensors_from_spec(args.sensors, "--sensors")
+        if sens is not None:
+            sample_divisor(sens, sc.params.plant.rate_hz)
+        sc = sc.with_sensors(sens)
+    check_duration(args.duration)
+    lo, hi = TIME_SCALE_RANGE
+    if not (math.isfinite(args.time_scale) and lo <= args.time_scale <= hi):
+        raise ConfigError(f"--time-scale {args.time_scale:g}: must be a number in [{lo:g}, {hi:g}] (sim seconds per "
+                          "wall second; the realtime loop reports when it cannot keep up)")
+    if not (math.isfinite(args.stall_timeout) and args.stall_timeout > 0):
+        raise ConfigError(f"--stall-timeout {args.stall_timeout}: must be a finite number > 0")
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232")
+    check_namespace(args.namespace)
+    if args.foxglove and not 0 < args.foxglove < 65536:
+        raise ConfigError(f"--foxglove {args.foxglove}: must be a TCP port in 1..65535")
+    where = f"scenario {sc.name} ({sc.source or 'built-in'}; preset {sc.preset}, controller {controller}" + \
+        (f", --param {' '.join(args.param)}" if args.param else "") + ")"
+    _check_conditions(sc, controller, args.allow_violations, where)
+    out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-{controller}-{time.strftime('%Y%m%d-%H%M%S')}"
+    return sc, controller, out
+
+
+class RunProgress:
+    """`vtolft run`'s progress bar (tqdm) of the sim time, shown from the first tick, with the real-time factor."""
+
+    def __init__(self, desc: str, total: float):
+        self.desc, self.total, self.bar, self.start = desc, round(total, 3), None, 0.0
+
+    def __call__(self, t: float):
+        from tqdm import tqdm
+        if self.bar is None:
+            self.bar = tqdm(total=self.total, unit="s", desc=self.desc, file=sys.stderr, mininterval=0.5,
+                            bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s [{elapsed}<{remaining}{postfix}]")
+            self.start = time.monotonic()
+        if t > self.bar.n:
+            self.bar.n = min(round(t, 3), self.total)    # set, not summed: never past the total
+            self.bar.update(0)
+            self.bar.set_postfix_str(f"{t / max(time.monotonic() - self.start, 1e-6):.1f}x real time", refresh=False)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+class _StderrLog(logging.Handler):
+    """The package's warnings (a run's relayed node warnings, ...) on stderr, above a progress bar if one is shown."""
+
+    def emit(self, record):
+        from tqdm import tqdm
+        tqdm.write(self.format(record), file=sys.stderr)
+
+
+def cmd_run(args) -> int:
+    from .orchestrate import Run, RunInterrupted
+    sc, controller, out = validate_run_args(args)
+    duration = sc.duration if args.duration is None else args.duration
+    progress = RunProgress(f"{sc.name}/{controller} sim time", duration) \
+        if not args.no_progress and sys.stderr.isatty() else None
+    run = Run(sc, controller, args.mode, out, namespace=args.namespace, domain_id=args.domain_id,
+              duration=args.duration, time_scale=args.time_scale, progress=progress, stall_timeout=args.stall_timeout,
+              allow_violations=args.allow_violations,
+              composed=args.composed if args.composed is not None else args.mode == "lockstep",
+              foxglove_port=args.foxglove, diagnosis=False if args.no_diagnosis else None)
+    try:
+        summary = run.execute()
+    except RunInterrupted as exc:
+        print(f"vtolft: {exc}", file=sys.stderr, flush=True)
+        return 128 + int(exc.signum or signal.SIGINT)
+    finally:
+        if progress is not None:
+            progress.close()
+    if not args.no_report:
+        from .analysis import write_report
+        try:
+            result, rundata = run.analysis      # the analysis the summary came from: one pass per run
+            summary["report"] = str(write_report(summary["bag"], out / "report", result=result, rundata=rundata))
+        except VtolftError as exc:   # the run and its bag stand; say why there is no report
+            print(f"vtolft: warning: no report: {exc}", file=sys.stderr)
+    print_summary(summary, args.json)
+    if not args.json:
+        print(f"bag written to {summary['bag']}")
+        if summary.get("report"):
+            print(f"report written to {summary['report']}")
+    return crash_exit(summary)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .core.params import CONTROLLERS
     ap = argparse.ArgumentParser(prog="vtolft", description="Fault-tolerant VTOL control (ROS 2): simulate, run, analyse.")
@@ -120,7 +308,6 @@ def build_parser() -> argparse.ArgumentParser:
     ls = sub.add_parser("list", help="list bundled scenarios and presets")
     ls.set_defaults(func=cmd_list)
 
-    from .orchestrate import add_run_parser
     add_run_parser(sub)
     # subcommands contributed by other modules: each exposes add_parsers(subparsers)
     import importlib
@@ -136,6 +323,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    logger = logging.getLogger("vtolft_ros")
+    if not any(isinstance(h, _StderrLog) for h in logger.handlers):
+        logger.addHandler(_StderrLog())
+        logger.setLevel(logging.INFO)
     ap = build_parser()
     args = ap.parse_args(argv)
     try:

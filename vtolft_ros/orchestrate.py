@@ -4,8 +4,10 @@
 Starts the recorder, position_controller, attitude_controller and plant_simulator (the same
 executables ``ros2 run vtolft_ros <node>`` starts, each with its own params file), waits until they
 are connected, plays the scenario's fault and wind schedule on ``/vtol/fault`` and ``/vtol/wind``,
-shows progress (sim time, real-time factor), stops everything at the end, finalises the bag and
-prints the same summary as ``vtolft sim``.
+reports the sim time as it advances (to a ``progress`` callback), stops everything at the end,
+finalises the bag and returns the same summary as ``vtolft sim``. Its warnings go to the
+``logging`` logger ``vtolft_ros.orchestrate``; the command line (``vtolft run``, in
+:mod:`vtolft_ros.cli`) parses the options, shows the progress bar and the warnings and prints the summary.
 
 Isolation: unless ``--domain-id`` is given, each run reserves a free ROS domain id (a lock file
 per id under the temp dir) and uses localhost-only discovery, so concurrent runs never cross-talk.
@@ -15,15 +17,15 @@ was recorded is finalised, and the run exits non-zero naming the node and its la
 (status 2; 130 / 143 for SIGINT / SIGTERM). If the recorder itself dies, its ``.part`` file is
 recovered into a readable bag (all completed chunks) and the run says so. Everything (scenario,
 ``--param`` overrides, the paper's conditions, ``--out``, options) is validated before the first
-process starts. Input rejections the nodes report on ``/diagnostics`` are relayed as warnings on
-stderr and summarised in the result (``inputs_rejected``).
+process starts. Input rejections the nodes report on ``/diagnostics`` are relayed as warnings
+and summarised in the result (``inputs_rejected``).
 """
 
 from __future__ import annotations
 
-import argparse
 import fcntl
 import json
+import logging
 import math
 import os
 import random
@@ -36,13 +38,15 @@ import tempfile
 import time
 from pathlib import Path
 
-import yaml
-
+from .core import params as P
 from .core.schedule import schedule_plan
 from .errors import EXIT_CANNOT_KEEP_UP, ConfigError, RunError, VtolftError
-from .summary import crash_exit, json_safe, print_summary
+from .summary import json_safe
 from .topics import (ALL_TOPICS, DEFAULT_NAMESPACE, ENDED, PLANT_STATUS, READY, RECORDER_STATUS,
                      STATUS_TOPICS, parse_status, resolve)
+
+#: the run's warnings for its user (the app shows them: `vtolft run` on stderr, above its progress bar)
+log = logging.getLogger(__name__)
 
 NODES = ("position_controller", "attitude_controller", "plant_simulator")
 MODULES = {"position_controller": "vtolft_ros.nodes.position_controller",
@@ -321,32 +325,6 @@ def _sensors_param(sens) -> str:
     return ""    # the scenario file's own sensors section (the plant reads the same file)
 
 
-def apply_param_overrides(params, items, where: str = "--param"):
-    """Params with ``group.name=value`` overrides (values parsed as YAML) applied and validated."""
-    from .core import params as P
-    groups: dict = {}
-    for item in items or ():
-        key, eq, text = str(item).partition("=")
-        key = key.strip()
-        if not eq or not key:
-            raise ConfigError(f"{where} {item!r}: expected group.name=value, e.g. position.alpha_p=0.3")
-        group, dot, name = key.partition(".")
-        if not dot or group not in P.GROUP_CLASSES:
-            raise ConfigError(f"{where} {item!r}: unknown parameter group {group!r}; parameters are group.name "
-                              f"with group one of {', '.join(P.GROUP_CLASSES)}")
-        try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{where} {item!r}: the value is not valid YAML ({exc})") from None
-        groups.setdefault(group, {})[name] = value
-    if not groups:
-        return params
-    try:
-        return P.replace(params, **groups)
-    except ConfigError as exc:
-        raise ConfigError(f"{where}: {exc}") from None
-
-
 _NAMESPACE_RE = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
 
 
@@ -372,7 +350,6 @@ def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, names
     ``diagnosis.enabled`` false without). The controllers get their nominal model (the vehicle x the
     scenario's model_error) as ``model.*``.
     """
-    from .core import params as P
     params_dir = Path(params_dir)
     params_dir.mkdir(parents=True, exist_ok=True)
     _events, barriers = schedule_plan(sc)
@@ -415,7 +392,6 @@ def write_recorder_params(path: Path, bag: Path, namespace=DEFAULT_NAMESPACE, fo
                           topics=None, use_sim_time: bool = True) -> Path:
     """The recorder's params file: every topic of the contract under ``namespace`` (or ``topics``, a list of
     (absolute name, type)) into ``bag`` (and live on the Foxglove WebSocket port ``foxglove_port`` if > 0)."""
-    from .core import params as P
     if topics is None:
         topics = [(resolve(t, namespace), t.type) for t in ALL_TOPICS]
     opts = P.make_options(P.RecorderOptions, {"output": str(bag), "topics": [n for n, _ in topics],
@@ -437,7 +413,7 @@ def run_description(sc, controller: str, mode: str, duration: float, namespace=D
 
 class Run:
     def __init__(self, scenario, controller: str, mode: str, out: Path, *, namespace=DEFAULT_NAMESPACE,
-                 domain_id=None, duration=None, time_scale=1.0, progress=True, stall_timeout=10.0,
+                 domain_id=None, duration=None, time_scale=1.0, progress=None, stall_timeout=10.0,
                  allow_violations=False, composed=False, foxglove_port=0, diagnosis=None, record=True):
         self.foxglove_port = int(foxglove_port or 0)
         #: start the recorder (False: the loop alone, as the bench measures it; no bag, no analysis)
@@ -454,7 +430,8 @@ class Run:
         self.domain_id = domain_id
         self.duration = scenario.duration if duration is None else float(duration)
         self.time_scale = time_scale
-        self.progress = progress
+        #: called with the sim time (s) each time it advances (`vtolft run`: its progress bar), or None
+        self.progress = progress or None
         self.stall_timeout = stall_timeout
         self.allow_violations = bool(allow_violations)
         self.procs: dict[str, Proc] = {}
@@ -465,7 +442,6 @@ class Run:
         self.floods: dict = {}          # node -> {topic: diagnostics periods with a flood}
         self._plant_ended = False       # the plant reported its end: later WARNs are the shutdown's
         self._warned: dict = {}
-        self._bar = None
         #: (result, rundata) of the bag's analysis once a recorded run finished (the report reuses it)
         self.analysis = None
 
@@ -575,7 +551,6 @@ class Run:
         failure = None
         end_info = {}
         wall_start = wall_end = None
-        bar = None
         try:
             if self.record:
                 self._start("recorder", rec_params, env)
@@ -590,7 +565,7 @@ class Run:
                                                   "within 30 s"))
                     spin(0.05)
             if self.foxglove_port:
-                self._print(f"vtolft: Foxglove live view on ws://127.0.0.1:{self.foxglove_port} (Foxglove: Open "
+                log.warning(f"vtolft: Foxglove live view on ws://127.0.0.1:{self.foxglove_port} (Foxglove: Open "
                             "connection > Foxglove WebSocket; layout share/vtolft_ros/foxglove/vtolft.json)")
             if self.composed:
                 self._start("loop", out / "params" / "loop.yaml", env)
@@ -610,12 +585,6 @@ class Run:
                     raise RunError("nodes did not connect within 30 s (plant_simulator/recorder do not subscribe to "
                                    f"{self.ns}/fault and {self.ns}/wind); logs in {out / 'logs'}")
                 spin(0.05)
-            if self.progress:
-                from tqdm import tqdm
-                bar = tqdm(total=round(self.duration, 3), unit="s", desc=f"{sc.name}/{self.controller} sim time",
-                           file=sys.stderr, mininterval=0.5, bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s "
-                           "[{elapsed}<{remaining}{postfix}]")
-                self._bar = bar
             clock_wall = None
             last_t, last_change = -1.0, time.monotonic()
             while True:
@@ -624,12 +593,9 @@ class Run:
                 if t >= 0 and wall_start is None:
                     wall_start = time.monotonic()
                 player.play(t)
-                if bar is not None and t > bar.n:
-                    bar.update(round(t - bar.n, 3))
-                    if wall_start:
-                        bar.set_postfix_str(f"{t / max(time.monotonic() - wall_start, 1e-6):.1f}x real time",
-                                            refresh=False)
                 if t != last_t:
+                    if self.progress is not None and t > max(last_t, 0.0):
+                        self.progress(t)
                     last_t, last_change = t, time.monotonic()
                     if t >= 0:
                         clock_wall = last_change     # when the sim time last moved
@@ -663,8 +629,6 @@ class Run:
         except RunError as exc:
             failure = exc
         finally:
-            if bar is not None:
-                bar.close()
             self._stop_all()
             node.destroy_node()
             try:
@@ -684,7 +648,7 @@ class Run:
         info["inputs_rejected"] = self.rejection_summary()
         info["inputs_superseded"] = self.superseded_summary()
         if bag.is_dir() and not write_json(bag / "vtolft_run.json", info):
-            self._print(f"vtolft: warning: could not write {bag / 'vtolft_run.json'} (disk full?); the bag itself "
+            log.warning(f"vtolft: warning: could not write {bag / 'vtolft_run.json'} (disk full?); the bag itself "
                         f"is as stated: {bag_state}")
         self._report_rejections()
         if failure is not None:
@@ -701,7 +665,7 @@ class Run:
         summary["inputs_superseded"] = info["inputs_superseded"]
         summary["bag"] = str(bag)
         if not write_json(out / "summary.json", _jsonable(summary)):
-            self._print(f"vtolft: warning: could not write {out / 'summary.json'} (disk full?)")
+            log.warning(f"vtolft: warning: could not write {out / 'summary.json'} (disk full?)")
         return summary
 
     def _unrecorded_result(self, end_info: dict, failure, loop_wall, domain) -> dict:
@@ -759,7 +723,7 @@ class Run:
                 # the plant ended: the controllers' "odometry stale" that follows is the shutdown, not news
                 self._plant_ended = True
                 if level >= 1:
-                    self._print(f"vtolft: warning: {node}: {st.message}")
+                    log.warning(f"vtolft: warning: {node}: {st.message}")
                 continue
             if self._plant_ended:
                 continue
@@ -767,13 +731,7 @@ class Run:
                 now = time.monotonic()
                 if now - self._warned.get(node, -math.inf) >= 5.0:
                     self._warned[node] = now
-                    self._print(f"vtolft: warning: {node}: {st.message}")
-
-    def _print(self, text: str):
-        if self._bar is not None:
-            self._bar.write(text, file=sys.stderr)
-        else:
-            print(text, file=sys.stderr, flush=True)
+                    log.warning(f"vtolft: warning: {node}: {st.message}")
 
     def rejection_summary(self) -> dict:
         return {n: dict(c) for n, c in sorted(self.rejections.items())}
@@ -800,14 +758,14 @@ class Run:
         if self.rejections:
             parts = [f"{n}: " + ", ".join(f"{t} {c}" for t, c in sorted(cs.items()))
                      for n, cs in sorted(self.rejections.items())]
-            self._print("vtolft: warning: invalid inputs were rejected during the run (the last good values stayed "
+            log.warning("vtolft: warning: invalid inputs were rejected during the run (the last good values stayed "
                         "in force): " + "; ".join(parts) + f" (details in {self.out / 'logs'})")
         sup = self.superseded_summary()
         if sup:
             parts = [f"{n}: " + ", ".join(f"{t} {v.get('superseded', 0)} superseded"
                                           + (f" ({v['flood_periods']} s of flood)" if v.get("flood_periods") else "")
                                           for t, v in sorted(cs.items())) for n, cs in sorted(sup.items())]
-            self._print("vtolft: warning: fault/wind messages arrived faster than the plant steps; only the latest "
+            log.warning("vtolft: warning: fault/wind messages arrived faster than the plant steps; only the latest "
                         "per step was used: " + "; ".join(parts))
 
     def _rejection_hints(self) -> str:
@@ -948,140 +906,3 @@ def summarize_bag(bag: Path, info: dict):
     from .analysis.analyze import Options, analyze_bag
     result, rd = analyze_bag(bag, Options(namespace=info.get("namespace", DEFAULT_NAMESPACE)))
     return {k: result.get(k) for k in SUMMARY_KEYS}, (result, rd)
-
-
-# ------------------------------------------------------------------------------------------------
-# CLI
-
-def sensors_argument(parser):
-    parser.add_argument("--sensors", metavar="PROFILE", help="measured state for the controllers: off, mocap or "
-                        "onboard (vtolft_ros/core/sensors.py; default: the scenario's sensors section, usually off)")
-
-
-def add_run_parser(sub):
-    from .core.params import CONTROLLERS
-    r = sub.add_parser("run", help="run a scenario as the ROS 2 three-process loop, recorded to an MCAP bag")
-    r.add_argument("scenario", help="bundled scenario name or scenario YAML path")
-    r.add_argument("--controller", choices=CONTROLLERS, help="controller (default: the scenario's)")
-    r.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    r.add_argument("--out", help="run directory (bag in OUT/bag; default runs/<scenario>-<controller>-<time>)")
-    r.add_argument("--json", action="store_true", help="print one JSON object")
-    r.add_argument("--duration", type=float, help="override the scenario duration (s)")
-    r.add_argument("--time-scale", type=float, default=1.0, help="realtime mode: sim seconds per wall second")
-    r.add_argument("--domain-id", type=int, help="ROS domain id (default: a free one reserved for this run)")
-    r.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="vehicle namespace (default /vtol)")
-    r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--composed", action=argparse.BooleanOptionalAction, default=None,
-                   help="the three nodes composed in one process (the `loop` executable; the recorder stays a "
-                        "process of its own): the default in lockstep (same bag and results, about twice as fast); "
-                        "--no-composed: one process per node (the default in realtime, where each loop keeps its "
-                        "own interpreter and GIL)")
-    r.add_argument("--foxglove", nargs="?", type=int, const=8765, default=0, metavar="PORT",
-                   help="serve the loop's topics live over the Foxglove WebSocket protocol on 127.0.0.1:PORT "
-                        "(default 8765): open it in Foxglove with 'Open connection'")
-    r.add_argument("--no-report", action="store_true", help="do not write OUT/report (report.md and figures)")
-    r.add_argument("--stall-timeout", type=float, default=10.0, help="wall seconds without progress that end the run")
-    r.add_argument("-p", "--param", action="append", default=[], metavar="GROUP.NAME=VALUE",
-                   help="override one parameter of the scenario's set (value as YAML), e.g. -p position.alpha_p=0.3; "
-                   "repeatable; validated with the scenario before anything starts")
-    r.add_argument("--no-diagnosis", action="store_true",
-                   help="do not start the fault_estimator (the fault diagnosis; it never changes the loop's results)")
-    r.add_argument("--allow-violations", action="store_true", help="run even if the parameters violate the "
-                   "paper's conditions")
-    sensors_argument(r)
-    r.set_defaults(func=cmd_run)
-
-
-def _positive(value, option: str, allow_none: bool = False):
-    if value is None and allow_none:
-        return None
-    if value is None or not math.isfinite(value) or value <= 0:
-        raise ConfigError(f"{option} {value}: must be a finite number > 0")
-    return float(value)
-
-
-#: --time-scale range: beyond 100x the loop cannot keep up on any machine (it manages ~10x on 2 cores),
-#: below 0.01x a second of flight takes minutes
-TIME_SCALE_RANGE = (0.01, 100.0)
-
-
-def check_duration(value):
-    """--duration: None, or a number in (0, MAX_DURATION_S] as the scenario's own field."""
-    from .core.scenario import MAX_DURATION_S
-    if value is None:
-        return None
-    if not (math.isfinite(value) and 0 < value <= MAX_DURATION_S):
-        raise ConfigError(f"--duration {value:g}: must be a number > 0 and <= {MAX_DURATION_S:g} s (the scenario's "
-                          "duration limit)")
-    return float(value)
-
-
-def check_time_scale(value):
-    lo, hi = TIME_SCALE_RANGE
-    if value is None or not (math.isfinite(value) and lo <= value <= hi):
-        raise ConfigError(f"--time-scale {value:g}: must be a number in [{lo:g}, {hi:g}] (sim seconds per wall "
-                          "second; the realtime loop reports when it cannot keep up)")
-    return float(value)
-
-
-def validate_run_args(args):
-    """Everything `vtolft run` needs, validated before any process starts: (scenario, controller, out)."""
-    from .core.params import check_conditions
-    from .core.scenario import load_scenario
-    sc = load_scenario(args.scenario)
-    controller = args.controller or sc.controller
-    if args.param:
-        sc = sc.with_params(apply_param_overrides(sc.params, args.param))
-    if getattr(args, "sensors", None) is not None:
-        from .core.sensors import sample_divisor, sensors_from_spec
-        sens = sensors_from_spec(args.sensors, "--sensors")
-        if sens is not None:
-            sample_divisor(sens, sc.params.plant.rate_hz)
-        sc = sc.with_sensors(sens)
-    check_duration(args.duration)
-    check_time_scale(args.time_scale)
-    _positive(args.stall_timeout, "--stall-timeout")
-    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
-        raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232")
-    check_namespace(args.namespace)
-    if args.foxglove and not 0 < args.foxglove < 65536:
-        raise ConfigError(f"--foxglove {args.foxglove}: must be a TCP port in 1..65535")
-    rep = check_conditions(sc.model_params(), sc.a0_bar(), controller)   # the controllers' gains and model
-    if not rep.ok:
-        where = f"scenario {sc.name} ({sc.source or 'built-in'}; preset {sc.preset}, controller {controller}" + \
-            (f", --param {' '.join(args.param)}" if args.param else "") + ")"
-        if args.allow_violations:
-            for v in rep.violations:
-                print(f"vtolft: warning: {where}: {v}", file=sys.stderr)
-        else:
-            rep.raise_if_violated(where)
-    out = Path(args.out) if args.out else Path("runs") / f"{sc.name}-{controller}-{time.strftime('%Y%m%d-%H%M%S')}"
-    return sc, controller, out
-
-
-def cmd_run(args) -> int:
-    sc, controller, out = validate_run_args(args)
-    progress = not args.no_progress and sys.stderr.isatty()
-    run = Run(sc, controller, args.mode, out, namespace=args.namespace, domain_id=args.domain_id,
-              duration=args.duration, time_scale=args.time_scale, progress=progress, stall_timeout=args.stall_timeout,
-              allow_violations=args.allow_violations,
-              composed=args.composed if args.composed is not None else args.mode == "lockstep",
-              foxglove_port=args.foxglove, diagnosis=False if args.no_diagnosis else None)
-    try:
-        summary = run.execute()
-    except RunInterrupted as exc:
-        print(f"vtolft: {exc}", file=sys.stderr, flush=True)
-        return 128 + int(exc.signum or signal.SIGINT)
-    if not args.no_report:
-        from .analysis import write_report
-        try:
-            result, rundata = run.analysis      # the analysis the summary came from: one pass per run
-            summary["report"] = str(write_report(summary["bag"], out / "report", result=result, rundata=rundata))
-        except VtolftError as exc:   # the run and its bag stand; say why there is no report
-            print(f"vtolft: warning: no report: {exc}", file=sys.stderr)
-    print_summary(summary, args.json)
-    if not args.json:
-        print(f"bag written to {summary['bag']}")
-        if summary.get("report"):
-            print(f"report written to {summary['report']}")
-    return crash_exit(summary)
