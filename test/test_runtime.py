@@ -135,7 +135,7 @@ def test_runtime_options_are_declared_read_only_with_unit_and_range(nodes):
 
 
 @pytest.mark.parametrize("opts, match", [({"mode": "fast"}, r"mode = 'fast': must be one of 'lockstep', 'realtime'"),
-                                         ({"clock_rate": 0.0}, r"clock_rate = 0\.0: must be > 0 Hz"),
+                                         ({"clock_rate": 0.0}, r"clock_rate = 0\.0: must be > 0\.0 Hz"),
                                          ({"recorder_pid": -1}, r"recorder_pid = -1: must be >= 0")])
 def test_a_bad_option_stops_the_node_with_the_schemas_reason(nodes, opts, match):
     with pytest.raises(StartupError, match=match):
@@ -182,7 +182,7 @@ def test_the_writer_refuses_an_option_the_node_does_not_have_or_a_bad_value():
     sc = load_scenario("hover")
     with pytest.raises(ConfigError, match="position_controller: no runtime option 'stall_timeout'"):
         P.node_parameters("position_controller", sc.params, "proposed", {"stall_timeout": 5.0})
-    with pytest.raises(ConfigError, match=r"stall_timeout = -1\.0: must be > 0 s"):
+    with pytest.raises(ConfigError, match=r"stall_timeout = -1\.0: must be > 0\.0 s"):
         P.node_parameters("plant_simulator", sc.params, "proposed", {"stall_timeout": -1.0})
 
 

@@ -220,21 +220,24 @@ def validate_run_args(args):
 
 
 class RunProgress:
-    """`vtolft run`'s progress bar (tqdm) of the sim time, shown from the first tick, with the real-time factor."""
+    """`vtolft run`'s progress bar (tqdm) of the sim time, shown from the first tick, with the real-time factor
+    (sim s per wall s since that tick)."""
 
     def __init__(self, desc: str, total: float):
-        self.desc, self.total, self.bar, self.start = desc, round(total, 3), None, 0.0
+        self.desc, self.total, self.bar, self.t0, self.wall0 = desc, round(total, 3), None, 0.0, 0.0
 
     def __call__(self, t: float):
         from tqdm import tqdm
         if self.bar is None:
             self.bar = tqdm(total=self.total, unit="s", desc=self.desc, file=sys.stderr, mininterval=0.5,
                             bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s [{elapsed}<{remaining}{postfix}]")
-            self.start = time.monotonic()
+            self.t0, self.wall0 = t, time.monotonic()
         if t > self.bar.n:
             self.bar.n = min(round(t, 3), self.total)    # set, not summed: never past the total
+            wall = time.monotonic() - self.wall0
+            if wall > 0.2:
+                self.bar.set_postfix_str(f"{(t - self.t0) / wall:.1f}x real time", refresh=False)
             self.bar.update(0)
-            self.bar.set_postfix_str(f"{t / max(time.monotonic() - self.start, 1e-6):.1f}x real time", refresh=False)
 
     def close(self):
         if self.bar is not None:

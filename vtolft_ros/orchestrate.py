@@ -73,6 +73,15 @@ def ament_env(env: dict) -> dict:
     return env
 
 
+def run_env(domain: int) -> dict:
+    """The environment of a run's processes: ROS tools found (:func:`ament_env`), domain ``domain`` with
+    localhost-only discovery, unbuffered output (their logs are read live)."""
+    env = ament_env(os.environ)
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    return env
+
+
 def node_command(name: str) -> list:
     """The executable `ros2 run vtolft_ros <name>` would start, else ``python -m <module>``."""
     try:
@@ -132,7 +141,6 @@ class DomainLease:
 
     def __init__(self, domain_id: int | None = None):
         self.fh = None
-        self.shared_with = None
         d = Path(tempfile.gettempdir()) / "vtolft_domains"
         d.mkdir(exist_ok=True)
         ids = [domain_id] if domain_id is not None else random.sample(range(1, 102), 101)
@@ -150,7 +158,7 @@ class DomainLease:
                     holder = 0
                 if domain_id is not None:
                     if holder and holder in _ancestors():
-                        self.id, self.shared_with = domain_id, holder   # reserved for us by our caller
+                        self.id = domain_id   # reserved for us by our caller
                         return
                     who = f"pid {holder}" if holder else "pid unknown"
                     raise RunError(f"--domain-id {domain_id}: domain id {domain_id} is in use by another vtolft run "
@@ -271,8 +279,8 @@ class StatusWatch:
 
 
 class Listener:
-    """An rclpy context and node of its own in ``domain`` (for code that runs processes without a
-    :class:`Run`, e.g. the bench): spin it while waiting for a :class:`StatusWatch`."""
+    """An rclpy context and node of its own in ``domain`` (the orchestrator's, the bench's): spin it
+    while waiting for its :class:`StatusWatch`."""
 
     def __init__(self, domain: int, namespace: str = DEFAULT_NAMESPACE, name: str = "vtolft_listener"):
         import rclpy
@@ -489,30 +497,23 @@ class Run:
                 signal.signal(s, h)
             lease.release()
 
-    def _env(self, domain: int) -> dict:
-        env = ament_env(os.environ)
-        env["ROS_DOMAIN_ID"] = str(domain)
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        env["PYTHONUNBUFFERED"] = "1"
-        return env
+    def command(self, name: str) -> list:
+        """The command that starts executable ``name`` (before its ``--ros-args``); the bench wraps it."""
+        return node_command(name)
 
-    def _start(self, name, params_file, env, extra_args=()):
+    def _start(self, name, params_file, env):
         rec = self.procs.get("recorder")
-        if name != "recorder" and rec is not None:
-            extra_args = (*extra_args, "-p", f"recorder_pid:={rec.p.pid}")
-        cmd = node_command(name) + ["--ros-args", "--params-file", str(params_file), "-r", f"__ns:={self.ns}",
-                                    *extra_args]
+        extra = ("-p", f"recorder_pid:={rec.p.pid}") if name != "recorder" and rec is not None else ()
+        cmd = self.command(name) + ["--ros-args", "--params-file", str(params_file), "-r", f"__ns:={self.ns}", *extra]
         self.procs[name] = Proc(name, cmd, self.out / "logs" / f"{name}.log", env)
 
     def _execute(self, bag: Path, domain: int) -> dict:
-        import rclpy
-        from rclpy.signals import SignalHandlerOptions
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock
-        from .nodes.common import LOOP_QOS, make_executor
+        from .nodes.common import LOOP_QOS
         from .nodes.scenario_player import SchedulePlayer
 
-        env = self._env(domain)
+        env = run_env(domain)
         os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH")})
         sc, out = self.sc, self.out
         events, barriers = schedule_plan(sc)
@@ -527,13 +528,11 @@ class Run:
         info = run_description(sc, self.controller, self.mode, self.duration, self.ns, composed=self.composed,
                                domain_id=domain)
 
-        rclpy.init(domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
-        node = rclpy.create_node("vtolft_orchestrator", namespace=self.ns)
-        ex = make_executor()
-        ex.add_node(node)
+        # the orchestrator's own node, in a context of its own (rclpy's signal handlers stay off: ours are in place)
+        ls = Listener(domain, self.ns, name="vtolft_orchestrator")
+        node, status, spin = ls.node, ls.status, ls.spin
         clock = {"t": -1.0, "wall": None}
         player = SchedulePlayer(node, events)
-        status = StatusWatch(node)
 
         def on_clock(m):
             # play what is due at once: in lockstep the plant holds at each scheduled time until it arrives
@@ -541,13 +540,6 @@ class Run:
             player.play(t)
         node.create_subscription(Clock, "/clock", on_clock, LOOP_QOS)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, LOOP_QOS)
-        future = rclpy.task.Future()
-
-        def spin(seconds):
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
-                ex.spin_until_future_complete(future, timeout_sec=min(0.02, max(1e-3, end - time.monotonic())))
-
         failure = None
         end_info = {}
         wall_start = wall_end = None
@@ -630,11 +622,7 @@ class Run:
             failure = exc
         finally:
             self._stop_all()
-            node.destroy_node()
-            try:
-                rclpy.shutdown()
-            except Exception:
-                pass
+            ls.close()
         loop_wall = end_info.get("loop_wall_s")     # the plant's own measure of its loop (start to end)
         if not loop_wall and wall_start and wall_end and wall_end > wall_start:
             loop_wall = wall_end - wall_start
@@ -664,7 +652,7 @@ class Run:
         summary["inputs_rejected"] = info["inputs_rejected"]
         summary["inputs_superseded"] = info["inputs_superseded"]
         summary["bag"] = str(bag)
-        if not write_json(out / "summary.json", _jsonable(summary)):
+        if not write_json(out / "summary.json", json_safe(summary)):
             log.warning(f"vtolft: warning: could not write {out / 'summary.json'} (disk full?)")
         return summary
 
@@ -813,9 +801,6 @@ class Run:
             codes["recorder"] = rec.stop(signal.SIGINT, 15.0)
         return codes
 
-    def _finalise_bag(self, bag: Path, recorder_code=None) -> str:
-        return finalise_bag(bag)
-
 
 def _coverage(bag: Path, t_reached) -> str:
     """'covers sim time 0 to X s (of Y s the run reached: Z s lost)' from a readable bag."""
@@ -888,10 +873,6 @@ def write_json(path: Path, data) -> bool:
         except OSError:
             pass
         return False
-
-
-def _jsonable(obj):
-    return json_safe(obj)
 
 
 #: the keys `vtolft sim --json` prints, which `vtolft run` prints too (plus its own)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -333,7 +333,3 @@ def _realism(info: dict, pos: dict, att: dict, t_ss: float) -> dict:
             "rate_rms_rad_s": S.rms(np.linalg.norm(att["w_meas"] - att["w"], axis=1))}
         out["rmse_measured_m"] = S.rms(e_meas[win]) if win.any() else None
     return out
-
-
-def options_dict(o: Options) -> dict:
-    return asdict(o)

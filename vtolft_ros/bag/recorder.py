@@ -166,8 +166,7 @@ class RecorderNode:
             n.declare_parameter(name, Parameter.Type.STRING_ARRAY if isinstance(default, tuple) else default, pd)
         try:
             P.make_options(P.RecorderOptions, {k: n.get_parameter(k).value for k in
-                                               ("namespace", "qos_depth", "flush_interval", "foxglove_port")},
-                           where="recorder parameters")
+                                               ("namespace", "qos_depth", "flush_interval", "foxglove_port")})
         except VtolftError as exc:
             raise BagError(f"parameter {exc}") from None
 

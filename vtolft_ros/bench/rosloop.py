@@ -19,22 +19,13 @@ import numpy as np
 import yaml
 
 from ..errors import RunError
-from ..orchestrate import (MODULES, NODES, DomainLease, Listener, Proc, Run, ament_env, node_command,
+from ..orchestrate import (MODULES, NODES, DomainLease, Listener, Proc, Run, node_command, run_env,
                            write_recorder_params)
 from ..topics import DEFAULT_NAMESPACE, READY, RECORDER_STATUS
 
 NS = DEFAULT_NAMESPACE
 LOCKSTEP_SCENARIO = "case2"
 REALTIME_SCENARIO = "hover"
-
-
-def _env(domain: int) -> dict:
-    env = ament_env(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
 
 
 def is_interrupt(exc: BaseException) -> bool:
@@ -122,7 +113,7 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
     from ..core.scenario import load_scenario
     sc = load_scenario(scenario)
     lease = DomainLease()
-    env = _env(lease.id)
+    env = run_env(lease.id)
     obs_file = work / "lockstep_clock.json"
     (work / "logs").mkdir(parents=True, exist_ok=True)
     obs = _observer("clock_observer", ["/clock:rosgraph_msgs/msg/Clock"], obs_file, env, work / "logs")
@@ -167,7 +158,7 @@ def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: 
     """The bare three-process ping loop; ``recorder``: with the recorder executable recording every
     loop topic beside it (as ``vtolft run`` starts it: sim time, keep-all), the bare recorder baseline."""
     lease = DomainLease()
-    env = _env(lease.id)
+    env = run_env(lease.id)
     logs = work / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     procs = {}
@@ -321,7 +312,7 @@ def bare_timers(work: Path, duration: float, rates) -> dict:
     """Periods of bare steady timers on the nodes' executor, one process per rate (as the two
     controllers), run together."""
     lease = DomainLease()
-    env = _env(lease.id)
+    env = run_env(lease.id)
     (work / "logs").mkdir(parents=True, exist_ok=True)
     procs = {}
     out = {}
@@ -350,7 +341,7 @@ def realtime_run(work: Path, duration: float, env_extra: dict | None = None, tim
     from ..core.scenario import load_scenario
     sc = load_scenario(REALTIME_SCENARIO)
     lease = DomainLease()
-    env = _env(lease.id)
+    env = run_env(lease.id)
     obs_file = work / "realtime_arrivals.json"
     (work / "logs").mkdir(parents=True, exist_ok=True)
     obs = _observer("rt_observer", [f"{NS}/attitude_setpoint:geometry_msgs/msg/QuaternionStamped",
@@ -438,7 +429,7 @@ def bench_recorder(work: Path, quick: bool) -> dict:
     steps = [(r, int(r * secs)) for r in rates]
     tops = flood.topics("/bench", len(steps))
     lease = DomainLease()
-    env = _env(lease.id)
+    env = run_env(lease.id)
     bag = work / "recorder_bag"
     logs = work / "logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -497,17 +488,13 @@ class _ProfiledRun(Run):
         super().__init__(*a, **kw)
         self.prof_dir = prof_dir
 
-    def _start(self, name, params_file, env, extra_args=()):
-        cmd = [sys.executable, "-m", "vtolft_ros.bench.cpuprofile", str(self.prof_dir / f"{name}.prof"), MODULES[name],
-               "--ros-args", "--params-file", str(params_file), "-r", f"__ns:={self.ns}", *extra_args]
-        self.procs[name] = Proc(name, cmd, self.out / "logs" / f"{name}.log", env)
+    def command(self, name):
+        return _py("vtolft_ros.bench.cpuprofile") + [str(self.prof_dir / f"{name}.prof"), MODULES[name]]
 
 
 def bench_profile(work: Path, quick: bool, top: int = 15) -> dict:
     import pstats
     from ..core.scenario import load_scenario
-    if not hasattr(Run, "_start"):
-        return {"error": "vtolft_ros.orchestrate.Run has no _start hook any more; profile not run"}
     sc = load_scenario(LOCKSTEP_SCENARIO)
     dur = 5.0 if quick else 20.0
     prof = work / "profile"
@@ -544,12 +531,10 @@ class _TracedRun(Run):
         super().__init__(*a, **kw)
         self.trace_dir = trace_dir
 
-    def _start(self, name, params_file, env, extra_args=()):
+    def command(self, name):
         if name not in ("position_controller", "attitude_controller"):
-            return super()._start(name, params_file, env, extra_args)
-        cmd = [sys.executable, "-m", "vtolft_ros.bench.rttrace", str(self.trace_dir / f"{name}.json"), MODULES[name],
-               "--ros-args", "--params-file", str(params_file), "-r", f"__ns:={self.ns}", *extra_args]
-        self.procs[name] = Proc(name, cmd, self.out / "logs" / f"{name}.log", env)
+            return super().command(name)
+        return _py("vtolft_ros.bench.rttrace") + [str(self.trace_dir / f"{name}.json"), MODULES[name]]
 
 
 def bench_rtcauses(work: Path, quick: bool, duration: float | None = None) -> dict:

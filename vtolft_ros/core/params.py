@@ -216,7 +216,6 @@ class Params:
     diagnosis: DiagnosisParams = field(default_factory=DiagnosisParams)
 
 
-GROUPS = {f.name: f.type for f in dataclasses.fields(Params)}
 GROUP_CLASSES = {"vehicle": VehicleParams, "position": PositionGains, "attitude": AttitudeGains, "plant": PlantParams,
                  "observer": ObserverGains, "pid": PidGains, "diagnosis": DiagnosisParams}
 
@@ -344,79 +343,39 @@ def node_keys(node: str, controller: str) -> list:
     return out
 
 
-def make_options(cls, values: dict | None = None, where: str = "parameters"):
+def make_options(cls, values: dict | None = None, where: str = ""):
     """Runtime options ``cls`` from {name: value} (others at their defaults), each checked against its
-    metadata: type (int, float, bool, str, lists of ``items``), range, choices. ConfigError names the
-    first bad one."""
-    values = dict(values or {})
-    fields_ = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - set(fields_))
-    if unknown:
-        raise ConfigError(f"{where}: unknown option(s) {', '.join(unknown)}; known: {', '.join(fields_)}")
-    default = cls()
-    out = {}
-    for name, value in values.items():
-        meta = fields_[name].metadata
-        d = getattr(default, name)
-
-        def one(v, ty, label):
-            if ty is bool:
-                if not isinstance(v, bool):
-                    raise ConfigError(f"{label}: expected true or false, got {v!r}")
-                return v
-            if ty is str:
-                if not isinstance(v, str):
-                    raise ConfigError(f"{label}: expected a string, got {v!r}")
-                if meta["choices"] is not None and v not in meta["choices"]:
-                    raise ConfigError(f"{label} = {v!r}: must be one of {', '.join(map(repr, meta['choices']))} "
-                                      f"({meta['description']})")
-                return v
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or (ty is int and not float(v).is_integer()):
-                raise ConfigError(f"{label}: expected {'an integer' if ty is int else 'a number'} "
-                                  f"({meta['unit'] or 'unitless'}), got {v!r}")
-            v = ty(v)
-            if not math.isfinite(v):
-                raise ConfigError(f"{label}: must be finite, got {v!r}")
-            lo, hi = meta["min"], meta["max"]
-            if lo is not None and (v < lo or (meta["lo_open"] and v == lo)):
-                raise ConfigError(f"{label} = {v!r}: must be {'>' if meta['lo_open'] else '>='} {lo:g} "
-                                  f"{meta['unit']} ({meta['description']})")
-            if hi is not None and v > hi:
-                raise ConfigError(f"{label} = {v!r}: must be <= {hi:g} {meta['unit']} ({meta['description']})")
-            return v
-        if isinstance(d, tuple):
-            if not isinstance(value, (list, tuple)):
-                raise ConfigError(f"{where}: {name}: expected a list, got {value!r}")
-            out[name] = tuple(one(v, meta["items"], f"{name}[{i}]") for i, v in enumerate(value))
-        else:
-            out[name] = one(value, type(d), name)
-    return cls(**out)
+    metadata like a parameter group (:func:`make_group`): type, range, choices, list items."""
+    return make_group(cls, values, where)
 
 
 def describe_options(cls) -> dict:
     """{name: metadata dict (unit, description, min, max, choices, items, default)} of runtime options ``cls``."""
     default = cls()
-    out = {}
-    for f in dataclasses.fields(cls):
-        d = dict(f.metadata)
-        d["default"] = getattr(default, f.name)
-        out[f.name] = d
-    return out
+    return {f.name: {**f.metadata, "default": getattr(default, f.name)} for f in dataclasses.fields(cls)}
 
 
 # ----------------------------------------------------------------------------------------------
 # construction and per-field validation
 
 def _coerce(cls, name: str, value: Any, default: Any, where: str):
-    """Check the type of one value against its default's type and its range; return it coerced."""
-    f = {f.name: f for f in dataclasses.fields(cls)}[name]
-    meta = f.metadata
+    """Check one value against its default's type (bool, str, int, float; a tuple: a vector of as many
+    numbers, or a list of ``items``) and its metadata (range, choices); return it coerced."""
+    meta = {f.name: f for f in dataclasses.fields(cls)}[name].metadata
     key = f"{where}.{name}" if where else name
 
-    def check_number(v, label):
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ConfigError(f"{label}: expected a number ({meta['unit'] or 'unitless'}), got {v!r}")
-        v = float(v)
+    def one(v, ty, label):
+        if ty in (bool, str):
+            if not isinstance(v, ty):
+                raise ConfigError(f"{label}: expected {'true or false' if ty is bool else 'a string'}, got {v!r}")
+            if meta["choices"] is not None and v not in meta["choices"]:
+                raise ConfigError(f"{label} = {v!r}: must be one of {', '.join(map(repr, meta['choices']))} "
+                                  f"({meta['description']})")
+            return v
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (ty is int and not float(v).is_integer()):
+            raise ConfigError(f"{label}: expected {'an integer' if ty is int else 'a number'} "
+                              f"({meta['unit'] or 'unitless'}), got {v!r}")
+        v = ty(v)
         if not math.isfinite(v):
             raise ConfigError(f"{label}: must be finite, got {v!r}")
         lo, hi = meta["min"], meta["max"]
@@ -427,21 +386,17 @@ def _coerce(cls, name: str, value: Any, default: Any, where: str):
             raise ConfigError(f"{label} = {v}: must be <= {hi} {meta['unit']} ({meta['description']})")
         return v
 
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key}: expected true or false, got {value!r}")
-        return value
-    if isinstance(default, tuple):
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            value = [value] * len(default)
-        if not isinstance(value, (list, tuple)) or len(value) != len(default):
-            raise ConfigError(f"{key}: expected a list of {len(default)} numbers ({meta['unit']}), got {value!r}")
-        return tuple(check_number(v, f"{key}[{i}]") for i, v in enumerate(value))
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {value!r}")
-        return value
-    return check_number(value, key)
+    if not isinstance(default, tuple):
+        return one(value, type(default), key)
+    if meta["items"] is not None:        # a list of any length
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key}: expected a list, got {value!r}")
+        return tuple(one(v, meta["items"], f"{key}[{i}]") for i, v in enumerate(value))
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value] * len(default)    # a vector: one number stands for every component
+    if not isinstance(value, (list, tuple)) or len(value) != len(default):
+        raise ConfigError(f"{key}: expected a list of {len(default)} numbers ({meta['unit']}), got {value!r}")
+    return tuple(one(v, float, f"{key}[{i}]") for i, v in enumerate(value))
 
 
 def make_group(cls, values: dict | None, where: str):
@@ -458,7 +413,8 @@ def make_group(cls, values: dict | None, where: str):
         for u in unknown:
             close = difflib.get_close_matches(u, list(fields), n=1, cutoff=0.6)
             hints.append(f"{u} (did you mean {close[0]}?)" if close else u)
-        raise ConfigError(f"{where}: unknown parameter(s) {', '.join(hints)}; known: {', '.join(fields)}")
+        raise ConfigError(f"{where + ': ' if where else ''}unknown parameter(s) {', '.join(hints)}; known: "
+                          f"{', '.join(fields)}")
     default = cls()
     kwargs = {k: _coerce(cls, k, v, getattr(default, k), where) for k, v in values.items()}
     return cls(**kwargs)
@@ -500,14 +456,7 @@ def flatten(params: Params) -> dict:
 
 def describe() -> dict:
     """{'group.field': metadata dict (unit, description, min, max, default)} for declaring ROS parameters."""
-    out = {}
-    for g, cls in GROUP_CLASSES.items():
-        default = cls()
-        for f in dataclasses.fields(cls):
-            d = dict(f.metadata)
-            d["default"] = getattr(default, f.name)
-            out[f"{g}.{f.name}"] = d
-    return out
+    return {f"{g}.{k}": m for g, cls in GROUP_CLASSES.items() for k, m in describe_options(cls).items()}
 
 
 def replace(params: Params, **groups) -> Params:

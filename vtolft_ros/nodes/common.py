@@ -57,8 +57,6 @@ LOOP_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Durabil
 LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          history=HistoryPolicy.KEEP_LAST, depth=1)
 
-MODES = ("lockstep", "realtime")
-
 
 class StartupError(VtolftError):
     """A node cannot start (bad parameters or scenario): printed, exit status 2."""
@@ -123,7 +121,7 @@ class VtolftNode(Node):
                 raise
             values[name] = _plain(param.value)
         try:
-            return P.make_options(cls, values, where=f"node {self.get_name()} parameters")
+            return P.make_options(cls, values)
         except ConfigError as exc:
             raise StartupError(f"parameter {exc}") from None
 
@@ -333,10 +331,6 @@ def _plain(value):
         return [x.item() if hasattr(x, "item") else x for x in value]
     except TypeError:
         return value
-
-
-def resolve_namespace(node: Node, name: str) -> str:
-    return node.resolve_topic_name(name)
 
 
 def make_executor(context=None):

@@ -265,12 +265,6 @@ class InputGuard:
         else:
             self._suppressed[topic] = self._suppressed.get(topic, 0) + 1
 
-    def any_in_period(self) -> bool:
-        for n in self.period.values():
-            if n:
-                return True
-        return False
-
     def diag(self, values: dict, level: int = OK, message: str = "running"):
         """Add the counters to ``values``; returns (level, message) and starts a new period."""
         recent = [f"{t} {n}" for t, n in self.period.items() if n]
