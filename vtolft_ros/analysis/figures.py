@@ -57,6 +57,22 @@ def _marks(ax, result, label_faults=False, legend_entries=True):
         ax.axvline(tss, color="0.5", ls=":", lw=1.0, label="steady-state start" if legend_entries else None)
 
 
+def _dress(ax, result, ylabel: str, first: bool, loc="best", fontsize=8, marks=True, **legend):
+    """A time plot's axis: the fault and steady-state marks (labelled on the ``first`` axis), y label, grid, legend."""
+    if marks:
+        _marks(ax, result, label_faults=first, legend_entries=first)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(loc=loc, fontsize=fontsize, **legend)
+
+
+def _save(fig, result, what: str, path: Path, *time_axes):
+    for ax in time_axes:
+        ax.set_xlabel("time (s)")
+    fig.suptitle(_title(result, what))
+    fig.savefig(path)
+
+
 def trajectory(rd, result, path: Path):
     import mpl_toolkits.mplot3d  # noqa: F401  - registers the 3d projection
     fig = _figure(7.5, 6.5)
@@ -87,13 +103,8 @@ def position(rd, result, path: Path):
     for i, ax in enumerate(axs):
         ax.plot(t[s], p0[s, i], "k--", lw=1.0, label=f"reference ${'xyz'[i]}_0$")
         ax.plot(t[s], p[s, i], color="tab:blue", lw=1.0, label=f"${'xyz'[i]}$")
-        _marks(ax, result, label_faults=i == 0, legend_entries=i == 0)
-        ax.set_ylabel(f"{'xyz'[i]} (m)")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-    axs[-1].set_xlabel("time (s)")
-    fig.suptitle(_title(result, "position vs reference"))
-    fig.savefig(path)
+        _dress(ax, result, f"{'xyz'[i]} (m)", i == 0)
+    _save(fig, result, "position vs reference", path, axs[-1])
 
 
 def error(rd, result, path: Path):
@@ -108,10 +119,7 @@ def error(rd, result, path: Path):
         ax.plot(t[s], e[s, i], color=("tab:blue", "tab:orange", "tab:green")[i], lw=1.0,
                 label=f"$e_{'xyz'[i]} = {'xyz'[i]} - {'xyz'[i]}_0$")
         ax.axhline(0.0, color="0.7", lw=0.8)
-        _marks(ax, result, label_faults=i == 0, legend_entries=i == 0)
-        ax.set_ylabel(f"$e_{'xyz'[i]}$ (m)")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        _dress(ax, result, f"$e_{'xyz'[i]}$ (m)", i == 0)
     ax = axs[3]
     ax.plot(t[s], en[s], color="k", lw=1.0, label="$|e|$")
     st = result.get("settings", {})
@@ -133,13 +141,8 @@ def error(rd, result, path: Path):
             ax.plot(ph["recovered_at_s"], ph["recovery_threshold_m"], "o", mfc="none", color="tab:red", ms=7,
                     label="recovered" if first else None)
         first = False
-    _marks(ax, result, legend_entries=False)
-    ax.set_ylabel("$|e|$ (m)")
-    ax.set_xlabel("time (s)")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=7, ncol=2)
-    fig.suptitle(_title(result, "tracking error"))
-    fig.savefig(path)
+    _dress(ax, result, "$|e|$ (m)", False, "upper right", 7, ncol=2)
+    _save(fig, result, "tracking error", path, ax)
 
 
 def attitude(rd, result, path: Path):
@@ -153,15 +156,10 @@ def attitude(rd, result, path: Path):
         if have_qc:
             ax.plot(t[s], qc[s, i], "k--", lw=1.0, label=f"command $q_{{c,{c}}}$")
         ax.plot(t[s], q[s, i], color="tab:blue", lw=1.0, label=f"$q_{c}$")
-        _marks(ax, result, label_faults=i == 0, legend_entries=i == 0)
-        ax.set_ylabel(f"$q_{c}$ (-)")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        _dress(ax, result, f"$q_{c}$ (-)", i == 0)
     if not have_qc:
         axs[0].text(0.5, 0.5, "q_c_filtered not recorded", transform=axs[0].transAxes, ha="center", color="tab:red")
-    axs[-1].set_xlabel("time (s)")
-    fig.suptitle(_title(result, "attitude q vs filtered command q_c"))
-    fig.savefig(path)
+    _save(fig, result, "attitude q vs filtered command q_c", path, axs[-1])
 
 
 def estimates(rd, result, path: Path):
@@ -191,14 +189,9 @@ def estimates(rd, result, path: Path):
                 ax.text(0.5, 0.5, "not recorded: " + ", ".join(sec["missing"]), transform=ax.transAxes,
                         ha="center", fontsize=7, color="tab:red",
                         bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "tab:red", "pad": 2})
-            _marks(ax, result, label_faults=i == 0, legend_entries=i == 0)
-            ax.set_ylabel(f"{c} ({unit})")
-            ax.grid(alpha=0.3)
-            ax.legend(loc="best", fontsize=7)
+            _dress(ax, result, f"{c} ({unit})", i == 0, fontsize=7)
         axs[0, j].set_title(f"{key} loop ({'world' if j == 0 else 'body'} frame)", fontsize=10)
-        axs[-1, j].set_xlabel("time (s)")
-    fig.suptitle(_title(result, "dynamics estimates vs true lumped disturbance (cf. paper Fig. 4)"))
-    fig.savefig(path)
+    _save(fig, result, "dynamics estimates vs true lumped disturbance (cf. paper Fig. 4)", path, *axs[-1])
 
 
 def rotors(rd, result, path: Path):
@@ -229,15 +222,11 @@ def rotors(rd, result, path: Path):
                     bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none", "pad": 1.5})
         if fmax is not None:
             ax.set_ylim(top=1.15 * fmax)
-        ax.set_ylabel(f"rotor {i + 1} (N)")
-        ax.grid(alpha=0.3)
-        ax.legend(loc="lower right", fontsize=7, ncol=2)
+        _dress(ax, result, f"rotor {i + 1} (N)", False, "lower right", 7, marks=False, ncol=2)
     if not have_cmd:
         axs[0].text(0.5, 0.5, "rotor_thrust_cmd not recorded", transform=axs[0].transAxes, ha="center",
                     color="tab:red")
-    axs[-1].set_xlabel("time (s)")
-    fig.suptitle(_title(result, "rotor thrust commands and actual thrusts (cf. paper Figs. 5, 12, 16)"))
-    fig.savefig(path)
+    _save(fig, result, "rotor thrust commands and actual thrusts (cf. paper Figs. 5, 12, 16)", path, axs[-1])
 
 
 def error_overlay(runs, path: Path, title: str):
@@ -267,11 +256,18 @@ def error_overlay(runs, path: Path, title: str):
 def write_all(rd, result, out_dir: Path, warnings: list | None = None) -> list[Path]:
     """Write the figures; one that fails (odd data) is reported in ``warnings`` and left out."""
     out_dir = Path(out_dir)
+    draw = {name: (lambda p, fn=fn: fn(rd, result, p))
+            for name, fn in zip(FIGURES, (trajectory, position, error, attitude, estimates, rotors))}
+    if getattr(rd, "diag", None):
+        from .diagnosis import figure as diag_figure
+        draw["diagnosis.png"] = lambda p: diag_figure(rd.diag["t"], rd.diag["v"], rd.faults, rd.diag_events,
+                                                      float(rd.diag["t"][-1]), p,
+                                                      _title(result, "fault diagnosis: estimated vs true v_i"))
     paths = []
-    for name, fn in zip(FIGURES, (trajectory, position, error, attitude, estimates, rotors)):
+    for name, fn in draw.items():
         p = out_dir / name
         try:
-            fn(rd, result, p)
+            fn(p)
         except OSError:
             raise
         except Exception as e:  # noqa: BLE001 - a plotting problem must not lose the report
@@ -280,17 +276,4 @@ def write_all(rd, result, out_dir: Path, warnings: list | None = None) -> list[P
             warnings.append(f"figure {name} could not be drawn ({type(e).__name__}: {e})")
             continue
         paths.append(p)
-    if getattr(rd, "diag", None):
-        from .diagnosis import figure as diag_figure
-        p = out_dir / "diagnosis.png"
-        try:
-            diag_figure(rd.diag["t"], rd.diag["v"], rd.faults, rd.diag_events, float(rd.diag["t"][-1]), p,
-                        _title(result, "fault diagnosis: estimated vs true v_i"))
-            paths.append(p)
-        except OSError:
-            raise
-        except Exception as e:  # noqa: BLE001 - a plotting problem must not lose the report
-            if warnings is None:
-                raise
-            warnings.append(f"figure diagnosis.png could not be drawn ({type(e).__name__}: {e})")
     return paths
