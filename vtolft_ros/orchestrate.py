@@ -402,7 +402,7 @@ def write_recorder_params(path: Path, bag: Path, namespace=DEFAULT_NAMESPACE, fo
     (absolute name, type)) into ``bag`` (and live on the Foxglove WebSocket port ``foxglove_port`` if > 0)."""
     if topics is None:
         topics = [(resolve(t, namespace), t.type) for t in ALL_TOPICS]
-    opts = P.make_options(P.RecorderOptions, {"output": str(bag), "topics": [n for n, _ in topics],
+    opts = P.make_group(P.RecorderOptions, {"output": str(bag), "topics": [n for n, _ in topics],
                                               "types": [ty for _, ty in topics], "qos_depth": 0,
                                               "foxglove_port": int(foxglove_port or 0)}, where="recorder")
     values = {k: getattr(opts, k) for k in ("output", "topics", "types", "qos_depth", "foxglove_port")}
@@ -546,16 +546,13 @@ class Run:
         try:
             if self.record:
                 self._start("recorder", rec_params, env)
-                t_end = time.monotonic() + 30.0
-                while status.state(RECORDER_STATUS) != READY:   # its latched status: every subscription exists
+                rec = self.procs["recorder"]
+                # its latched status: every subscription exists
+                if not ls.wait_state(RECORDER_STATUS, READY, rec, 30.0, lambda: bool(self.interrupted)):
                     if self.interrupted:
                         raise self._interrupted("while starting")
-                    rec = self.procs["recorder"]
-                    if not rec.alive() or time.monotonic() > t_end:
-                        raise RunError(self._died("recorder", _exit_text(rec.p.returncode) if not rec.alive() else
-                                                  f"did not report ready on {resolve(RECORDER_STATUS, self.ns)} "
-                                                  "within 30 s"))
-                    spin(0.05)
+                    raise RunError(self._died("recorder", _exit_text(rec.p.returncode) if not rec.alive() else
+                                              f"did not report ready on {resolve(RECORDER_STATUS, self.ns)} within 30 s"))
             if self.foxglove_port:
                 log.warning(f"vtolft: Foxglove live view on ws://127.0.0.1:{self.foxglove_port} (Foxglove: Open "
                             "connection > Foxglove WebSocket; layout share/vtolft_ros/foxglove/vtolft.json)")
@@ -857,21 +854,12 @@ def finalise_bag(bag: Path, t_reached: float | None = None) -> str:
 
 
 def write_json(path: Path, data) -> bool:
-    """Write JSON atomically (temporary file + rename): never a 0-byte or half file; False on failure."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    """Write JSON atomically (:func:`vtolft_ros.bag.writer.atomic_write_text`); False on failure (disk full)."""
+    from .bag.writer import atomic_write_text
     try:
-        with open(tmp, "w") as f:
-            f.write(json.dumps(data, indent=2))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        atomic_write_text(path, json.dumps(data, indent=2))
         return True
-    except OSError:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
+    except VtolftError:
         return False
 
 

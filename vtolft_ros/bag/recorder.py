@@ -165,7 +165,7 @@ class RecorderNode:
             default = m["default"]
             n.declare_parameter(name, Parameter.Type.STRING_ARRAY if isinstance(default, tuple) else default, pd)
         try:
-            P.make_options(P.RecorderOptions, {k: n.get_parameter(k).value for k in
+            P.make_group(P.RecorderOptions, {k: n.get_parameter(k).value for k in
                                                ("namespace", "qos_depth", "flush_interval", "foxglove_port")})
         except VtolftError as exc:
             raise BagError(f"parameter {exc}") from None

@@ -223,7 +223,10 @@ def dump_metadata_yaml(info: Mapping[str, Any]) -> str:
     return _dump_block({"rosbag2_bagfile_information": dict(info)})
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename: never a 0-byte or half file (on
+    failure the temporary file is removed and BagError says why)."""
+    path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     try:
         with open(tmp, "w", encoding="utf-8") as f:
@@ -232,6 +235,7 @@ def _atomic_write_text(path: Path, text: str) -> None:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as e:
+        tmp.unlink(missing_ok=True)
         raise BagError(f"cannot write {path}: {e}; check that the directory is writable and not full") from e
 
 
@@ -438,7 +442,7 @@ class BagWriter:
             except OSError as e:
                 raise BagError(f"cannot finish bag {self.path}: {e}; the completed chunks are still in "
                                f"{self.part_path}, run write_metadata_from_mcap() on the directory") from e
-            _atomic_write_text(self.metadata_path, dump_metadata_yaml(info))
+            atomic_write_text(self.metadata_path, dump_metadata_yaml(info))
             return self.path
 
     def __enter__(self) -> "BagWriter":
@@ -568,7 +572,7 @@ def write_metadata_from_mcap(bagdir: str | os.PathLike) -> Path:
             entry["message_count"] += scan.channel_counts.get(cid, 0)
     info = build_metadata(relative_file_paths=[p.name for p in mcaps], files=files, topics=list(topics.values()))
     target = bag / METADATA_FILE
-    _atomic_write_text(target, dump_metadata_yaml(info))
+    atomic_write_text(target, dump_metadata_yaml(info))
     return target
 
 

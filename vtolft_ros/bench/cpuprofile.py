@@ -17,23 +17,28 @@ import sys
 import time
 
 
+def run_as_main(module: str, args: list) -> int:
+    """Run ``module`` as ``python -m module args`` does, in this process; returns its exit status."""
+    sys.argv = [module, *args]
+    try:
+        runpy.run_module(module, run_name="__main__", alter_sys=True)
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    return 0
+
+
 def main() -> int:
     if len(sys.argv) < 3:
         print(__doc__, file=sys.stderr)
         return 2
     out, module = sys.argv[1], sys.argv[2]
-    sys.argv = [module] + sys.argv[3:]
     prof = cProfile.Profile(time.thread_time)
-    code = 0
     prof.enable()
     try:
-        runpy.run_module(module, run_name="__main__", alter_sys=True)
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        return run_as_main(module, sys.argv[3:])
     finally:
         prof.disable()
         prof.dump_stats(out)
-    return code
 
 
 if __name__ == "__main__":

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import gc
 import json
-import runpy
 import sys
 import time
+
+from .cpuprofile import run_as_main
 
 
 def _install(rec: dict):
@@ -62,18 +63,13 @@ def main() -> int:
         print(__doc__, file=sys.stderr)
         return 2
     out, module = sys.argv[1], sys.argv[2]
-    sys.argv = [module] + sys.argv[3:]
     rec = {"module": module, "calls": [], "gc": []}
     _install(rec)
-    code = 0
     try:
-        runpy.run_module(module, run_name="__main__", alter_sys=True)
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        return run_as_main(module, sys.argv[3:])
     finally:
         with open(out, "w") as f:
             json.dump(rec, f)
-    return code
 
 
 def attribute(rec: dict, nominal_s: float, late_ms: float = 1.0) -> dict:

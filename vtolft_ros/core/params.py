@@ -343,12 +343,6 @@ def node_keys(node: str, controller: str) -> list:
     return out
 
 
-def make_options(cls, values: dict | None = None, where: str = ""):
-    """Runtime options ``cls`` from {name: value} (others at their defaults), each checked against its
-    metadata like a parameter group (:func:`make_group`): type, range, choices, list items."""
-    return make_group(cls, values, where)
-
-
 def describe_options(cls) -> dict:
     """{name: metadata dict (unit, description, min, max, choices, items, default)} of runtime options ``cls``."""
     default = cls()
@@ -399,8 +393,9 @@ def _coerce(cls, name: str, value: Any, default: Any, where: str):
     return tuple(one(v, float, f"{key}[{i}]") for i, v in enumerate(value))
 
 
-def make_group(cls, values: dict | None, where: str):
-    """Build one parameter group from a dict, rejecting unknown keys (typos) and bad values."""
+def make_group(cls, values: dict | None, where: str = ""):
+    """Build one parameter group (or runtime options, e.g. :class:`PlantOptions`) from a dict, others at their
+    defaults, rejecting unknown keys (typos) and bad values (type, range, choices, list items)."""
     if values is None:
         values = {}
     if not isinstance(values, dict):
@@ -594,7 +589,7 @@ def node_parameters(node: str, params: Params, controller: str, options: dict | 
             raise ConfigError(f"{node}: no runtime option {name!r}; known: "
                               f"{', '.join(f.name for c in classes for f in dataclasses.fields(c))}")
         if cls is not None:
-            v = getattr(make_options(cls, {name: v}, where=node), name)
+            v = getattr(make_group(cls, {name: v}, where=node), name)
         out[name] = list(v) if isinstance(v, tuple) else v
     return out
 

@@ -115,13 +115,13 @@ class VtolftNode(Node):
             except StartupError:
                 given = (getattr(self, "_parameter_overrides", {}) or {}).get(name)
                 try:     # the schema's own reason (rclpy's range message does not say what was wrong)
-                    P.make_options(cls, {name: _plain(given.value)} if given is not None else {})
+                    P.make_group(cls, {name: _plain(given.value)} if given is not None else {})
                 except ConfigError as exc:
                     raise StartupError(f"parameter {exc}") from None
                 raise
             values[name] = _plain(param.value)
         try:
-            return P.make_options(cls, values)
+            return P.make_group(cls, values)
         except ConfigError as exc:
             raise StartupError(f"parameter {exc}") from None
 
