@@ -531,7 +531,7 @@ class Run:
         # the orchestrator's own node, in a context of its own (rclpy's signal handlers stay off: ours are in place)
         ls = Listener(domain, self.ns, name="vtolft_orchestrator")
         node, status, spin = ls.node, ls.status, ls.spin
-        clock = {"t": -1.0, "wall": None}
+        clock = {"t": -1.0}
         player = SchedulePlayer(node, events)
 
         def on_clock(m):
@@ -542,7 +542,6 @@ class Run:
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, LOOP_QOS)
         failure = None
         end_info = {}
-        wall_start = wall_end = None
         try:
             if self.record:
                 self._start("recorder", rec_params, env)
@@ -574,24 +573,17 @@ class Run:
                     raise RunError("nodes did not connect within 30 s (plant_simulator/recorder do not subscribe to "
                                    f"{self.ns}/fault and {self.ns}/wind); logs in {out / 'logs'}")
                 spin(0.05)
-            clock_wall = None
             last_t, last_change = -1.0, time.monotonic()
             while True:
                 spin(0.02)
                 t = clock["t"]
-                if t >= 0 and wall_start is None:
-                    wall_start = time.monotonic()
                 player.play(t)
                 if t != last_t:
                     if self.progress is not None and t > max(last_t, 0.0):
                         self.progress(t)
                     last_t, last_change = t, time.monotonic()
-                    if t >= 0:
-                        clock_wall = last_change     # when the sim time last moved
                 plant = self.procs[self.plant_proc]
                 if not plant.alive():
-                    # the loop proper ended with the last /clock (not counting the plant's shutdown)
-                    wall_end = clock_wall if wall_start else time.monotonic()
                     # its end report, published (latched) before it exited: at most a spin away
                     t_wait = time.monotonic() + 2.0
                     while status.state(PLANT_STATUS) != ENDED and time.monotonic() < t_wait:
@@ -621,17 +613,12 @@ class Run:
             self._stop_all()
             ls.close()
         loop_wall = end_info.get("loop_wall_s")     # the plant's own measure of its loop (start to end)
-        if not loop_wall and wall_start and wall_end and wall_end > wall_start:
-            loop_wall = wall_end - wall_start
         if not self.record:
             return self._unrecorded_result(end_info, failure, loop_wall, domain)
         bag_state = finalise_bag(bag, t_reached=clock["t"] if clock["t"] >= 0 else None)
-        info["end_reason"] = end_info.get("end_reason") or (f"failed: {failure}" if failure else "unknown")
-        info["crashed"] = bool(end_info.get("crashed"))
-        info["bag_state"] = bag_state
-        info["bag_truncated"] = bag_state != "complete"
-        info["inputs_rejected"] = self.rejection_summary()
-        info["inputs_superseded"] = self.superseded_summary()
+        info.update(end_reason=end_info.get("end_reason") or (f"failed: {failure}" if failure else "unknown"),
+                    crashed=bool(end_info.get("crashed")), bag_state=bag_state, bag_truncated=bag_state != "complete",
+                    inputs_rejected=self.rejection_summary(), inputs_superseded=self.superseded_summary())
         if bag.is_dir() and not write_json(bag / "vtolft_run.json", info):
             log.warning(f"vtolft: warning: could not write {bag / 'vtolft_run.json'} (disk full?); the bag itself "
                         f"is as stated: {bag_state}")
@@ -642,13 +629,9 @@ class Run:
                 raise RunInterrupted(msg, failure.signum)
             raise RunError(msg, exit_code=getattr(failure, "exit_code", 2))
         summary, self.analysis = summarize_bag(bag, info)
-        summary["real_time_factor"] = end_info.get("t", 0.0) / loop_wall if loop_wall else None
-        summary["mode"] = self.mode
-        summary["composed"] = self.composed
-        summary["domain_id"] = domain
-        summary["inputs_rejected"] = info["inputs_rejected"]
-        summary["inputs_superseded"] = info["inputs_superseded"]
-        summary["bag"] = str(bag)
+        summary.update(real_time_factor=end_info.get("t", 0.0) / loop_wall if loop_wall else None, mode=self.mode,
+                       composed=self.composed, domain_id=domain, inputs_rejected=info["inputs_rejected"],
+                       inputs_superseded=info["inputs_superseded"], bag=str(bag))
         if not write_json(out / "summary.json", json_safe(summary)):
             log.warning(f"vtolft: warning: could not write {out / 'summary.json'} (disk full?)")
         return summary

@@ -50,8 +50,6 @@ MAX_UNPAIRED = 64
 
 
 class AttitudeControllerNode(VtolftNode):
-    VEHICLE_AS = "model"     # its vehicle parameters are its nominal model (model.*)
-
     def __init__(self, **kw):
         super().__init__("attitude_controller", **kw)
         o = self.declare_options(P.AttitudeOptions)     # runtime options (core.params.AttitudeOptions)

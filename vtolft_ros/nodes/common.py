@@ -65,14 +65,13 @@ class StartupError(VtolftError):
 class VtolftNode(Node):
     """Base node: declares the core parameters it uses and its runtime options, validates, rebuilds on change."""
 
-    #: the name the vehicle group is declared under: "vehicle" (the plant: the truth) or "model"
-    #: (a controller: its nominal model of the vehicle)
-    VEHICLE_AS = "vehicle"
-
     def __init__(self, name: str, **kw):
         super().__init__(name, **kw)
         #: the executable's node (its default name; the groups and options it declares follow from it)
         self.kind = name
+        #: the name the vehicle group is declared under: "vehicle" (the plant: the truth) or "model"
+        #: (a controller, the fault_estimator: its nominal model of the vehicle; core.params.vehicle_name)
+        self.VEHICLE_AS = P.vehicle_name(name)
         self._declare_common()
         self.scenario = self._load_scenario()
         self.controller_name = self.options.controller or self.scenario.controller

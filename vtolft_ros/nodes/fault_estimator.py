@@ -44,8 +44,6 @@ MAX_POSITION_ESTIMATES = 2400   # 20 s of position ticks
 
 
 class FaultEstimatorNode(VtolftNode):
-    VEHICLE_AS = "model"     # like the controllers: the nominal model of the vehicle (model.*), never the plant's
-
     def __init__(self, **kw):
         super().__init__("fault_estimator", **kw)
         prm = self.params

@@ -42,8 +42,6 @@ from ..core.loop_schedule import is_tick
 
 
 class PositionControllerNode(VtolftNode):
-    VEHICLE_AS = "model"     # its vehicle parameters are its nominal model (model.*)
-
     def __init__(self, **kw):
         super().__init__("position_controller", **kw)
         self.odometry_timeout = self.declare_options(P.PositionOptions).odometry_timeout
