@@ -481,15 +481,19 @@ def bench_recorder(work: Path, quick: bool) -> dict:
 # -------------------------------------------------------------------------------------------------
 # profile a lockstep run (not part of the default bench: --only profile)
 
-class _ProfiledRun(Run):
-    """vtolft run with every process (recorder and nodes) under cProfile on a CPU clock."""
+class _WrappedRun(Run):
+    """vtolft run with some executables under a bench wrapper: ``wrap`` {name: (wrapper module, its output file)}
+    starts ``python -m WRAPPER OUT MODULE --ros-args ...`` (:mod:`.cpuprofile`, :mod:`.rttrace`)."""
 
-    def __init__(self, *a, prof_dir: Path, **kw):
+    def __init__(self, *a, wrap: dict, **kw):
         super().__init__(*a, **kw)
-        self.prof_dir = prof_dir
+        self.wrap = wrap
 
     def command(self, name):
-        return _py("vtolft_ros.bench.cpuprofile") + [str(self.prof_dir / f"{name}.prof"), MODULES[name]]
+        if name not in self.wrap:
+            return super().command(name)
+        module, out = self.wrap[name]
+        return _py(module) + [str(out), MODULES[name]]
 
 
 def bench_profile(work: Path, quick: bool, top: int = 15) -> dict:
@@ -499,8 +503,8 @@ def bench_profile(work: Path, quick: bool, top: int = 15) -> dict:
     dur = 5.0 if quick else 20.0
     prof = work / "profile"
     prof.mkdir(parents=True, exist_ok=True)
-    summary = _ProfiledRun(sc, sc.controller, "lockstep", work / "profiled_run", duration=dur, progress=False,
-                           prof_dir=prof).execute()
+    summary = _WrappedRun(sc, sc.controller, "lockstep", work / "profiled_run", duration=dur,  # every process
+                          wrap={n: ("vtolft_ros.bench.cpuprofile", prof / f"{n}.prof") for n in MODULES}).execute()
     out = {"scenario": LOCKSTEP_SCENARIO, "duration_s": dur, "profile_dir": str(prof),
            "real_time_factor_under_cprofile": summary.get("real_time_factor"), "processes": {}}
     for name in (*NODES, "recorder"):
@@ -524,19 +528,6 @@ def bench_profile(work: Path, quick: bool, top: int = 15) -> dict:
 # -------------------------------------------------------------------------------------------------
 # where a realtime loop's late ticks come from (not part of the default bench: --only rtcauses)
 
-class _TracedRun(Run):
-    """vtolft run with the controller processes under :mod:`vtolft_ros.bench.rttrace`."""
-
-    def __init__(self, *a, trace_dir: Path, **kw):
-        super().__init__(*a, **kw)
-        self.trace_dir = trace_dir
-
-    def command(self, name):
-        if name not in ("position_controller", "attitude_controller"):
-            return super().command(name)
-        return _py("vtolft_ros.bench.rttrace") + [str(self.trace_dir / f"{name}.json"), MODULES[name]]
-
-
 def bench_rtcauses(work: Path, quick: bool, duration: float | None = None) -> dict:
     """A realtime hover with both controllers traced: every late tick (> 1 ms) given its cause."""
     from ..core.scenario import load_scenario
@@ -545,8 +536,9 @@ def bench_rtcauses(work: Path, quick: bool, duration: float | None = None) -> di
     dur = duration or (10.0 if quick else 30.0)
     tdir = work / "trace"
     tdir.mkdir(parents=True, exist_ok=True)
-    summary = _TracedRun(sc, sc.controller, "realtime", work / "run", duration=dur, progress=False,
-                         trace_dir=tdir).execute()
+    summary = _WrappedRun(sc, sc.controller, "realtime", work / "run", duration=dur, wrap={
+        n: ("vtolft_ros.bench.rttrace", tdir / f"{n}.json") for n in ("position_controller", "attitude_controller")}
+    ).execute()
     out = {"scenario": REALTIME_SCENARIO, "duration_s": dur, "end_reason": summary.get("end_reason"), "loops": {}}
     for name, rate in (("position_controller", sc.params.position.rate_hz),
                        ("attitude_controller", sc.params.attitude.rate_hz)):

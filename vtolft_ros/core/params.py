@@ -281,8 +281,8 @@ class PositionOptions:
 
 
 @dataclass(frozen=True)
-class AttitudeOptions:
-    """How attitude_controller runs (its realtime failsafe, PX4-like)."""
+class AttitudeOptions(PositionOptions):
+    """How attitude_controller runs: odometry_timeout as position_controller, and its realtime failsafe (PX4-like)."""
     setpoint_timeout: float = _p(1.0, "s", "realtime: sim s without a fresh setpoint pair before the failsafe (level "
                                  "attitude at hover thrust, then a controlled descent); PX4 COM_OF_LOSS_T", 0.0, 1e6,
                                  lo_open=True)
@@ -290,8 +290,6 @@ class AttitudeOptions:
                               1e6, lo_open=True)
     failsafe_descent_rate: float = _p(0.7, "m/s", "realtime failsafe: descent speed; PX4 MPC_LAND_SPEED", 0.0, 100.0,
                                       lo_open=True)
-    odometry_timeout: float = _p(0.5, "s", "realtime: sim s without valid odometry after which the controller stops "
-                                 "commanding and reports it", 0.0, 1e6, lo_open=True)
 
 
 @dataclass(frozen=True)
