@@ -332,10 +332,6 @@ class BagWriter:
     # -- API ------------------------------------------------------------------------------------------
 
     @property
-    def closed(self) -> bool:
-        return self._closed
-
-    @property
     def topics(self) -> dict[str, str]:
         """Registered topics: name -> type."""
         return {t.name: t.type for t in self._topics.values()}

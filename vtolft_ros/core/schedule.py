@@ -135,11 +135,6 @@ class Schedule:
             self.entries.append((float(t), value, float(ramp)))
             self.windows.append(wins)
 
-    @property
-    def intermittent(self) -> bool:
-        """Whether any entry is intermittent or periodic."""
-        return any(w is not None for w in self.windows)
-
     def _windows_of(self, i, t_next):
         """The [on, off) windows of intermittent entry ``i``, cut at ``t_next`` (the next entry)."""
         spec = self.windows[i]
