@@ -77,7 +77,7 @@ def add_parsers(sub):
     r.add_argument("--jobs", type=int, default=None, help="parallel processes (default: all cores)")
     r.add_argument("--quick", action="store_true", help="short durations (a smoke test; verdicts mostly 'cannot be checked')")
     r.add_argument("--no-bags", action="store_true", help="do not write a bag per run (faster)")
-    r.add_argument("--seeds", help="turbulence seeds of the verdicts, comma-separated (default 1,2,...,8; plus "
+    r.add_argument("--seeds", help="turbulence seeds of the verdicts, comma-separated (default 1,2,...,16; plus "
                                    "turbulence off). Another set shows whether a verdict depends on the seeds")
     r.add_argument("--no-preset-study", action="store_true", help="skip the preset study section")
     r.add_argument("--quiet", action="store_true", help="no progress lines on stderr")

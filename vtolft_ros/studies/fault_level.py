@@ -3,7 +3,7 @@
 
 The paper (Section 6.2.3) reports the proposed controller tolerating v1 = 35 % (Case III example 1) and
 failing at 45 %, and PID losing tracking at 35 % (while completing Case II with 30 %). Here, for each
-turbulence setting (off and seeds 1-8), the Case III flight (4 m/s wind, Table 3's v3 = 10 %, v4 = 15 %
+turbulence setting (off and seeds 1-16 by default), the Case III flight (4 m/s wind, Table 3's v3 = 10 %, v4 = 15 %
 from 10 s) is simulated once to 20 s and snapshot; then at 20 s the fault vector becomes (v1, 0, 0, 0), as
 in the bundled Case II / III scenarios (their 20 s entry replaces the 10 s one), and the tolerated v1 found
 by bisection with the sweep's loss criterion

@@ -11,7 +11,7 @@ limit, and applies :data:`RULE`, which is fixed here BEFORE any number is looked
    (Assumptions 1-2, Proposition 1, Hurwitz (43)/(45), discrete stability at 120/200 Hz), with the
    textbook gain margin of 2 (6 dB) on the rate loop: kappa4 Ts / J <= 1, half the discrete limit of 2;
 2. reproduces the paper's own numbers on Cases II and III (case2, case3-ex1, case3-ex2), in EVERY
-   run (turbulence off and seeds 1-8): no crash, CT <= 2 x 3 s, SD <= the paper's SD of that case
+   run (turbulence off and seeds 1-16): no crash, CT <= 2 x 3 s, SD <= the paper's SD of that case
    (Tables 4 and 6: 0.1004, 0.1202, 0.2361 m);
 3. among the candidates that pass 1 and 2, the smallest change from the printed values: the smallest
    sum over the two parameters of |log10(value / printed value)|.
@@ -48,7 +48,10 @@ RULE_CASES = ("case2", "case3-ex1", "case3-ex2")
 PAPER_SD = {"case2": 0.1004, "case3-ex1": 0.1202, "case3-ex2": 0.2361}      # m, Tables 4 and 6
 PAPER_CT = 3.0                           # s, Tables 4 and 6 (proposed)
 CT_FACTOR = 2.0                          # "within 2x of the paper's CT"
-SEEDS = tuple(range(1, 9))               # turbulence seeds (plus turbulence off)
+#: turbulence seeds (plus turbulence off). 16, not 8: decided over seeds 1-8 the rule picked alpha_p = 0.16 s with
+#: a worst CT margin of 0.25 s, and on the held-out seeds 9-16 seed 13 converged only at 16.4 s (a preset at the
+#: edge of the rule). The rule is otherwise unchanged; its choice is validated on the disjoint seeds 17-32.
+SEEDS = tuple(range(1, 17))
 
 RULE = ("(1) admissible: `vtolft check` passes for the proposed controller (Assumptions 1-2, Proposition 1, "
         "Hurwitz (43)/(45), discrete stability at 120/200 Hz) with a gain margin of 2 (6 dB) on the rate loop, "

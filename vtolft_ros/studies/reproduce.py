@@ -22,7 +22,7 @@ section by adding a function and a line in :func:`reproduce`):
 1. the preset study (vtolft_ros.studies.presets): the rule that picks the working alpha_p / kappa4, and
    every candidate's CT, SD, RMSE, max over seeds;
 2. the nominal runs above (one bag each, the scenarios' own turbulence seeds): the paper's tables and figures;
-3. the same comparisons over turbulence off + seeds 1-8 (:data:`SEEDS`; scalar core, parallel processes):
+3. the same comparisons over turbulence off + seeds 1-16 (:data:`SEEDS`; scalar core, parallel processes):
    every verdict is decided on all N runs, "holds in k/N" with the worst margin to its threshold
    (:func:`verdict_of`: holds = all N, does not hold = most fail, marginal otherwise);
 4. fault-level claims from the envelope (vtolft_ros.studies.fault_level): tolerated v1 by bisection with the
@@ -151,7 +151,7 @@ def _run_one(item: dict) -> dict:
 # ------------------------------------------------------------------------------------------------
 # section 3: the comparisons over turbulence seeds
 
-SEEDS = (1, 2, 3, 4, 5, 6, 7, 8)            # plus turbulence off
+SEEDS = presets.SEEDS                       # 1-16, plus turbulence off: the preset rule's seeds
 QUICK_SEEDS = (1,)
 
 
