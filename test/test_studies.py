@@ -274,3 +274,20 @@ def test_verdict_of_counts_and_margins():
     assert verdict_of([-0.1, -0.2, 0.05])[0] == "does not hold"
     assert verdict_of([0.1, None])[1:3] == (1, 1)
     assert verdict_of([])[0] == "cannot be checked"
+
+
+def test_verdicts_and_the_preset_rule_use_the_same_16_seeds():
+    """The preset rule and the verdicts are decided on one seed set, large enough (16 + off) that a preset at the
+    edge of the rule shows (over seeds 1-8 the rule picked alpha_p = 0.16 s, which failed CT on seed 13)."""
+    from vtolft_ros.studies import presets, reproduce
+    assert reproduce.SEEDS == presets.SEEDS
+    assert len(set(presets.SEEDS)) >= 16
+    assert f"seeds {presets.SEEDS[0]}-{presets.SEEDS[-1]}" in presets.RULE
+
+
+def test_ct_rows_report_the_runs_whose_ct_is_zero():
+    """A CT of 0 (below the threshold for the hold from the start) is counted in the CT rows' evidence."""
+    from vtolft_ros.studies.reproduce import _ct_zero_note
+    runs = [{"summary": {"ct_s": x}} for x in (0.0, 0.0, 4.2, None)] + [{"error": "x"}]
+    assert _ct_zero_note(runs).startswith("CT = 0 in 2/4 runs")
+    assert _ct_zero_note([{"summary": {"ct_s": 3.0}}]) == ""

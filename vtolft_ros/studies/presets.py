@@ -225,5 +225,11 @@ def markdown(study: dict) -> list:
         L.append(f"**Chosen by the rule: alpha_p = {ch['alpha_p']:g} s, kappa4 = {ch['k4']:g}** (change "
                  f"{change(ch):.2f}; passes {ch['k']}/{ch['n']}, worst CT margin {ch['ct_margin']:+.2f} s, worst SD margin "
                  f"{ch['sd_margin']:+.4f} m).")
+        rr = [r for r in ch["runs"] if r["case"] in RULE_CASES]
+        zero = sum(1 for r in rr if r["ct_s"] == 0.0)
+        if zero:
+            L.append(f"CT = 0 in {zero}/{len(rr)} of its Case II-III runs: the run starts on the reference and abs(e) "
+                     "stays below 0.1 m for the first 1 s of the climb, which the CT definition (the first time abs(e) < "
+                     "0.1 m for 1 s) counts as converged even where abs(e) rises above 0.1 m later (its max column).")
     L.append(f"Study wall time: {study['wall_s']:.0f} s.")
     return L

@@ -270,6 +270,17 @@ def _ct_margin(run, lo, hi):
     return min(ct - lo, hi - ct)
 
 
+def _ct_zero_note(runs) -> str:
+    """The runs whose CT is 0: abs(e) stayed below the threshold for the hold from the start (the runs start on the
+    reference), which the CT definition counts as converged even if abs(e) exceeds the threshold later."""
+    rr = [r["summary"] for r in runs if "summary" in r]
+    zero = sum(1 for x in rr if x["ct_s"] == 0.0)
+    if not zero:
+        return ""
+    return (f"CT = 0 in {zero}/{len(rr)} runs (abs(e) below 0.1 m for the first 1 s from the start on the reference; "
+            "CT as defined, abs(e) may exceed 0.1 m later)")
+
+
 def _fmt_margin(m, unit):
     if m is None:
         return "n/a"
@@ -321,7 +332,7 @@ def seed_verdicts(S: dict, F: dict | None) -> list:
             add(f"{txt}: PID loses tracking after the 20 s fault",
                 [_loss_margin(r, 20.0, True) for r in pid], "m", "margin = distance past the loss criterion")
         add(f"{txt}: the proposed controller converges within 2x of the paper's CT (3 s)",
-            [_ct_margin(r, -math.inf, 2 * 3.0) for r in prop], "s", "CT <= 6 s; margin = 6 s - CT")
+            [_ct_margin(r, -math.inf, 2 * 3.0) for r in prop], "s", "CT <= 6 s; margin = 6 s - CT", _ct_zero_note(prop))
         if key == "case2":
             add("Case II: PID converges within 2x of the paper's CT (8 s)",
                 [_ct_margin(r, 8.0 / 2, 2 * 8.0) for r in pid], "s", "4 s <= CT <= 16 s; margin to the nearer end")
@@ -330,7 +341,7 @@ def seed_verdicts(S: dict, F: dict | None) -> list:
                               lambda a, b: (b["ct_s"] if b["ct_s"] is not None else math.inf)
                               - (a["ct_s"] if a["ct_s"] is not None else math.inf)
                               if a["ct_s"] is not None or b["ct_s"] is not None else None),
-                "s", "margin = CT_PID - CT_proposed")
+                "s", "margin = CT_PID - CT_proposed", _ct_zero_note(prop))
     if True:
         F = F or {}
         for c, kind, lim, txt in (
@@ -563,6 +574,7 @@ def _table46(R, rows):
 
 
 def _assumptions(quick: bool):
+    shipped = load_preset("paper-experiment")
     A = [
         "Wind: the paper's wind model (its ref. [34]) is not available. Wind acts through air-relative quadratic "
         "drag d_t = -c_d (v - w)|v - w| with c_d = 0.05 N s^2/m^2 (preset `plant.drag_coefficient`); no disturbance "
@@ -572,8 +584,9 @@ def _assumptions(quick: bool):
         "Presets: `paper-sim` is the paper's Section 5 gains; u_bar = 4 m/s^2 and delta_u_bar = 0.1 m/s^2 are our "
         "choice (not printed). Section 6 runs use the WORKING preset `paper-experiment`, which differs from the "
         "printed gains (`paper-experiment-printed`) in two values chosen by the preset study above: attitude.k4 "
-        "5 -> 1.0 (k4 Ts/J = 3.9 makes the 200 Hz attitude loop unstable) and position.alpha_p 4 -> 0.16 s (a 4 s "
-        "filter crashes in every wind run). Observer baseline: L_p = 0.6, L_a = 2 as printed.",
+        f"5 -> {shipped.attitude.k4:g} (k4 Ts/J = 3.9 makes the 200 Hz attitude loop unstable) and position.alpha_p "
+        f"4 -> {shipped.position.alpha_p:g} s (a 4 s filter crashes in every wind run). Observer baseline: L_p = 0.6, "
+        "L_a = 2 as printed.",
         "PID baseline: PX4-style cascade (vtolft_ros.core.pid) with the paper's gains read as PX4 normalised "
         "gains, converted to SI with acc_scale = 4 f_max / m = 20.67 m/s^2 per unit thrust (= g / hover thrust) "
         "and torque units (l f_max, l f_max, 2 C f_max) = (1.215, 1.215, 0.896) N m; tilt limit 35 deg, rate "
