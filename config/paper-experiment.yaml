@@ -2,7 +2,7 @@
 # Same as paper-experiment-printed except the two printed values that cannot fly here, chosen by the preset
 # study of `vtolft reproduce` (vtolft_ros/studies/presets.py; table in REPRODUCTION.md) with a rule fixed
 # BEFORE the runs: (1) `vtolft check` passes, with a gain margin of 2 on the rate loop (k4 Ts/J <= 1);
-# (2) on Cases II and III (case2, case3-ex1, case3-ex2), in every run (turbulence off and seeds 1-8):
+# (2) on Cases II and III (case2, case3-ex1, case3-ex2), in every run (turbulence off and seeds 1-16):
 # no crash, CT <= 2 x 3 s, SD <= the paper's (0.1004 / 0.1202 / 0.2361 m); (3) the smallest change from the
 # printed values, |log10(alpha_p / 4)| + |log10(k4 / 5)|. Grid: alpha_p in 4, 2, 1, 0.4, 0.25, 0.16, 0.1,
 # 0.063, 0.04, 0.025 s (the readings of the printed "4": a 4 s filter, a 4 1/s bandwidth = 0.25 s, a misprint
@@ -10,13 +10,14 @@
 #  - attitude.k4: 5 -> 1.0. The rate damping acts through J = 0.0064 kg m^2; at 200 Hz,
 #    k4 * Ts / J = 5 * 0.005 / 0.0064 = 3.9 makes the discretised attitude loop unstable
 #    (spectral radius 2.9). k4 = 1.0 gives k4 Ts / J = 0.78 (2.0 would be 1.56: no gain margin of 2).
-#  - position.alpha_p: 4 -> 0.16 s. Measured (Cases II-III, 9 runs each, k4 = 1): alpha_p >= 1 s crashes in
-#    every wind run; 0.4 s: CT 26-40 s (or never), SD 0.13-0.19 m; 0.25 s (the 4 1/s reading, the previous
-#    working value): CT 6.2-31 s, SD up to 0.129 m > 0.1202; 0.16 s: CT 4.5-5.8 s, SD 0.036-0.069 m (27/27 pass,
-#    worst CT margin 0.25 s); 0.04 s (the 0.04 misprint reading) gives CT 2.8-3.0 s, the paper's 3 s, but is a
-#    larger change; <= 0.016 s diverges in simulation although the linearised discrete check passes.
-#    Not robust beyond the rule's seeds: with turbulence seed 13, alpha_p = 0.16 s converges only at 16.4 s
-#    (0.1 s: 4.3 s); see docs/studies.md.
+#  - position.alpha_p: 4 -> 0.1 s. Measured (Cases II-III, 17 runs each, k4 = 1): alpha_p >= 1 s crashes in
+#    every wind run; 0.4 s: CT 26-40 s (or never), SD 0.13-0.19 m; 0.25 s (the 4 1/s reading): CT 5.9-31 s,
+#    SD up to 0.129 m > 0.1202; 0.16 s (the choice of the same rule over seeds 1-8 only): CT 4.5-16.4 s, seed 13
+#    fails (its climb-out transient rings through the 0.1 m band for only 0.76 s < the 1 s hold); 0.1 s: CT
+#    0-4.3 s, SD 0.021-0.037 m (51/51 pass, worst CT margin 1.72 s, worst SD margin 0.067 m; also 51/51 on the
+#    held-out seeds 17-32). CT = 0 in some runs: |e| stays below 0.1 m for the first 1 s of the climb (the CT
+#    definition, first 1 s below 0.1 m, is kept as defined). 0.04 s (the 0.04 misprint reading) gives CT
+#    2.7-3.1 s, the paper's 3 s, but is a larger change.
 # K1 = 4 I, K2 = diag(0.1, 0.1, 0.15), kappa3 = 7, alpha_a = 0.2, u_bar = 5, delta_u_bar = 0.1 as printed.
 /**:
   ros__parameters:
@@ -30,7 +31,7 @@
     position:
       k1: [4.0, 4.0, 4.0]
       k2: [0.1, 0.1, 0.15]
-      alpha_p: 0.16
+      alpha_p: 0.1
       u_bar: 5.0
       delta_u_bar: 0.1
       rate_hz: 120.0

@@ -165,7 +165,7 @@ class DiagnosisParams:
     fault-free part of every bundled scenario, turbulence seeds 1-5, after the detector arms; the
     README's fault diagnosis section has the figures and the command that repeats them):
     ``threshold`` = 10 x the largest no-fault standard deviation of the unbounded estimate
-    (0.00375, case2 in 4 m/s wind, preset alpha_p = 0.16 s) = 0.038; ``noise_floor`` = the largest
+    (0.00375, case2 in 4 m/s wind, preset alpha_p = 0.16 s; 0.00383 with the shipped 0.1 s) = 0.038; ``noise_floor`` = the largest
     no-fault residual r,
     0.035 N, rounded up to 0.05 N (no-fault confidence >= 0.67); ``hold_s`` = 0.2 s, the attitude
     estimator's time constant alpha_a of the experiment (a blip shorter than the estimators' own
