@@ -23,7 +23,9 @@ controller ``model_error`` is refused (:func:`check_supported`): run those with 
 
 from __future__ import annotations
 
+import copy
 import math
+from typing import Union
 
 import numpy as np
 
@@ -43,9 +45,25 @@ def _f(x):
     return np.ascontiguousarray(x, dtype=float)
 
 
+def _clip(x, lo, hi):
+    """np.clip(x, lo, hi) without its Python wrapper (two ufunc calls; NaN stays NaN, as in np.clip)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def _any(mask) -> bool:
+    """mask.any() for a bool array, through count_nonzero (a quarter of the call cost at sweep batch sizes)."""
+    return bool(np.count_nonzero(mask))
+
+
+Array = np.ndarray
+#: a gain that is one float for every row, or an array over the rows (:meth:`Batch.set_row_gains`)
+Gain = Union[float, np.ndarray]
+
+
 class _Rows:
-    """Per-row arrays listed in ``_fields`` (first axis or last axis = rows, see ``_axis``); take/concat them."""
-    _fields: tuple = ()
+    """Per-row arrays listed in ``_fields`` (rows on the last axis); take/concat them. Everything else an object
+    holds (parameters, gains) is shared by a copy (:func:`copy.copy`)."""
+    _fields: tuple[str, ...] = ()
 
     def _take_into(self, new, idx):
         for name in self._fields:
@@ -62,7 +80,17 @@ class _Rows:
 # trajectory, vectorised (trajectory.py, same operation order)
 
 class _TrajRows(_Rows):
+    """The rows' reference trajectories (kind index into _TRAJ_KINDS, centre c (3, N) m, climb h m and rate k 1/s,
+    radius r m, angular rate w rad/s, phase phi rad, figure-eight amplitude amp m)."""
     _fields = ("kind", "c", "h", "k", "r", "w", "phi", "amp")
+    kind: Array
+    c: Array
+    h: Array
+    k: Array
+    r: Array
+    w: Array
+    phi: Array
+    amp: Array
 
     @classmethod
     def from_specs(cls, trajs):
@@ -94,7 +122,7 @@ class _TrajRows(_Rows):
         vy = np.zeros_like(t)
         ax = np.zeros_like(t)
         ay = np.zeros_like(t)
-        if (kinds == 0).any():
+        if _any(kinds == 0):
             r, w = self.r, self.w
             a = w * t + self.phi
             ca, sa = np.cos(a), np.sin(a)
@@ -105,7 +133,7 @@ class _TrajRows(_Rows):
             vy = np.where(m, r * w * ca, vy)
             ax = np.where(m, -r * w * w * ca, ax)
             ay = np.where(m, -r * w * w * sa, ay)
-        if (kinds == 2).any():
+        if _any(kinds == 2):
             A, w = self.amp, self.w
             s1, c1 = np.sin(w * t), np.cos(w * t)
             s2, c2 = np.sin(2 * w * t), np.cos(2 * w * t)
@@ -125,6 +153,10 @@ class _TrajRows(_Rows):
 class _EstRows(_Rows):
     """Dynamics estimator (kind 'est') or disturbance observer (kind 'obs') on (3, N) inputs."""
     _fields = ("s1", "s2")
+    alpha: Gain      # s, estimator time constant (kind 'est')
+    beta: Gain       # its discrete coefficient 1 - exp(-dt / alpha)
+    decay: float     # observer's exp(-L dt) (kind 'obs')
+    gain: Gain       # 1/s, the discrete 1/alpha or L
 
     def __init__(self, kind, param, dt, n):
         self.kind = kind
@@ -138,10 +170,9 @@ class _EstRows(_Rows):
         self.s1 = np.zeros((3, n))   # yx or xi
         self.s2 = np.zeros((3, n))   # yf (estimator only)
 
-    def clone_empty(self):
-        new = object.__new__(type(self))
-        new.__dict__.update({k: v for k, v in self.__dict__.items() if k not in self._fields})
-        return new
+    def clone_empty(self) -> "_EstRows":
+        """A copy sharing the gains; its state arrays are set by take/concat (:meth:`Batch.take`)."""
+        return copy.copy(self)
 
     def estimate(self, x):
         if self.kind == "est":
@@ -191,7 +222,7 @@ def _mix(thrust, t0, t1, t2, l, c, fm):
     ty = t1 / l
     tx = t0 / l
     f = np.array([0.5 * (a + ty), 0.5 * (b - tx), 0.5 * (a - ty), 0.5 * (b + tx)])
-    return f, np.clip(f, 0.0, fm)
+    return f, _clip(f, 0.0, fm)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -239,6 +270,7 @@ class _ProposedPos(_Rows):
 class _ProposedAtt(_Rows):
     """ProposedAttitudeController (attitude_control.py, command filter, mixer) over rows."""
     _fields = ("fx", "fxd", "finit")
+    k4: Gain         # N m s/rad, one value or one per row (Batch.set_row_gains)
 
     def __init__(self, params: Params, est, n):
         v, a = params.vehicle, params.attitude
@@ -259,7 +291,7 @@ class _ProposedAtt(_Rows):
     def _filter(self, u):
         x, xd = self.fx, self.fxd
         new = ~self.finit
-        if new.any():
+        if _any(new):
             x = np.where(new, u, x)
             xd = np.where(new, 0.0, xd)
             self.finit = np.ones_like(self.finit)
@@ -361,7 +393,7 @@ class _PidPos(_Rows):
             s = np.where(nxy > self.vmax_xy, self.vmax_xy / nxy, 1.0)
         vs[0] = vs[0] * s
         vs[1] = vs[1] * s
-        vs[2] = np.clip(vs[2], -self.vmax_z, self.vmax_z)
+        vs[2] = _clip(vs[2], -self.vmax_z, self.vmax_z)
         ev = [vs[i] - v[i] for i in range(3)]
         b, idt = self.d_beta, 1.0 / self.dt
         vd, vp = self.vdot, self.vprev
@@ -401,7 +433,7 @@ class _PidPos(_Rows):
         evx = np.where(sat, ev[0] - self.arw[0] * (a[0] - tv[0]), ev[0])
         evy = np.where(sat, ev[1] - self.arw[1] * (a[1] - tv[1]), ev[1])
         dt = self.dt
-        self.vint = np.clip(np.array([vi[0] + ki[0] * evx * dt, vi[1] + ki[1] * evy * dt, vi[2] + ki[2] * evz * dt]),
+        self.vint = _clip(np.array([vi[0] + ki[0] * evx * dt, vi[1] + ki[1] * evy * dt, vi[2] + ki[2] * evz * dt]),
                             -g, g)
         thrust = self.m * np.sqrt(tv[0] * tv[0] + tv[1] * tv[1] + tv[2] * tv[2])
         qc, _ = _extract(tv[0], tv[1], tv[2])
@@ -411,6 +443,23 @@ class _PidPos(_Rows):
 _CYC1 = np.array([1, 2, 0])
 _CYC2 = np.array([2, 0, 1])
 _SIGNS = np.array([(0, 1, 1), (-1, 0, -1), (0, -1, 1), (1, 0, -1)], dtype=float)   # rotor x axis
+# RK4 stage tables: q0 * (q2, q1) with signs (+, -) for dvx, dvy; P(q) rows gathered per w component
+_Q02 = np.array([2, 1])
+_SGN_XY = np.array([1.0, -1.0])[:, None]
+_QIDX = np.array([[1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
+_QSGN = np.array([[-1.0, 1.0, 1.0, -1.0], [-1.0, -1.0, 1.0, 1.0], [-1.0, 1.0, -1.0, 1.0]])[:, :, None]
+_J_CACHE: dict = {}
+
+
+def _J_TABLES(J):
+    """(J_j, J_k, 1/J_i) as (3, 1) columns for the cyclic (i, j, k) of Euler's equation, cached per inertia."""
+    t = _J_CACHE.get(J)
+    if t is None:
+        J0, J1, J2 = J
+        t = (np.array([J1, J2, J0])[:, None], np.array([J2, J0, J1])[:, None],
+             np.array([1.0 / J0, 1.0 / J1, 1.0 / J2])[:, None])
+        _J_CACHE[J] = t
+    return t
 
 
 class _PidAtt(_Rows):
@@ -445,7 +494,7 @@ class _PidAtt(_Rows):
         fl = e0 < 0.0
         e = (np.where(fl, -e1, e1), np.where(fl, -e2, e2), np.where(fl, -e3, e3))
         ka, wm = self.ka, self.w_max
-        ws = [np.clip(2.0 * ka[i] * e[i], -wm[i], wm[i]) for i in range(3)]
+        ws = [_clip(2.0 * ka[i] * e[i], -wm[i], wm[i]) for i in range(3)]
         er = [ws[i] - w[i] for i in range(3)]
         b, idt = self.d_beta, 1.0 / self.dt
         wd, wp, ini = self.wdot, self.wprev, self.winit
@@ -471,7 +520,7 @@ class _PidAtt(_Rows):
             fac = ei / self.ifr
             fac = 1.0 - fac * fac
             fac = np.where(fac < 0.0, 0.0, fac)
-            new[i] = np.clip(ri[i] + fac * ki[i] * ei * dt, -self.i_lim, self.i_lim)
+            new[i] = _clip(ri[i] + fac * ki[i] * ei * dt, -self.i_lim, self.i_lim)
         self.rint = new
         return cmd
 
@@ -567,8 +616,54 @@ class Batch(_Rows):
     _fields = ("X", "motor", "airborne", "ever_airborne", "crashed", "k", "qc", "thrust", "cmd", "ref0", "fault", "wmean",
                "f_t", "f_v", "f_i", "w_t", "w_v", "w_i", "turb_id", "ids", "end_k", "ec_sum", "ec_n")
 
-    def __init__(self):
-        pass
+    # shared by every row (set by from_rows; copied by take/concat)
+    controller: str
+    params: Params
+    schedule: LoopSchedule
+    dt: float                   # s, plant step
+    m: float                    # kg
+    g: float                    # m/s^2
+    J: tuple[float, float, float]        # kg m^2, principal inertia
+    l: float                    # m, arm length
+    cy: float                   # m, yaw moment coefficient
+    fm: float                   # N, rotor thrust limit
+    cd: float                   # N s^2/m^2, drag coefficient
+    tau_m: float                # s, motor time constant (0: no lag)
+    dtau: tuple[float, float, float]     # N m, disturbance torque
+    ground: bool
+    crash_speed: float          # m/s
+    motor_beta: float           # motor lag's discrete coefficient
+    turb: Array                 # (U, T, 3) m/s: the turbulence sequences of the distinct parameter sets
+    tags: list
+    traj: _TrajRows
+    pos: Union[_ProposedPos, _PidPos]
+    att: Union[_ProposedAtt, _PidAtt]
+    row_gains: bool = False
+    _ev_wait: int               # ticks before any row's next event can be due
+    # per row (the last axis; listed in _fields)
+    X: Array                    # (13, N) state: p (m), v (m/s), q (scalar first), w (rad/s, body)
+    motor: Array                # (4, N) N, lagged rotor thrusts
+    airborne: Array             # (N,) bool
+    ever_airborne: Array        # (N,) bool
+    crashed: Array              # (N,) int, crash code of vtolft_ros.core.envelope (0 = flying)
+    k: Array                    # (N,) int, tick count
+    qc: Array                   # (4, N) attitude command
+    thrust: Array               # (N,) N, thrust command
+    cmd: Array                  # (4, N) N, rotor thrust commands
+    ref0: Array                 # (3, N) m, reference position at the last position tick
+    fault: Array                # (4, N) loss of effectiveness in force
+    wmean: Array                # (3, N) m/s, mean wind in force
+    f_t: Array                  # (M, N) s, fault event times (inf: none)
+    f_v: Array                  # (M, 4, N) fault event values
+    f_i: Array                  # (N,) int, next fault event
+    w_t: Array                  # (M, N) s, wind event times
+    w_v: Array                  # (M, 3, N) m/s, wind event values
+    w_i: Array                  # (N,) int, next wind event
+    turb_id: Array              # (N,) int, row of ``turb``
+    ids: Array                  # (N,) int, the row's index in the batch it was built as
+    end_k: Array                # (N,) int, tick at which the row ended (crash), -1 = running
+    ec_sum: Array               # (N,) N, sum of the total actual thrust over attitude ticks
+    ec_n: Array                 # (N,) attitude ticks counted in ec_sum
 
     # construction -----------------------------------------------------------------------------
     @classmethod
@@ -641,14 +736,17 @@ class Batch(_Rows):
         """Per-row values of the proposed controller's alpha_p (s) and kappa4 (N m s/rad), for parameter studies:
         the same arithmetic with the scalar gain replaced by an array over the rows (each row equals a run with
         its own scalar value; test_batch_row_gains). Such a batch cannot be taken or concatenated."""
-        if self.controller != "proposed":
+        pos, att = self.pos, self.att
+        if self.controller != "proposed" or not isinstance(pos, _ProposedPos) or not isinstance(att, _ProposedAtt):
             raise ConfigError("batch.set_row_gains: only for the proposed controller")
         dt = 1.0 / self.params.position.rate_hz
         if alpha_p is not None:
             a = _f(alpha_p)
             if a.shape != (self.n,) or not (a > 0).all():
                 raise ConfigError(f"batch.set_row_gains: alpha_p needs {self.n} positive values")
-            est = self.pos.est
+            est = pos.est
+            if est is None:
+                raise ConfigError("batch.set_row_gains: alpha_p needs the position estimator (position.estimator: true)")
             est.alpha = a
             est.beta = 1.0 - np.exp(-dt / a)
             est.gain = est.beta / dt
@@ -656,7 +754,7 @@ class Batch(_Rows):
             k = _f(k4)
             if k.shape != (self.n,) or not (k > 0).all():
                 raise ConfigError(f"batch.set_row_gains: k4 needs {self.n} positive values")
-            self.att.k4 = k
+            att.k4 = k
         self.row_gains = True
         return self
 
@@ -669,9 +767,8 @@ class Batch(_Rows):
         if getattr(self, "row_gains", False):
             raise ConfigError("batch.take: a batch with per-row gains (set_row_gains) cannot be taken")
         idx = np.asarray(idx, dtype=np.int64)
-        new = object.__new__(Batch)
-        new.__dict__.update({k: v for k, v in self.__dict__.items()})
-        new.traj = object.__new__(_TrajRows)
+        new = copy.copy(self)
+        new.traj = copy.copy(self.traj)
         new.pos = _clone_ctrl(self.pos)
         new.att = _clone_ctrl(self.att)
         for old, nw in zip(self._parts(), new._parts()):
@@ -685,9 +782,8 @@ class Batch(_Rows):
         b0 = batches[0]
         if any(getattr(b, "row_gains", False) for b in batches):
             raise ConfigError("batch.concat: a batch with per-row gains (set_row_gains) cannot be concatenated")
-        new = object.__new__(Batch)
-        new.__dict__.update(b0.__dict__)
-        new.traj = object.__new__(_TrajRows)
+        new = copy.copy(b0)
+        new.traj = copy.copy(b0.traj)
         new.pos = _clone_ctrl(b0.pos)
         new.att = _clone_ctrl(b0.att)
         # turbulence tables: stack and re-index
@@ -745,7 +841,7 @@ class Batch(_Rows):
             while True:
                 nxt = tt[i, rows]
                 due = nxt <= t + EVENT_TOL_S
-                if not due.any():
+                if not _any(due):
                     break
                 cur = getattr(self, target)
                 cur[:, due] = vv[i[due], :, rows[due]].T
@@ -788,13 +884,17 @@ class Batch(_Rows):
         X = self.X
         code = envelope_code(X[0:3], self.ref0, X[6:10], self.airborne, self.ever_airborne)
         newly = (self.crashed == 0) & (code != 0)
-        if newly.any():
+        if _any(newly):
             self.crashed = np.where(newly, code, self.crashed)
             self.end_k = np.where(newly & (self.end_k < 0), self.k, self.end_k)
 
     def _plant_step(self, f_cmd, fault, wind):
-        fm = self.fm
-        sat = np.clip(f_cmd, 0.0, fm)
+        """Plant.step over rows: saturation, motor lag, fault, RK4, renormalisation, ground, crash flags.
+
+        ``f_cmd`` (4, N) commanded rotor thrusts (N), ``fault`` (4, N) loss of effectiveness, ``wind`` (3, N) m/s.
+        Returns the actual rotor thrusts (4, N). The common case (no row on the ground, every state finite)
+        takes the short path: the same values with fewer numpy calls."""
+        sat = _clip(f_cmd, 0.0, self.fm)
         if self.tau_m > 0:
             mot = self.motor + self.motor_beta * (sat - self.motor)
         else:
@@ -807,39 +907,44 @@ class Batch(_Rows):
                c * (fa[0] - fa[1] + fa[2] - fa[3]) + self.dtau[2])
         n = self._rk4(self.X, T, tau, wind)
         with np.errstate(all="ignore"):
-            qn = np.sqrt(n[6] * n[6] + n[7] * n[7] + n[8] * n[8] + n[9] * n[9])   # renormalise q, as Plant.step
-            n[6:10] = n[6:10] / qn
-        if self.ground:
-            below = n[2] <= 0.0
+            Q = n[6:10]
+            QQ = Q * Q
+            Q /= np.sqrt(((QQ[0] + QQ[1]) + QQ[2]) + QQ[3])    # renormalise q, as Plant.step
+        below = n[2] <= 0.0
+        if self.ground and np.count_nonzero(below):
             impact = below & self.airborne & (n[5] < -self.crash_speed) & (self.crashed == 0)
             self.crashed = np.where(impact, 1, self.crashed)
-            for i in (2, 3, 4, 5):
-                n[i] = np.where(below, 0.0, n[i])
-            up = ~below & (n[2] > 0.05)
-            self.airborne = np.where(below, False, np.where(up, True, self.airborne))
+            n[2:6, below] = 0.0
+            up = n[2] > 0.05
+            self.airborne = np.where(below, False, self.airborne | up)
         else:
             up = n[2] > 0.05
-            self.airborne = np.where(up, True, self.airborne)
+            self.airborne = self.airborne | up
         self.ever_airborne = self.ever_airborne | up
-        bad = ~np.isfinite(n).all(axis=0) & (self.crashed == 0)
-        self.crashed = np.where(bad, 2, self.crashed)
+        fin = np.isfinite(n).all(axis=0)
+        if np.count_nonzero(fin) < fin.shape[0]:
+            bad = ~fin & (self.crashed == 0)
+            self.crashed = np.where(bad, 2, self.crashed)
         self.X = n
         return fa
 
     def _rk4(self, x, T, tau, wind):
-        """Plant._rk4 over rows: the same four stages, in the same operation order."""
+        """Plant._rk4 over rows: the same four stages, in the same operation order (bit for bit).
+
+        ``x`` (13, N) state, ``T`` (N,) total thrust (N), ``tau`` three (N,) body torques (N m), ``wind`` (3, N)
+        air velocity (m/s, world frame). Written with whole-block operations on (3, N) / (4, N) slices (one numpy
+        call per operation instead of one per component: the per-tick cost at sweep batch sizes is numpy's call
+        overhead), each element still computed by the scalar expression: x - y is x + (-y) in IEEE arithmetic, so
+        the sign-gathered quaternion products below equal the scalar ones exactly."""
         m, g, dt = self.m, self.g, self.dt
-        J0, J1, J2 = self.J
-        iJ0, iJ1, iJ2 = 1.0 / J0, 1.0 / J1, 1.0 / J2
         tm = T / m
         tm2 = 2.0 * tm
         cdm = -self.cd / m
         h = 0.5 * dt
+        tx, ty, tz = tau
         wnx, wny, wnz = wind[0], wind[1], wind[2]
-        tau_s = np.array(tau)
-        Jj = np.array([J1, J2, J0])[:, None]
-        Jk = np.array([J2, J0, J1])[:, None]
-        iJ = np.array([iJ0, iJ1, iJ2])[:, None]
+        J0, J1, J2 = self.J
+        iJ0, iJ1, iJ2 = 1.0 / J0, 1.0 / J1, 1.0 / J2
         ground = self.ground
 
         def stage(S):
@@ -847,24 +952,25 @@ class Batch(_Rows):
             ax, ay, az = vx_ - wnx, vy_ - wny, vz_ - wnz
             k = cdm * np.sqrt(ax * ax + ay * ay + az * az)
             D = np.empty_like(S)
-            dvx = tm2 * (a1 * a3 + a0 * a2) + k * ax
-            dvy = tm2 * (a2 * a3 - a0 * a1) + k * ay
-            dvz = tm * (a0 * a0 - a1 * a1 - a2 * a2 + a3 * a3) - g + k * az
             D[0:3] = S[3:6]
-            D[3], D[4], D[5] = dvx, dvy, dvz
+            D[3] = tm2 * (a1 * a3 + a0 * a2) + k * ax
+            D[4] = tm2 * (a2 * a3 - a0 * a1) + k * ay
+            D[5] = dvz = tm * (a0 * a0 - a1 * a1 - a2 * a2 + a3 * a3) - g + k * az
             if ground:
-                rest = (pz_ <= 0.0) & (dvz <= 0.0)
-                if rest.any():
-                    D[0:6, rest] = 0.0
-            # q' = P(q) w, rows stacked: 0.5 ((-a1 ox - a2 oy) - a3 oz) == 0.5 (((-a1) ox + (-a2) oy) + (-a3) oz)
-            # exactly (x - y is x + (-y) in IEEE arithmetic), so this equals Plant._rk4 bit for bit
-            n1, n2, n3 = -a1, -a2, -a3
-            D[6:10] = 0.5 * ((np.array([n1, a0, a3, n2]) * ox + np.array([n2, n3, a0, a1]) * oy)
-                             + np.array([n3, a2, n1, a0]) * oz)
-            # J w' = tau - w x Jw: (t_i - ((w_j J_k) w_k - (w_k J_j) w_j)) / J_i over (i, j, k) cyclic
-            W = S[10:13]
-            Wj, Wk = W[_CYC1], W[_CYC2]
-            D[10:13] = (tau_s - (Wj * Jk * Wk - Wk * Jj * Wj)) * iJ
+                low = pz_ <= 0.0
+                if _any(low):
+                    rest = low & (dvz <= 0.0)
+                    if _any(rest):
+                        D[0:6, rest] = 0.0
+            # q' = P(q) w; 0.5 ((-a1 ox - a2 oy) - a3 oz) as in Plant._rk4
+            D[6] = 0.5 * (-a1 * ox - a2 * oy - a3 * oz)
+            D[7] = 0.5 * (a0 * ox - a3 * oy + a2 * oz)
+            D[8] = 0.5 * (a3 * ox + a0 * oy - a1 * oz)
+            D[9] = 0.5 * (-a2 * ox + a1 * oy + a0 * oz)
+            # J w' = tau - w x Jw
+            D[10] = (tx - (oy * J2 * oz - oz * J1 * oy)) * iJ0
+            D[11] = (ty - (oz * J0 * ox - ox * J2 * oz)) * iJ1
+            D[12] = (tz - (ox * J1 * oy - oy * J0 * ox)) * iJ2
             return D
 
         with np.errstate(all="ignore"):
@@ -883,16 +989,18 @@ class Batch(_Rows):
             with np.errstate(all="ignore"):
                 self.tick(record)
             newly = (self.crashed != 0) & (self.end_k < 0)
-            if newly.any():
+            if _any(newly):
                 self.end_k = np.where(newly, self.k, self.end_k)
         return self
 
 
 def _clone_ctrl(c):
-    new = object.__new__(type(c))
-    new.__dict__.update(c.__dict__)
-    if getattr(c, "est", None) is not None:
-        new.est = c.est.clone_empty()
+    """A copy of a batched controller sharing its gains (its row state is set by take/concat), with its own
+    estimator object."""
+    new = copy.copy(c)
+    est = getattr(c, "est", None)
+    if est is not None:
+        new.est = est.clone_empty()
     return new
 
 
