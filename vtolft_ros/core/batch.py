@@ -440,26 +440,7 @@ class _PidPos(_Rows):
         return qc, thrust
 
 
-_CYC1 = np.array([1, 2, 0])
-_CYC2 = np.array([2, 0, 1])
 _SIGNS = np.array([(0, 1, 1), (-1, 0, -1), (0, -1, 1), (1, 0, -1)], dtype=float)   # rotor x axis
-# RK4 stage tables: q0 * (q2, q1) with signs (+, -) for dvx, dvy; P(q) rows gathered per w component
-_Q02 = np.array([2, 1])
-_SGN_XY = np.array([1.0, -1.0])[:, None]
-_QIDX = np.array([[1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
-_QSGN = np.array([[-1.0, 1.0, 1.0, -1.0], [-1.0, -1.0, 1.0, 1.0], [-1.0, 1.0, -1.0, 1.0]])[:, :, None]
-_J_CACHE: dict = {}
-
-
-def _J_TABLES(J):
-    """(J_j, J_k, 1/J_i) as (3, 1) columns for the cyclic (i, j, k) of Euler's equation, cached per inertia."""
-    t = _J_CACHE.get(J)
-    if t is None:
-        J0, J1, J2 = J
-        t = (np.array([J1, J2, J0])[:, None], np.array([J2, J0, J1])[:, None],
-             np.array([1.0 / J0, 1.0 / J1, 1.0 / J2])[:, None])
-        _J_CACHE[J] = t
-    return t
 
 
 class _PidAtt(_Rows):
@@ -932,10 +913,9 @@ class Batch(_Rows):
         """Plant._rk4 over rows: the same four stages, in the same operation order (bit for bit).
 
         ``x`` (13, N) state, ``T`` (N,) total thrust (N), ``tau`` three (N,) body torques (N m), ``wind`` (3, N)
-        air velocity (m/s, world frame). Written with whole-block operations on (3, N) / (4, N) slices (one numpy
-        call per operation instead of one per component: the per-tick cost at sweep batch sizes is numpy's call
-        overhead), each element still computed by the scalar expression: x - y is x + (-y) in IEEE arithmetic, so
-        the sign-gathered quaternion products below equal the scalar ones exactly."""
+        air velocity (m/s, world frame). One numpy call per scalar operation on contiguous (N,) rows: at sweep
+        batch sizes (5-300 rows) the cost is numpy's per-call overhead, and block operations on (3, N) / (4, N)
+        slices with broadcasting measured no faster (their iterator set-up costs ~1 us a call against ~0.3 us)."""
         m, g, dt = self.m, self.g, self.dt
         tm = T / m
         tm2 = 2.0 * tm
