@@ -3,6 +3,7 @@
 simulate()), the outputs, the Dask path, and a quick reproduce run."""
 
 import csv
+import dataclasses
 import math
 
 import numpy as np
@@ -127,6 +128,29 @@ def test_bisection_finds_known_thresholds(probes):
         assert len(calls) == 8
 
 
+@pytest.mark.parametrize("lookahead", [2, 3])
+def test_bisection_lookahead_gives_the_bisection_result_in_fewer_rounds(lookahead):
+    """lookahead L evaluates the next L steps' candidate points in one round, then walks them: v_ok, v_lost,
+    lost_at_lo and the evaluations counted equal plain bisection's exactly (lost at 0, censored and ordinary jobs),
+    in ceil(8 / L) rounds instead of 8."""
+    rng = np.random.default_rng(11)
+    thr = np.concatenate([[-0.1, 0.0, 0.005, 0.495, 0.525, 0.985, 1.2], rng.uniform(0.0, 0.98, 60)])
+    calls = []
+
+    def evaluate(jobs, v):
+        calls.append(len(jobs))
+        return v > thr[jobs]
+
+    ref = S.bisect_thresholds(lambda j, v: v > thr[j], len(thr), 0.0, 0.99, 0.01)
+    out = S.bisect_thresholds(evaluate, len(thr), 0.0, 0.99, 0.01, lookahead=lookahead)
+    for a, b in zip(ref, out):
+        np.testing.assert_array_equal(a, b)
+    assert out[2][0] and not out[2][1:].any()          # only the job with a negative threshold is lost at 0
+    assert len(calls) == math.ceil(8 / lookahead)
+    with pytest.raises(ConfigError):
+        S.bisect_thresholds(evaluate, 3, probes=3, lookahead=2)
+
+
 def test_bisection_job_lost_at_zero_gets_zero():
     ok, bad, lost0, evals = S.bisect_thresholds(lambda j, v: np.ones(len(j), bool), 3)
     assert lost0.all() and (ok == 0).all() and (bad == 0).all() and (evals == 1).all()
@@ -181,6 +205,20 @@ def test_sweep_runs_on_known_cases():
     assert list(out["lost"]) == [False, False, True]
     assert out["reason"] == ["tracking", "tracking", "crashed"]
     assert out["max_error_m"][1] < 0.5
+
+
+def test_sweep_chunk_with_lookahead_equals_plain_bisection():
+    """A chunk (two fault sets sharing their v = 0 run, 4 s windows) bisected with lookahead 2 gives the same rows
+    as lookahead 1 (v_max, v_lost, reason and error at v_lost, evaluations) in fewer batches; its runs on the path
+    are the vehicle-seconds lookahead 1 simulates, up to rows kept until the batch compacts."""
+    spec = {"controller": "proposed", "jobs": [("1", 0.0, 5.0, 2), ("1+2", 4.0, 5.0, 2)],
+            "criterion": dataclasses.asdict(SHORT), "tol": 0.05}
+    one = S.run_chunk(dict(spec, lookahead=1))
+    two = S.run_chunk(dict(spec, lookahead=2))
+    assert repr(two["rows"]) == repr(one["rows"])          # repr: NaN (no lost run) equals NaN
+    assert two["batches"] < one["batches"]
+    assert two["vehicle_seconds"] > two["vehicle_seconds_on_path"]
+    assert two["vehicle_seconds_on_path"] == pytest.approx(one["vehicle_seconds"], rel=0.2)
 
 
 def test_sweep_end_to_end_writes_csv_heatmaps_and_summary(tmp_path):

@@ -55,7 +55,7 @@ def cmd_sweep(args) -> int:
     res = sweep(Path(args.out), controllers=controllers, fault_sets=faults, winds=_floats(args.wind, "--wind"),
                 onsets=_floats(args.onset, "--onset"), seeds=args.seeds, jobs=args.jobs, dask_address=args.dask,
                 crit=crit, tol=args.tol, scenario=args.scenario, probes=args.probes,
-                progress=None if args.quiet else _progress("sweep"))
+                lookahead=args.lookahead if args.lookahead is not None else (2 if args.probes == 1 else 1), progress=None if args.quiet else _progress("sweep"))
     info = res["info"]
     if args.diagnosis:   # the fault estimator's envelope (studies/diagnosis_sweep.py), appended to SUMMARY.md
         from .diagnosis_sweep import diagnosis_envelope
@@ -101,6 +101,9 @@ def add_parsers(sub):
                         "per wind level (diagnosis.csv, a section of SUMMARY.md)")
     s.add_argument("--probes", type=int, default=1,
                    help="values tried per job and round: 1 = bisection (default); 3 = quartering (fewer, larger batches)")
+    s.add_argument("--lookahead", type=int, default=None,
+                   help="bisection steps per round (default 2 with --probes 1, else 1): every point the next L steps "
+                        "could need runs in one batch; the same results in L times fewer rounds, plus runs off the path")
     s.add_argument("--window", type=float, default=10.0, help="s after the onset that are judged (default 10)")
     s.add_argument("--lost-error", type=float, default=0.5, help="m; lost if above this ... (default 0.5)")
     s.add_argument("--lost-time", type=float, default=2.0, help="... for more than this many s (default 2)")

@@ -212,7 +212,8 @@ def assess_trace(t, e, onset: float, crashed: bool = False, crit: LossCriterion 
 # ------------------------------------------------------------------------------------------------
 # bisection
 
-def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: float = 0.01, probes: int = 1):
+def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: float = 0.01, probes: int = 1,
+                      lookahead: int = 1):
     """Per-job threshold of a monotone predicate, all jobs searched together.
 
     ``evaluate(jobs, v) -> lost`` (bool array) for job indices ``jobs`` at values ``v`` (a job may appear
@@ -220,10 +221,20 @@ def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: 
     ``lost_at_lo``. Otherwise [ok, bad] = [lo, hi] is narrowed until bad - ok <= tol (``hi`` itself is never
     evaluated: it is assumed lost). ``probes`` = 1 is bisection; k > 1 evaluates k equally spaced points per
     round (a (k+1)-section: fewer, larger batches, more runs in total).
+
+    ``lookahead`` = L > 1 (bisection only) evaluates in one round every point the next L bisection steps of a job
+    could need (its subtree of depth L, 2^L - 1 points; the first round: ``lo`` and the first L - 1 steps), then
+    walks the bisection through them: the same points, the same arithmetic, so the same result as L = 1 in L times
+    fewer rounds (each round is one batch of simulations as long as its slowest row), at the price of the points
+    off the path. ``n_evaluations`` counts the points on the path only (as L = 1 would).
     Returns (v_ok, v_lost, lost_at_lo, n_evaluations) arrays.
     """
     if probes < 1:
         raise ConfigError("probes must be >= 1")
+    if lookahead < 1 or (lookahead > 1 and probes != 1):
+        raise ConfigError("lookahead must be >= 1, and > 1 only with probes = 1 (bisection)")
+    if lookahead > 1:
+        return _bisect_lookahead(evaluate, n, lo, hi, tol, lookahead)
     ok = np.full(n, float(lo))
     bad = np.full(n, float(hi))
     evals = np.zeros(n, dtype=np.int64)
@@ -249,6 +260,63 @@ def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: 
             if f > 0:
                 ok[j] = pts[a, f - 1]
     return ok, bad, lost_lo, evals
+
+
+def _bisect_lookahead(evaluate, n, lo, hi, tol, depth):
+    """bisect_thresholds with probes = 1 and lookahead = ``depth`` (see there)."""
+    ok, bad = [float(lo)] * n, [float(hi)] * n
+    lost_lo = [False] * n
+    evals = [0] * n
+    started = [False] * n
+
+    def mid(a, b):
+        return float(np.float64(a) + (np.float64(b) - np.float64(a)) * 0.5)   # as bisect_thresholds' pts
+
+    def subtree(a, b, d, out):
+        if d <= 0 or not (b - a > tol + 1e-12):
+            return
+        m = mid(a, b)
+        out.append(m)
+        subtree(a, m, d - 1, out)
+        subtree(m, b, d - 1, out)
+
+    while True:
+        jobs, pts = [], []
+        for j in range(n):
+            if lost_lo[j]:
+                continue
+            mine = []
+            if not started[j]:
+                mine.append(float(lo))
+                subtree(ok[j], bad[j], depth - 1, mine)
+            else:
+                subtree(ok[j], bad[j], depth, mine)
+            jobs.extend([j] * len(mine))
+            pts.extend(mine)
+        if not jobs:
+            break
+        lost = np.asarray(evaluate(np.asarray(jobs, dtype=np.int64), np.asarray(pts, dtype=float)), dtype=bool)
+        outcome: dict = {}
+        for j, v, ls in zip(jobs, pts, lost):
+            outcome[(j, v)] = bool(ls)
+        for j in sorted(set(jobs)):
+            if not started[j]:
+                started[j] = True
+                evals[j] += 1
+                if outcome[(j, float(lo))]:
+                    lost_lo[j] = True
+                    bad[j] = float(lo)
+                    continue
+            while bad[j] - ok[j] > tol + 1e-12:
+                m = mid(ok[j], bad[j])
+                if (j, m) not in outcome:
+                    break
+                evals[j] += 1
+                if outcome[(j, m)]:
+                    bad[j] = m
+                else:
+                    ok[j] = m
+    return np.array(ok), np.array(bad), np.array(lost_lo, dtype=bool), np.array(evals, dtype=np.int64)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -320,8 +388,15 @@ class ChunkRunner:
         self.job_on = np.array([float(j[2]) for j in self.jobs])
         self.job_mask = np.array([fault_mask(j[0]) for j in self.jobs])
         self.n_window = int(round(crit.window / dt))
+        self.pre_ticks = self.veh_ticks        # vehicle-ticks of the pre-fault flights
+        self.run_ticks: dict = {}              # vehicle-ticks simulated per distinct run (its key)
         self.batches = 0
         self.batch_rows = 0
+
+    def key(self, j: int, v: float) -> tuple:
+        """The distinct run of job ``j`` at loss ``v`` (identical runs, e.g. every fault set at v = 0, share one)."""
+        fv = tuple(float(v) * m for m in self.job_mask[j])
+        return (int(self.job_row[j]), float(self.job_on[j]), fv)
 
     def evaluate(self, idx, v, traces: bool = False) -> dict:
         """Run job ``idx[i]`` with loss ``v[i]`` on its rotors from its onset for the window.
@@ -331,8 +406,7 @@ class ChunkRunner:
         keys, uniq = {}, []
         inv = np.empty(len(idx), dtype=np.int64)
         for a, (j, vv) in enumerate(zip(idx, v)):
-            fv = tuple(float(vv) * m for m in self.job_mask[j])
-            key = (int(self.job_row[j]), float(self.job_on[j]), fv)   # identical runs (every v = 0) run once
+            key = self.key(j, vv)             # identical runs (every v = 0) run once
             if key not in keys:
                 keys[key] = len(uniq)
                 uniq.append(key)
@@ -348,6 +422,7 @@ class ChunkRunner:
         b.set_fault_events([[(key[1], key[2])] for key in ks])
         tracker = LossTracker([key[1] for key in ks], self.crit)
         rowmap = np.arange(len(ks))
+        row_ticks = np.zeros(len(ks), dtype=np.int64)
         holder = {}
         tr_t = [[] for _ in ks] if traces else None
         tr_e = [[] for _ in ks] if traces else None
@@ -363,6 +438,7 @@ class ChunkRunner:
             with np.errstate(all="ignore"):
                 b.tick(record=rec)
             self.veh_ticks += b.n
+            row_ticks[rowmap] += 1
             if "t" in holder:
                 tracker.update(rowmap, holder["t"], holder["e"])
                 if traces and step < self.n_window:
@@ -381,6 +457,8 @@ class ChunkRunner:
                     b = b.compact(~done)
                     rowmap = rowmap[~done]
         lost_u, reason_u = tracker.finish()
+        for key, n in zip(ks, row_ticks):
+            self.run_ticks[key] = self.run_ticks.get(key, 0) + int(n)
         self.batches += 1
         self.batch_rows += len(ks)
         pos_of = np.empty(len(order), dtype=np.int64)
@@ -404,22 +482,41 @@ def run_chunk(spec: dict) -> dict:
 
     def evaluate(idx, v):
         r = runner.evaluate(idx, v)
-        for j, lost, rsn, mx in zip(idx, r["lost"], r["reason"], r["max_error_m"]):
+        for j, vv, lost, rsn, mx in zip(idx, v, r["lost"], r["reason"], r["max_error_m"]):
             if lost:
-                at_lost[int(j)] = (rsn, float(mx))     # bisection only lowers v_lost: the last one is the smallest
+                at_lost[(int(j), float(vv))] = (rsn, float(mx))
         return r["lost"]
 
-    ok, bad, lost0, evals = bisect_thresholds(evaluate, len(runner.jobs), 0.0, hi, tol, spec.get("probes", 1))
+    ok, bad, lost0, evals = bisect_thresholds(evaluate, len(runner.jobs), 0.0, hi, tol, spec.get("probes", 1),
+                                              spec.get("lookahead", 1))
     prm = runner.params
     rows = []
     for j, (label, w, on, seed) in enumerate(runner.jobs):
-        rsn, mx = at_lost.get(j, ("", float("nan")))
+        rsn, mx = at_lost.get((j, float(bad[j])), ("", float("nan")))     # the run at v_lost
         rows.append({"controller": runner.controller, "faults": label, "wind_mps": float(w), "onset_s": float(on),
                      "seed": int(seed), "v_max": float(ok[j]), "v_lost": float(bad[j]), "nominal_lost": bool(lost0[j]),
                      "censored": bool(ok[j] >= hi - tol), "reason_at_v_lost": rsn, "max_error_at_v_lost_m": mx,
                      "evaluations": int(evals[j]),
                      "static_limit": static_limit(prm.vehicle, w, prm.plant.drag_coefficient)})
-    return {"rows": rows, "vehicle_seconds": runner.veh_ticks * runner.dt, "wall_s": time.perf_counter() - wall0,
+    # the runs on the bisection path (what lookahead = 1 simulates): replay each job's bisection from its outcomes
+    lookahead = spec.get("lookahead", 1)
+    if lookahead > 1:
+        used = set()
+        for j in range(len(runner.jobs)):
+            used.add(runner.key(j, 0.0))
+            a, b = 0.0, float(hi)
+            while not lost0[j] and b - a > tol + 1e-12:
+                m = float(np.float64(a) + (np.float64(b) - np.float64(a)) * 0.5)
+                used.add(runner.key(j, m))
+                if (j, m) in at_lost:
+                    b = m
+                else:
+                    a = m
+        path_ticks = runner.pre_ticks + sum(runner.run_ticks.get(k, 0) for k in used)
+    else:
+        path_ticks = runner.veh_ticks
+    return {"rows": rows, "vehicle_seconds": runner.veh_ticks * runner.dt,
+            "vehicle_seconds_on_path": path_ticks * runner.dt, "wall_s": time.perf_counter() - wall0,
             "cpu_s": time.process_time() - cpu0, "batches": runner.batches, "batch_rows": runner.batch_rows,
             "pid": os.getpid()}
 
@@ -442,7 +539,7 @@ def derived_scenario(base, fault_label: str, v: float, wind: float, onset: float
 # the whole sweep
 
 def make_specs(controllers, fault_sets, winds, onsets, seeds, n_workers, crit: LossCriterion, scenario="case2",
-               tol=0.01, hi=0.99, base_seed=None, probes=1):
+               tol=0.01, hi=0.99, base_seed=None, probes=1, lookahead=1):
     base = load_scenario(scenario)
     check_supported(base)
     s0 = base.turbulence.seed if base_seed is None else base_seed
@@ -455,7 +552,7 @@ def make_specs(controllers, fault_sets, winds, onsets, seeds, n_workers, crit: L
         for i in range(k):
             part = jobs[i::k]
             specs.append({"controller": c, "jobs": part, "criterion": dataclasses.asdict(crit), "scenario": scenario,
-                          "tol": tol, "hi": hi, "probes": probes})
+                          "tol": tol, "hi": hi, "probes": probes, "lookahead": lookahead})
     return specs
 
 
@@ -495,7 +592,7 @@ def run_specs(specs, jobs: int | None = None, dask_address: str | None = None, p
 
 def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, winds=DEFAULT_WIND,
           onsets=DEFAULT_ONSETS, seeds=1, jobs=None, dask_address=None, crit: LossCriterion | None = None,
-          tol=0.01, scenario="case2", progress=None, figures=True, probes=1) -> dict:
+          tol=0.01, scenario="case2", progress=None, figures=True, probes=1, lookahead=2) -> dict:
     """Run the sweep and write ``out``/envelope.csv, envelope_<controller>.png, SUMMARY.md, sweep.json."""
     crit = crit or LossCriterion()
     for c in controllers:
@@ -515,7 +612,8 @@ def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, win
     n_workers = jobs or os.cpu_count() or 1
     if dask_address:
         n_workers = max(n_workers, 2)
-    specs = make_specs(controllers, fault_sets, winds, onsets, seeds, n_workers, crit, scenario, tol, probes=probes)
+    specs = make_specs(controllers, fault_sets, winds, onsets, seeds, n_workers, crit, scenario, tol, probes=probes,
+                       lookahead=lookahead)
     wall0 = time.perf_counter()
     results = run_specs(specs, jobs=n_workers, dask_address=dask_address, progress=progress)
     wall = time.perf_counter() - wall0
@@ -523,11 +621,14 @@ def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, win
     rows.sort(key=lambda r: (controllers.index(r["controller"]), list(fault_sets).index(r["faults"]), r["wind_mps"],
                              r["onset_s"], r["seed"]))
     veh_s = sum(r["vehicle_seconds"] for r in results)
+    veh_path = sum(r.get("vehicle_seconds_on_path", r["vehicle_seconds"]) for r in results)
     info = {"scenario": scenario, "preset": base.preset, "controllers": list(controllers), "fault_sets": list(fault_sets),
-            "winds_mps": list(winds), "onsets_s": list(onsets), "seeds": seeds, "tol": tol, "probes": probes,
+            "winds_mps": list(winds), "onsets_s": list(onsets), "seeds": seeds, "tol": tol, "probes": probes, "lookahead": lookahead,
             "criterion": dataclasses.asdict(crit), "criterion_text": crit.describe(),
             "workers": n_workers, "dask": bool(dask_address), "chunks": len(specs),
             "vehicle_seconds": veh_s, "wall_s": wall, "vehicle_seconds_per_wall_s": veh_s / wall if wall > 0 else None,
+            "vehicle_seconds_on_path": veh_path,
+            "vehicle_seconds_on_path_per_wall_s": veh_path / wall if wall > 0 else None,
             "chunk_wall_s": [r["wall_s"] for r in results], "cpu_s": sum(r.get("cpu_s", 0.0) for r in results),
             "static_limit_hover": static_limit(base.params.vehicle),
             "turbulence": dataclasses.asdict(base.turbulence)}
@@ -654,6 +755,11 @@ def summary_markdown(rows, info, params) -> str:
              f"{info['wall_s']:.1f} s wall = {vs:.0f} vehicle-s per wall-s ({info['vehicle_seconds'] / info['cpu_s']:.0f} "
              "per CPU-s of the workers; the machine's other load shows as the difference)." if vs and info.get("cpu_s")
              else "")
+    vp = info.get("vehicle_seconds_on_path")
+    if vs and vp is not None and info.get("lookahead", 1) > 1:
+        L.append(f"- Bisection lookahead {info['lookahead']}: {vp:.0f} of those vehicle-seconds are runs on the "
+                 f"bisection path (what lookahead 1 simulates, in {info['lookahead']} times more rounds) = "
+                 f"{vp / info['wall_s']:.0f} per wall-s; the rest are the points off the path.")
     L.append("- Outputs: `envelope.csv` (one row per controller/fault set/wind/onset/seed), `envelope_<controller>.png`, "
              "`sweep.json`.")
     L.append("")
