@@ -304,12 +304,16 @@ def rows(res: dict) -> list:
                 g = s.get("grid") or {}
                 grid = (f"{len(g.get('controller', []))} controllers x faults {g.get('faults')} x wind {g.get('wind')} "
                         f"x onset {g.get('onset')}") if g else "?"
-                ok = s["vehicle_s_per_s"] >= TARGETS["sweep_vs"] and (s.get("runs") or 0) >= TARGETS["sweep_runs"]
-                row("sweep", "vtolft sweep vehicle-s/s", f"{s['vehicle_s_per_s']:.0f}",
+                vp = s.get("vehicle_s_on_path_per_s", s["vehicle_s_per_s"])
+                ok = vp >= TARGETS["sweep_vs"] and (s.get("runs") or 0) >= TARGETS["sweep_runs"]
+                row("sweep", "vtolft sweep vehicle-s/s (runs on the bisection path)", f"{vp:.0f}",
                     f"single simulate() {single:.0f}; {grid} = {s.get('jobs')} jobs, {s.get('runs')} runs, "
-                    f"{s.get('workers')} workers, {s['vehicle_seconds']:.0f} vehicle-s in {s['wall_s']:.1f} s (whole "
-                    f"command; sweep proper {_f(s.get('sweep_reported_vehicle_s_per_s'), '{:.0f}')})",
-                    s["vehicle_s_per_s"] / single, f">= {TARGETS['sweep_vs']:g}, >= {TARGETS['sweep_runs']} runs", ok)
+                    f"{s.get('workers')} workers, lookahead {s.get('lookahead', 1)}: "
+                    f"{s.get('vehicle_seconds_on_path', s['vehicle_seconds']):.0f} vehicle-s on the path of "
+                    f"{s['vehicle_seconds']:.0f} simulated ({s['vehicle_s_per_s']:.0f}/s, "
+                    f"{_f(s.get('vehicle_s_per_cpu_s'), '{:.0f}')} per CPU-s) in {s['wall_s']:.1f} s (whole command; "
+                    f"sweep proper {_f(s.get('sweep_reported_vehicle_s_per_s'), '{:.0f}')})",
+                    vp / single, f">= {TARGETS['sweep_vs']:g}, >= {TARGETS['sweep_runs']} runs", ok)
             else:
                 row("sweep", "vtolft sweep", s.get("status", "n/a"))
     r = res.get("profile")
