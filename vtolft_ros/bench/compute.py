@@ -237,7 +237,9 @@ def _measure_vtolft_sweep(quick: bool, work) -> dict:
     return {"status": "measured", "command": "vtolft " + " ".join(cmd[3:]), "grid": grid, "jobs": len(rows),
             "runs": int(sum(int(x.get("evaluations") or 0) for x in rows)), "workers": info.get("workers"),
             "vehicle_seconds": vs, "wall_s": wall, "vehicle_s_per_s": vs / wall,
-            "sweep_wall_s": info.get("wall_s"), "sweep_reported_vehicle_s_per_s": info.get("vehicle_seconds_per_wall_s"),
+            "sweep_wall_s": info.get("wall_s"),
+            "sweep_reported_vehicle_s_per_s": info.get("vehicle_seconds_on_path_per_wall_s",
+                                                       info.get("vehicle_seconds_per_wall_s")),
             "cpu_s": info.get("cpu_s"), "lookahead": info.get("lookahead", 1),
             # the runs on the bisection path (what lookahead 1 simulates): the figure the target is judged on
             "vehicle_seconds_on_path": info.get("vehicle_seconds_on_path", vs),
