@@ -245,6 +245,8 @@ def test_sweep_rejects_bad_arguments(tmp_path):
         S.sweep(tmp_path, controllers=("nope",))
     with pytest.raises(ConfigError):
         S.sweep(tmp_path, controllers=("pid",), fault_sets=("7",))
+    with pytest.raises(ConfigError, match="--probes 1"):
+        S.sweep(tmp_path, controllers=("pid",), probes=3, lookahead=2)
     with pytest.raises(ConfigError):
         S.ChunkRunner("pid", [("1", 0.0, 5.01, 1)], SHORT)       # not on the loops' common period
 

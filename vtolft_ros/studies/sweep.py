@@ -232,7 +232,8 @@ def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: 
     if probes < 1:
         raise ConfigError("probes must be >= 1")
     if lookahead < 1 or (lookahead > 1 and probes != 1):
-        raise ConfigError("lookahead must be >= 1, and > 1 only with probes = 1 (bisection)")
+        raise ConfigError(f"lookahead {lookahead} with probes {probes}: lookahead must be >= 1, and above 1 only "
+                          "with probes = 1 (bisection); use --lookahead 1 with --probes k > 1")
     if lookahead > 1:
         return _bisect_lookahead(evaluate, n, lo, hi, tol, lookahead)
     ok = np.full(n, float(lo))
@@ -602,6 +603,9 @@ def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, win
         fault_mask(f)
     if seeds < 1:
         raise ConfigError("--seeds must be >= 1")
+    if probes < 1 or lookahead < 1 or (lookahead > 1 and probes != 1):
+        raise ConfigError(f"--lookahead {lookahead} with --probes {probes}: both must be >= 1, and --lookahead above 1 "
+                          "needs --probes 1 (bisection); use --lookahead 1 with --probes k > 1")
     if any(not (0.0 <= w <= 20.0) for w in winds):
         raise ConfigError("--wind values must be in [0, 20] m/s")
     base = load_scenario(scenario)
