@@ -5,7 +5,10 @@
 
 Samples VmRSS (/proc/PID/status) of the command and every descendant every ``interval`` s and
 writes, per process (named by its command line), the samples and the growth from the first sample
-taken after ``settle`` s (start-up allocations excluded) to the last one.
+taken after ``settle`` s (start-up allocations excluded) to the last one, also split into its parts
+(``parts``: anonymous memory, i.e. the heaps; file pages, i.e. code and mapped files touched so far;
+shared memory, i.e. the middleware's shared-memory transport). Where the growth comes from inside a
+process: :mod:`vtolft_ros.bench.memtrace` (``VTOLFT_MEMTRACE=DIR``).
 """
 
 from __future__ import annotations
@@ -35,14 +38,23 @@ def tree(pid: int) -> list:
     return out
 
 
-def rss_kb(pid: int):
+def rss_parts(pid: int):
+    """(VmRSS, RssAnon, RssFile, RssShmem) in kB, or None if the process is gone."""
+    want = {"VmRSS:": 0, "RssAnon:": 1, "RssFile:": 2, "RssShmem:": 3}
+    out = [None] * 4
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
+            k = line.split(None, 1)[0] if line else ""
+            if k in want:
+                out[want[k]] = int(line.split()[1])
     except OSError:
         return None
-    return None
+    return out if out[0] is not None else None
+
+
+def rss_kb(pid: int):
+    parts = rss_parts(pid)
+    return parts[0] if parts else None
 
 
 def name(pid: int) -> str:
@@ -74,6 +86,20 @@ def growth(samples: dict, settle: float) -> dict:
     return out
 
 
+def growth_parts(parts: dict, samples: dict, settle: float) -> dict:
+    """{process: {anon_kb, file_kb, shmem_kb}}: the growth of each part of the RSS over the span of
+    :func:`growth`."""
+    spans = growth(samples, settle)
+    out = {}
+    for proc, g in spans.items():
+        rows = [r for r in parts.get(proc, []) if r[0] >= settle and None not in r]
+        end = rows[0][0] + g["span_s"] if rows else 0
+        rows = [r for r in rows if r[0] <= end + 1e-6]
+        if len(rows) >= 2:
+            out[proc] = {k: rows[-1][i] - rows[0][i] for i, k in enumerate(("anon_kb", "file_kb", "shmem_kb"), 1)}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True)
@@ -84,15 +110,17 @@ def main(argv=None) -> int:
     cmd = a.cmd[1:] if a.cmd and a.cmd[0] == "--" else a.cmd
     t0 = time.monotonic()
     p = subprocess.Popen(cmd)
-    samples = {}
+    samples, parts = {}, {}
     try:
         while p.poll() is None:
             t = time.monotonic() - t0
             for pid in tree(p.pid):
-                kb = rss_kb(pid)
+                kb = rss_parts(pid)
                 if kb is not None:
-                    samples.setdefault(f"{name(pid)}[{pid}]", []).append([round(t, 1), kb])
-            Path(a.out).write_text(json.dumps({"cmd": cmd, "samples": samples,
+                    key = f"{name(pid)}[{pid}]"
+                    samples.setdefault(key, []).append([round(t, 1), kb[0]])
+                    parts.setdefault(key, []).append([round(t, 1)] + kb[1:])
+            Path(a.out).write_text(json.dumps({"cmd": cmd, "samples": samples, "parts": parts,
                                                "growth": growth(samples, a.settle)}, indent=1))
             end = time.monotonic() + a.interval
             while p.poll() is None and time.monotonic() < end:
@@ -101,10 +129,13 @@ def main(argv=None) -> int:
         if p.poll() is None:
             p.terminate()
         rc = p.wait()
-    doc = {"cmd": cmd, "exit_status": rc, "samples": samples, "growth": growth(samples, a.settle)}
+    doc = {"cmd": cmd, "exit_status": rc, "samples": samples, "parts": parts, "growth": growth(samples, a.settle),
+           "growth_parts": growth_parts(parts, samples, a.settle)}
     Path(a.out).write_text(json.dumps(doc, indent=1))
     for proc, g in doc["growth"].items():
-        print(f"{proc}: {g['first_kb']} -> {g['last_kb']} kB ({g['growth_kb']:+d} kB over {g['span_s']} s)",
+        p = doc["growth_parts"].get(proc)
+        split = (f"; anon {p['anon_kb']:+d}, file {p['file_kb']:+d}, shmem {p['shmem_kb']:+d} kB" if p else "")
+        print(f"{proc}: {g['first_kb']} -> {g['last_kb']} kB ({g['growth_kb']:+d} kB over {g['span_s']} s{split})",
               file=sys.stderr)
     return rc
 

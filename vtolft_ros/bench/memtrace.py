@@ -1,0 +1,210 @@
+# SPDX-License-Identifier: Apache-2.0
+"""Where a long run's memory goes: a probe every vtolft process starts when ``VTOLFT_MEMTRACE`` is set.
+
+``VTOLFT_MEMTRACE=DIR vtolft run hover --mode realtime --duration 240`` makes every process of the run
+(the orchestrator, each node, the recorder; the variable is inherited) write, every
+``VTOLFT_MEMTRACE_INTERVAL`` s (default 30), one JSON line to ``DIR/<process>-<pid>.jsonl`` with
+
+- ``rss_kb`` / ``anon_kb`` / ``file_kb`` / ``shmem_kb``: VmRSS and its parts (``/proc/self/status``:
+  anonymous memory is the heap; file pages are code and mapped files touched so far; shmem is the
+  middleware's shared-memory transport segments as their pages get touched),
+- ``heap_in_use_kb`` / ``heap_free_kb`` / ``heap_mmap_kb``: glibc ``mallinfo2`` summed over the arenas
+  (bytes malloc'd and not freed by anyone: Python, rclpy, Fast DDS; bytes freed but kept by the
+  allocator; large blocks served by mmap),
+- ``py_traced_kb``: what Python allocated and still holds (``tracemalloc``, which starts
+  ``VTOLFT_MEMTRACE_START`` s after the process, default 45: only what was allocated after start-up
+  is traced, so the snapshots hold the growth itself and stay quick to take),
+- with ``VTOLFT_MEMTRACE_TRIM=1``: ``rss_after_trim_kb``, the RSS after ``malloc_trim(0)`` (free memory
+  the allocator kept, i.e. fragmentation, is given back; a leak is not),
+
+and dumps a ``tracemalloc`` snapshot (``DIR/<process>-<pid>-<t>.snap``) at every sample. Then
+
+``python -m vtolft_ros.bench.memtrace DIR [--since 60]`` prints, per process, the growth of each figure
+from the first sample at or after ``--since`` s to the last one, and the Python allocations that grew
+most between those two snapshots, by traceback (``VTOLFT_MEMTRACE_FRAMES`` frames, default 6).
+
+The probe costs time (tracemalloc slows every Python allocation ~2x, a snapshot takes tens of ms):
+use it to find a growth, not to measure timing. Nothing happens without the variable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import ctypes.util
+import json
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+ENV = "VTOLFT_MEMTRACE"
+
+
+class _Mallinfo2(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in
+                ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks",
+                 "keepcost")]
+
+
+def _libc():
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    except OSError:
+        return None
+
+
+_LIBC = _libc()
+
+
+def heap_figures() -> dict:
+    """glibc's allocator, all arenas (kB): in use, free but kept, mmapped; {} without mallinfo2 (glibc < 2.33)."""
+    fn = getattr(_LIBC, "mallinfo2", None) if _LIBC is not None else None
+    if fn is None:
+        return {}
+    fn.restype = _Mallinfo2
+    m = fn()
+    return {"heap_in_use_kb": (m.uordblks) // 1024, "heap_free_kb": m.fordblks // 1024,
+            "heap_mmap_kb": m.hblkhd // 1024, "heap_arena_kb": m.arena // 1024}
+
+
+def malloc_trim() -> bool:
+    fn = getattr(_LIBC, "malloc_trim", None) if _LIBC is not None else None
+    if fn is None:
+        return False
+    fn.argtypes = [ctypes.c_size_t]
+    return bool(fn(0))
+
+
+def rss_figures(pid="self") -> dict:
+    """VmRSS and its anonymous / file / shmem parts (kB) from /proc/PID/status; {} if it is gone."""
+    keys = {"VmRSS:": "rss_kb", "RssAnon:": "anon_kb", "RssFile:": "file_kb", "RssShmem:": "shmem_kb"}
+    out = {}
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            k = line.split(None, 1)[0] if line else ""
+            if k in keys:
+                out[keys[k]] = int(line.split()[1])
+    except OSError:
+        return {}
+    return out
+
+
+def process_name() -> str:
+    from .rss import name
+    return name(os.getpid())
+
+
+class Probe:
+    def __init__(self, out: Path, interval: float, frames: int, trim: bool, start_after: float):
+        import tracemalloc
+        self.tm = tracemalloc
+        self.out = out
+        self.interval = interval
+        self.trim = trim
+        self.frames = frames
+        self.start_after = start_after
+        self.t0 = time.monotonic()
+        self.stem = f"{process_name()}-{os.getpid()}"
+        out.mkdir(parents=True, exist_ok=True)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="vtolft-memtrace", daemon=True)
+
+    def sample(self):
+        t = round(time.monotonic() - self.t0, 1)
+        row = {"t": t, "pid": os.getpid(), "threads": threading.active_count(), **rss_figures(), **heap_figures()}
+        cur, _peak = self.tm.get_traced_memory()
+        row["py_traced_kb"] = cur // 1024
+        row["py_blocks"] = sys.getallocatedblocks()
+        snap = self.out / f"{self.stem}-{int(t):06d}.snap"
+        self.tm.take_snapshot().dump(str(snap))
+        if self.trim:
+            malloc_trim()
+            row["rss_after_trim_kb"] = rss_figures().get("rss_kb")
+        with open(self.out / f"{self.stem}.jsonl", "a") as f:
+            f.write(json.dumps(row) + "\n")
+
+    def _run(self):
+        # tracing starts late: the snapshots then hold only what was allocated after start-up and is
+        # still alive (the growth itself), and stay small and quick to take
+        if self._stop.wait(self.start_after):
+            return
+        if not self.tm.is_tracing():
+            self.tm.start(self.frames)
+        self.sample()
+        while not self._stop.wait(self.interval):
+            try:
+                self.sample()
+            except Exception as exc:  # a probe must never take its process down
+                print(f"[vtolft memtrace] {exc}", file=sys.stderr, flush=True)
+                return
+
+
+def start_from_env(env=None):
+    """Start the probe if ``VTOLFT_MEMTRACE`` names a directory (called on import of vtolft_ros)."""
+    env = os.environ if env is None else env
+    d = env.get(ENV)
+    if not d:
+        return None
+    try:
+        probe = Probe(Path(d), float(env.get("VTOLFT_MEMTRACE_INTERVAL", "30")),
+                      int(env.get("VTOLFT_MEMTRACE_FRAMES", "6")), env.get("VTOLFT_MEMTRACE_TRIM") == "1",
+                      float(env.get("VTOLFT_MEMTRACE_START", "45")))
+    except (OSError, ValueError) as exc:
+        print(f"[vtolft memtrace] not started: {exc}", file=sys.stderr, flush=True)
+        return None
+    probe.thread.start()
+    return probe
+
+
+# ------------------------------------------------------------------------------------------------
+# the report
+
+def _rows(path: Path) -> list:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def report(d: Path, since: float = 60.0, top: int = 12) -> str:
+    import tracemalloc
+    lines = []
+    for jl in sorted(d.glob("*.jsonl")):
+        rows = _rows(jl)
+        rows_in = [r for r in rows if r["t"] >= since]
+        if len(rows_in) < 2:
+            continue
+        a, b = rows_in[0], rows_in[-1]
+        span = b["t"] - a["t"]
+        lines.append(f"== {jl.stem}: {a['t']:.0f} s -> {b['t']:.0f} s ({span:.0f} s)")
+        for k in ("rss_kb", "anon_kb", "file_kb", "shmem_kb", "heap_in_use_kb", "heap_free_kb", "heap_mmap_kb",
+                  "py_traced_kb", "rss_after_trim_kb", "threads"):
+            if k in a and k in b and a[k] is not None and b[k] is not None:
+                g = b[k] - a[k]
+                rate = f" ({g / span * 1e3 / 1024:+.2f} kB/s)" if span and k.endswith("_kb") else ""
+                lines.append(f"   {k:18s} {a[k]:>8} -> {b[k]:>8}  {g:+8d}{rate}")
+        sa = d / f"{jl.stem}-{int(a['t']):06d}.snap"
+        sb = d / f"{jl.stem}-{int(b['t']):06d}.snap"
+        if sa.exists() and sb.exists():
+            diff = tracemalloc.Snapshot.load(str(sb)).compare_to(tracemalloc.Snapshot.load(str(sa)), "traceback")
+            grew = sorted((st for st in diff if st.size_diff > 0), key=lambda st: -st.size_diff)
+            lines.append(f"   python allocations that grew most ({sa.name} -> {sb.name}; "
+                         f"{sum(st.size_diff for st in grew) / 1024:+.1f} kB in all that grew):")
+            for st in grew[:top]:
+                lines.append(f"   {st.size_diff / 1024:+9.1f} kB {st.count_diff:+7d} blocks")
+                for fr in st.traceback.format()[-2 * 4:]:
+                    lines.append(f"        {fr.strip()}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="growth report of a VTOLFT_MEMTRACE directory")
+    ap.add_argument("dir")
+    ap.add_argument("--since", type=float, default=60.0, help="s after each process started (default 60)")
+    ap.add_argument("--top", type=int, default=12)
+    a = ap.parse_args(argv)
+    print(report(Path(a.dir), a.since, a.top))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
