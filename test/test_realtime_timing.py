@@ -161,7 +161,7 @@ def test_observer_two_half_steps_equal_one_step(dt, gain, x, f):
 @given(st.integers(5000, 100_000), st.floats(-0.3, 0.3))
 def test_command_filter_two_half_steps_equal_one_step(k, ang):
     """Exact ZOH of the second-order filter: two steps of dt/2 with the command held = one of dt
-    (dt on the 0.1 us grid the discretisations are cached on)."""
+    (any dt: the discretisation is in closed form)."""
     dt = k * 2e-7
     one, two = QuaternionCommandFilter(30.0, 0.9, 0.005), QuaternionCommandFilter(30.0, 0.9, 0.005)
     q0 = (1.0, 0.0, 0.0, 0.0)
@@ -193,3 +193,32 @@ def test_set_dt_to_the_nominal_period_changes_nothing(name):
         w = tuple(rng.normal(0, 0.2, 3))
         b_att.set_dt(1.0 / params.attitude.rate_hz)
         assert a_att.step(q, w, oa[0], oa[1])[0] == b_att.step(q, w, oa[0], oa[1])[0]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0.5, 200.0), st.one_of(st.just(1.0), st.floats(0.05, 3.0), st.floats(1 - 1e-6, 1 + 1e-6)), DT)
+def test_command_filter_closed_form_equals_the_matrix_exponential(wn, zeta, dt):
+    """set_dt's closed-form ZOH (no cache) is the matrix exponential of the construction path, for
+    under-, over- and critically damped filters (the series branch near zeta = 1)."""
+    from vtolft_ros.core.command_filter import discretise_second_order, discretise_second_order_closed
+    (a, b), (c, d) = discretise_second_order(wn, zeta, dt), discretise_second_order_closed(wn, zeta, dt)
+    np.testing.assert_allclose(np.array(c), np.array(a), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.array(d), np.array(b), rtol=1e-9, atol=1e-12)
+
+
+def test_command_filter_set_dt_keeps_nothing_per_period():
+    """Issue 15: realtime gives the filter the measured period every tick; 20 000 distinct periods must
+    not leave memory behind (a cache keyed by the period grew ~10 entries/s, the attitude controller's
+    RSS growth in a 10-minute run)."""
+    import tracemalloc
+    f = QuaternionCommandFilter(30.0, 0.9, 0.005)
+    f.set_dt(0.0051)          # any first-call allocations
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        for k in range(20000):
+            f.set_dt(0.004 + k * 1e-7)
+        grown = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert grown < 4096, f"{grown} bytes kept by 20000 set_dt calls"

@@ -7,7 +7,7 @@ x'/|x|, which give omega_c = 4 P(q_c)^T q_c' (Section 3.3) without differentiati
 omega_c' is not computed: it belongs to tau_u, which the estimator absorbs.
 """
 
-from math import sqrt
+from math import cos, cosh, exp, sin, sinh, sqrt
 
 from .quaternion import body_rate_from_quat_rate
 
@@ -40,9 +40,30 @@ def discretise_second_order(wn: float, zeta: float, dt: float):
     return ((float(e[0, 0]), float(e[0, 1])), (float(e[1, 0]), float(e[1, 1]))), (float(e[0, 2]), float(e[1, 2]))
 
 
-#: (wn, zeta, dt) -> (Phi, Gamma) for set_dt (realtime periods take few distinct values to 0.1 us)
-_CACHE: dict = {}
-_CACHE_MAX = 4096
+def discretise_second_order_closed(wn: float, zeta: float, dt: float):
+    """(Phi, Gamma) as :func:`discretise_second_order`, in closed form (pure Python, ~1 us, nothing kept).
+
+    With sigma = -zeta wn and N = A - sigma I, N^2 = delta I where delta = (zeta^2 - 1) wn^2, so
+    e^{A dt} = e^{sigma dt} (c I + s N) with c = cosh(sqrt(delta) dt), s = sinh(sqrt(delta) dt) / sqrt(delta)
+    (cos / sin for delta < 0; series near delta = 0, critical damping). Gamma = (1 - Phi00, -Phi10): the
+    equilibrium of x'' = wn^2 (u - x) - 2 zeta wn x' is x = u.
+    """
+    zw = zeta * wn
+    delta = (zeta * zeta - 1.0) * wn * wn
+    d2 = delta * dt * dt
+    if abs(d2) < 1e-5:            # series: the next terms are below 1e-17 relative
+        c = 1.0 + d2 / 2.0 + d2 * d2 / 24.0 + d2 * d2 * d2 / 720.0
+        s = dt * (1.0 + d2 / 6.0 + d2 * d2 / 120.0 + d2 * d2 * d2 / 5040.0)
+    elif delta > 0.0:
+        r = sqrt(delta)
+        c, s = cosh(r * dt), sinh(r * dt) / r
+    else:
+        r = sqrt(-delta)
+        c, s = cos(r * dt), sin(r * dt) / r
+    e = exp(-zw * dt)
+    p00, p01 = e * (c + s * zw), e * s
+    p10, p11 = -e * s * wn * wn, e * (c - s * zw)
+    return ((p00, p01), (p10, p11)), (1.0 - p00, -p10)
 
 
 class QuaternionCommandFilter:
@@ -56,17 +77,13 @@ class QuaternionCommandFilter:
         self.reset()
 
     def set_dt(self, dt: float):
-        """Re-discretise for a step of ``dt`` s (realtime: the measured period). Exact ZOH for the dt
-        rounded to 0.1 us; the discretisations are cached (bounded: :data:`_CACHE_MAX` entries)."""
+        """Re-discretise for a step of ``dt`` s (realtime: the measured period): exact ZOH for that dt, in
+        closed form (:func:`discretise_second_order_closed`). Nothing is kept per dt: a cache keyed by the
+        measured period (to 0.1 us) grew by ~10 entries a second in a realtime run, the attitude
+        controller's RSS growth (issue 15)."""
         if dt == self.dt:
             return
-        key = (self.wn, self.zeta, round(dt, 7))
-        pg = _CACHE.get(key)
-        if pg is None:
-            if len(_CACHE) >= _CACHE_MAX:
-                _CACHE.clear()
-            pg = _CACHE[key] = discretise_second_order(self.wn, self.zeta, key[2])
-        self.phi, self.gam = pg
+        self.phi, self.gam = discretise_second_order_closed(self.wn, self.zeta, dt)
         self.dt = dt
 
     def reset(self):
