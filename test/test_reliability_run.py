@@ -487,3 +487,53 @@ def test_realtime_setpoint_loss_failsafe_and_recovery_on_real_processes(tmp_path
     diag = statuses(bag, "vtolft/attitude_controller")
     assert any(v.get("failsafe") in ("hold", "descend") for _lvl, _msg, v in diag)
     assert diag[-1][2]["failsafe"] == "off" and int(diag[-1][2]["failsafe_entries"]) >= 1
+
+
+def odometry_complete(bag: Path) -> float:
+    """Every odometry tick (the union of the 120 and 200 Hz ticks) from 0 to the bag's last one is in the
+    bag, once; returns that last stamp (s)."""
+    stamps = sorted(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                    for _t, _log, m in BagReader(bag).messages("/vtol/odometry"))
+    last = stamps[-1]
+    ticks = sorted({round(k / 120, 6) for k in range(int(last * 120 + 1e-6) + 1)}
+                   | {round(k / 200, 6) for k in range(int(last * 200 + 1e-6) + 1)})
+    assert [round(s, 6) for s in stamps] == ticks
+    return last
+
+
+def test_d4_a_stopped_recorder_on_real_processes(tmp_path):
+    """Issue 15, defect 4, on real processes: the recorder of a lockstep run stopped (SIGSTOP).
+    Continued after 5 s, the run goes on unharmed (the writers kept everything): exit 0, every message
+    in the bag. Left stopped, the run ends once it has been stopped for 10 s (before Fast DDS's 20 s lease
+    drops it and what is published is silently lost: measured on the old code, a recorder stopped 30 s
+    left a bag of 5 s of a 60 s run, exit 0), exit 2, one line naming the recorder, no traceback, the
+    bag complete up to where the loop got, no process left."""
+    from vtolft_ros.orchestrate import RECORDER_STOPPED_LIMIT_S
+    runs = {}
+    for case, duration in (("continued", "15"), ("left_stopped", "120")):
+        out = tmp_path / case
+        runs[case] = (out, start_run(out, "hover", "--duration", duration))
+    for case, (out, proc) in runs.items():
+        wait_started(out, proc)
+    pids = {case: pid_of(out, "recorder") for case, (out, _proc) in runs.items()}
+    for pid in pids.values():
+        os.kill(pid, signal.SIGSTOP)
+    time.sleep(5.0)
+    os.kill(pids["continued"], signal.SIGCONT)
+    for case, (out, proc) in runs.items():
+        code, stdout, stderr = finish(proc, 240)
+        bag = out / "bag"
+        assert "Traceback" not in stderr and "RCLError" not in stderr, stderr[-3000:]
+        if case == "continued":
+            assert code == 0, stderr[-3000:]
+            loop_counts_exact(counts(bag), 15.0)
+            assert summary_of(stdout)["end_reason"] == "completed"
+        else:
+            assert code == 2, stderr[-3000:]
+            line = next(ln for ln in stderr.splitlines() if ln.startswith("vtolft: error:"))
+            assert f"the recorder (pid {pids[case]}) was stopped" in line
+            assert f"for {RECORDER_STOPPED_LIMIT_S:g} s" in line
+            assert_finalised(bag)
+            assert json.loads((bag / "vtolft_run.json").read_text())["bag_state"] == "complete"
+            assert odometry_complete(bag) > 1.0
+        assert not leftovers(out), f"processes left running ({case})"

@@ -59,6 +59,13 @@ MODULES = {"position_controller": "vtolft_ros.nodes.position_controller",
 #: the diagnostic node `vtolft run` adds when the controller has estimates (never part of the loop's barriers)
 DIAG_NODE = "fault_estimator"
 
+#: longest wall time the recorder may stay stopped (SIGSTOP, Ctrl-Z) before the run is ended. A stopped
+#: process also stops answering the middleware; Fast DDS drops a participant it has not heard from for its
+#: lease (20 s) and the messages published from then on never reach the bag (measured: a recorder stopped
+#: 30 s in a lockstep run left a bag of 5 s of a 60 s run, exit 0). Up to this limit the writers keep
+#: everything and the recorder catches up once continued.
+RECORDER_STOPPED_LIMIT_S = 10.0
+
 
 # ------------------------------------------------------------------------------------------------
 # environment
@@ -449,6 +456,7 @@ class Run:
         self.superseded: dict = {}      # node -> {topic: fault/wind messages replaced before use (floods)}
         self.floods: dict = {}          # node -> {topic: diagnostics periods with a flood}
         self._plant_ended = False       # the plant reported its end: later WARNs are the shutdown's
+        self._recorder_stopped_since = None     # wall time the recorder was first seen stopped (state T)
         self._warned: dict = {}
         #: (result, rundata) of the bag's analysis once a recorded run finished (the report reuses it)
         self.analysis = None
@@ -650,7 +658,32 @@ class Run:
                 "inputs_rejected": self.rejection_summary(), "inputs_superseded": self.superseded_summary(),
                 "bag": None}
 
+    def _check_recorder_running(self, t: float | None = None):
+        """End the run if the recorder has been stopped (state T) for :data:`RECORDER_STOPPED_LIMIT_S`,
+        before the middleware gives it up and what is published no longer reaches the bag. It is
+        continued (SIGCONT) at once, so it takes in what the writers kept and finishes the bag."""
+        rec = self.procs.get("recorder")
+        if rec is None or not rec.alive() or rec.state() != "T":
+            self._recorder_stopped_since = None
+            return
+        now = time.monotonic()
+        if self._recorder_stopped_since is None:
+            self._recorder_stopped_since = now
+            return
+        if now - self._recorder_stopped_since < RECORDER_STOPPED_LIMIT_S:
+            return
+        try:
+            rec.p.send_signal(signal.SIGCONT)
+        except OSError:
+            pass
+        at = f" at sim time {t:.2f} s" if t is not None and t >= 0 else ""
+        raise RunError(f"the recorder (pid {rec.p.pid}) was stopped (SIGSTOP, Ctrl-Z or a debugger) for "
+                       f"{RECORDER_STOPPED_LIMIT_S:g} s{at}: the run was ended before the middleware gives it up "
+                       "(what is published after that would be lost from the bag); it was continued to "
+                       "finish the bag")
+
     def _check_alive(self, t: float | None = None):
+        self._check_recorder_running(t)
         for name, p in self.procs.items():
             if name == self.plant_proc and not p.alive() and p.p.returncode == 0:
                 continue
@@ -764,6 +797,11 @@ class Run:
         without a live recorder there is nothing to wait for and the nodes get 3 s.
         """
         rec = self.procs.get("recorder")
+        if rec is not None and rec.alive() and rec.state() in ("T", "t"):
+            try:        # a stopped recorder acknowledges nothing: the nodes' drain would wait for it in vain
+                rec.p.send_signal(signal.SIGCONT)
+            except OSError:
+                pass
         grace = 15.0 if rec is not None and rec.alive() else 3.0
         nodes = [self.procs[n] for n in ("plant_simulator", "position_controller", "attitude_controller", "loop",
                                          DIAG_NODE) if n in self.procs]
