@@ -101,6 +101,15 @@ def last_status(pub):
     return level, st.message, {kv.key: kv.value for kv in st.values}
 
 
+def all_statuses(pub):
+    out = []
+    for m in pub.msgs:
+        st = m.status[0]
+        out.append((st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level), st.message,
+                    {kv.key: kv.value for kv in st.values}))
+    return out
+
+
 # ------------------------------------------------------------------------------------------------
 # position controller
 
@@ -444,3 +453,38 @@ def test_node_with_unknown_or_bad_parameters_in_a_params_file_exits_naming_them(
     r = subprocess.run([PY, "-m", "vtolft_ros.nodes.plant_simulator", "--ros-args", "--params-file", str(f)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "cmd_timeout" in r.stderr and "> 0" in r.stderr
+
+
+def _plant_ended_status():
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+    from vtolft_ros import topics as T
+    return DiagnosticStatus(name="vtolft/plant_simulator", message="completed",
+                            values=[KeyValue(key=k, value=v) for k, v in
+                                    T.status_values({"state": T.ENDED, "end_reason": "completed", "t": 3.0})])
+
+
+@pytest.mark.parametrize("which", ["position", "attitude"])
+def test_realtime_controllers_stay_quiet_once_the_plant_ended_the_run(nodes, which):
+    """Issue 15 (defect 15 / clean shutdown): at a normal realtime run's end the plant stops first; the
+    controllers, still running until they are stopped, must not report "no valid odometry" (a warning
+    in every run's logs and a WARN status) once the plant has reported its end on its latched status."""
+    cls = PositionControllerNode if which == "position" else AttitudeControllerNode
+    n = nodes(cls, mode="realtime", odometry_timeout=0.5)
+    clock = {"t": 0.0}
+    n.wall_sim_s = lambda: clock["t"]
+    n.started_at = 0.0
+    if which == "attitude":
+        n.on_att_sp(att_sp(0))
+        n.on_thr_sp(vec(0, (0.0, 0.0, 10.0)))
+    n.on_odometry(odom(0))
+    n.on_timer()
+    out = n.pub_att if which == "position" else n.pub_cmd
+    assert len(out.msgs) == 1
+    n.on_plant_status(_plant_ended_status())       # the plant's latched end report
+    clock["t"] = 2.0                               # no more odometry: the run is over
+    n.on_timer()
+    n.on_timer()
+    stale = n.stale if which == "position" else n.odom_stale
+    assert len(out.msgs) == 1 and not stale
+    assert all(lvl == G.OK for lvl, _m, _v in all_statuses(n.pub_diag)), all_statuses(n.pub_diag)

@@ -90,6 +90,7 @@ class AttitudeControllerNode(VtolftNode):
         subscribe_odometry(self, self.on_odometry, self.rate)
         if self.mode == "realtime":
             self.started_at = self.wall_sim_s()
+            self.watch_plant_end()
             self.rt.start()     # start-up heap frozen, collections only in a tick's slack
             self.create_loop_timer(self.rate, self.rt.wrap(self.on_timer))
         self.get_logger().info(f"attitude controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}")
@@ -203,6 +204,8 @@ class AttitudeControllerNode(VtolftNode):
             since = now - self.state_rx
             if since <= self.odometry_timeout:
                 return
+            if self.plant_ended:
+                return   # the run is over (the plant reported its end): no odometry is expected
             if not self.odom_stale:
                 self.odom_stale = True
                 self.get_logger().warning(

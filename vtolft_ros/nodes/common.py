@@ -79,6 +79,8 @@ class VtolftNode(Node):
         self._check(self.params)
         self._pending_params = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        #: the plant reported the run's end on its latched status (:meth:`watch_plant_end`)
+        self.plant_ended = False
 
     # -- parameters ---------------------------------------------------------------------------
     def declare_checked(self, name, default, descriptor=None):
@@ -159,6 +161,23 @@ class VtolftNode(Node):
             return
         self._clock_seen_ns = self.get_clock().now().nanoseconds
         G.check_not_ahead(s_ns, self._clock_seen_ns, tol, "this node's sim clock (/clock)")
+
+    def watch_plant_end(self):
+        """realtime: listen to the plant's latched run status, so that once it reports the run's end
+        (``ended``) the missing odometry that follows is the shutdown, not a fault to warn about."""
+        if self.mode != "realtime":
+            return
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        from ..topics import PLANT_STATUS
+        self.create_subscription(DiagnosticStatus, PLANT_STATUS.name, self.on_plant_status, LATCHED_QOS)
+
+    def on_plant_status(self, msg):
+        from ..topics import ENDED
+        state = next((kv.value for kv in msg.values if kv.key == "state"), None)
+        if state == ENDED and not self.plant_ended:
+            self.plant_ended = True
+            self.get_logger().info(f"the plant ended the run ({msg.message}): not commanding any more")
 
     def wall_sim_s(self) -> float:
         """Monotonic wall time in sim seconds (x time_scale): the clock of the realtime staleness checks."""

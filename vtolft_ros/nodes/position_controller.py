@@ -73,6 +73,7 @@ class PositionControllerNode(VtolftNode):
         subscribe_odometry(self, self.on_odometry, self.rate)
         if self.mode == "realtime":
             self.started_at = self.wall_sim_s()
+            self.watch_plant_end()
             self.rt.start()     # start-up heap frozen, collections only in a tick's slack
             self.create_loop_timer(self.rate, self.rt.wrap(self.on_timer))
         self.get_logger().info(f"position controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}, "
@@ -124,6 +125,8 @@ class PositionControllerNode(VtolftNode):
             since = now - self.state_rx
             if since <= self.odometry_timeout:
                 return   # starting: the first odometry is on its way
+            if self.plant_ended:
+                return   # the run is over (the plant reported its end): no odometry is expected
             if not self.stale:
                 self.stale = True
                 self.get_logger().warning(
