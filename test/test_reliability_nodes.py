@@ -488,3 +488,37 @@ def test_realtime_controllers_stay_quiet_once_the_plant_ended_the_run(nodes, whi
     stale = n.stale if which == "position" else n.odom_stale
     assert len(out.msgs) == 1 and not stale
     assert all(lvl == G.OK for lvl, _m, _v in all_statuses(n.pub_diag)), all_statuses(n.pub_diag)
+
+
+def test_the_nodes_spin_loop_keeps_no_memory_per_poll_and_still_stops_on_a_signal(ctx):
+    """Issue 15 (RSS of long realtime runs): rclpy's EventsExecutor keeps ~1 Python object per
+    spin_until_future_complete call, and the nodes called it every 50 ms for the whole run. The spin loop
+    must not grow with the number of polls (here 1 ms polls for 1.5 s: ~1500 objects kept before), and a
+    stop request is still seen within a few polls while the executor waits."""
+    import gc
+    import threading
+
+    import rclpy
+
+    from vtolft_ros.nodes.common import make_executor, spin_until_done
+    node = rclpy.create_node("spin_probe", context=ctx)
+    ex = make_executor(ctx)
+    ex.add_node(node)
+    try:
+        stop = {"v": False}
+        future = rclpy.task.Future()
+        threading.Timer(0.5, lambda: stop.update(v=True)).start()
+        spin_until_done(ex, node, future, lambda: stop["v"], poll=0.001)     # warm-up (first-call allocations)
+        stop["v"] = False
+        future = rclpy.task.Future()
+        gc.collect()
+        before = sys.getallocatedblocks()
+        threading.Timer(1.5, lambda: stop.update(v=True)).start()
+        spin_until_done(ex, node, future, lambda: stop["v"], poll=0.001)
+        gc.collect()
+        grown = sys.getallocatedblocks() - before
+    finally:
+        ex.remove_node(node)
+        node.destroy_node()
+    assert grown < 300, f"{grown} Python objects kept by ~1500 polls"
+    assert future.done(), "the stop was not seen while the executor waited"   # (the wait is 1 s)

@@ -302,11 +302,11 @@ class Listener:
         self.status = StatusWatch(self.node)
 
     def spin(self, seconds: float):
-        import rclpy
-        fut = rclpy.task.Future()
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self.ex.spin_until_future_complete(fut, timeout_sec=min(0.02, max(1e-3, end - time.monotonic())))
+            # spin_once: EventsExecutor.spin_until_future_complete keeps a Python object per call
+            # (50 calls/s here: +2 MB in a 10-minute run; nodes.common.spin_until_done)
+            self.ex.spin_once(timeout_sec=min(0.02, max(1e-3, end - time.monotonic())))
 
     def wait_state(self, topic, state: str, proc: Proc | None, timeout: float, interrupted=lambda: False) -> bool:
         """Spin until ``topic`` reports ``state``; False on timeout, if ``proc`` died, or ``interrupted()``."""

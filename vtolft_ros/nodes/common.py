@@ -507,6 +507,33 @@ def drain_inputs(ex, nodes, timeout_s: float = DRAIN_TIMEOUT_S) -> None:
         ex.spin_until_future_complete(rclpy.task.Future(), timeout_sec=0.02)
 
 
+#: longest single wait of the executor in :func:`spin_until_done` (s)
+SPIN_WAIT_S = 1.0
+
+
+def spin_until_done(ex, node, future, should_stop, poll: float = 0.05) -> None:
+    """Spin ``ex`` until ``future`` is done or ``should_stop()`` (a signal arrived) turns true.
+
+    rclpy's EventsExecutor keeps ~1 Python object per ``spin_until_future_complete`` call (measured here:
+    ~20-50 blocks/s with a 20-50 Hz poll loop, for the whole run: the nodes' and the orchestrator's
+    RSS growth in long realtime runs; SingleThreadedExecutor and ``spin_once`` do not). So the
+    executor waits for up to :data:`SPIN_WAIT_S` per call, and a steady ``poll`` timer on ``node``
+    lets Python run the signal handler and completes ``future`` once ``should_stop()`` is true (a
+    SIGINT / SIGTERM while the executor waits is seen within ``poll`` s, as before).
+    """
+    from rclpy.clock import Clock, ClockType
+
+    def check():
+        if should_stop() and not future.done():
+            future.set_result("stopped by a signal")
+    timer = node.create_timer(poll, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    try:
+        while not should_stop() and not future.done():
+            ex.spin_until_future_complete(future, timeout_sec=SPIN_WAIT_S)
+    finally:
+        node.destroy_timer(timer)
+
+
 def run_node(factory, args=None, *, poll=0.05) -> int:
     """Init rclpy, build the node with ``factory()``, spin until signalled or ``node.finished``.
 
@@ -544,8 +571,7 @@ def run_nodes(factories, args=None, *, poll=0.05) -> int:
             node.finish_future = future
         blocked = None
         try:
-            while not stopper.stop and not future.done():
-                ex.spin_until_future_complete(future, timeout_sec=poll)
+            spin_until_done(ex, nodes[0], future, lambda: stopper.stop, poll)
         except PublishBlocked as exc:   # a stalled subscriber: say so in one line instead of a traceback
             blocked = exc
             print(f"[vtolft] {nodes[0].get_name() if len(nodes) == 1 else 'loop'}: {exc}", file=sys.stderr,
