@@ -8,7 +8,8 @@ layer     modules                                                               
 ========  ==========================================================================  =====================
 core      ``core.*`` (laws, estimators, plant, scenarios, parameters, the in-process  --
           loop) and the package's leaf modules ``errors``, ``resources``, ``summary``
-          (a run's summary as JSON / text / exit status), the package ``__init__``
+          (a run's summary as JSON / text / exit status), ``memtrace`` (the memory
+          probe every process starts with VTOLFT_MEMTRACE), the package ``__init__``
 wire      ``wire`` (the loop's message codecs: encode, decode, exact size) and        core
           ``topics`` (the topic contract: names, types, QoS)
 bag       ``bag.*`` but the recorder node: MCAP writer/reader, message definitions,   core, wire
@@ -65,6 +66,7 @@ LAYER_OF = {
     "vtolft_ros.errors": "core",
     "vtolft_ros.resources": "core",
     "vtolft_ros.summary": "core",
+    "vtolft_ros.memtrace": "core",
     "vtolft_ros.core": "core",
     "vtolft_ros.wire": "wire",
     "vtolft_ros.topics": "wire",

@@ -10,6 +10,6 @@ __version__ = "0.1.0"
 
 import os as _os
 
-if _os.environ.get("VTOLFT_MEMTRACE"):   # memory probe of long runs (vtolft_ros.bench.memtrace)
-    from .bench.memtrace import start_from_env as _start_memtrace
+if _os.environ.get("VTOLFT_MEMTRACE"):   # memory probe of long runs (vtolft_ros.memtrace)
+    from .memtrace import start_from_env as _start_memtrace
     _start_memtrace()

@@ -8,7 +8,7 @@ writes, per process (named by its command line), the samples and the growth from
 taken after ``settle`` s (start-up allocations excluded) to the last one, also split into its parts
 (``parts``: anonymous memory, i.e. the heaps; file pages, i.e. code and mapped files touched so far;
 shared memory, i.e. the middleware's shared-memory transport). Where the growth comes from inside a
-process: :mod:`vtolft_ros.bench.memtrace` (``VTOLFT_MEMTRACE=DIR``).
+process: :mod:`vtolft_ros.memtrace` (``VTOLFT_MEMTRACE=DIR``).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def tree(pid: int) -> list:
 def rss_parts(pid: int):
     """(VmRSS, RssAnon, RssFile, RssShmem) in kB, or None if the process is gone."""
     want = {"VmRSS:": 0, "RssAnon:": 1, "RssFile:": 2, "RssShmem:": 3}
-    out = [None] * 4
+    out: list = [None] * 4
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
             k = line.split(None, 1)[0] if line else ""
@@ -110,7 +110,8 @@ def main(argv=None) -> int:
     cmd = a.cmd[1:] if a.cmd and a.cmd[0] == "--" else a.cmd
     t0 = time.monotonic()
     p = subprocess.Popen(cmd)
-    samples, parts = {}, {}
+    samples: dict = {}
+    parts: dict = {}
     try:
         while p.poll() is None:
             t = time.monotonic() - t0

@@ -17,9 +17,9 @@
 - with ``VTOLFT_MEMTRACE_TRIM=1``: ``rss_after_trim_kb``, the RSS after ``malloc_trim(0)`` (free memory
   the allocator kept, i.e. fragmentation, is given back; a leak is not),
 
-and dumps a ``tracemalloc`` snapshot (``DIR/<process>-<pid>-<t>.snap``) at every sample. Then
+and dumps a ``tracemalloc`` snapshot (``DIR/<process>-<pid>-<n>.snap``, named in the line) at every sample. Then
 
-``python -m vtolft_ros.bench.memtrace DIR [--since 60]`` prints, per process, the growth of each figure
+``python -m vtolft_ros.memtrace DIR [--since 60]`` prints, per process, the growth of each figure
 from the first sample at or after ``--since`` s to the last one, and the Python allocations that grew
 most between those two snapshots, by traceback (``VTOLFT_MEMTRACE_FRAMES`` frames, default 6).
 
@@ -92,8 +92,17 @@ def rss_figures(pid="self") -> dict:
 
 
 def process_name() -> str:
-    from .rss import name
-    return name(os.getpid())
+    """The program of this process: the node's executable, or the module of ``python -m``."""
+    try:
+        words = [w.decode(errors="replace") for w in Path("/proc/self/cmdline").read_bytes().split(b"\0") if w]
+    except OSError:
+        words = list(sys.argv)
+    if len(words) > 1 and Path(words[0]).name.startswith("python") and not words[1].startswith("-"):
+        words = words[1:]
+    for i, w in enumerate(words):
+        if w == "-m" and i + 1 < len(words):
+            return words[i + 1].rsplit(".", 1)[-1]
+    return Path(words[0]).name if words else "python"
 
 
 class Probe:
@@ -117,7 +126,9 @@ class Probe:
         cur, _peak = self.tm.get_traced_memory()
         row["py_traced_kb"] = cur // 1024
         row["py_blocks"] = sys.getallocatedblocks()
-        snap = self.out / f"{self.stem}-{int(t):06d}.snap"
+        self.n = getattr(self, "n", 0) + 1
+        snap = self.out / f"{self.stem}-{self.n:05d}.snap"
+        row["snap"] = snap.name
         self.tm.take_snapshot().dump(str(snap))
         if self.trim:
             malloc_trim()
@@ -182,9 +193,9 @@ def report(d: Path, since: float = 60.0, top: int = 12) -> str:
                 g = b[k] - a[k]
                 rate = f" ({g / span * 1e3 / 1024:+.2f} kB/s)" if span and k.endswith("_kb") else ""
                 lines.append(f"   {k:18s} {a[k]:>8} -> {b[k]:>8}  {g:+8d}{rate}")
-        sa = d / f"{jl.stem}-{int(a['t']):06d}.snap"
-        sb = d / f"{jl.stem}-{int(b['t']):06d}.snap"
-        if sa.exists() and sb.exists():
+        sa = d / a.get("snap", "")
+        sb = d / b.get("snap", "")
+        if sa.is_file() and sb.is_file():
             diff = tracemalloc.Snapshot.load(str(sb)).compare_to(tracemalloc.Snapshot.load(str(sa)), "traceback")
             grew = sorted((st for st in diff if st.size_diff > 0), key=lambda st: -st.size_diff)
             lines.append(f"   python allocations that grew most ({sa.name} -> {sb.name}; "
