@@ -213,6 +213,55 @@ def test_sigint_finalises_bag_with_exact_counts_and_sim_time(tmp_path, ros):
     assert efforts == [float(i) for i in range(n)]
 
 
+def test_a_recorder_that_falls_behind_logs_stamped_messages_on_its_own_clock(tmp_path, ros):
+    """A recorder that lags the loop (here: stopped while 12 s of sim time go by, as on a loaded machine) still
+    logs every stamped message at its stamp, never before it: its sim time is the last /clock it recorded (its
+    own reliable, keep-all subscription, taken in receive order with the data), not rclpy's time source, whose
+    depth-1 best-effort /clock subscription holds only the newest /clock when the backlog is taken, so the
+    messages before it were judged against a stale clock (more than the 10 s window behind: logged at it)."""
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+
+    out = tmp_path / "bag"
+    rec = Recorder(out, ["/vtol/odometry", "/clock"], "-p", "use_sim_time:=true")
+    try:
+        rec.wait_ready()
+        node, pubs = _publishers(ros, {"/vtol/odometry": Odometry, "/clock": Clock}, depth=1000)
+        pubs["/clock"].publish(Clock())
+        _all_acked({"/clock": pubs["/clock"]})
+        time.sleep(0.5)                      # the recorder has taken /clock = 0
+        rec.proc.send_signal(signal.SIGSTOP)
+        try:
+            for k in range(1, 241):          # 12 s of sim time (more than the 10 s window): odometry at 20 Hz,
+                t_ns = k * 50_000_000        # /clock at 10 Hz (a backlog the transport holds whole)
+                if k % 2 == 0:
+                    c = Clock()
+                    c.clock.sec, c.clock.nanosec = divmod(t_ns, 10**9)
+                    pubs["/clock"].publish(c)
+                o = Odometry()
+                o.header.stamp.sec, o.header.stamp.nanosec = divmod(t_ns + 2_000_000, 10**9)  # ahead of /clock
+                pubs["/vtol/odometry"].publish(o)
+        finally:
+            rec.proc.send_signal(signal.SIGCONT)
+        _all_acked(pubs)
+        time.sleep(0.3)
+        assert rec.stop(signal.SIGINT) == 0
+        node.destroy_node()
+    finally:
+        rec.kill()
+    from mcap.reader import make_reader
+
+    from vtolft_ros.wire import header
+    stamps, logged = [], []
+    with open(out / "bag_0.mcap", "rb") as f:
+        for _s, ch, m in make_reader(f).iter_messages():
+            if ch.topic == "/vtol/odometry":
+                stamps.append(header(m.data)[0])
+                logged.append(m.log_time)
+    assert len(stamps) == 240
+    assert logged == stamps              # each at its stamp (2 ms ahead of the last /clock)
+
+
 def test_sigkill_leaves_recoverable_part_file(tmp_path, ros):
     from geometry_msgs.msg import Vector3Stamped
 

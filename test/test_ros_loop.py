@@ -102,7 +102,7 @@ def test_recorder_lost_nothing(case3_run):
 
 def test_clock_at_40_hz_and_log_times_follow_the_stamps(case3_run):
     """lockstep /clock runs at clock_rate (40 Hz) plus the barriers and the end; the recorder logs a
-    stamped message at its stamp when that is within 1 s of the last /clock (never before its stamp)."""
+    stamped message at its stamp when that is within 10 s of its clock (never before its stamp)."""
     out, _ = case3_run
     from mcap.reader import make_reader
     from vtolft_ros.wire import header

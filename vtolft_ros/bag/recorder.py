@@ -31,12 +31,17 @@ Parameters:
 
 Messages are taken as serialized bytes (``raw=True``, never deserialized). Log (receive) time is the
 node clock: with ``use_sim_time:=true`` that is ``/clock`` time, which is 0 until the first
-``/clock`` message arrives (messages received before that are logged at 0). With sim time, a
-message that starts with a ``std_msgs/Header`` whose stamp is within 1 s of that ``/clock`` time is
-logged at its stamp instead: the lockstep plant sends ``/clock`` at 40 Hz (as ``ros2 bag play``
-does) and the sim runs on between two of them (stamps ahead), and a recorder that lags the loop
-(behind the composed lockstep loop, or under load) receives messages after its clock passed their
-stamps (stamps behind); this keeps 200 Hz messages apart on the bag's timeline and makes it the same
+``/clock`` message arrives (messages received before that are logged at 0). When ``/clock`` is one of
+the recorded topics, the recorder's time is the later of that clock and the last ``/clock`` the
+recorder itself took (its reliable, keep-all subscription, handled in receive order with the data):
+rclpy's time source subscribes with depth 1, best effort, so a recorder taking a backlog judged the
+messages before the newest ``/clock`` against the previous one, and a reliable stream waits for the
+repair of a sample the transport dropped (measured under load: each stalled 1-3 s behind the data
+in turn). With sim time, a message that starts with a ``std_msgs/Header`` whose stamp is within
+10 s of that time is logged at its stamp instead: the lockstep plant sends ``/clock`` at 40 Hz (as
+``ros2 bag play`` does) and the sim runs on between two of them (stamps ahead), and a recorder that
+lags the loop (behind the composed lockstep loop, or under load) receives messages after its clock
+passed their stamps (stamps behind); this keeps 200 Hz messages apart on the bag's timeline and makes it the same
 whatever the lag. Stamps further away, and unstamped messages, keep the receive time. Publish time is
 the middleware's send (source) timestamp from the message info, wall clock, as rosbag2 writes it since
 Jazzy (ros2/rosbag2#1531); the receive time where the middleware gives none. It orders the
@@ -83,10 +88,13 @@ _DRAIN_MAX = 5000
 
 def _arrival_order(entry: tuple) -> tuple:
     return entry[0], entry[1]
-#: with sim time, a stamped message whose header stamp is within this of the last /clock (ahead: the sim
-#: advanced between two /clock messages, lockstep sends /clock at 40 Hz; behind: the recorder lags the loop,
-#: e.g. behind the composed lockstep loop) is logged at its stamp
-REFINE_WINDOW_NS = 1_000_000_000
+#: with sim time, a stamped message whose header stamp is within this of the recorder's clock (ahead: the sim
+#: advanced between two /clock messages, lockstep sends /clock at 40 Hz, or the clock stalled under load;
+#: behind: the recorder lags the loop, e.g. behind the composed lockstep loop) is logged at its stamp. Wide
+#: enough for the 1-3 s clock stalls measured under load; far stamps (wall-clock stamps of a node left at
+#: use_sim_time:=false, a peer's far-future stamp) keep the receive time.
+REFINE_WINDOW_NS = 10_000_000_000
+CLOCK_TOPIC = "/clock"
 
 
 def _has_header(cls: Any) -> bool:
@@ -220,6 +228,10 @@ class RecorderNode:
         self.writer = BagWriter(output, flush_interval_s=flush)
         self._clock = n.get_clock()
         self._sim_time = bool(n.get_parameter("use_sim_time").value)
+        #: with sim time and /clock recorded: the last /clock this recorder took (ns; None: none yet); the
+        #: recorder's time is the later of it and the node's clock (see the module docstring)
+        self._clock_ns: int | None = None
+        self._own_clock = self._sim_time and CLOCK_TOPIC in self.topic_types
         self._subs = []
         self._fox_server, self._fox = None, {}
         port = int(n.get_parameter("foxglove_port").value)
@@ -284,9 +296,16 @@ class RecorderNode:
         unpack_stamp = STAMP.unpack_from
         fox = self._fox.get(topic)
 
+        is_clock = topic == CLOCK_TOPIC and self._own_clock
+
         def callback(data: bytes, info: Any) -> None:
+            if is_clock and len(data) >= 12:     # rosgraph_msgs/Clock: builtin_interfaces/Time at byte 4
+                sec, nsec = unpack_stamp(data, 4)
+                self._clock_ns = sec * 1_000_000_000 + nsec
             with handle:
                 now = handle.get_now().nanoseconds
+            if self._own_clock and self._clock_ns is not None and self._clock_ns > now:
+                now = self._clock_ns
             if refine and len(data) >= 12 and data[1] == 1:   # little-endian CDR: the header stamp at byte 4
                 sec, nsec = unpack_stamp(data, 4)
                 ahead = sec * 1_000_000_000 + nsec - now
