@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from vtolft_ros.core import batch as B
 from vtolft_ros.core.controllers import make_attitude_controller, make_position_controller
@@ -197,10 +197,18 @@ def test_plant_step_rows_equal_the_scalar_plant(opt, seed):
 @settings(max_examples=12, deadline=None)
 @given(controller=st.sampled_from(CONTROLLERS), opt=OPTIONS,
        rates=st.sampled_from([(600.0, 120.0, 200.0), (1200.0, 100.0, 300.0)]))
+@example(controller="proposed", opt={"motor_time_constant": 0.0, "ground": False, "torque_disturbance": (0.0, 0.0, 0.015625),
+                                     "drag_coefficient": 0.0, "qr_inertia": False, "shortest_path": False,
+                                     "pos_estimator": False, "att_estimator": False, "acc_feedforward": False},
+         rates=(600.0, 120.0, 200.0))
 def test_short_closed_loop_rows_equal_simulate(controller, opt, rates):
     """Two vehicles (a step fault in wind and turbulence; a hover with its own fault) for 1.5 s on the option's
     parameters and loop rates: p at every position tick, the crash verdict and its end time, and EC equal
-    simulate()'s."""
+    simulate()'s.
+
+    To 1e-7 m (EC to 1e-6), not to rounding: the kernels agree to ~1e-16 per step (the tests above), but a loop without its
+    estimators that falls with two faulty rotors (the @example, found by hypothesis) amplifies that rounding
+    from 1e-15 to 1e-9 m in p and 3e-8 in EC (relative) by the end of the 1.5 s."""
     from vtolft_ros.studies.sweep import derived_scenario
     base = load_scenario("case2")
     prm = replace(_params(opt, base.params), plant={"rate_hz": rates[0]}, position={"rate_hz": rates[1]},
@@ -211,10 +219,10 @@ def test_short_closed_loop_rows_equal_simulate(controller, opt, rates):
     for sc, row in zip(scs, rows):
         ref = simulate(sc, controller=controller, params=prm)
         assert row["p"].shape == ref.pos["p"].shape
-        np.testing.assert_allclose(row["p"], ref.pos["p"], atol=1e-9, rtol=0)
+        np.testing.assert_allclose(row["p"], ref.pos["p"], atol=1e-7, rtol=0)
         assert row["crashed"] == ref.crashed
         assert row["end_time"] == pytest.approx(ref.duration_s, abs=1e-9)
-        assert row["ec_n"] == pytest.approx(ref.metrics["ec_n"], rel=1e-9)
+        assert row["ec_n"] == pytest.approx(ref.metrics["ec_n"], rel=1e-6)
 
 
 # ------------------------------------------------------------------------------------------------
