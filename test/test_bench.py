@@ -138,3 +138,15 @@ def test_lockstep_without_the_recorder_runs_the_loop_executable_through_the_run_
     assert r["composed"] is True and r["recorder"] is False and r["real_time_factor"] > 0
     assert not (tmp_path / "run" / "bag").exists()
     assert (tmp_path / "run" / "logs" / "loop.log").is_file() and not (tmp_path / "run" / "logs" / "recorder.log").exists()
+
+
+def test_rss_parts_are_the_kernels_split_of_the_resident_set():
+    """bench.rss reads /proc/PID/status: VmRSS = RssAnon + RssFile + RssShmem (kB), and a gone process is None."""
+    import os
+
+    from vtolft_ros.bench.rss import rss_parts
+    rss, anon, file_, shmem = rss_parts(os.getpid())
+    assert rss == anon + file_ + shmem and anon > 0 and file_ > 0
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    assert rss_parts(p.pid) is None

@@ -20,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+from ..memtrace import rss_figures
+
 
 def _children(pid: int) -> list:
     try:
@@ -40,16 +42,10 @@ def tree(pid: int) -> list:
 
 def rss_parts(pid: int):
     """(VmRSS, RssAnon, RssFile, RssShmem) in kB, or None if the process is gone."""
-    want = {"VmRSS:": 0, "RssAnon:": 1, "RssFile:": 2, "RssShmem:": 3}
-    out: list = [None] * 4
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            k = line.split(None, 1)[0] if line else ""
-            if k in want:
-                out[want[k]] = int(line.split()[1])
-    except OSError:
+    f = rss_figures(pid)
+    if "rss_kb" not in f:
         return None
-    return out if out[0] is not None else None
+    return [f.get(k) for k in ("rss_kb", "anon_kb", "file_kb", "shmem_kb")]
 
 
 def rss_kb(pid: int):
