@@ -238,9 +238,16 @@ def test_set_parameters_refused_with_reason_and_old_value_kept():
         assert setc.wait_for_service(timeout_sec=20.0) and getc.wait_for_service(timeout_sec=20.0)
 
         def call(cli, req):
-            fut = cli.call_async(req)
-            rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
-            return fut.result()
+            # the calls are idempotent; a second try covers a response the server sent before its match with
+            # this client's new response reader (wait_for_service sees only the request side; seen once in a
+            # full suite: no response in 10 s)
+            for _ in range(3):
+                fut = cli.call_async(req)
+                rclpy.spin_until_future_complete(node, fut, timeout_sec=5.0)
+                if fut.done():
+                    return fut.result()
+                cli.remove_pending_request(fut)
+            pytest.fail(f"no response from {cli.srv_name} in 3 tries of 5 s")
 
         def set_k2(vals):
             req = SetParameters.Request()
