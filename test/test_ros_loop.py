@@ -247,7 +247,7 @@ def test_set_parameters_refused_with_reason_and_old_value_kept():
                 if fut.done():
                     return fut.result()
                 cli.remove_pending_request(fut)
-            pytest.fail(f"no response from {cli.srv_name} in 3 tries of 5 s")
+            pytest.fail(f"no response from {cli.service_name} in 3 tries of 5 s")
 
         def set_k2(vals):
             req = SetParameters.Request()
