@@ -131,6 +131,14 @@ def _all_acked(pubs, timeout_s: float = 20.0) -> None:
         assert p.wait_for_all_acked(Duration(seconds=timeout_s)), f"messages on {topic} not acknowledged"
 
 
+def _stop_once_acked(rec: Recorder, node, pubs, sig: int) -> None:
+    """Every message acknowledged by the recorder, a moment to write them, then ``sig``: a clean exit (0)."""
+    _all_acked(pubs)
+    time.sleep(0.3)
+    assert rec.stop(sig) == 0
+    node.destroy_node()
+
+
 def _wait_on_disk(bagdir: Path, n: int, timeout_s: float = 10.0) -> int:
     """Messages readable from the live ``.part`` file, polled until all ``n`` are there (or timeout)."""
     from vtolft_ros.bag.reader import McapScan
@@ -174,10 +182,7 @@ def test_sigint_finalises_bag_with_exact_counts_and_sim_time(tmp_path, ros):
             pubs["/vtol/thrust_setpoint"].publish(v)
             pubs["/vtol/rotor_thrust"].publish(JointState(name=["rotor_1"], effort=[float(i)]))
         wall1 = time.time_ns()
-        _all_acked(pubs)
-        time.sleep(0.3)
-        assert rec.stop(signal.SIGINT) == 0
-        node.destroy_node()
+        _stop_once_acked(rec, node, pubs, signal.SIGINT)
     finally:
         rec.kill()
     assert "recorder finished: %d messages" % (3 * n + 1) in "".join(rec.out)
@@ -243,10 +248,7 @@ def test_a_recorder_that_falls_behind_logs_stamped_messages_on_its_own_clock(tmp
                 pubs["/vtol/odometry"].publish(o)
         finally:
             rec.proc.send_signal(signal.SIGCONT)
-        _all_acked(pubs)
-        time.sleep(0.3)
-        assert rec.stop(signal.SIGINT) == 0
-        node.destroy_node()
+        _stop_once_acked(rec, node, pubs, signal.SIGINT)
     finally:
         rec.kill()
     from mcap.reader import make_reader
@@ -310,10 +312,7 @@ def test_sigterm_and_default_topic_list(tmp_path, ros):
         node, pubs = _publishers(ros, {"/vtol/fault": Float64MultiArray}, depth=20)
         for i in range(10):
             pubs["/vtol/fault"].publish(Float64MultiArray(data=[0.1 * i, 0.0, 0.0, 0.0]))
-        _all_acked(pubs)
-        time.sleep(0.3)
-        assert rec.stop(signal.SIGTERM) == 0
-        node.destroy_node()
+        _stop_once_acked(rec, node, pubs, signal.SIGTERM)
     finally:
         rec.kill()
     meta = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
