@@ -166,12 +166,24 @@ def test_pkg_executables_lists_every_node():
 
 
 def test_node_list_shows_the_loop(live_run):
+    """`ros2 node list` as a user types it (through the daemon, which has watched the graph since the run
+    started) and without the daemon (a fresh participant each time). On a loaded machine a fresh
+    participant's 2 s spin has missed a node (CI, 2026-12-15): both ways are polled up to 60 s, and the
+    check is that every loop node appears, in the run's namespace, both ways."""
     want = {f"{NS}/{n}" for n in ("position_controller", "attitude_controller", "plant_simulator")}
-    for _ in range(5):     # without the daemon, discovery may need more than one spin
-        out = set(ros2("node", "list", "--no-daemon", "--spin-time", "2").stdout.split())
-        if want <= out:
+    ways = {"daemon": (), "no daemon": ("--no-daemon", "--spin-time", "3")}
+    seen = {how: set() for how in ways}
+    end = time.monotonic() + 60
+    while True:
+        for how, args in ways.items():
+            if not want <= seen[how]:
+                require_alive(live_run)
+                seen[how] = set(ros2("node", "list", *args).stdout.split())
+        if all(want <= out for out in seen.values()) or time.monotonic() > end:
             break
-    assert want <= out, out
+        time.sleep(1.0)
+    for how, out in seen.items():
+        assert want <= out, f"{how}: {sorted(out)}"
 
 
 def test_param_set_refused_with_the_reason_and_accepted_when_valid(live_run):
