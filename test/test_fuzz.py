@@ -8,13 +8,16 @@
 * loaders: mutated scenario dicts, random YAML texts, mutated parameter sets: only ConfigError.
 * bag reader: random bytes, and a real bag truncated and corrupted at random: only BagError.
 
-Each test runs a couple of thousand examples in a few seconds (no example database is written).
+Each test runs ``VTOLFT_FUZZ_EXAMPLES`` examples (default 500, a few seconds each; no example database is
+written). For a deeper search run e.g. ``VTOLFT_FUZZ_EXAMPLES=20000 .venv/bin/python -m pytest test/test_fuzz.py``;
+what a search finds goes into a regression test (test_scenario_loader_regressions_found_by_fuzzing).
 """
 
 from __future__ import annotations
 
 import copy
 import math
+import os
 import struct
 from pathlib import Path
 
@@ -39,7 +42,7 @@ from vtolft_ros.nodes.attitude_controller import AttitudeControllerNode
 from vtolft_ros.nodes.plant_simulator import PlantSimulatorNode
 from vtolft_ros.nodes.position_controller import PositionControllerNode
 
-FUZZ = settings(max_examples=2000, deadline=None, database=None,
+FUZZ = settings(max_examples=int(os.environ.get("VTOLFT_FUZZ_EXAMPLES", "500")), deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
                                        HealthCheck.filter_too_much, HealthCheck.data_too_large])
 NAN, INF = math.nan, math.inf

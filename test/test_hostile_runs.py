@@ -127,11 +127,11 @@ def lockstep_runs(tmp_path_factory):
     # the hostile run as users start it: lockstep composed (the loop's messages reach the controllers
     # in-process before any other process sees them; with one process per node an echo can overtake
     # the plant's message to a controller, a limit stated in the README)
-    runs = {"hostile": (tmp / "hostile", start_run(tmp / "hostile", "case2", "--duration", "22", "--no-report",
+    runs = {"hostile": (tmp / "hostile", start_run(tmp / "hostile", "case2", "--duration", "22",
                                                    "--domain-id", str(lease.id), "--composed"))}
     attacker = start_attacker("lockstep", lease.id)
-    runs["crash"] = (tmp / "crash", start_run(tmp / "crash", str(crash_scenario(tmp)), "--no-report"))
-    runs["orphans"] = (tmp / "orphans", start_run(tmp / "orphans", "hover", "--duration", "600", "--no-report"))
+    runs["crash"] = (tmp / "crash", start_run(tmp / "crash", str(crash_scenario(tmp))))
+    runs["orphans"] = (tmp / "orphans", start_run(tmp / "orphans", "hover", "--duration", "600"))
     yield runs, attacker
     stop(attacker)
     for out, proc in runs.values():
@@ -204,7 +204,7 @@ def test_d1_d2_d8_d15_hostile_peer_in_realtime_the_vehicle_keeps_flying(tmp_path
     lease = DomainLease()
     out = tmp_path / "rt"
     try:
-        proc = start_run(out, "hover", "--mode", "realtime", "--duration", "12", "--no-report",
+        proc = start_run(out, "hover", "--mode", "realtime", "--duration", "12",
                          "--domain-id", str(lease.id))
         attacker = start_attacker("realtime", lease.id)
         code, stdout, stderr = finish(proc, 240)

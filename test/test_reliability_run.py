@@ -44,9 +44,10 @@ def assert_metrics_equal(summary: dict, ref: dict, what=""):
 
 
 def start_run(out: Path, scenario: str, *args) -> subprocess.Popen:
-    # one process per node (these tests stop, kill and watch single nodes; lockstep's default is composed)
+    # one process per node (these tests stop, kill and watch single nodes; lockstep's default is composed);
+    # no report (the report of a run is test_ros_loop's; these check the processes, the bag and the summary)
     return subprocess.Popen([PY, "-m", "vtolft_ros.cli", "run", scenario, "--out", str(out), "--json",
-                             "--no-progress", "--no-composed", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             "--no-progress", "--no-report", "--no-composed", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
 
 

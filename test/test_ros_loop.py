@@ -49,6 +49,11 @@ def test_lockstep_run_tracks_and_equals_in_process_metrics(case3_run, case3_sim)
         assert summary[key] == pytest.approx(ref[key], rel=1e-6, abs=1e-7), key
     assert summary["bag"] == str(out / "bag")
     assert (out / "bag" / "metadata.yaml").is_file()
+    # lockstep composes the three loop nodes in one process by default (test_lockstep_composed: the same bag
+    # as one process per node), and the run writes its report from the bag
+    assert summary["composed"] is True and (out / "logs" / "loop.log").is_file()
+    assert not (out / "logs" / "plant_simulator.log").exists()
+    assert Path(summary["report"]).is_file() and (out / "report" / "error.png").is_file()
 
 
 def test_lockstep_positions_agree_with_in_process_within_1e6(case3_run, case3_sim):
@@ -274,7 +279,7 @@ def test_set_parameters_refused_with_reason_and_old_value_kept():
 def test_a_killed_node_ends_the_run_naming_it_with_a_finalised_bag(tmp_path):
     out = tmp_path / "killed"
     proc = subprocess.Popen([PY, "-m", "vtolft_ros.cli", "run", "case1", "--out", str(out), "--json", "--no-progress",
-                             "--no-composed"],
+                             "--no-report", "--no-composed"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
@@ -303,7 +308,8 @@ def test_a_killed_node_ends_the_run_naming_it_with_a_finalised_bag(tmp_path):
 
 def test_realtime_mode_runs_on_timers_and_reports_periods(tmp_path):
     out = tmp_path / "rt"
-    r = vtolft("run", "hover", "--mode", "realtime", "--duration", "3", "--out", str(out), "--json", "--no-progress")
+    r = vtolft("run", "hover", "--mode", "realtime", "--duration", "3", "--out", str(out), "--json", "--no-progress",
+               "--no-report")
     assert r.returncode == 0, r.stderr[-3000:]
     s = json.loads(r.stdout.strip().splitlines()[-1])
     assert s["mode"] == "realtime" and not s["crashed"]
@@ -312,22 +318,6 @@ def test_realtime_mode_runs_on_timers_and_reports_periods(tmp_path):
     assert 0.5 < s["real_time_factor"] < 1.5
     att = rd.diagnostics["vtolft/attitude_controller"]
     assert int(att["periods"]) > 100 and float(att["period_p50_ms"]) == pytest.approx(5.0, abs=1.0)
-
-
-def test_composed_loop_equals_in_process_and_writes_report(tmp_path):
-    out = tmp_path / "composed"
-    r = vtolft("run", "case1", "--composed", "--duration", "12", "--out", str(out), "--json", "--no-progress")
-    assert r.returncode == 0, r.stderr[-3000:]
-    s = json.loads(r.stdout.strip().splitlines()[-1])
-    assert s["composed"] is True and (out / "logs" / "loop.log").is_file()
-    assert not (out / "logs" / "plant_simulator.log").exists()
-    res = simulate(load_scenario("case1"), duration=12.0)
-    rd = load_run(out / "bag")
-    assert len(rd.pos["t"]) == len(res.pos["t"]) == 1440
-    assert np.abs(rd.pos["p"] - res.pos["p"]).max() < 1e-6
-    for key in ("md_m", "sd_m", "rmse_m", "ec_n"):
-        assert s[key] == pytest.approx(res.summary()[key], rel=1e-6, abs=1e-7), key
-    assert Path(s["report"]).is_file() and (out / "report" / "error.png").is_file()
 
 
 def test_plant_refuses_a_clock_rate_off_the_position_ticks():
