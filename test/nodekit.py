@@ -29,6 +29,13 @@ class FakePub:
     def get_subscription_count(self):
         return 1
 
+    # a LatchedPublisher's interface (nodes.common): its one reader acknowledges at once, so nothing waits
+    def pump(self):
+        pass
+
+    def flush(self, timeout_s, alive=None):
+        return True
+
     def clear(self):
         self.msgs.clear()
 

@@ -264,6 +264,62 @@ def test_a_recorder_that_falls_behind_logs_stamped_messages_on_its_own_clock(tmp
     assert logged == stamps              # each at its stamp (2 ms ahead of the last /clock)
 
 
+def test_latched_changes_published_while_the_recorder_lags_all_reach_the_bag(tmp_path, ros):
+    """fault_active is latched (transient local, keep last 1: a late subscriber gets the value in force). Keep
+    last 1 holds one sample: a change published before a lagging reader acknowledged the previous one overwrote
+    it, and the bag lost it (a composed lockstep run on a loaded machine lacked its t = 1 s fault change). The
+    plant's latched publisher holds the later changes, in order with their stamps, until the reader catches up."""
+    from sensor_msgs.msg import JointState
+
+    from vtolft_ros.nodes.common import latched_publisher
+
+    from nav_msgs.msg import Odometry
+
+    out = tmp_path / "bag"
+    rec = Recorder(out, ["/vtol/fault_active", "/vtol/odometry"])
+    try:
+        rec.wait_ready()
+        node, loop = _publishers(ros, {"/vtol/odometry": Odometry}, depth=20000)
+        odom = loop["/vtol/odometry"]
+        pub = latched_publisher(node, JointState, "/vtol/fault_active", timeout_s=10.0)
+        deadline = time.monotonic() + 15
+        while pub.get_subscription_count() < 1:
+            assert time.monotonic() < deadline, "recorder subscription never matched"
+            time.sleep(0.05)
+
+        def change(k):
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(k * 100_000_000, 10**9)
+            m.position = [0.01 * k, 0.0, 0.0, 0.0]
+            pub.publish(m)
+
+        change(0)
+        _all_acked({"fault_active": pub})
+        rec.proc.send_signal(signal.SIGSTOP)
+        try:
+            for k in range(1, 21):         # 20 changes while the recorder takes nothing (at most 1 goes out),
+                change(k)                  # amid the loop's traffic (which fills the transport's buffers)
+                for _ in range(150):
+                    odom.publish(Odometry())
+                    pub.pump()             # as the plant does every tick
+            assert pub.held >= 19
+        finally:
+            rec.proc.send_signal(signal.SIGCONT)
+        assert pub.flush(20.0)
+        _stop_once_acked(rec, node, {"fault_active": pub, **loop}, signal.SIGINT)
+    finally:
+        rec.kill()
+    from mcap.reader import make_reader
+
+    from vtolft_ros.wire import header
+    got = []
+    with open(out / "bag_0.mcap", "rb") as f:
+        for _s, ch, m in make_reader(f).iter_messages():
+            if ch.topic == "/vtol/fault_active":
+                got.append(header(m.data)[0])
+    assert got == [k * 100_000_000 for k in range(21)]
+
+
 def test_sigkill_leaves_recoverable_part_file(tmp_path, ros):
     from geometry_msgs.msg import Vector3Stamped
 

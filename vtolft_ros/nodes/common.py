@@ -495,6 +495,82 @@ def safe_publisher(node, msg_type, topic, qos, timeout_s: float = PUBLISH_BLOCK_
     return SafePublisher(node, node.create_publisher(msg_type, topic, qos), timeout_s)
 
 
+class LatchedPublisher(SafePublisher):
+    """A latched publisher (:data:`LATCHED_QOS`: a late subscriber gets the value in force at once)
+    that loses no change to a reader that lags.
+
+    Keep-last-1 holds one sample in the writer's history: a change published before every matched
+    reader acknowledged the previous one overwrites it, and a lagging reader (the recorder on a loaded
+    machine) never gets it; a composed lockstep run's bag lacked a scheduled fault change this way
+    (the plant had applied it). Here a change goes out only once the previous one is acknowledged;
+    later ones wait in order, with their own stamps, and :meth:`pump` (every plant tick) sends them
+    when the readers catch up. More than ``max_pending`` waiting (a reader that stopped) blocks up to
+    ``timeout_s``, then raises :class:`PublishBlocked` naming the subscribers, as the loop topics do.
+    :meth:`flush` at the end of a run sends what waits. With every reader caught up (the normal case)
+    a change costs one acknowledgement check (~5 us) and publishes at once.
+    """
+
+    def __init__(self, node, pub, timeout_s: float, max_pending: int = 64):
+        super().__init__(node, pub, timeout_s)
+        from collections import deque
+
+        from rclpy.duration import Duration
+
+        self._send = self.publish
+        self._pending: deque = deque()
+        self._now = Duration(nanoseconds=0)
+        self.max_pending = max_pending
+        self.held = 0            #: changes that had to wait for an acknowledgement (a lagging reader)
+        self.publish = self._publish
+
+    def _acked(self, wait_s: float = 0.0) -> bool:
+        from rclpy.duration import Duration
+        try:
+            return bool(self._pub.wait_for_all_acked(
+                self._now if wait_s <= 0 else Duration(nanoseconds=int(wait_s * 1e9))))
+        except Exception:   # a publisher that cannot tell: publish (the keep-last-1 behaviour)
+            return True
+
+    def _publish(self, msg) -> None:
+        self._pending.append(msg)
+        self.pump()
+        if self._pending:
+            self.held += 1
+
+    def pump(self) -> None:
+        """Send the waiting changes whose predecessor every reader has acknowledged (never blocks,
+        unless more than ``max_pending`` wait)."""
+        pending = self._pending
+        while pending:
+            if not self._acked():
+                if len(pending) <= self.max_pending:
+                    return
+                end = time.monotonic() + self.timeout_s
+                while not self._acked(0.05):
+                    if time.monotonic() > end:
+                        raise PublishBlocked(
+                            f"{len(pending)} changes on {getattr(self._pub, 'topic_name', '?')} wait for a reader "
+                            f"that has not acknowledged for {self.timeout_s:g} s (subscribers: {self.subscribers()}; "
+                            "a stopped or overloaded process, e.g. the recorder?)")
+            self._send(pending.popleft())
+
+    def flush(self, timeout_s: float, alive=None) -> bool:
+        """Send every waiting change, waiting (bounded; not while ``alive()`` is false) for the readers'
+        acknowledgements between them. True when nothing is left waiting."""
+        end = time.monotonic() + timeout_s
+        while self._pending:
+            if (alive is not None and not alive()) or time.monotonic() > end:
+                return False
+            if self._acked(min(0.05, max(0.0, end - time.monotonic()))):
+                self._send(self._pending.popleft())
+        return True
+
+
+def latched_publisher(node, msg_type, topic, timeout_s: float = PUBLISH_BLOCK_TIMEOUT_S) -> LatchedPublisher:
+    """``node.create_publisher(..., LATCHED_QOS)`` wrapped in a :class:`LatchedPublisher`."""
+    return LatchedPublisher(node, node.create_publisher(msg_type, topic, LATCHED_QOS), timeout_s)
+
+
 #: a node with ``drain_idle_s`` (the fault_estimator: a consumer the loop never waits for, so it may lag
 #: behind under load) keeps taking in its queued inputs after the stop until none came for that long
 def drain_inputs(ex, nodes, timeout_s: float = DRAIN_TIMEOUT_S) -> None:

@@ -67,7 +67,8 @@ from .. import wire as O
 from ..wire import CdrError, parse_reference
 from . import convert as C
 from . import guard as G
-from .common import LATCHED_QOS, LOOP_QOS, PublishBlocked, StartupError, VtolftNode, run_node, safe_publisher, subscribe_fast
+from .common import (DRAIN_TIMEOUT_S, LATCHED_QOS, LOOP_QOS, PublishBlocked, StartupError, VtolftNode, latched_publisher,
+                     process_alive, run_node, safe_publisher, subscribe_fast)
 from ..core import params as P
 from rclpy.serialization import deserialize_message
 
@@ -168,7 +169,7 @@ class PlantSimulatorNode(VtolftNode):
         self.pub_df = pub(Vector3Stamped, "disturbance/force")
         self.pub_dt = pub(Vector3Stamped, "disturbance/torque")
         # latched on-change state: a late subscriber gets the fault in force at once
-        self.pub_fault = safe_publisher(self, JointState, "fault_active", LATCHED_QOS, self.stall_timeout)
+        self.pub_fault = latched_publisher(self, JointState, "fault_active", self.stall_timeout)
         self.pub_wind = pub(Vector3Stamped, "wind_active")
         self.pub_diag = pub(DiagnosticArray, "/diagnostics")
         # the run state, latched (never blocks: keep last 1); the orchestrator waits for "ended"
@@ -467,6 +468,7 @@ class PlantSimulatorNode(VtolftNode):
         for pub, msg in self.deferred:
             pub.publish(msg)
         self.deferred.clear()
+        self.pub_fault.pump()      # fault changes that waited for a lagging reader (the recorder)
 
     # -- realtime -------------------------------------------------------------------------------
     def realtime_loop(self):
@@ -549,6 +551,12 @@ class PlantSimulatorNode(VtolftNode):
         if t is not None and t is not threading.current_thread():
             t.join(timeout=5.0)
         self.flush_outputs()
+        self.flush_fault_changes()
+
+    def flush_fault_changes(self):
+        """Send the fault changes still waiting for a lagging reader (bounded; not for a recorder that is gone)."""
+        rec_pid = int(self.get_parameter("recorder_pid").value) if self.has_parameter("recorder_pid") else 0
+        self.pub_fault.flush(DRAIN_TIMEOUT_S, alive=lambda: process_alive(rec_pid))
 
     def end(self, reason: str, code: int = 0):
         if self.finished:
@@ -562,6 +570,7 @@ class PlantSimulatorNode(VtolftNode):
         level, _msg = self.guard.diag(vals, level, reason)
         try:
             self.flush_outputs()
+            self.flush_fault_changes()
             if self.started and self.mode == "lockstep":
                 self.pub_clock.publish(O.clock(int(round(t * 1e9))))   # where the sim time ended
             self.pub_diag.publish(C.diagnostics(int(round(t * 1e9)), "vtolft/plant_simulator", level, reason, vals))
