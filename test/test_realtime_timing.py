@@ -197,13 +197,16 @@ def test_set_dt_to_the_nominal_period_changes_nothing(name):
 
 @settings(max_examples=200, deadline=None)
 @given(st.floats(0.5, 200.0), st.one_of(st.just(1.0), st.floats(0.05, 3.0), st.floats(1 - 1e-6, 1 + 1e-6)), DT)
-def test_command_filter_closed_form_equals_the_matrix_exponential(wn, zeta, dt):
-    """set_dt's closed-form ZOH (no cache) is the matrix exponential of the construction path, for
-    under-, over- and critically damped filters (the series branch near zeta = 1)."""
-    from vtolft_ros.core.command_filter import discretise_second_order, discretise_second_order_closed
-    (a, b), (c, d) = discretise_second_order(wn, zeta, dt), discretise_second_order_closed(wn, zeta, dt)
-    np.testing.assert_allclose(np.array(c), np.array(a), rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(np.array(d), np.array(b), rtol=1e-9, atol=1e-12)
+def test_command_filter_discretisation_is_the_matrix_exponential(wn, zeta, dt):
+    """The closed-form ZOH (construction and set_dt, no cache) is e^{A dt}: a semigroup, Phi(2 dt) =
+    Phi(dt)^2, whose generator (Phi(h) - I) / h for h -> 0 is A, for under-, over- and critically
+    damped filters (the series branch near zeta = 1)."""
+    from vtolft_ros.core.command_filter import discretise_second_order as d
+    phi = np.array(d(wn, zeta, dt)[0])
+    np.testing.assert_allclose(np.array(d(wn, zeta, 2 * dt)[0]), phi @ phi, rtol=1e-8, atol=1e-12)
+    h = 1e-7 / wn
+    np.testing.assert_allclose((np.array(d(wn, zeta, h)[0]) - np.eye(2)) / h,
+                               [[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]], rtol=1e-5, atol=1e-5 * wn)
 
 
 def test_command_filter_set_dt_keeps_nothing_per_period():

@@ -12,36 +12,9 @@ from math import cos, cosh, exp, sin, sinh, sqrt
 from .quaternion import body_rate_from_quat_rate
 
 
-def _expm(a):
-    """Matrix exponential of a small square numpy matrix (scaling and squaring, Taylor)."""
-    import numpy as np
-    norm = max(1.0, float(np.abs(a).sum(axis=1).max()))
-    s = int(np.ceil(np.log2(norm))) + 1
-    x = a / (2.0 ** s)
-    out = np.eye(a.shape[0])
-    term = np.eye(a.shape[0])
-    for k in range(1, 20):
-        term = term @ x / k
-        out = out + term
-    for _ in range(s):
-        out = out @ out
-    return out
-
-
 def discretise_second_order(wn: float, zeta: float, dt: float):
-    """(Phi, Gamma) of the exact ZOH discretisation of [x, x']' = A [x, x'] + B u."""
-    import numpy as np
-    m = np.zeros((3, 3))
-    m[0, 1] = 1.0
-    m[1, 0] = -wn * wn
-    m[1, 1] = -2.0 * zeta * wn
-    m[1, 2] = wn * wn
-    e = _expm(m * dt)
-    return ((float(e[0, 0]), float(e[0, 1])), (float(e[1, 0]), float(e[1, 1]))), (float(e[0, 2]), float(e[1, 2]))
-
-
-def discretise_second_order_closed(wn: float, zeta: float, dt: float):
-    """(Phi, Gamma) as :func:`discretise_second_order`, in closed form (pure Python, ~1 us, nothing kept).
+    """(Phi, Gamma) of the exact ZOH discretisation of [x, x']' = A [x, x'] + B u, in closed form (pure
+    Python, ~1 us, nothing kept).
 
     With sigma = -zeta wn and N = A - sigma I, N^2 = delta I where delta = (zeta^2 - 1) wn^2, so
     e^{A dt} = e^{sigma dt} (c I + s N) with c = cosh(sqrt(delta) dt), s = sinh(sqrt(delta) dt) / sqrt(delta)
@@ -78,12 +51,12 @@ class QuaternionCommandFilter:
 
     def set_dt(self, dt: float):
         """Re-discretise for a step of ``dt`` s (realtime: the measured period): exact ZOH for that dt, in
-        closed form (:func:`discretise_second_order_closed`). Nothing is kept per dt: a cache keyed by the
+        closed form (:func:`discretise_second_order`). Nothing is kept per dt: a cache keyed by the
         measured period (to 0.1 us) grew by ~10 entries a second in a realtime run, the attitude
         controller's RSS growth (issue 15)."""
         if dt == self.dt:
             return
-        self.phi, self.gam = discretise_second_order_closed(self.wn, self.zeta, dt)
+        self.phi, self.gam = discretise_second_order(self.wn, self.zeta, dt)
         self.dt = dt
 
     def reset(self):
