@@ -207,8 +207,8 @@ def test_fuzz_position_odometry(pos_node, msgs):
     for m in msgs:
         n.on_odometry(m)
         if n.state is not None:
-            s, p, v = n.state
-            assert finite(p, v) and all(abs(x) <= G.POS_LIMIT for x in p)
+            s, p, v, q, w = n.state
+            assert finite(p, v, q, w) and all(abs(x) <= G.POS_LIMIT for x in p)
     check_and_clear_pubs(n)
 
 

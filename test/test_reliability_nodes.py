@@ -189,18 +189,18 @@ def test_position_realtime_without_odometry_stops_commanding_and_reports(nodes):
     assert not n.pub_att.msgs and not n.pub_diag.msgs
     clock["t"] = 103.0                        # the plant has not started yet: still waiting, no alarm
     n.on_timer()
-    assert not n.pub_att.msgs and not n.stale and not n.pub_diag.msgs
+    assert not n.pub_att.msgs and not n.odom_stale and not n.pub_diag.msgs
     n.on_odometry(odom(pos_tick(1)))
     n.on_timer()
-    assert len(n.pub_att.msgs) == 1 and not n.stale
+    assert len(n.pub_att.msgs) == 1 and not n.odom_stale
     clock["t"] = 103.6                        # odometry stops
     n.on_timer()
-    assert len(n.pub_att.msgs) == 1 and n.stale
+    assert len(n.pub_att.msgs) == 1 and n.odom_stale
     level, message, vals = last_status(n.pub_diag)
     assert level == G.WARN and "odometry stale" in message and vals["odometry_stale"] == "True"
     n.on_odometry(odom(pos_tick(2)))
     n.on_timer()
-    assert len(n.pub_att.msgs) == 2 and not n.stale
+    assert len(n.pub_att.msgs) == 2 and not n.odom_stale
 
 
 # ------------------------------------------------------------------------------------------------
@@ -485,8 +485,7 @@ def test_realtime_controllers_stay_quiet_once_the_plant_ended_the_run(nodes, whi
     clock["t"] = 2.0                               # no more odometry: the run is over
     n.on_timer()
     n.on_timer()
-    stale = n.stale if which == "position" else n.odom_stale
-    assert len(out.msgs) == 1 and not stale
+    assert len(out.msgs) == 1 and not n.odom_stale
     assert all(lvl == G.OK for lvl, _m, _v in all_statuses(n.pub_diag)), all_statuses(n.pub_diag)
 
 

@@ -39,8 +39,7 @@ from ..core.controllers import make_attitude_controller
 from .. import wire as O
 from . import convert as C
 from . import guard as G
-from .common import LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher, subscribe_fast, subscribe_odometry
-from .realtime import RealtimeLoop
+from .common import LOOP_QOS, ControllerNode, run_node, safe_publisher, subscribe_fast
 from ..core.failsafe import LEVEL, failsafe_phase, failsafe_thrust, hover_rotor_thrusts
 from ..core.loop_schedule import is_tick
 
@@ -49,13 +48,16 @@ from ..core.loop_schedule import is_tick
 MAX_UNPAIRED = 64
 
 
-class AttitudeControllerNode(VtolftNode):
+class AttitudeControllerNode(ControllerNode):
+    DIAG_NAME = "vtolft/attitude_controller"
+    STALE_CONSEQUENCE = "the plant holds the last command, then cuts thrust"
+
     def __init__(self, **kw):
         super().__init__("attitude_controller", **kw)
         o = self.declare_options(P.AttitudeOptions)     # runtime options (core.params.AttitudeOptions)
         self.setpoint_timeout, self.failsafe_hold = o.setpoint_timeout, o.failsafe_hold
         self.descent_rate, self.odometry_timeout = o.failsafe_descent_rate, o.odometry_timeout
-        self.rate = self.params.attitude.rate_hz
+        self.init_loop(self.params.attitude.rate_hz)
         self.pos_rate = self.params.position.rate_hz
         self.ctrl = make_attitude_controller(self.controller_name, self.params)
         veh = self.params.vehicle
@@ -66,17 +68,10 @@ class AttitudeControllerNode(VtolftNode):
         self.setpoint = None  # (stamp, q_c, thrust) latest complete pair
         self.setpoint_rx = None  # wall_sim_s() when it was completed (realtime staleness)
         self.pending = None   # (t_ns, state) waiting for its setpoint (lockstep)
-        self.state = None     # (stamp_ns, p, v, q, w) of the latest accepted odometry
-        self.state_rx = None
         self.first_state_rx = None   # realtime: when the first odometry arrived (the setpoint age starts there)
         self.failsafe = None  # (entered at wall_sim_s, phase) while in failsafe
         self.failsafe_count = 0
-        self.odom_stale = False
         self.guard = G.InputGuard(self, ("odometry", "attitude_setpoint", "thrust_setpoint"))
-        self.stats = StepTimer(1.0 / (self.rate * self.time_scale))
-        self.rt = RealtimeLoop(self.rate, self.time_scale, self.stats)
-        self.next_diag_ns = 0
-        self.next_stale_diag = 0.0
         self.pub_cmd = safe_publisher(self, JointState, "rotor_thrust_cmd", LOOP_QOS)
         self.pub_est = safe_publisher(self, Vector3Stamped, "attitude_controller/estimate", LOOP_QOS)
         self.pub_qcf = safe_publisher(self, QuaternionStamped, "attitude_controller/q_c_filtered", LOOP_QOS)
@@ -86,14 +81,8 @@ class AttitudeControllerNode(VtolftNode):
         self.when_outputs_matched([(self.pub_cmd, 1), (self.pub_est, 0), (self.pub_qcf, 0), (self.pub_diag, 0)],
                                   self._start)
 
-    def _start(self):
-        subscribe_odometry(self, self.on_odometry, self.rate)
-        if self.mode == "realtime":
-            self.started_at = self.wall_sim_s()
-            self.watch_plant_end()
-            self.rt.start()     # start-up heap frozen, collections only in a tick's slack
-            self.create_loop_timer(self.rate, self.rt.wrap(self.on_timer))
-        self.get_logger().info(f"attitude controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}")
+    def start_message(self) -> str:
+        return f"attitude controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}"
 
     # -- setpoint pairing -----------------------------------------------------------------------
     def _sp_stamp(self, msg, topic):
@@ -154,24 +143,12 @@ class AttitudeControllerNode(VtolftNode):
 
     # -- lockstep ---------------------------------------------------------------------------------
     def on_odometry(self, msg):
-        try:
-            t_ns = G.check_stamp(msg.header.stamp)
-            self.check_stamp_not_ahead(t_ns)
-            st = self.state
-            if st is not None and t_ns <= st[0]:
-                raise G.Rejected(f"stamp {t_ns * 1e-9:.6f} s is not newer than the last accepted odometry "
-                                 f"({st[0] * 1e-9:.6f} s): stamps went backwards or repeated")
-            p, v, q, w, renorm = G.check_odometry(msg)
-        except G.Rejected as exc:
-            lock = ("; lockstep: no rotor command for this tick, the loop waits (the plant's stall timeout ends "
-                    "the run)") if self.mode == "lockstep" else ""
-            self.guard.reject("odometry", str(exc), lock)
+        st = self.accept_odometry(msg, "; lockstep: no rotor command for this tick, the loop waits (the plant's "
+                                       "stall timeout ends the run)")
+        if st is None:
             return
-        if renorm:
-            self.guard.renormalised += 1
-        self.state = (t_ns, p, v, q, w)
+        t_ns = st[0]
         if self.mode != "lockstep":
-            self.state_rx = self.wall_sim_s()
             if self.first_state_rx is None:
                 self.first_state_rx = self.state_rx
             return
@@ -197,27 +174,9 @@ class AttitudeControllerNode(VtolftNode):
     def on_timer(self):
         now = self.wall_sim_s()
         t_ns = self.get_clock().now().nanoseconds
-        st = self.state
-        if st is None or now - self.state_rx > self.odometry_timeout:
-            if self.state_rx is None:
-                return   # the plant has not started yet (it waits for every node and the recorder)
-            since = now - self.state_rx
-            if since <= self.odometry_timeout:
-                return
-            if self.plant_ended:
-                return   # the run is over (the plant reported its end): no odometry is expected
-            if not self.odom_stale:
-                self.odom_stale = True
-                self.get_logger().warning(
-                    f"no valid odometry for {since:.2f} s (odometry_timeout {self.odometry_timeout:g} s): not "
-                    "commanding until it returns (the plant holds the last command, then cuts thrust)")
-            if now >= self.next_stale_diag:
-                self.next_stale_diag = now + 1.0
-                self.publish_diagnostics(t_ns, G.WARN, f"odometry stale for {since:.1f} s: not commanding")
+        if not self.odometry_fresh(now, t_ns):
             return
-        if self.odom_stale:
-            self.odom_stale = False
-            self.get_logger().info("odometry is back: commanding again")
+        st = self.state
         sp = self.setpoint
         # before the first setpoint, its age counts from the first odometry (the plant's start), not from
         # when this node's outputs matched: the plant may start well after that (it waits for everyone)
@@ -284,21 +243,9 @@ class AttitudeControllerNode(VtolftNode):
                 self.publish_diagnostics(t_ns)
             self.next_diag_ns = t_ns + 1_000_000_000
 
-    def publish_diagnostics(self, t_ns, level=G.OK, message="running"):
-        vals = self.stats.values()
-        if self.mode == "realtime":
-            vals.update(self.rt.values())
-        vals["controller"] = self.controller_name
-        vals["failsafe"] = self.failsafe[1] if self.failsafe is not None else "off"
-        vals["failsafe_entries"] = self.failsafe_count
-        vals["odometry_stale"] = self.odom_stale
-        level, message = self.guard.diag(vals, level, message)
-        self.pub_diag.publish(C.diagnostics(t_ns, "vtolft/attitude_controller", level, message, vals))
-
-    def on_shutdown(self):
-        vals = self.stats.values()
-        print(f"[attitude_controller] steps={vals['steps']} compute_mean_us={vals['compute_time_mean_us']}",
-              file=sys.stderr, flush=True)
+    def diagnostic_values(self) -> dict:
+        return {"failsafe": self.failsafe[1] if self.failsafe is not None else "off",
+                "failsafe_entries": self.failsafe_count}
 
 
 def main(args=None) -> int:

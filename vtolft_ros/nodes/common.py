@@ -45,7 +45,9 @@ from ..core.scenario import apply_model_error, load_scenario
 from ..errors import ConfigError, VtolftError
 from ..wire import (STAMP, CdrError, parse_joint_state_effort, parse_odometry, parse_quaternion_stamped,
                     parse_vector3_stamped)
+from . import convert as C
 from . import guard as G
+from .realtime import RealtimeLoop, StepTimer  # noqa: F401  (StepTimer: the step statistics, bounded memory)
 
 #: QoS of every loop topic: reliable, volatile, keep all. Lockstep and the bag must lose nothing: a
 #: slow reader (the recorder under load) gets back-pressure instead of overwritten samples.
@@ -340,6 +342,108 @@ class VtolftNode(Node):
             self.params = p
         return p
 
+
+class ControllerNode(VtolftNode):
+    """What the two controller nodes share: the loop at ``rate`` Hz (step statistics, realtime timer), the
+    odometry checks, the realtime odometry staleness, the diagnostics and the shutdown line.
+
+    A subclass sets :attr:`DIAG_NAME` and :attr:`STALE_CONSEQUENCE`, calls :meth:`init_loop`, and
+    defines ``on_odometry``, ``on_timer`` and :meth:`start_message`.
+    """
+
+    #: the node's status name on /diagnostics
+    DIAG_NAME = ""
+    #: what happens while this controller does not command (odometry stale), for the warning
+    STALE_CONSEQUENCE = ""
+
+    def init_loop(self, rate: float):
+        self.rate = rate
+        self.state = None          # (stamp_ns, p, v, q, w) of the latest accepted odometry
+        self.state_rx = None       # wall_sim_s() when it arrived (realtime)
+        self.odom_stale = False
+        self.stats = StepTimer(1.0 / (rate * self.time_scale))
+        self.rt = RealtimeLoop(rate, self.time_scale, self.stats)
+        self.next_diag_ns = 0
+        self.next_stale_diag = 0.0
+
+    def start_message(self) -> str:
+        raise NotImplementedError
+
+    def _start(self):
+        subscribe_odometry(self, self.on_odometry, self.rate)
+        if self.mode == "realtime":
+            self.started_at = self.wall_sim_s()
+            self.watch_plant_end()
+            self.rt.start()     # start-up heap frozen, collections only in a tick's slack
+            self.create_loop_timer(self.rate, self.rt.wrap(self.on_timer))
+        self.get_logger().info(self.start_message())
+
+    def accept_odometry(self, msg, lockstep_note: str):
+        """The odometry checked (stamp valid, not ahead, newer than the last; content): the new
+        :attr:`state`, or None if rejected (counted and warned about; ``lockstep_note`` says what
+        lockstep does then)."""
+        try:
+            t_ns = G.check_stamp(msg.header.stamp)
+            self.check_stamp_not_ahead(t_ns)
+            st = self.state
+            if st is not None and t_ns <= st[0]:
+                raise G.Rejected(f"stamp {t_ns * 1e-9:.6f} s is not newer than the last accepted odometry "
+                                 f"({st[0] * 1e-9:.6f} s): stamps went backwards or repeated")
+            p, v, q, w, renorm = G.check_odometry(msg)
+        except G.Rejected as exc:
+            self.guard.reject("odometry", str(exc), lockstep_note if self.mode == "lockstep" else "")
+            return None
+        if renorm:
+            self.guard.renormalised += 1
+        self.state = (t_ns, p, v, q, w)
+        if self.mode != "lockstep":
+            self.state_rx = self.wall_sim_s()
+        return self.state
+
+    def odometry_fresh(self, now: float, t_ns: int) -> bool:
+        """realtime: whether to command at ``now`` (wall_sim_s). Without valid odometry for
+        ``odometry_timeout`` s (not before the plant starts, nor after it ended the run): warn once and
+        report it on /diagnostics once a second until it returns."""
+        if self.state is None or now - self.state_rx > self.odometry_timeout:
+            if self.state_rx is None:
+                return False   # the plant has not started yet (it waits for every node and the recorder)
+            since = now - self.state_rx
+            if since <= self.odometry_timeout:
+                return False   # starting: the first odometry is on its way
+            if self.plant_ended:
+                return False   # the run is over (the plant reported its end): no odometry is expected
+            if not self.odom_stale:
+                self.odom_stale = True
+                self.get_logger().warning(
+                    f"no valid odometry for {since:.2f} s (odometry_timeout {self.odometry_timeout:g} s): not "
+                    f"commanding until it returns ({self.STALE_CONSEQUENCE})")
+            if now >= self.next_stale_diag:
+                self.next_stale_diag = now + 1.0
+                self.publish_diagnostics(t_ns, G.WARN, f"odometry stale for {since:.1f} s: not commanding")
+            return False
+        if self.odom_stale:
+            self.odom_stale = False
+            self.get_logger().info("odometry is back: commanding again")
+        return True
+
+    def diagnostic_values(self) -> dict:
+        """The subclass's own /diagnostics values (after ``controller``)."""
+        return {}
+
+    def publish_diagnostics(self, t_ns, level=G.OK, message="running"):
+        vals = self.stats.values()
+        if self.mode == "realtime":
+            vals.update(self.rt.values())
+        vals["controller"] = self.controller_name
+        vals.update(self.diagnostic_values())
+        vals["odometry_stale"] = self.odom_stale
+        level, message = self.guard.diag(vals, level, message)
+        self.pub_diag.publish(C.diagnostics(t_ns, self.DIAG_NAME, level, message, vals))
+
+    def on_shutdown(self):
+        vals = self.stats.values()
+        print(f"[{self.kind}] steps={vals['steps']} compute_mean_us={vals['compute_time_mean_us']}",
+              file=sys.stderr, flush=True)
 
 def _plain(value):
     """ROS parameter value -> plain Python (arrays come back as array.array or numpy arrays)."""
@@ -689,9 +793,6 @@ def run_nodes(factories, args=None, *, poll=0.05) -> int:
         except Exception:
             pass
 
-
-#: the step and period statistics live with the realtime timing (bounded memory)
-from .realtime import StepTimer  # noqa: E402,F401
 
 
 # ------------------------------------------------------------------------------------------------

@@ -35,31 +35,26 @@ from ..core.trajectory import make_trajectory
 from .. import wire as O
 from . import convert as C
 from . import guard as G
-from .common import subscribe_odometry, LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher
-from .realtime import RealtimeLoop
+from .common import LOOP_QOS, ControllerNode, run_node, safe_publisher
 from ..core.failsafe import LEVEL
 from ..core.loop_schedule import is_tick
 
 
-class PositionControllerNode(VtolftNode):
+class PositionControllerNode(ControllerNode):
+    DIAG_NAME = "vtolft/position_controller"
+    STALE_CONSEQUENCE = "the attitude controller's failsafe takes over"
+
     def __init__(self, **kw):
         super().__init__("position_controller", **kw)
         self.odometry_timeout = self.declare_options(P.PositionOptions).odometry_timeout
-        self.rate = self.params.position.rate_hz
+        self.init_loop(self.params.position.rate_hz)
         self.traj = make_trajectory(self.scenario.trajectory_spec)
         self.ctrl = make_position_controller(self.controller_name, self.params)
         veh = self.params.vehicle
         self.hover_thrust = veh.mass * veh.gravity
         self.ext_ref = None
         self.ext_ref_stamp = -1
-        self.state = None          # (stamp_ns, p, v) of the latest accepted odometry
-        self.state_rx = None       # wall_sim_s() when it arrived
-        self.stale = False
         self.guard = G.InputGuard(self, ("odometry", "reference_in"))
-        self.timer_stats = StepTimer(1.0 / (self.rate * self.time_scale))
-        self.rt = RealtimeLoop(self.rate, self.time_scale, self.timer_stats)
-        self.next_diag_ns = 0
-        self.next_stale_diag = 0.0
         self.pub_att = safe_publisher(self, QuaternionStamped, "attitude_setpoint", LOOP_QOS)
         self.pub_thr = safe_publisher(self, Vector3Stamped, "thrust_setpoint", LOOP_QOS)
         self.pub_ref = safe_publisher(self, MultiDOFJointTrajectory, "reference", LOOP_QOS)
@@ -69,15 +64,9 @@ class PositionControllerNode(VtolftNode):
         self.when_outputs_matched([(self.pub_att, 1), (self.pub_thr, 1), (self.pub_ref, 0), (self.pub_est, 0),
                                    (self.pub_diag, 0)], self._start)
 
-    def _start(self):
-        subscribe_odometry(self, self.on_odometry, self.rate)
-        if self.mode == "realtime":
-            self.started_at = self.wall_sim_s()
-            self.watch_plant_end()
-            self.rt.start()     # start-up heap frozen, collections only in a tick's slack
-            self.create_loop_timer(self.rate, self.rt.wrap(self.on_timer))
-        self.get_logger().info(f"position controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}, "
-                               f"scenario {self.scenario.name}")
+    def start_message(self) -> str:
+        return (f"position controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}, "
+                f"scenario {self.scenario.name}")
 
     def on_reference(self, msg):
         try:
@@ -93,56 +82,18 @@ class PositionControllerNode(VtolftNode):
         self.ext_ref, self.ext_ref_stamp = ref, s
 
     def on_odometry(self, msg):
-        try:
-            t_ns = G.check_stamp(msg.header.stamp)
-            self.check_stamp_not_ahead(t_ns)
-            st = self.state
-            if st is not None and t_ns <= st[0]:
-                raise G.Rejected(f"stamp {t_ns * 1e-9:.6f} s is not newer than the last accepted odometry "
-                                 f"({st[0] * 1e-9:.6f} s): stamps went backwards or repeated")
-            p, v, _q, _w, renorm = G.check_odometry(msg)
-        except G.Rejected as exc:
-            lock = ""
-            if self.mode == "lockstep":
-                lock = ("; lockstep: no setpoint for this tick, the loop waits for a valid odometry (the plant's "
-                        "stall timeout ends the run)")
-            self.guard.reject("odometry", str(exc), lock)
-            return
-        if renorm:
-            self.guard.renormalised += 1
-        self.state = (t_ns, p, v)
-        if self.mode != "lockstep":
-            self.state_rx = self.wall_sim_s()
-            return
-        if is_tick(t_ns, self.rate):
-            self.compute(t_ns, p, v)
+        st = self.accept_odometry(msg, "; lockstep: no setpoint for this tick, the loop waits for a valid odometry "
+                                       "(the plant's stall timeout ends the run)")
+        if st is not None and self.mode == "lockstep" and is_tick(st[0], self.rate):
+            self.compute(st[0], st[1], st[2])
 
     def on_timer(self):
-        now = self.wall_sim_s()
-        if self.state is None or now - self.state_rx > self.odometry_timeout:
-            if self.state_rx is None:
-                return   # the plant has not started yet (it waits for every node and the recorder)
-            since = now - self.state_rx
-            if since <= self.odometry_timeout:
-                return   # starting: the first odometry is on its way
-            if self.plant_ended:
-                return   # the run is over (the plant reported its end): no odometry is expected
-            if not self.stale:
-                self.stale = True
-                self.get_logger().warning(
-                    f"no valid odometry for {since:.2f} s (odometry_timeout {self.odometry_timeout:g} s): not "
-                    "commanding until it returns (the attitude controller's failsafe takes over)")
-            if now >= self.next_stale_diag:
-                self.next_stale_diag = now + 1.0
-                self.publish_diagnostics(self.get_clock().now().nanoseconds, G.WARN,
-                                         f"odometry stale for {since:.1f} s: not commanding")
+        t_ns = self.get_clock().now().nanoseconds
+        if not self.odometry_fresh(self.wall_sim_s(), t_ns):
             return
-        if self.stale:
-            self.stale = False
-            self.get_logger().info("odometry is back: commanding again")
-        self.timer_stats.mark_period()
+        self.stats.mark_period()
         self.ctrl.set_dt(self.rt.measured_dt())     # the laws take the measured period (sim s)
-        self.compute(self.get_clock().now().nanoseconds, self.state[1], self.state[2])
+        self.compute(t_ns, self.state[1], self.state[2])
 
     def compute(self, t_ns: int, p, v):
         if self.take_pending_params() is not None:
@@ -151,7 +102,7 @@ class PositionControllerNode(VtolftNode):
         ref = self.ext_ref if self.ext_ref is not None else self.traj(t_ns * 1e-9)
         c0 = time.perf_counter()
         out = self.ctrl.step(p, v, ref[0], ref[1], ref[2])
-        self.timer_stats.add(time.perf_counter() - c0)
+        self.stats.add(time.perf_counter() - c0)
         q_c, thrust, _u0, u_hat = out[0], out[1], out[2], out[3]
         if not G.all_finite(q_c, thrust, u_hat):
             self.guard.nonfinite_outputs += 1
@@ -169,20 +120,6 @@ class PositionControllerNode(VtolftNode):
         if t_ns >= self.next_diag_ns:
             self.publish_diagnostics(t_ns)
             self.next_diag_ns = t_ns + 1_000_000_000
-
-    def publish_diagnostics(self, t_ns, level=G.OK, message="running"):
-        vals = self.timer_stats.values()
-        if self.mode == "realtime":
-            vals.update(self.rt.values())
-        vals["controller"] = self.controller_name
-        vals["odometry_stale"] = self.stale
-        level, message = self.guard.diag(vals, level, message)
-        self.pub_diag.publish(C.diagnostics(t_ns, "vtolft/position_controller", level, message, vals))
-
-    def on_shutdown(self):
-        vals = self.timer_stats.values()
-        print(f"[position_controller] steps={vals['steps']} compute_mean_us={vals['compute_time_mean_us']}",
-              file=sys.stderr, flush=True)
 
 
 def main(args=None) -> int:
