@@ -70,11 +70,6 @@ class _Rows:
             a = getattr(self, name)
             setattr(new, name, a[..., idx].copy() if a.ndim > 1 else a[idx].copy())
 
-    def _concat_into(self, new, others):
-        for name in self._fields:
-            arrs = [getattr(o, name) for o in others]
-            setattr(new, name, np.concatenate(arrs, axis=-1) if arrs[0].ndim > 1 else np.concatenate(arrs))
-
 
 # ------------------------------------------------------------------------------------------------
 # trajectory, vectorised (trajectory.py, same operation order)
@@ -961,10 +956,9 @@ class Batch(_Rows):
             return x + (dt / 6.0) * (d1 + 2.0 * (d2 + d3) + d4)
 
     # running ----------------------------------------------------------------------------------
-    def run(self, n_ticks: int, record=None, on_pos_tick=None):
+    def run(self, n_ticks: int, record=None):
         """Advance every row ``n_ticks`` ticks. Rows that crash keep being stepped (their state is frozen in
-        ``end_k``); ``on_pos_tick(batch, t)`` after each position tick's plant step may return a boolean mask of
-        rows to drop (the batch is compacted in place when enough rows are dropped)."""
+        ``end_k``)."""
         for _ in range(n_ticks):
             with np.errstate(all="ignore"):
                 self.tick(record)

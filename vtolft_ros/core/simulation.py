@@ -46,8 +46,6 @@ _NAN4 = (math.nan,) * 4
 POS_SERIES = ("t", "p", "v", "q", "w", "wind", "p0", "p0d", "p0dd", "q_c_raw", "thrust", "u_hat")
 ATT_SERIES = ("t", "p", "v", "q", "w", "q_c", "rotor_cmd", "rotor_thrust", "tau_hat", "dist_force", "dist_torque", "wind",
               "fault_est", "fault_conf")
-#: with sensors on: the measured state the controllers used (and its sample time), at the same ticks
-MEAS_SERIES = ("t_sample", "p_meas", "v_meas", "q_meas", "w_meas")
 
 
 @dataclass

@@ -394,122 +394,17 @@ def _m(run, k):
     return None if run is None or "summary" not in run else run["summary"].get(k)
 
 
-def _better(a, b, name_a, name_b):
-    """(verdict, evidence): a tracks better than b if its SD and RMSE are both lower."""
-    if a is None or b is None or "summary" not in a or "summary" not in b:
-        return "cannot be checked", "a run is missing"
-    if a["summary"]["crashed"]:
-        return "does not hold", f"{name_a} crashed ({a['summary']['crash_reason']})"
-    sa, sb, ra, rb = _m(a, "sd_m"), _m(b, "sd_m"), _m(a, "rmse_m"), _m(b, "rmse_m")
-    if sa is None or sb is None:
-        return "cannot be checked", "no steady-state samples"
-    crashed_b = b["summary"]["crashed"]
-    ev = (f"SD {sa:.4f} vs {sb:.4f} m, RMSE {ra:.4f} vs {rb:.4f} m, |MD| {abs(_m(a, 'md_m')):.4f} vs "
-          f"{abs(_m(b, 'md_m')):.4f} m ({name_a} vs {name_b})" + (f"; {name_b} crashed" if crashed_b else ""))
-    if crashed_b or (sa < sb and ra < rb):
-        return "holds", ev
-    if sa >= sb and ra >= rb:
-        return "does not hold", ev
-    return "does not hold", ev + " (mixed: one metric better, one worse)"
-
-
-def _energy(a, b, name_a, name_b, paper_pct=None):
-    if a is None or b is None or "summary" not in a or "summary" not in b:
-        return "cannot be checked", "a run is missing"
-    if b["summary"]["crashed"] or a["summary"]["crashed"]:
-        return "cannot be checked", "a run crashed, its EC is not comparable"
-    ea, eb = _m(a, "ec_n"), _m(b, "ec_n")
-    d = (ea - eb) / eb
-    ev = f"EC {ea:.4f} vs {eb:.4f} N ({100 * d:+.2f} %, {name_a} vs {name_b})"
-    if paper_pct is not None:
-        ev += f"; paper {paper_pct:+.2f} %"
-    return ("holds" if abs(d) <= ENERGY_TOL else "does not hold"), ev
-
-
-def _loss_at(run, onset):
-    if run is None or "loss" not in run:
-        return None
-    for L in run["loss"]:
-        if abs(L["onset_s"] - onset) < 1e-6:
-            return L
-    return None
-
-
-def _loses(run, onset, name, expect_lost=True):
-    L = _loss_at(run, onset)
-    if L is None:
-        return "cannot be checked", f"{name}: no fault at {onset:g} s in this run"
-    if L["reason"] == "incomplete":
-        return "cannot be checked", (f"{name}: the run ends before {onset:g} s + 10 s (use the full durations, "
-                                     "not --quick)")
-    ev = (f"{name} after the {onset:g} s fault: {L['reason']} (max |e| {_fmt(L['max_error_m'], '.3f')} m, "
-          f"mean |e| over the last 2 s of the window {_fmt(L['tail_mean_m'], '.3f')} m)")
-    ok = L["lost"] == expect_lost
-    return ("holds" if ok else "does not hold"), ev
-
-
-def _verdicts(R):
-    g = lambda k, c: R.get((k, c))  # noqa: E731
-    V = []
-
-    def add(claim, ve):
-        V.append({"claim": claim, "verdict": ve[0], "evidence": ve[1]})
-
-    add("Table 2: the proposed controller tracks better than the observer baseline",
-        _better(g("table2", "proposed"), g("table2", "observer"), "proposed", "observer"))
-    add("Table 2: with similar energy (EC within 5 %)",
-        _energy(g("table2", "proposed"), g("table2", "observer"), "proposed", "observer",
-                100 * (PAPER["table2"]["proposed"]["ec"] / PAPER["table2"]["observer"]["ec"] - 1)))
-    add("Case I: the proposed controller tracks better than the nonsingular (no-estimator) one",
-        _better(g("case1", "proposed"), g("case1", "nonsingular"), "proposed", "nonsingular"))
-    cI = g("case1", "nonsingular")
-    l10, l20 = _loss_at(cI, 10.0), _loss_at(cI, 20.0)
-    if l10 is None and l20 is None:
-        add("Case I: the nonsingular controller loses tracking after the faults",
-            ("cannot be checked", "no nonsingular run"))
-    else:
-        v10, v20 = _loses(cI, 10.0, "nonsingular"), _loses(cI, 20.0, "nonsingular")
-        verdict = "holds" if "holds" in (v10[0], v20[0]) else (
-            "cannot be checked" if "cannot be checked" in (v10[0], v20[0]) else "does not hold")
-        add("Case I: the nonsingular controller loses tracking after the faults", (verdict, v10[1] + "; " + v20[1]))
-    add("Case I: the proposed controller keeps tracking through the Table 3 faults",
-        _combine([_loses(g("case1", "proposed"), 10.0, "proposed", False),
-                  _loses(g("case1", "proposed"), 20.0, "proposed", False)]))
-    add("Case II (Table 4): the proposed controller tracks better than PID",
-        _better(g("case2", "proposed"), g("case2", "pid"), "proposed", "PID"))
-    add("Case II: with similar energy (the paper: +4.16 %; EC within 5 %)",
-        _energy(g("case2", "proposed"), g("case2", "pid"), "proposed", "PID",
-                100 * (PAPER["table4"]["proposed"]["ec"] / PAPER["table4"]["pid"]["ec"] - 1)))
-    add("Case II: PID completes the run without losing tracking (implied by the paper's Table 4)",
-        _loses(g("case2", "pid"), 20.0, "PID", False))
-    for ex, txt in (("case3-ex1", "example 1 (v1 = 35 %)"), ("case3-ex2", "example 2 (v1 = 30 %, v2 = 15 %)")):
-        add(f"Case III {txt}: the proposed controller keeps tracking", _loses(g(ex, "proposed"), 20.0, "proposed",
-                                                                              False))
-        add(f"Case III {txt}: PID loses tracking after the 20 s fault", _loses(g(ex, "pid"), 20.0, "PID", True))
-        add(f"Case III {txt}: the proposed controller tracks better than PID",
-            _better(g(ex, "proposed"), g(ex, "pid"), "proposed", "PID"))
-    add("Section 6.2.3: the proposed controller fails when v1 reaches 45 %",
-        _loses(g("case3-v45", "proposed"), 20.0, "proposed", True))
+def _mt_verdict(R) -> list:
+    """The Section 5 claim (control computation negligible against the loop periods) from the single runs ``R``."""
     mts = [(_m(r, "mt_position_us") or 0.0) + (_m(r, "mt_attitude_us") or 0.0)
            for (k, c), r in R.items() if c in ("proposed",) and r and "summary" in r]
-    if mts:
-        worst = max(mts)
-        add("Section 5: the control computation is negligible against the 200 Hz / 120 Hz loop periods",
-            ("holds" if worst < 0.1 * 5000.0 else "does not hold",
-             f"mean position + attitude step at most {worst:.1f} us here (Python, this machine) vs the 5000 us "
-             "attitude period; the paper's MT (216 us, MATLAB?) is not comparable across hardware"))
-    return V
-
-
-def _combine(vs):
-    verdicts = [v[0] for v in vs]
-    if "does not hold" in verdicts:
-        v = "does not hold"
-    elif "cannot be checked" in verdicts:
-        v = "cannot be checked"
-    else:
-        v = "holds"
-    return v, "; ".join(x[1] for x in vs)
+    if not mts:
+        return []
+    worst = max(mts)
+    return [{"claim": "Section 5: the control computation is negligible against the 200 Hz / 120 Hz loop periods",
+             "verdict": "holds" if worst < 0.1 * 5000.0 else "does not hold",
+             "evidence": f"mean position + attitude step at most {worst:.1f} us here (Python, this machine) vs the "
+                         "5000 us attitude period; the paper's MT (216 us, MATLAB?) is not comparable across hardware"}]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -828,7 +723,7 @@ def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: boo
         F, sections["fault_level"] = section_fault_level(out, n, quick, seeds)
         times["fault level"] = time.perf_counter() - t0
 
-    verdicts = seed_verdicts(S, F) + [v for v in _verdicts(R) if v["claim"].startswith("Section 5: the control")]
+    verdicts = seed_verdicts(S, F) + _mt_verdict(R)
     wall = time.perf_counter() - wall0
     report = write_report(out, R, verdicts, quick, wall, n, figures, sections, times, seeds)
     summary = {f"{k}__{c}": {kk: vv for kk, vv in r.items() if kk not in ("t", "e", "traceback")}

@@ -176,10 +176,6 @@ class LossTracker:
             self._close(open_[complete], self.last_t[open_[complete]])
         return self.reason != 0, self.reason.copy()
 
-    def tail_mean(self):
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return self.tail_sum / self.tail_n
-
 
 def assess_trace(t, e, onset: float, crashed: bool = False, crit: LossCriterion | None = None) -> dict:
     """The criterion on one run's |e| trace (position-tick times ``t``, errors ``e``): the same code as the sweep.
