@@ -42,13 +42,12 @@ from __future__ import annotations
 import argparse
 import os
 import json
-import math
 import signal
 import sys
 import time
 
 from .. import wire as O
-from ..core.loop_schedule import LoopSchedule, is_tick
+from ..core.loop_schedule import LoopSchedule, is_tick, last_tick_stamp
 from ..core.params import Params
 
 PLANT_HZ, POS_HZ, ATT_HZ = 600.0, 120.0, 200.0
@@ -257,8 +256,7 @@ class AttLike(_Base):
 
     def _try(self):
         t_ns, msg = self.pending
-        kpos = math.floor(t_ns * 1e-9 * POS_HZ + 1e-6)
-        need = int(round(kpos * 1e9 / POS_HZ))
+        need = last_tick_stamp(t_ns, POS_HZ)
         sp = self.setpoint
         if sp is None or abs(sp[0] - need) > 1000:
             return

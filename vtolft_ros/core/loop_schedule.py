@@ -149,6 +149,12 @@ def is_tick(t_ns: int, rate_hz: float) -> bool:
     return abs(x - round(x)) * 1e9 / rate_hz < TICK_TOL_NS
 
 
+def last_tick_stamp(t_ns: int, rate_hz: float) -> int:
+    """The stamp (ns) of the latest tick of a loop at ``rate_hz`` at or before ``t_ns``: the position tick whose
+    setpoint (estimate) an attitude tick at ``t_ns`` uses, position before attitude."""
+    return int(round(math.floor(t_ns * 1e-9 * rate_hz + 1e-6) * 1e9 / rate_hz))
+
+
 def next_events(events, i: int, t: float) -> int:
     """Index past the events of the time-sorted list ``events`` [(time_s, value), ...] from ``i`` that are due at
     sim time ``t`` (phase ``events``); the caller applies ``events[i:returned]`` in order."""

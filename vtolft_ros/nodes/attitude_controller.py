@@ -26,7 +26,6 @@ hover thrusts) is published instead, and counted.
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 
@@ -41,7 +40,7 @@ from . import convert as C
 from . import guard as G
 from .common import LOOP_QOS, ControllerNode, run_node, safe_publisher, subscribe_fast
 from ..core.failsafe import LEVEL, failsafe_phase, failsafe_thrust, hover_rotor_thrusts
-from ..core.loop_schedule import is_tick
+from ..core.loop_schedule import is_tick, last_tick_stamp
 
 #: setpoints waiting for their partner (attitude or thrust) are bounded: a publisher of only one
 #: half (or of random stamps) cannot grow memory
@@ -136,11 +135,6 @@ class AttitudeControllerNode(ControllerNode):
             if self.pending is not None:
                 self._try_pending()
 
-    def required_setpoint_stamp(self, t_ns: int) -> int:
-        """Stamp of the latest position tick at or before t_ns."""
-        k = math.floor(t_ns * 1e-9 * self.pos_rate + 1e-6)
-        return int(round(k * 1e9 / self.pos_rate))
-
     # -- lockstep ---------------------------------------------------------------------------------
     def on_odometry(self, msg):
         st = self.accept_odometry(msg, "; lockstep: no rotor command for this tick, the loop waits (the plant's "
@@ -163,7 +157,7 @@ class AttitudeControllerNode(ControllerNode):
 
     def _try_pending(self):
         t_ns, st = self.pending
-        need = self.required_setpoint_stamp(t_ns)
+        need = last_tick_stamp(t_ns, self.pos_rate)
         sp = self.setpoint
         if sp is None or abs(sp[0] - need) > 1000:
             return   # wait for the position controller's output for this tick

@@ -22,7 +22,6 @@ until it listens, as it waits for the recorder).
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 
@@ -33,6 +32,7 @@ from sensor_msgs.msg import JointState
 from ..core import fault_estimator as FE
 from . import convert as C
 from . import guard as G
+from ..core.loop_schedule import last_tick_stamp
 from .common import LOOP_QOS, StepTimer, VtolftNode, run_node, safe_publisher, subscribe_fast, subscribe_odometry
 
 #: ticks waiting for their inputs are bounded (a missing message cannot grow memory): beyond this
@@ -164,10 +164,6 @@ class FaultEstimatorNode(VtolftNode):
         self._drain()
 
     # -- computing, in stamp order ----------------------------------------------------------------------
-    def _required_pos_stamp(self, t_ns):
-        k = math.floor(t_ns * 1e-9 * self.pos_rate + 1e-6)
-        return int(round(k * 1e9 / self.pos_rate))
-
     def _u_hat_at(self, need):
         """The position estimate stamped ``need`` (+-1 us), dropping the older ones (they are not needed again)."""
         uh = self.u_hats
@@ -184,7 +180,7 @@ class FaultEstimatorNode(VtolftNode):
             return None
         if self.mode == "lockstep":
             q = self.odom.get(s)
-            u = self._u_hat_at(self._required_pos_stamp(s))
+            u = self._u_hat_at(last_tick_stamp(s, self.pos_rate))
             if q is None or u is None:
                 return None
             return q, u
