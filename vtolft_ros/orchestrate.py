@@ -23,6 +23,7 @@ and summarised in the result (``inputs_rejected``).
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import logging
@@ -87,6 +88,20 @@ def run_env(domain: int) -> dict:
     env.pop("ROS_LOCALHOST_ONLY", None)
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     return env
+
+
+@contextlib.contextmanager
+def environ_restored(keys):
+    """Give the caller its environment variables ``keys`` back (as they were, or unset) after the block."""
+    saved = {k: os.environ.get(k) for k in keys}
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def node_command(name: str) -> list:
@@ -492,15 +507,10 @@ class Run:
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         # _execute points this process's ROS environment at the run's domain (its own rclpy node needs it):
         # give the caller its environment back (a test process or a study running several Runs)
-        saved_env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH")}
         try:
-            return self._execute(bag, lease.id)
+            with environ_restored(("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH")):
+                return self._execute(bag, lease.id)
         finally:
-            for k, v in saved_env.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
             for s, h in old.items():
                 signal.signal(s, h)
             lease.release()

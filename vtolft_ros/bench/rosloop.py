@@ -19,8 +19,8 @@ import numpy as np
 import yaml
 
 from ..errors import RunError
-from ..orchestrate import (MODULES, NODES, DomainLease, Listener, Proc, Run, node_command, run_env,
-                           write_recorder_params)
+from ..orchestrate import (MODULES, NODES, DomainLease, Listener, Proc, Run, environ_restored, node_command,
+                           run_env, write_recorder_params)
 from ..topics import DEFAULT_NAMESPACE, READY, RECORDER_STATUS
 
 NS = DEFAULT_NAMESPACE
@@ -31,6 +31,17 @@ REALTIME_SCENARIO = "hover"
 def is_interrupt(exc: BaseException) -> bool:
     """vtolft run turns Ctrl-C / SIGTERM into an error of its own: the bench must stop on it, not go on."""
     return type(exc).__name__ == "RunInterrupted" or str(exc).startswith("interrupted")
+
+
+def _attempt(store: dict, key: str, fn, *a, **kw) -> None:
+    """``store[key] = fn(*a, **kw)``, or ``{"error": ...}``: one failing measurement must not lose the others
+    (an interrupt stops the bench)."""
+    try:
+        store[key] = fn(*a, **kw)
+    except Exception as exc:
+        if is_interrupt(exc):
+            raise KeyboardInterrupt from exc
+        store[key] = {"error": f"{type(exc).__name__}: {exc}"}
 
 
 def _py(module: str) -> list:
@@ -236,18 +247,16 @@ def bench_lockstep(work: Path, quick: bool) -> dict:
 
     from .cpu import CpuSampler
 
+    def sampled(fn, *a):
+        with CpuSampler() as cs:
+            r = fn(*a)
+            time.sleep(0.1)
+        if r.get("window"):
+            r["cpu"] = cs.window(*r["window"])
+        return r
+
     def attempt(key, fn, *a):
-        try:
-            with CpuSampler() as cs:
-                out[key] = fn(*a)
-                time.sleep(0.1)
-            w = out[key].get("window")
-            if w:
-                out[key]["cpu"] = cs.window(w[0], w[1], w[2])
-        except Exception as exc:     # one failing measurement must not lose the others
-            if is_interrupt(exc):
-                raise KeyboardInterrupt from exc
-            out[key] = {"error": f"{type(exc).__name__}: {exc}"}
+        _attempt(out, key, sampled, fn, *a)
     attempt("bare", ping_loop, work / "ping_critical", dur, "critical")
     attempt("bare_full", ping_loop, work / "ping_full", dur, "full")
     attempt("bare_recorder", ping_loop, work / "ping_full_rec", dur, "full", True)
@@ -347,17 +356,12 @@ def realtime_run(work: Path, duration: float, env_extra: dict | None = None, tim
     obs = _observer("rt_observer", [f"{NS}/attitude_setpoint:geometry_msgs/msg/QuaternionStamped",
                                     f"{NS}/rotor_thrust_cmd:sensor_msgs/msg/JointState",
                                     f"{NS}/odometry:nav_msgs/msg/Odometry"], obs_file, env, work / "logs")
-    saved = {k: os.environ.get(k) for k in (env_extra or {})}
     try:
-        os.environ.update(env_extra or {})
-        summary = Run(sc, sc.controller, "realtime", work / "run", duration=duration, progress=False,
-                      domain_id=lease.id).execute()
+        with environ_restored(env_extra or {}):
+            os.environ.update(env_extra or {})
+            summary = Run(sc, sc.controller, "realtime", work / "run", duration=duration, progress=False,
+                          domain_id=lease.id).execute()
     finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
         obs.stop(signal.SIGINT, 10.0)
         lease.release()
     diags = load_run(Path(summary["bag"])).diagnostics
@@ -405,12 +409,7 @@ def bench_realtime(work: Path, quick: bool) -> dict:
         "run just after the loop (the floor of this machine now); missed = periods > 1.5 x nominal"]}
 
     def attempt(key, *a, **kw):
-        try:
-            out["runs"][key] = realtime_run(*a, **kw)
-        except Exception as exc:
-            if is_interrupt(exc):
-                raise KeyboardInterrupt from exc
-            out["runs"][key] = {"error": f"{type(exc).__name__}: {exc}"}
+        _attempt(out["runs"], key, realtime_run, *a, **kw)
     attempt("5s", work / "rt5", 5.0, timers_s=3.0 if quick else 5.0)
     if not quick:
         attempt("60s", work / "rt60", 60.0, timers_s=10.0)

@@ -19,17 +19,14 @@ LOOP_MSGS = sum(r for r, _ in _LOOP_RATES.values())   # messages per sim s the l
 
 
 def meta(quick: bool, parts) -> dict:
-    try:
-        from importlib.metadata import version
-        rclpy_v = version("ros-jazzy-rclpy")
-    except Exception:
-        rclpy_v = None
-    if rclpy_v is None:
+    from importlib.metadata import version
+    rclpy_v = "unknown"
+    for dist in ("ros-jazzy-rclpy", "rclpy"):
         try:
-            from importlib.metadata import version
-            rclpy_v = version("rclpy")
+            rclpy_v = version(dist)
+            break
         except Exception:
-            rclpy_v = "unknown"
+            pass
     try:
         load = os.getloadavg()
     except OSError:

@@ -22,7 +22,7 @@ from ..core.batch import Batch, RowSpec
 from ..core.metrics import convergence_time
 from ..core.scenario import load_scenario
 from .presets import seed_variants
-from .sweep import LossCriterion, LossTracker, REASONS, bisect_thresholds
+from .sweep import LossCriterion, LossTracker, REASONS, bisect_thresholds, error_recorder
 
 BASE = "case3-ex1"
 ONSET = 20.0
@@ -66,11 +66,7 @@ class FaultLevel:
         ee = [[] for _ in idx]
         holder = {}
 
-        def rec(batch, t, ref):
-            X = batch.X
-            holder["t"] = t
-            holder["e"] = np.sqrt((X[0] - ref[0][0]) ** 2 + (X[1] - ref[0][1]) ** 2 + (X[2] - ref[0][2]) ** 2)
-
+        rec = error_recorder(holder)
         for _step in range(self.n_window + 1):
             holder.clear()
             alive = b.crashed == 0

@@ -177,6 +177,16 @@ class LossTracker:
         return self.reason != 0, self.reason.copy()
 
 
+def error_recorder(holder: dict):
+    """A batch ``record`` callback keeping the position tick's time and tracking error |p - p0| (m, per row) in
+    ``holder`` ("t", "e")."""
+    def rec(batch, t, ref):
+        X = batch.X
+        holder["t"] = t
+        holder["e"] = np.sqrt((X[0] - ref[0][0]) ** 2 + (X[1] - ref[0][1]) ** 2 + (X[2] - ref[0][2]) ** 2)
+    return rec
+
+
 def assess_trace(t, e, onset: float, crashed: bool = False, crit: LossCriterion | None = None) -> dict:
     """The criterion on one run's |e| trace (position-tick times ``t``, errors ``e``): the same code as the sweep.
 
@@ -424,11 +434,7 @@ class ChunkRunner:
         tr_t = [[] for _ in ks] if traces else None
         tr_e = [[] for _ in ks] if traces else None
 
-        def rec(batch, t, ref):
-            X = batch.X
-            holder["t"] = t
-            holder["e"] = np.sqrt((X[0] - ref[0][0]) ** 2 + (X[1] - ref[0][1]) ** 2 + (X[2] - ref[0][2]) ** 2)
-
+        rec = error_recorder(holder)
         for step in range(self.n_window + 1):
             holder.clear()
             alive = b.crashed == 0          # as simulate(): samples up to and including the crash tick
