@@ -40,7 +40,7 @@ def test_quick_json_controller_and_inprocess_yield_their_keys(tmp_path):
     assert d["n"] > 1000 and 0 < d["median_us"] <= d["p99_us"]
     assert any(row["figure"] == "fault estimator med/p99 us" for row in doc["table"])
     pid = ctl["controllers"]["pid"]
-    assert "skipped" in pid or pid["position"]["median_us"] > 0
+    assert pid["position"]["median_us"] > 0 and pid["attitude"]["median_us"] > 0
     inp = doc["results"]["inprocess"]["scenarios"]
     for name in ("paper-sim", "case2"):
         s = inp[name]
@@ -78,7 +78,8 @@ def _fake_results():
         "controller": {"paper_mt_us": 216.0, "controllers": {
             "proposed": {"position": {"median_us": 2.0, "p99_us": 3.0}, "attitude": {"median_us": 4.0, "p99_us": 9.0},
                          "sum_median_us": 6.0},
-            "pid": {"skipped": "vtolft_ros.core.pid does not exist yet"}}},
+            "pid": {"position": {"median_us": 3.0, "p99_us": 5.0}, "attitude": {"median_us": 5.0, "p99_us": 8.0},
+                    "sum_median_us": 8.0}}},
         "inprocess": {"scenarios": {"case2": {"real_time_factor": 100.0, "bare_loop_real_time_factor": 1e4,
                                               "ratio_to_bare": 0.01}},
                       "breakdown_case2": {"wall_ms_per_sim_s": 10.0, "plant_step_ms_per_sim_s": 5.0,

@@ -315,13 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     # subcommands contributed by other modules: each exposes add_parsers(subparsers)
     import importlib
     for mod in ("vtolft_ros.analysis.cli", "vtolft_ros.studies.cli", "vtolft_ros.bench.cli"):
-        try:
-            m = importlib.import_module(mod)
-        except ModuleNotFoundError as exc:
-            if not mod.startswith(exc.name or "\0"):
-                raise
-            continue
-        m.add_parsers(sub)
+        importlib.import_module(mod).add_parsers(sub)
     return ap
 
 

@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import math
 import os
 import time
@@ -57,10 +55,6 @@ def bench_controllers(quick: bool) -> dict:
     out = {"scenario": SCENARIO, "replay_duration_s": duration, "passes": passes, "paper_mt_us": PAPER_MT_US,
            "timer_overhead_median_us": float(np.median(over)) * 1e-3, "controllers": {}, "notes": []}
     for name in CONTROLLERS:
-        if name == "pid" and importlib.util.find_spec("vtolft_ros.core.pid") is None:
-            out["controllers"][name] = {"skipped": "vtolft_ros.core.pid does not exist yet"}
-            out["notes"].append("pid skipped: vtolft_ros.core.pid does not exist yet")
-            continue
         pos_in, att_in, res = _inputs(sc, name, duration)
         tp, ta = [], []
         for _ in range(passes):

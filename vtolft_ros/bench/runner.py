@@ -138,9 +138,6 @@ def rows(res: dict) -> list:
         else:
             mt = r["paper_mt_us"]
             for name, c in r["controllers"].items():
-                if "skipped" in c:
-                    row("controller", f"{name}", "skipped: " + c["skipped"])
-                    continue
                 p, a = c["position"], c["attitude"]
                 row("controller", f"{name} position med/p99 us", f"{p['median_us']:.1f} / {p['p99_us']:.1f}",
                     f"paper MT {mt:g}", p["median_us"] / mt)

@@ -49,11 +49,8 @@ MODEL_ERROR_KEYS = {"mass": "mass", "inertia": "inertia", "arm_length": "arm_len
 
 def config_dir() -> Path:
     """The package's config directory (source tree, or the installed share/vtolft_ros/config)."""
-    try:
-        from ..resources import config_dir as _cd
-        return Path(_cd())
-    except ImportError:  # pragma: no cover - resources module is part of the package
-        return Path(__file__).resolve().parents[2] / "config"
+    from ..resources import config_dir as _cd
+    return Path(_cd())
 
 
 def _exists(p: Path) -> bool:
