@@ -338,16 +338,17 @@ def _resolve(path: Path) -> tuple[list[Path], dict | None, bool]:
                 raise BagError(f"bag {path}: metadata.yaml lists {r!r} but that file is missing; restore it, or "
                                "delete metadata.yaml to read the .mcap files that are there")
     if not files:
-        files = sorted(path.glob("*.mcap"), key=_split_index)
+        files = sorted(path.glob("*.mcap"), key=split_order)
     if not files:
-        files = sorted(path.glob("*.mcap" + PART_SUFFIX), key=_split_index)
+        files = sorted(path.glob("*.mcap" + PART_SUFFIX), key=split_order)
     if not files:
         raise BagError(f"{path} is not a bag: it contains no .mcap file (nor .mcap.part, nor metadata.yaml "
                        "listing one); give a directory written by the recorder or ros2 bag record -s mcap")
     return files, meta, True
 
 
-def _split_index(p: Path) -> tuple[int, str]:
+def split_order(p: Path) -> tuple[int, str]:
+    """Sort key of a bag's files: the split index N of ``<name>_N.mcap`` (or ``.mcap.part``), then the name."""
     import re
     m = re.search(r"_(\d+)\.mcap(\.part)?$", p.name)
     return (int(m.group(1)) if m else 0, p.name)

@@ -39,7 +39,7 @@ from mcap.writer import CompressionType, Writer as McapWriter
 
 from vtolft_ros import __version__
 from vtolft_ros.bag import msgdefs
-from vtolft_ros.bag.reader import McapScan
+from vtolft_ros.bag.reader import McapScan, split_order
 from vtolft_ros.errors import BagError
 
 __all__ = ["BagWriter", "write_metadata_from_mcap", "qos_profile", "qos_profiles_yaml",
@@ -538,7 +538,7 @@ def write_metadata_from_mcap(bagdir: str | os.PathLike) -> Path:
         if not target.exists():
             _rewrite_part(part, target)
             part.unlink()
-    mcaps = sorted(bag.glob("*.mcap"), key=_split_index)
+    mcaps = sorted(bag.glob("*.mcap"), key=split_order)
     if not mcaps:
         raise BagError(f"{bag} contains no .mcap (or .mcap.part) file; nothing to build metadata.yaml from")
     files: list[dict[str, Any]] = []
@@ -570,8 +570,3 @@ def write_metadata_from_mcap(bagdir: str | os.PathLike) -> Path:
     target = bag / METADATA_FILE
     atomic_write_text(target, dump_metadata_yaml(info))
     return target
-
-
-def _split_index(path: Path) -> tuple[int, str]:
-    m = re.search(r"_(\d+)\.mcap$", path.name)
-    return (int(m.group(1)) if m else 0, path.name)
