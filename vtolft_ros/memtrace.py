@@ -17,7 +17,10 @@
 - with ``VTOLFT_MEMTRACE_TRIM=1``: ``rss_after_trim_kb``, the RSS after ``malloc_trim(0)`` (free memory
   the allocator kept, i.e. fragmentation, is given back; a leak is not),
 
-and dumps a ``tracemalloc`` snapshot (``DIR/<process>-<pid>-<n>.snap``, named in the line) at every sample. Then
+and dumps a ``tracemalloc`` snapshot (``DIR/<process>-<pid>-<n>.snap``, named in the line) at every sample.
+``VTOLFT_MEMTRACE_TRACE=recorder,vtolft`` traces only the processes named (``none``: none); the others
+write the same lines without ``py_traced_kb`` and snapshots (``py_blocks`` still counts their Python
+objects), so a realtime run on a loaded machine keeps up while one process is traced. Then
 
 ``python -m vtolft_ros.memtrace DIR [--since 60]`` prints, per process, the growth of each figure
 from the first sample at or after ``--since`` s to the last one, and the Python allocations that grew
@@ -106,9 +109,9 @@ def process_name() -> str:
 
 
 class Probe:
-    def __init__(self, out: Path, interval: float, frames: int, trim: bool, start_after: float):
+    def __init__(self, out: Path, interval: float, frames: int, trim: bool, start_after: float, trace: bool = True):
         import tracemalloc
-        self.tm = tracemalloc
+        self.tm = tracemalloc if trace else None
         self.out = out
         self.interval = interval
         self.trim = trim
@@ -123,13 +126,14 @@ class Probe:
     def sample(self):
         t = round(time.monotonic() - self.t0, 1)
         row = {"t": t, "pid": os.getpid(), "threads": threading.active_count(), **rss_figures(), **heap_figures()}
-        cur, _peak = self.tm.get_traced_memory()
-        row["py_traced_kb"] = cur // 1024
         row["py_blocks"] = sys.getallocatedblocks()
         self.n = getattr(self, "n", 0) + 1
-        snap = self.out / f"{self.stem}-{self.n:05d}.snap"
-        row["snap"] = snap.name
-        self.tm.take_snapshot().dump(str(snap))
+        if self.tm is not None:
+            cur, _peak = self.tm.get_traced_memory()
+            row["py_traced_kb"] = cur // 1024
+            snap = self.out / f"{self.stem}-{self.n:05d}.snap"
+            row["snap"] = snap.name
+            self.tm.take_snapshot().dump(str(snap))
         if self.trim:
             malloc_trim()
             row["rss_after_trim_kb"] = rss_figures().get("rss_kb")
@@ -141,7 +145,7 @@ class Probe:
         # still alive (the growth itself), and stay small and quick to take
         if self._stop.wait(self.start_after):
             return
-        if not self.tm.is_tracing():
+        if self.tm is not None and not self.tm.is_tracing():
             self.tm.start(self.frames)
         self.sample()
         while not self._stop.wait(self.interval):
@@ -158,10 +162,12 @@ def start_from_env(env=None):
     d = env.get(ENV)
     if not d:
         return None
+    traced = env.get("VTOLFT_MEMTRACE_TRACE")
+    trace = traced is None or process_name() in {w.strip() for w in traced.split(",")}
     try:
         probe = Probe(Path(d), float(env.get("VTOLFT_MEMTRACE_INTERVAL", "30")),
                       int(env.get("VTOLFT_MEMTRACE_FRAMES", "6")), env.get("VTOLFT_MEMTRACE_TRIM") == "1",
-                      float(env.get("VTOLFT_MEMTRACE_START", "45")))
+                      float(env.get("VTOLFT_MEMTRACE_START", "45")), trace=trace)
     except (OSError, ValueError) as exc:
         print(f"[vtolft memtrace] not started: {exc}", file=sys.stderr, flush=True)
         return None
@@ -188,10 +194,10 @@ def report(d: Path, since: float = 60.0, top: int = 12) -> str:
         span = b["t"] - a["t"]
         lines.append(f"== {jl.stem}: {a['t']:.0f} s -> {b['t']:.0f} s ({span:.0f} s)")
         for k in ("rss_kb", "anon_kb", "file_kb", "shmem_kb", "heap_in_use_kb", "heap_free_kb", "heap_mmap_kb",
-                  "py_traced_kb", "rss_after_trim_kb", "threads"):
+                  "py_traced_kb", "rss_after_trim_kb", "py_blocks", "threads"):
             if k in a and k in b and a[k] is not None and b[k] is not None:
                 g = b[k] - a[k]
-                rate = f" ({g / span * 1e3 / 1024:+.2f} kB/s)" if span and k.endswith("_kb") else ""
+                rate = f" ({g / span:+.2f} kB/s)" if span and k.endswith("_kb") else ""
                 lines.append(f"   {k:18s} {a[k]:>8} -> {b[k]:>8}  {g:+8d}{rate}")
         sa = d / a.get("snap", "")
         sb = d / b.get("snap", "")
