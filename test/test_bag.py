@@ -559,47 +559,98 @@ def test_message_writer_bytes_are_exact_cdr(tmp_path_factory, names, pos, vel, e
         assert norm(decoded, type(orig)) == norm(orig, type(orig))
 
 
-def _chunked_bag(path: Path, n_chunks: int, pack: bool = True) -> None:
+_CHUNK_TOPICS = [f"/vtol/t{i}" for i in range(14)]
+_CHUNK_MSG = b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00"
+
+
+def _write_chunks(w: BagWriter, first: int, n_chunks: int) -> None:
     """14 topics (as a recorder of the loop), one chunk per 14 messages (a flush each time)."""
-    w = BagWriter(path, flush_interval_s=None)
-    if not pack:
-        w._chunk_indexes = None  # the plain mcap objects (the test of the packing)
-    topics = [f"/vtol/t{i}" for i in range(14)]
-    for t in topics:
-        w.add_topic(t, "std_msgs/msg/String", "[]")
-    for c in range(n_chunks):
-        for i, t in enumerate(topics):
-            w.write(t, b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", c * 100 + i, c * 100 + i)
+    for c in range(first, first + n_chunks):
+        for i, t in enumerate(_CHUNK_TOPICS):
+            w.write(t, _CHUNK_MSG, c * 100 + i, c * 100 + i)
         w.flush()
+
+
+def _chunk_writer(path: Path) -> BagWriter:
+    w = BagWriter(path, flush_interval_s=None)
+    for t in _CHUNK_TOPICS:
+        w.add_topic(t, "std_msgs/msg/String", "[]")
+    return w
+
+
+def _chunked_bag(path: Path, n_chunks: int, store: bool = True) -> Path:
+    w = _chunk_writer(path)
+    if not store:
+        w._chunk_indexes = None  # mcap's own ChunkIndex objects (the reference for the store)
+    _write_chunks(w, 0, n_chunks)
     w.close()
+    return path / "bag_0.mcap"
 
 
-def test_chunk_indexes_are_kept_packed_and_write_the_same_file(tmp_path):
-    """A long recording grows by its summary's chunk indexes (one per flush_interval): kept as bytes
-    (~0.3 kB) instead of mcap's ChunkIndex objects (~1.5 kB with 14 channels), same file."""
-    import tracemalloc
-
-    _chunked_bag(tmp_path / "a" / "bag", 300, pack=True)
-    _chunked_bag(tmp_path / "b" / "bag", 300, pack=False)
-    assert (tmp_path / "a" / "bag" / "bag_0.mcap").read_bytes() == (tmp_path / "b" / "bag" / "bag_0.mcap").read_bytes()
-    summary = make_reader(open(tmp_path / "a" / "bag" / "bag_0.mcap", "rb")).get_summary()
+def test_chunk_indexes_kept_out_of_memory_write_the_same_file(tmp_path):
+    """The summary's chunk indexes go to an anonymous temporary file as each chunk is written: the file
+    is the same byte for byte as with mcap's in-memory ChunkIndex objects, every chunk indexed, and
+    the bag directory holds nothing else while recording nor after."""
+    a = _chunked_bag(tmp_path / "a" / "bag", 300, store=True)
+    b = _chunked_bag(tmp_path / "b" / "bag", 300, store=False)
+    assert a.read_bytes() == b.read_bytes()
+    summary = make_reader(open(a, "rb")).get_summary()
     assert len(summary.chunk_indexes) == 300
     assert all(len(ci.message_index_offsets) == 14 for ci in summary.chunk_indexes)
+    assert sorted(p.name for p in a.parent.iterdir()) == ["bag_0.mcap", "metadata.yaml"]
 
-    w = BagWriter(tmp_path / "c", flush_interval_s=None)
-    topics = [f"/vtol/t{i}" for i in range(14)]
-    for t in topics:
-        w.add_topic(t, "std_msgs/msg/String", "[]")
-    data = b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00"
+    w = _chunk_writer(tmp_path / "c" / "bag")
+    _write_chunks(w, 0, 200)                    # > BLOCK bytes of records: some are in the file
+    assert sorted(p.name for p in w.path.iterdir()) == ["bag_0.mcap.part"]
+    w.close()
+    assert len(make_reader(open(w.mcap_path, "rb")).get_summary().chunk_indexes) == 200
+
+
+def test_writer_memory_does_not_grow_with_the_chunks_written(tmp_path):
+    """A recorder closes a chunk every flush_interval (0.5 s): 1000 more chunks (~8 min of recording)
+    must not grow the writer's memory (it grew ~0.3 kB per chunk with the indexes kept as bytes,
+    ~1.5 kB with mcap's objects: the recorder's RSS growth in long realtime runs)."""
+    import tracemalloc
+
+    w = _chunk_writer(tmp_path / "bag")
+    _write_chunks(w, 0, 100)     # warm-up: first chunk, first block of the store
     tracemalloc.start()
     try:
         base = tracemalloc.get_traced_memory()[0]
-        for c in range(2000):
-            for i, t in enumerate(topics):
-                w.write(t, data, c * 100 + i, c * 100 + i)
-            w.flush()
-        per_chunk = (tracemalloc.get_traced_memory()[0] - base) / 2000
+        _write_chunks(w, 100, 1000)
+        grown = tracemalloc.get_traced_memory()[0] - base
     finally:
         tracemalloc.stop()
-        w.close()
-    assert per_chunk < 600, f"{per_chunk:.0f} B per chunk"
+    w.close()
+    assert grown < 24_000, f"the writer kept {grown} bytes more after 1000 chunks"
+    summary = make_reader(open(w.mcap_path, "rb")).get_summary()
+    assert len(summary.chunk_indexes) == 1100
+    assert summary.statistics.message_count == 1100 * 14
+
+
+def test_chunk_indexes_stay_in_memory_when_their_file_fails(tmp_path):
+    """A full disk (writes to the index file fail) loses no chunk index: they stay in memory and the
+    summary still indexes every chunk, in order; the file then takes them when it can again."""
+    w = _chunk_writer(tmp_path / "bag")
+    _write_chunks(w, 0, 120)
+    real = w._index_store._file
+    fails = {"on": True}
+
+    class FullDisk:
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+        def write(self, data):
+            if fails["on"]:
+                real.write(bytes(data[:7]))     # a partial write, then ENOSPC
+                raise OSError(28, "No space left on device")
+            return real.write(data)
+
+    w._index_store._file = FullDisk()
+    _write_chunks(w, 120, 150)
+    fails["on"] = False
+    _write_chunks(w, 270, 130)
+    w.close()
+    ref = _chunked_bag(tmp_path / "ref" / "bag", 400, store=False)
+    assert w.mcap_path.read_bytes() == ref.read_bytes()
+

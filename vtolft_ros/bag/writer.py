@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import os
 import re
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -267,18 +268,75 @@ class _Topic:
 _TOPIC_RE = re.compile(r"^/[A-Za-z0-9_~{}/]*$")
 
 
-class _PackedRecord:
-    """An MCAP record serialized once; ``write`` appends the same bytes its source record would."""
+class _ChunkIndexStore:
+    """The summary's chunk index records, serialized as each chunk is written and kept out of memory.
 
-    __slots__ = ("data",)
+    mcap's writer keeps one ``ChunkIndex`` per chunk until :meth:`BagWriter.close` writes the summary,
+    which only calls each one's ``write``. A recorder closes a chunk every ``flush_interval`` (0.5 s),
+    so kept in memory they are what a long recording grows by (~0.3 kB per chunk as bytes, ~1.5 kB as
+    mcap's objects with 14 channels: 0.6-3 kB/s, 2-11 MB an hour). Here the records' bytes go to an
+    anonymous temporary file next to the bag (``O_TMPFILE`` where the OS has it: nothing to see in the
+    directory, nothing left behind by a kill; the ``.part`` file never needed them) in blocks of
+    :attr:`BLOCK` bytes; :meth:`write` gives the summary the same bytes, in order. Without the file (it
+    cannot be created, or a write to it fails, e.g. the disk is full) the records stay in memory:
+    nothing is lost, it only grows.
+    """
 
-    def __init__(self, record: Any) -> None:
+    BLOCK = 16 * 1024
+
+    def __init__(self, directory: Path) -> None:
+        self.count = 0
+        self._buf = bytearray()
+        self._written = 0          # bytes of records in the file (from its start)
+        try:
+            self._file: Any = tempfile.TemporaryFile(dir=directory, prefix=".chunk-indexes-", buffering=0)
+        except OSError:
+            self._file = None
+
+    def add(self, record: Any) -> None:
         builder = RecordBuilder()
         record.write(builder)
-        self.data = builder.end()
+        self._buf += builder.end()
+        self.count += 1
+        if len(self._buf) >= self.BLOCK:
+            self._spill()
+
+    def _spill(self) -> None:
+        if self._file is None or not self._buf:
+            return
+        view = memoryview(self._buf)
+        try:
+            self._file.seek(self._written)
+            done = 0
+            while done < len(view):
+                done += self._file.write(view[done:])
+        except OSError:     # e.g. the disk is full: they stay in memory, the next block tries again
+            return
+        finally:
+            view.release()
+        self._written += len(self._buf)
+        self._buf = bytearray()
 
     def write(self, stream: Any) -> None:
-        stream.write(self.data)
+        """Append every record, in order (what mcap's ``finish`` calls for its chunk-index list)."""
+        if self._file is not None and self._written:
+            self._file.seek(0)
+            left = self._written
+            while left:
+                block = self._file.read(min(left, 1 << 20))
+                if not block:
+                    raise OSError(f"the chunk index file ended {left} bytes early")
+                stream.write(block)
+                left -= len(block)
+        stream.write(bytes(self._buf))
+
+    def close(self) -> None:
+        if self._file is not None:
+            try:
+                self._file.close()
+            except OSError:
+                pass
+            self._file = None
 
 
 class BagWriter:
@@ -324,9 +382,11 @@ class BagWriter:
                                 enable_crcs=True)
         self._mcap.start(profile="ros2", library=LIBRARY)
         self._file.flush()
-        # the summary's chunk indexes, kept until close: packed to their bytes as each chunk is written
+        # the summary's chunk indexes, kept until close: serialized to a temporary file as each chunk is
+        # written; mcap's list then holds only the store, whose write() gives the summary every record
         index = getattr(self._mcap, "_Writer__chunk_indices", None)
         self._chunk_indexes: list | None = index if isinstance(index, list) else None
+        self._index_store = _ChunkIndexStore(self.path) if self._chunk_indexes is not None else None
         self._packed = 0
 
     # -- API ------------------------------------------------------------------------------------------
@@ -429,6 +489,8 @@ class BagWriter:
                 info = self._metadata()
                 self._mcap.add_metadata("rosbag2", {"serialized_metadata": _dump_block(info).rstrip("\n")})
                 self._mcap.finish()
+                if self._index_store is not None:
+                    self._index_store.close()
                 self._file.flush()
                 os.fsync(self._file.fileno())
                 self._file.close()
@@ -469,19 +531,18 @@ class BagWriter:
         self._pack_chunk_indexes()
 
     def _pack_chunk_indexes(self) -> None:
-        """Replace the chunk indexes written since the last call by their serialized records.
+        """Move the chunk indexes mcap added since the last call into the store (see :class:`_ChunkIndexStore`).
 
-        mcap's writer keeps one ``ChunkIndex`` (a dataclass with a dict of per-channel offsets, ~1.5 kB
-        with 14 channels) per chunk until :meth:`close` writes the summary, which only calls each one's
-        ``write``; the record's bytes (~0.3 kB) write the same summary. A recorder closes a chunk every
-        ``flush_interval``, so this is what its memory grows by over a long recording.
+        mcap's list then holds the store alone (``_packed`` = 1), which its ``finish`` writes as the
+        records of every chunk, in order: the same summary, byte for byte.
         """
-        index = self._chunk_indexes
-        if index is None:
+        index, store = self._chunk_indexes, self._index_store
+        if index is None or store is None or len(index) <= self._packed:
             return
-        while self._packed < len(index):
-            index[self._packed] = _PackedRecord(index[self._packed])
-            self._packed += 1
+        for record in index[self._packed:]:
+            store.add(record)
+        index[:] = [store]
+        self._packed = 1
 
     def _metadata(self) -> dict[str, Any]:
         files = [{"path": self.mcap_name, "start_ns": self._start, "end_ns": self._end,
