@@ -654,3 +654,48 @@ def test_chunk_indexes_stay_in_memory_when_their_file_fails(tmp_path):
     ref = _chunked_bag(tmp_path / "ref" / "bag", 400, store=False)
     assert w.mcap_path.read_bytes() == ref.read_bytes()
 
+
+_JITTERED_CHUNKS = r"""
+import random, shutil, sys
+from vtolft_ros import memtrace
+if sys.argv[1] == "fixed" and not memtrace.fixed_mmap_threshold():
+    print("no glibc mallopt")
+    sys.exit(0)
+from vtolft_ros.bag.writer import BagWriter
+w = BagWriter(sys.argv[2], flush_interval_s=None)
+topics = [f"/vtol/t{i}" for i in range(14)]
+for t in topics:
+    w.add_topic(t, "std_msgs/msg/String", "[]")
+rng, data, t = random.Random(1), bytes(4000), 0
+def chunk(n):
+    global t
+    for i in range(n):
+        t += 1000
+        w.write(topics[i % 14], data, t, t)
+    w.flush()
+for _ in range(20):
+    chunk(100)
+before = memtrace.rss_figures()["rss_kb"]
+for i in range(300):     # 0.24-0.4 MB per chunk, now and then 0.9 MB: the traffic of 0.5 s varies
+    chunk(int(100 * rng.uniform(0.6, 1.0) * (2.2 if rng.random() < 0.02 else 1.0)))
+print(memtrace.rss_figures()["rss_kb"] - before)
+w.close()
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's allocator and /proc")
+def test_recorder_allocator_gives_chunk_buffers_back(tmp_path):
+    """The recorder fixes glibc's mmap threshold (memtrace.fixed_mmap_threshold, in recorder.main): chunks
+    of varying size (the messages of one flush_interval) then leave no heap high-water mark behind.
+    Measured here with glibc's dynamic threshold (the script's argument "dynamic"): +2.7 MB of RSS over
+    these 300 chunks, in steps; fixed: +16 kB."""
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-c", _JITTERED_CHUNKS, "fixed", str(tmp_path / "bag")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    if "no glibc mallopt" in out.stdout:
+        pytest.skip("no glibc mallopt")
+    grown_kb = int(out.stdout.split()[-1])
+    # the chunk indexes are in their file: what remains is a few pages of small objects
+    assert grown_kb < 600, f"RSS grew {grown_kb} kB over 300 chunks"

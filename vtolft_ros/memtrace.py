@@ -80,6 +80,28 @@ def malloc_trim() -> bool:
     return bool(fn(0))
 
 
+#: glibc ``mallopt`` parameter number of M_MMAP_THRESHOLD (malloc.h)
+_M_MMAP_THRESHOLD = -3
+
+
+def fixed_mmap_threshold(nbytes: int = 128 * 1024) -> bool:
+    """Serve every ``malloc`` of ``nbytes`` or more by a mapping of its own, unmapped on ``free`` (glibc).
+
+    glibc's threshold (128 kB at start) is dynamic: each freed mapped block raises it to that block's
+    size (up to 32 MB), so after the first one, blocks of that size come from the heap, and the heap
+    keeps the largest set of them ever live. The recorder's MCAP chunk (the messages of one
+    ``flush_interval``, 0.1-1 MB, copied a few times while it is written) varies in size with the
+    traffic: its RSS rose in steps of ~0.4 MB, each a new largest chunk (in-process, 300 chunks of
+    jittered size: +2.7 MB, +16 kB with the threshold fixed; test_bag.py). Setting it explicitly
+    turns the adjustment off. Returns False where there is no glibc ``mallopt``.
+    """
+    fn = getattr(_LIBC, "mallopt", None) if _LIBC is not None else None
+    if fn is None:
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_int]
+    return bool(fn(_M_MMAP_THRESHOLD, int(nbytes)))
+
+
 def rss_figures(pid="self") -> dict:
     """VmRSS and its anonymous / file / shmem parts (kB) from /proc/PID/status; {} if it is gone."""
     keys = {"VmRSS:": "rss_kb", "RssAnon:": "anon_kb", "RssFile:": "file_kb", "RssShmem:": "shmem_kb"}

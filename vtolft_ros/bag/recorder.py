@@ -434,6 +434,11 @@ def main(args: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
 
+    from vtolft_ros.memtrace import fixed_mmap_threshold
+
+    # chunk-sized buffers (0.1-1 MB, a different size every flush) straight from the OS and back: with
+    # glibc's dynamic threshold the heap kept the largest chunk's copies ever made (RSS steps of ~0.4 MB)
+    fixed_mmap_threshold()
     argv = sys.argv if args is None else args
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = Future()
