@@ -22,6 +22,10 @@ A process killed with SIGKILL therefore loses at most the last ~0.5 s of message
 messages at 2000 msg/s, a 1 MiB chunk would be ~1.5 s of the simulator's traffic); everything
 before that is in complete chunks of the ``.part`` file, which :mod:`vtolft_ros.bag.reader` reads
 (``truncated=True``) and :func:`write_metadata_from_mcap` turns back into a normal bag.
+
+Memory stays flat over a long recording: the summary's chunk index records (one per chunk, i.e. per
+``flush_interval``) wait for :meth:`BagWriter.close` in an anonymous temporary file beside the bag
+(:class:`_ChunkIndexStore`), not in memory.
 """
 
 from __future__ import annotations
