@@ -575,3 +575,32 @@ def test_fuzz_bag_reader_truncated_and_corrupted_real_bag(tmp_path, small_bag, d
     if mode in ("truncate", "part") and len(b) < len(small_bag) - 8:   # (only the magic cut: footer intact)
         assert r.truncated
     assert n == r.message_count
+
+
+def test_bag_reader_regressions_found_by_fuzzing(tmp_path, small_bag):
+    """Every one-bit flip in the summary's Statistics and chunk index records (one such flip, in a per-channel
+    count, made the reader report 27 messages and yield 26, without calling the bag truncated) reads the bag
+    with counts equal to the messages it yields, or raises BagError: the summary is trusted only where the
+    message indexes account for every channel's count."""
+    from mcap.opcode import Opcode
+    footer = len(small_bag) - 8 - 29           # the footer record (opcode, length, 20-byte body) before the magic
+    pos = struct.unpack_from("<Q", small_bag, footer + 9)[0]      # summary_start
+    spans = []
+    while pos < footer:
+        op, length = struct.unpack_from("<BQ", small_bag, pos)
+        if op in (Opcode.STATISTICS, Opcode.CHUNK_INDEX) and not any(o == op for o, _ in spans):
+            spans.append((op, range(pos + 9, pos + 9 + length)))
+        pos += 9 + length
+    assert {op for op, _ in spans} == {Opcode.STATISTICS, Opcode.CHUNK_INDEX}
+    f = tmp_path / "bag_0.mcap"
+    for _op, span in spans:
+        for i in span:
+            for bit in (0x01, 0x80):
+                b = bytearray(small_bag)
+                b[i] ^= bit
+                f.write_bytes(bytes(b))
+                try:
+                    r, n = read_all(f)
+                except BagError:
+                    continue
+                assert n == r.message_count, (i, bit, n, r.message_count)

@@ -152,15 +152,21 @@ class McapScan:
             return False
         if stats is None:
             return False
-        # Only trust the chunk indexes if they account for every message (no loose messages).
-        indexed_count = 0
+        # Only trust the summary if the chunk indexes account for every message (no loose messages), channel
+        # by channel: a corrupt count or channel id in the summary then reads the file by scanning, whose
+        # counts are the messages it finds (a message index record: 15 bytes + 16 per message)
+        indexed: dict[int, int] = {}
         for ci in chunk_indexes:
             if stats.message_count and ci.message_index_length == 0:
                 return False
-            offsets = sorted(ci.message_index_offsets.values())
-            bounds = offsets + [ci.chunk_start_offset + ci.chunk_length + ci.message_index_length]
-            indexed_count += sum((b - a - 15) // 16 for a, b in zip(bounds[:-1], bounds[1:]))
-        if indexed_count != stats.message_count:
+            by_offset = sorted(ci.message_index_offsets.items(), key=lambda kv: kv[1])
+            bounds = [off for _cid, off in by_offset] + [ci.chunk_start_offset + ci.chunk_length
+                                                         + ci.message_index_length]
+            for (cid, a), b in zip(by_offset, bounds[1:]):
+                indexed[cid] = indexed.get(cid, 0) + (b - a - 15) // 16
+        counted = {cid: n for cid, n in stats.channel_message_counts.items() if n}
+        if ({cid: n for cid, n in indexed.items() if n} != counted or sum(counted.values()) != stats.message_count
+                or not set(counted) <= set(channels)):
             return False
         self.schemas, self.channels = schemas, channels
         self.channel_counts = {cid: n for cid, n in stats.channel_message_counts.items()}
