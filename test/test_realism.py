@@ -78,6 +78,39 @@ def test_perfect_sensors_equal_sensors_off_bit_for_bit():
     assert np.array_equal(b.pos["p_meas"], b.pos["p"])
 
 
+@pytest.mark.parametrize("sens", [PROFILES["mocap"], dataclasses.replace(PROFILES["onboard"], rate_hz=120.0,
+                                                                         latency_steps=7, seed=4)])
+def test_recorded_measured_series_are_what_the_controllers_got_at_each_tick(sens):
+    """simulate() rebuilds p/v/q/w_meas and t_sample from the sensor model's deliveries: at each recorded tick
+    they equal (bit for bit) the measured state and stamp the loop handed the controllers at that tick, also
+    with samples slower than the loops (ticks that hold a sample) and a latency longer than a sample."""
+    sc = load_scenario("case2").with_sensors(sens)
+    res = simulate(sc, duration=1.5)
+    loop = ClosedLoop(sc)
+    got = {"pos": [], "att": []}
+    while loop.k < len(res.pos["t"]) * 5:
+        loop.tick()
+        for key, due in (("pos", loop.due.position), ("att", loop.due.attitude)):
+            if due:
+                got[key].append((loop.meas_tick * loop.dt, *loop.meas))
+    for key, series in (("pos", res.pos), ("att", res.att)):
+        n = len(series["t"])
+        want = np.asarray(got[key][:n], float)
+        rec = np.column_stack([series["t_sample"], series["p_meas"], series["v_meas"], series["q_meas"],
+                               series["w_meas"]])
+        assert n > 100 and rec.shape == (n, 14) and np.array_equal(rec, want), key
+
+
+def test_float_array_equals_numpy_asarray():
+    from vtolft_ros.core.simulation import _float_array
+    for v in ([], [1.0, -0.0, math.nan], [(1.0, 2.0), (3.0, -0.0)], [(1.0,)], [1, 2.5], [(1, True)],
+              [(np.float64(1.5), 2.0)], [(math.inf, 1e-310, -1e308)]):
+        a, b = _float_array(list(v)), np.asarray(v, float)
+        assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b, equal_nan=True), v
+    with pytest.raises(ValueError):     # ragged rows: numpy's own error, not a silent misalignment
+        _float_array([(1.0, 2.0), (3.0,)])
+
+
 def _rotvec(q):
     q = np.asarray(q)
     s = np.linalg.norm(q[:, 1:], axis=1)

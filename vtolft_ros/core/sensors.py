@@ -144,7 +144,8 @@ _BLOCK = 2048
 
 class SensorModel:
     """The measurement of one run: :meth:`record` at every sample instant (plant ticks k with k % div == 0),
-    :meth:`measured` at the loop ticks."""
+    :meth:`measured` at the loop ticks. With :meth:`keep_history` it also keeps each delivered measurement (the
+    in-process run's recording, :func:`vtolft_ros.core.simulation.simulate`)."""
 
     def __init__(self, params: SensorParams, plant_rate_hz: float):
         self.params = params
@@ -161,6 +162,12 @@ class SensorModel:
         self.buf: deque[tuple[int, tuple, list]] = deque()          # (tick j, true state, noise row) of the samples not yet superseded
         self._last: tuple | None = None
         self._last_out: tuple | None = None
+        #: with keep_history(): per delivered sample, the tick k it was first delivered, its tick j, the measurement
+        self.history: tuple[list, list, list] | None = None
+
+    def keep_history(self):
+        """Keep every delivered measurement in :attr:`history` (memory grows with the run: in-process only)."""
+        self.history = ([], [], [])
 
     def _noise_block(self):
         """Per sample: [dp(3), dv(3), dq(4), dw + bias(3)] for the next _BLOCK samples."""
@@ -185,13 +192,12 @@ class SensorModel:
 
     def record(self, k: int, x):
         """Sample instant ``k`` (a multiple of ``div``; callers check, it is the hot path) with true state ``x``."""
-        rows = self._rows
         i = self._ri
-        if i == len(rows):
-            rows = self._rows = self._noise_block()
+        if i == len(self._rows):
+            self._rows = self._noise_block()
             i = 0
         self._ri = i + 1
-        self.buf.append((k, x, rows[i]))
+        self.buf.append((k, x, self._rows[i]))
 
     def measured(self, k: int):
         """(j, measured state) delivered at tick ``k``: the newest sample with j + D <= k (zero-order hold)."""
@@ -203,19 +209,23 @@ class SensorModel:
         e = buf[0]
         if e is self._last:
             return self._last_out
-        x = e[1]
+        j, x, r = e
         if self.exact:
             m = x
-        else:
-            r = e[2]
-            q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
-            d0, d1, d2, d3 = r[6], r[7], r[8], r[9]
-            m = (x[0] + r[0], x[1] + r[1], x[2] + r[2], x[3] + r[3], x[4] + r[4], x[5] + r[5],
+        else:   # the module docstring's model: p + dp, v + dv, q (x) dq, w + dw + b (unpacked: the hot path)
+            px, py, pz, vx, vy, vz, q0, q1, q2, q3, wx, wy, wz = x
+            ex, ey, ez, eu, ev, ew, d0, d1, d2, d3, ep, eq, er = r
+            m = (px + ex, py + ey, pz + ez, vx + eu, vy + ev, vz + ew,
                  q0 * d0 - q1 * d1 - q2 * d2 - q3 * d3,
                  q0 * d1 + q1 * d0 + q2 * d3 - q3 * d2,
                  q0 * d2 - q1 * d3 + q2 * d0 + q3 * d1,
                  q0 * d3 + q1 * d2 - q2 * d1 + q3 * d0,
-                 x[10] + r[10], x[11] + r[11], x[12] + r[12])
+                 wx + ep, wy + eq, wz + er)
         self._last = e
-        out = self._last_out = (e[0], m)
+        out = self._last_out = (j, m)
+        h = self.history
+        if h is not None:
+            h[0].append(k)
+            h[1].append(j)
+            h[2].append(m)
         return out

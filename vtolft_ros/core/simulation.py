@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from itertools import chain
 
 import numpy as np
 
@@ -212,8 +213,10 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     dur = scenario.duration if duration is None else duration
     n = int(round(dur / loop.dt))
     meas = loop.sensors is not None
-    pos: dict[str, list] = {k: [] for k in POS_SERIES + (("t_sample", "x_meas") if meas else ())}
-    att: dict[str, list] = {k: [] for k in ATT_SERIES + (("t_sample", "x_meas") if meas else ())}
+    if meas and record:     # the measured state of the recorded ticks: from the sensor model's deliveries (_arrays)
+        loop.sensors.keep_history()
+    pos: dict[str, list] = {k: [] for k in POS_SERIES}
+    att: dict[str, list] = {k: [] for k in ATT_SERIES}
     faults = []
     plant = loop.plant
     end_reason = "completed"
@@ -246,9 +249,6 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                 pos["q_c_raw"].append(loop.q_c)
                 pos["thrust"].append(loop.thrust)
                 pos["u_hat"].append(loop.u_hat)
-                if meas:
-                    pos["t_sample"].append(loop.meas_tick * loop.dt)
-                    pos["x_meas"].append(loop.meas)
             if due.attitude:
                 att["t"].append(t)
                 att["p"].append(x[0:3])
@@ -262,9 +262,6 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
                 att["dist_force"].append(plant.disturbance_force)
                 att["dist_torque"].append(plant.disturbance_torque)
                 att["wind"].append(plant.last_wind)
-                if meas:
-                    att["t_sample"].append(loop.meas_tick * loop.dt)
-                    att["x_meas"].append(loop.meas)
                 d = loop.diag_out
                 att["fault_est"].append(d[0] if d is not None else _NAN4)
                 att["fault_conf"].append(d[1] if d is not None else _NAN4)
@@ -274,8 +271,9 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
             end_reason = f"crashed: {plant.crashed}"
             break
     wall = time.perf_counter() - wall0
+    hist = loop.sensors.history if meas and record else None
     res = SimResult(scenario=scenario.name, controller=loop.controller, duration_s=round(loop.k * loop.dt, 9),
-                    pos=_arrays(pos), att=_arrays(att), faults=faults, end_reason=end_reason,
+                    pos=_arrays(pos, hist, loop.dt), att=_arrays(att, hist, loop.dt), faults=faults, end_reason=end_reason,
                     crashed=plant.crashed is not None, crash_reason=plant.crashed,
                     step_time_us={"position": 1e6 * loop.t_pos / max(loop.n_pos, 1),
                                   "attitude": 1e6 * loop.t_att / max(loop.n_att, 1),
@@ -287,12 +285,37 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     return res
 
 
-def _arrays(series: dict) -> dict:
-    """Lists -> float arrays; the measured 13-vectors (recorded whole, cheaper) split into p/v/q/w_meas."""
-    out = {k: np.asarray(v, float) for k, v in series.items() if k != "x_meas"}
-    if "x_meas" in series:
-        x = np.asarray(series["x_meas"], float).reshape(-1, 13)
-        out.update(p_meas=x[:, 0:3], v_meas=x[:, 3:6], q_meas=x[:, 6:10], w_meas=x[:, 10:13])
+def _float_array(v: list) -> np.ndarray:
+    """``np.asarray(v, float)`` for a list of floats or of equal-length tuples of floats, the same values, 2-3x
+    faster (one flat pass of np.fromiter instead of numpy's nested-sequence discovery): at a 10 s run's
+    ~180,000 recorded floats the conversion was a sixth of simulate()'s time. Anything else (ragged rows,
+    nested arrays) takes np.asarray's path."""
+    n = len(v)
+    if n:
+        v0 = v[0]
+        if type(v0) is float:
+            return np.fromiter(v, float, count=n)
+        if isinstance(v0, tuple):
+            w = len(v0)
+            if w and all(len(r) == w for r in v):
+                return np.fromiter(chain.from_iterable(v), float, count=n * w).reshape(n, w)
+    return np.asarray(v, float)
+
+
+def _arrays(series: dict, history: tuple | None = None, dt: float = 0.0) -> dict:
+    """Lists -> float arrays. With sensors, ``history`` is the sensor model's (:meth:`SensorModel.keep_history`:
+    the tick each measurement was first delivered, its sample tick, the measured 13-vector): at each recorded
+    tick k = t / dt (a loop tick, where the controllers took the measurement) the newest one delivered by k is
+    the one they computed on: ``t_sample`` (its sample time j dt, s) and p/v/q/w_meas."""
+    out = {k: _float_array(v) for k, v in series.items()}
+    if history is not None:
+        first, ticks, meas = history
+        n = len(first)
+        k = np.rint(out["t"] / dt).astype(np.intp) if dt > 0 else np.zeros(0, np.intp)
+        i = np.searchsorted(np.fromiter(first, np.intp, count=n), k, side="right") - 1
+        x = _float_array(meas).reshape(-1, 13)[i]
+        out.update(t_sample=np.fromiter(ticks, float, count=n)[i] * dt,
+                   p_meas=x[:, 0:3], v_meas=x[:, 3:6], q_meas=x[:, 6:10], w_meas=x[:, 10:13])
     return out
 
 
