@@ -212,9 +212,9 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     loop = ClosedLoop(scenario, controller, params)
     dur = scenario.duration if duration is None else duration
     n = int(round(dur / loop.dt))
-    meas = loop.sensors is not None
-    if meas and record:     # the measured state of the recorded ticks: from the sensor model's deliveries (_arrays)
-        loop.sensors.keep_history()
+    sens = loop.sensors
+    if sens is not None and record:     # the measured state of the recorded ticks: from its deliveries (_arrays)
+        sens.keep_history()
     pos: dict[str, list] = {k: [] for k in POS_SERIES}
     att: dict[str, list] = {k: [] for k in ATT_SERIES}
     faults = []
@@ -271,7 +271,7 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
             end_reason = f"crashed: {plant.crashed}"
             break
     wall = time.perf_counter() - wall0
-    hist = loop.sensors.history if meas and record else None
+    hist = sens.history if sens is not None and record else None
     res = SimResult(scenario=scenario.name, controller=loop.controller, duration_s=round(loop.k * loop.dt, 9),
                     pos=_arrays(pos, hist, loop.dt), att=_arrays(att, hist, loop.dt), faults=faults, end_reason=end_reason,
                     crashed=plant.crashed is not None, crash_reason=plant.crashed,
