@@ -33,9 +33,11 @@ import difflib
 import signal
 import sys
 import time
+from collections import deque
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -507,7 +509,6 @@ def drain_publishers(node, timeout_s: float, alive=None, abort=None) -> bool:
     acknowledgements would only delay the exit by the whole timeout. ``abort()`` (optional): when it
     turns true (a SIGTERM arrived) the wait ends at once.
     """
-    from rclpy.duration import Duration
     end = time.monotonic() + timeout_s
     ok = True
     for pub in list(node.publishers):
@@ -616,22 +617,17 @@ class LatchedPublisher(SafePublisher):
 
     def __init__(self, node, pub, timeout_s: float, max_pending: int = 64):
         super().__init__(node, pub, timeout_s)
-        from collections import deque
-
-        from rclpy.duration import Duration
-
         self._send = self.publish
         self._pending: deque = deque()
-        self._now = Duration(nanoseconds=0)
+        self._no_wait = Duration(nanoseconds=0)
         self.max_pending = max_pending
         self.held = 0            #: changes that had to wait for an acknowledgement (a lagging reader)
         self.publish = self._publish
 
     def _acked(self, wait_s: float = 0.0) -> bool:
-        from rclpy.duration import Duration
         try:
             return bool(self._pub.wait_for_all_acked(
-                self._now if wait_s <= 0 else Duration(nanoseconds=int(wait_s * 1e9))))
+                self._no_wait if wait_s <= 0 else Duration(nanoseconds=int(wait_s * 1e9))))
         except Exception:   # a publisher that cannot tell: publish (the keep-last-1 behaviour)
             return True
 
