@@ -501,6 +501,11 @@ def process_alive(pid: int) -> bool:
     return not fields or fields[0] not in ("Z", "X")
 
 
+def recorder_pid(node) -> int:
+    """The recorder's process id from ``node``'s ``recorder_pid`` parameter (0: unknown, or no such parameter)."""
+    return int(node.get_parameter("recorder_pid").value) if node.has_parameter("recorder_pid") else 0
+
+
 def drain_publishers(node, timeout_s: float, alive=None, abort=None) -> bool:
     """Wait (bounded) until every reliable reader has acknowledged every sample of ``node``'s publishers.
 
@@ -764,8 +769,7 @@ def run_nodes(factories, args=None, *, poll=0.05) -> int:
             if hasattr(node, "on_shutdown"):
                 node.on_shutdown()
         end = time.monotonic() + DRAIN_TIMEOUT_S
-        rec_pid = int(nodes[0].get_parameter("recorder_pid").value) if nodes and nodes[0].has_parameter(
-            "recorder_pid") else 0
+        rec_pid = recorder_pid(nodes[0]) if nodes else 0
         # ros2 launch sends SIGINT, then SIGTERM (after sigterm_timeout) and SIGKILL: a SIGTERM that
         # arrives while draining ends the drain, so the node still exits cleanly (vtolft run only
         # ever sends SIGINT to its nodes and lets them drain)

@@ -68,7 +68,7 @@ from ..wire import CdrError, parse_reference
 from . import convert as C
 from . import guard as G
 from .common import (DRAIN_TIMEOUT_S, LATCHED_QOS, LOOP_QOS, PublishBlocked, StartupError, VtolftNode, latched_publisher,
-                     process_alive, run_node, safe_publisher, subscribe_fast)
+                     process_alive, recorder_pid, run_node, safe_publisher, subscribe_fast)
 from ..core import params as P
 from rclpy.serialization import deserialize_message
 
@@ -555,7 +555,7 @@ class PlantSimulatorNode(VtolftNode):
 
     def flush_fault_changes(self):
         """Send the fault changes still waiting for a lagging reader (bounded; not for a recorder that is gone)."""
-        rec_pid = int(self.get_parameter("recorder_pid").value) if self.has_parameter("recorder_pid") else 0
+        rec_pid = recorder_pid(self)
         self.pub_fault.flush(DRAIN_TIMEOUT_S, alive=lambda: process_alive(rec_pid))
 
     def end(self, reason: str, code: int = 0):
