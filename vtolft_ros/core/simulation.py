@@ -215,8 +215,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     sens = loop.sensors
     if sens is not None and record:     # the measured state of the recorded ticks: from its deliveries (_arrays)
         sens.keep_history()
-    pos: dict[str, list] = {k: [] for k in POS_SERIES}
-    att: dict[str, list] = {k: [] for k in ATT_SERIES}
+    pos: list[tuple] = []     # one row per position tick, as POS_SERIES
+    att: list[tuple] = []     # one row per attitude tick, as ATT_SERIES
     faults = []
     plant = loop.plant
     end_reason = "completed"
@@ -237,34 +237,13 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
             due = loop.due        # this tick's plan
             if due.position:
                 ref = loop.ref
-                pos["t"].append(t)
-                pos["p"].append(x[0:3])
-                pos["v"].append(x[3:6])
-                pos["q"].append(x[6:10])
-                pos["w"].append(x[10:13])
-                pos["wind"].append(plant.last_wind)
-                pos["p0"].append(ref[0])
-                pos["p0d"].append(ref[1])
-                pos["p0dd"].append(ref[2])
-                pos["q_c_raw"].append(loop.q_c)
-                pos["thrust"].append(loop.thrust)
-                pos["u_hat"].append(loop.u_hat)
+                pos.append((t, x[0:3], x[3:6], x[6:10], x[10:13], plant.last_wind, ref[0], ref[1], ref[2], loop.q_c,
+                            loop.thrust, loop.u_hat))
             if due.attitude:
-                att["t"].append(t)
-                att["p"].append(x[0:3])
-                att["v"].append(x[3:6])
-                att["q"].append(x[6:10])
-                att["w"].append(x[10:13])
-                att["q_c"].append(loop.q_c_f)
-                att["rotor_cmd"].append(loop.rotor_cmd)
-                att["rotor_thrust"].append(plant.thrust_actual)
-                att["tau_hat"].append(loop.tau_hat)
-                att["dist_force"].append(plant.disturbance_force)
-                att["dist_torque"].append(plant.disturbance_torque)
-                att["wind"].append(plant.last_wind)
                 d = loop.diag_out
-                att["fault_est"].append(d[0] if d is not None else _NAN4)
-                att["fault_conf"].append(d[1] if d is not None else _NAN4)
+                att.append((t, x[0:3], x[3:6], x[6:10], x[10:13], loop.q_c_f, loop.rotor_cmd, plant.thrust_actual,
+                            loop.tau_hat, plant.disturbance_force, plant.disturbance_torque, plant.last_wind,
+                            d[0] if d is not None else _NAN4, d[1] if d is not None else _NAN4))
         if progress is not None and k % every == 0:
             progress(t)
         if plant.crashed is not None:
@@ -273,8 +252,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     wall = time.perf_counter() - wall0
     hist = sens.history if sens is not None and record else None
     res = SimResult(scenario=scenario.name, controller=loop.controller, duration_s=round(loop.k * loop.dt, 9),
-                    pos=_arrays(pos, hist, loop.dt), att=_arrays(att, hist, loop.dt), faults=faults, end_reason=end_reason,
-                    crashed=plant.crashed is not None, crash_reason=plant.crashed,
+                    pos=_arrays(POS_SERIES, pos, hist, loop.dt), att=_arrays(ATT_SERIES, att, hist, loop.dt),
+                    faults=faults, end_reason=end_reason, crashed=plant.crashed is not None, crash_reason=plant.crashed,
                     step_time_us={"position": 1e6 * loop.t_pos / max(loop.n_pos, 1),
                                   "attitude": 1e6 * loop.t_att / max(loop.n_att, 1),
                                   "diagnosis": 1e6 * loop.t_diag / max(loop.n_att, 1) if loop.diag else None},
@@ -285,8 +264,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
     return res
 
 
-def _float_array(v: list) -> np.ndarray:
-    """``np.asarray(v, float)`` for a list of floats or of equal-length tuples of floats, the same values, 2-3x
+def _float_array(v) -> np.ndarray:
+    """``np.asarray(v, float)`` for a sequence of floats or of equal-length tuples of floats, the same values, 2-3x
     faster (one flat pass of np.fromiter instead of numpy's nested-sequence discovery): at a 10 s run's
     ~180,000 recorded floats the conversion was a sixth of simulate()'s time. Anything else (ragged rows,
     nested arrays) takes np.asarray's path."""
@@ -302,12 +281,14 @@ def _float_array(v: list) -> np.ndarray:
     return np.asarray(v, float)
 
 
-def _arrays(series: dict, history: tuple | None = None, dt: float = 0.0) -> dict:
-    """Lists -> float arrays. With sensors, ``history`` is the sensor model's (:meth:`SensorModel.keep_history`:
-    the tick each measurement was first delivered, its sample tick, the measured 13-vector): at each recorded
+def _arrays(names: tuple, rows: list, history: tuple | None = None, dt: float = 0.0) -> dict:
+    """Rows of the series ``names`` -> {name: float array}. With sensors, ``history`` is the sensor model's
+    (:meth:`SensorModel.keep_history`: the tick each measurement was first delivered, its sample tick, the
+    measured 13-vector): at each recorded
     tick k = t / dt (a loop tick, where the controllers took the measurement) the newest one delivered by k is
     the one they computed on: ``t_sample`` (its sample time j dt, s) and p/v/q/w_meas."""
-    out = {k: _float_array(v) for k, v in series.items()}
+    columns = zip(*rows) if rows else [[]] * len(names)
+    out = {k: _float_array(v) for k, v in zip(names, columns)}
     if history is not None:
         first, ticks, meas = history
         n = len(first)
