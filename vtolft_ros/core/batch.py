@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from .command_filter import discretise_second_order
+from .controllers import estimator_spec
 from .params import Params
 from .pid import conversion as pid_conversion, lpf_coeff
 from .plant import initial_state
@@ -244,19 +245,15 @@ class _ProposedPos(_Rows):
         z = [ve[i] + k1[i] * pe[i] for i in range(3)]
         nz = 1.0 / np.sqrt(1.0 + z[0] * z[0] + z[1] * z[1] + z[2] * z[2])
         nv = 1.0 / np.sqrt(1.0 + ve[0] * ve[0] + ve[1] * ve[1] + ve[2] * ve[2])
+        u0 = [p0dd[0] - k2[0] * (z[0] * nz + ve[0] * nv),
+              p0dd[1] - k2[1] * (z[1] * nz + ve[1] * nv),
+              g + p0dd[2] - k2[2] * (z[2] * nz + ve[2] * nv)]
         est = self.est
-        if est is not None:
+        if est is not None:       # (11) minus the saturated estimate, in the scalar law's operation order
             uh = est.estimate(ve)
             a, b = self.u_bar, self.du_bar
-            fu = [_smooth_sat(uh[i], a, b) for i in range(3)]
-            u0 = [p0dd[0] - k2[0] * (z[0] * nz + ve[0] * nv) - fu[0],
-                  p0dd[1] - k2[1] * (z[1] * nz + ve[1] * nv) - fu[1],
-                  g + p0dd[2] - k2[2] * (z[2] * nz + ve[2] * nv) - fu[2]]
+            u0 = [u0[i] - _smooth_sat(uh[i], a, b) for i in range(3)]
             est.update(ve, (p0dd[0] - u0[0], p0dd[1] - u0[1], g + p0dd[2] - u0[2]))
-        else:
-            u0 = [p0dd[0] - k2[0] * (z[0] * nz + ve[0] * nv),
-                  p0dd[1] - k2[1] * (z[1] * nz + ve[1] * nv),
-                  g + p0dd[2] - k2[2] * (z[2] * nz + ve[2] * nv)]
         thrust = self.m * np.sqrt(u0[0] * u0[0] + u0[1] * u0[1] + u0[2] * u0[2])
         qc, _ = _extract(*u0)
         return qc, thrust
@@ -342,13 +339,12 @@ class _ProposedAtt(_Rows):
         h = 0.5 * k3
         qr = [g[i] + J[i] * c[i] + h * jq[i] * d[i] for i in range(3)]
         js = [J[i] * s[i] for i in range(3)]
+        tau = [-er[i] - k4 * s[i] - qr[i] for i in range(3)]
         est = self.est
         if est is not None:
             th = est.estimate(js)
-            tau = [-er[i] - k4 * s[i] - qr[i] - th[i] for i in range(3)]
+            tau = [tau[i] - th[i] for i in range(3)]
             est.update(js, [-qr[i] - tau[i] for i in range(3)])
-        else:
-            tau = [-er[i] - k4 * s[i] - qr[i] for i in range(3)]
         _, cmd = _mix(thrust, tau[0], tau[1], tau[2], self.l, self.c, self.fm)
         return cmd
 
@@ -502,24 +498,13 @@ class _PidAtt(_Rows):
 
 
 def _make_controllers(name, params, n):
-    dtp = 1.0 / params.position.rate_hz
-    dta = 1.0 / params.attitude.rate_hz
     if name == "pid":
         return _PidPos(params, n), _PidAtt(params, n)
     if name not in ("proposed", "nonsingular", "observer"):
         raise ConfigError(f"batch: unknown controller {name!r}")
-    if name == "nonsingular" or not params.position.estimator:
-        ep = None
-    elif name == "observer":
-        ep = _EstRows("obs", params.observer.l_p, dtp, n)
-    else:
-        ep = _EstRows("est", params.position.alpha_p, dtp, n)
-    if name == "nonsingular" or not params.attitude.estimator:
-        ea = None
-    elif name == "observer":
-        ea = _EstRows("obs", params.observer.l_a, dta, n)
-    else:
-        ea = _EstRows("est", params.attitude.alpha_a, dta, n)
+    sp, sa = (estimator_spec(name, params, loop) for loop in ("position", "attitude"))
+    ep = _EstRows(sp[0], sp[1], 1.0 / params.position.rate_hz, n) if sp is not None else None
+    ea = _EstRows(sa[0], sa[1], 1.0 / params.attitude.rate_hz, n) if sa is not None else None
     return _ProposedPos(params, ep), _ProposedAtt(params, ea, n)
 
 

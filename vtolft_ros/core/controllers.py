@@ -24,19 +24,30 @@ def _check(name: str):
         raise ConfigError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
 
 
+def estimator_spec(name: str, params: Params, loop: str):
+    """The estimator of ``loop`` ("position" or "attitude") for controller ``name``: ("obs", L 1/s) for the
+    observer baseline, ("est", alpha s) for the dynamics estimator, None for none (nonsingular, pid, or the
+    loop's ``estimator`` switched off). The batched loop (core/batch.py) builds its own from the same choice."""
+    if name in ("nonsingular", "pid") or not getattr(params, loop).estimator:
+        return None
+    if name == "observer":
+        return "obs", params.observer.l_p if loop == "position" else params.observer.l_a
+    return "est", params.position.alpha_p if loop == "position" else params.attitude.alpha_a
+
+
+def _estimator(name: str, params: Params, loop: str, dt: float):
+    spec = estimator_spec(name, params, loop)
+    if spec is None:
+        return None
+    return (DisturbanceObserver3 if spec[0] == "obs" else DynamicsEstimator3)(spec[1], dt)
+
+
 def make_position_controller(name: str, params: Params):
     _check(name)
     dt = 1.0 / params.position.rate_hz
     if name == "pid":
         return PidPositionController(params.vehicle, params.pid, dt)
-    est: DynamicsEstimator3 | DisturbanceObserver3 | None
-    if name == "nonsingular" or not params.position.estimator:
-        est = None
-    elif name == "observer":
-        est = DisturbanceObserver3(params.observer.l_p, dt)
-    else:
-        est = DynamicsEstimator3(params.position.alpha_p, dt)
-    return ProposedPositionController(params.vehicle, params.position, est)
+    return ProposedPositionController(params.vehicle, params.position, _estimator(name, params, "position", dt))
 
 
 def make_attitude_controller(name: str, params: Params):
@@ -44,11 +55,4 @@ def make_attitude_controller(name: str, params: Params):
     dt = 1.0 / params.attitude.rate_hz
     if name == "pid":
         return PidAttitudeController(params.vehicle, params.pid, dt)
-    est: DynamicsEstimator3 | DisturbanceObserver3 | None
-    if name == "nonsingular" or not params.attitude.estimator:
-        est = None
-    elif name == "observer":
-        est = DisturbanceObserver3(params.observer.l_a, dt)
-    else:
-        est = DynamicsEstimator3(params.attitude.alpha_a, dt)
-    return ProposedAttitudeController(params.vehicle, params.attitude, est)
+    return ProposedAttitudeController(params.vehicle, params.attitude, _estimator(name, params, "attitude", dt))
