@@ -63,7 +63,7 @@ from __future__ import annotations
 from math import exp, pi, radians, sqrt, tan
 
 from .attitude_control import AttitudeOutput
-from .mixer import Mixer, thrusts_from_wrench
+from .mixer import saturate, thrusts_from_wrench
 from .position_control import PositionOutput, extract_attitude
 
 
@@ -102,7 +102,6 @@ class PidPositionController:
         self.m = vehicle.mass
         self.g = vehicle.gravity
         acc, _tq, _t_full = conversion(vehicle, gains)
-        self.acc_scale = acc
         self.kp = tuple(gains.pos_p)
         self.kv = tuple(acc * k for k in gains.vel_p)
         self.ki = tuple(acc * k for k in gains.vel_i)
@@ -193,21 +192,19 @@ class PidPositionController:
         else:
             evx, evy = ev[0], ev[1]
         dt = self.dt
-        vi[0] += ki[0] * evx * dt
-        vi[1] += ki[1] * evy * dt
-        vi[2] += ki[2] * evz * dt
-        for i in range(3):
-            if vi[i] > g:
-                vi[i] = g
-            elif vi[i] < -g:
-                vi[i] = -g
+        ix, iy, iz = vi[0] + ki[0] * evx * dt, vi[1] + ki[1] * evy * dt, vi[2] + ki[2] * evz * dt
+        vi[0] = g if ix > g else (-g if ix < -g else ix)
+        vi[1] = g if iy > g else (-g if iy < -g else iy)
+        vi[2] = g if iz > g else (-g if iz < -g else iz)
         thrust = self.m * sqrt(tv[0] * tv[0] + tv[1] * tv[1] + tv[2] * tv[2])
         qc, singular = extract_attitude(tv)
         return PositionOutput((qc, thrust, (tv[0], tv[1], tv[2]), (-vi[0], -vi[1], -vi[2]), singular))
 
 
-# rotor i's unsaturated thrust grows with tau_axis by the sign S[i][axis] (inverse of Remark 1's map)
+# rotor i's unsaturated thrust grows with tau_axis by the sign S[i][axis] (inverse of Remark 1's map); per axis,
+# the (rotor, sign) pairs with a nonzero sign
 _SIGNS = ((0, 1, 1), (-1, 0, -1), (0, -1, 1), (1, 0, -1))
+_AXIS_ROTORS = tuple(tuple((r, s[i]) for r, s in enumerate(_SIGNS) if s[i]) for i in range(3))
 
 
 class PidAttitudeController:
@@ -225,7 +222,6 @@ class PidAttitudeController:
         self.w_max = tuple(radians(x) for x in gains.rate_max_deg)
         self.d_cutoff_hz = gains.rate_d_cutoff_hz
         self.d_beta = lpf_coeff(gains.rate_d_cutoff_hz, dt)
-        self.mixer = Mixer(vehicle.arm_length, vehicle.yaw_moment_coeff, vehicle.rotor_thrust_max)
         self.l, self.c, self.f_max = vehicle.arm_length, vehicle.yaw_moment_coeff, vehicle.rotor_thrust_max
         self.i_factor_rate = radians(400.0)
         self.reset()
@@ -252,11 +248,7 @@ class PidAttitudeController:
             e1, e2, e3 = -e1, -e2, -e3
         ka, wm = self.kp_att, self.w_max
         ws = [2.0 * ka[0] * e1, 2.0 * ka[1] * e2, 2.0 * ka[2] * e3]
-        for i in range(3):
-            if ws[i] > wm[i]:
-                ws[i] = wm[i]
-            elif ws[i] < -wm[i]:
-                ws[i] = -wm[i]
+        ws = [m if x > m else (-m if x < -m else x) for x, m in zip(ws, wm)]
         er = [ws[0] - w[0], ws[1] - w[1], ws[2] - w[2]]
         wd = self.wdot
         if self.w_prev is not None:
@@ -267,32 +259,18 @@ class PidAttitudeController:
         kp, ki, kd, ri, tq = self.kp, self.ki, self.kd, self.rint, self.tq
         u = [kp[i] * er[i] + ri[i] - kd[i] * wd[i] for i in range(3)]
         tau = (tq[0] * u[0], tq[1] * u[1], tq[2] * u[2])
-        f = thrusts_from_wrench(thrust, tau, self.l, self.c)
-        rotor_cmd = self.mixer.mix(thrust, tau)
-        # integrator: i_factor, no growth into mixer saturation, clamp
         fm = self.f_max
+        f = thrusts_from_wrench(thrust, tau, self.l, self.c)
+        rotor_cmd = saturate(f, fm)        # the paper's Mixer (Remark 1)
+        # integrator: i_factor, no growth into mixer saturation, clamp
         dt = self.dt
         for i in range(3):
             e = er[i]
-            pos = neg = False
-            for r in range(4):
-                s = _SIGNS[r][i]
-                if s == 0:
-                    continue
-                if f[r] > fm:
-                    if s > 0:
-                        pos = True
-                    else:
-                        neg = True
-                elif f[r] < 0.0:
-                    if s < 0:
-                        pos = True
-                    else:
-                        neg = True
-            if pos and e > 0.0:
-                e = 0.0
-            if neg and e < 0.0:
-                e = 0.0
+            for r, s in _AXIS_ROTORS[i]:
+                # a rotor above f_max stops e growing in the direction of its sign, one below 0 the other way
+                push = s if f[r] > fm else (-s if f[r] < 0.0 else 0)
+                if push * e > 0.0:
+                    e = 0.0
             fac = e / self.i_factor_rate
             fac = 1.0 - fac * fac
             if fac < 0.0:
