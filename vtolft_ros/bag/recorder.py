@@ -4,30 +4,14 @@
 Run as ``ros2 run vtolft_ros recorder --ros-args -p output:=runs/x/bag`` or
 ``python -m vtolft_ros.bag.recorder --ros-args -p output:=... -p topics:="[/vtol/odometry, /clock]"``.
 
-Parameters:
-
-``output`` (string, required)
-    Bag directory to create (must not exist or be empty).
-``topics`` (string array)
-    Absolute topic names. Default: every topic of :data:`vtolft_ros.topics.ALL_TOPICS` under
-    ``namespace``.
-``types`` (string array, optional)
-    Types parallel to ``topics``; default: the types in :mod:`vtolft_ros.topics` (required for
-    other topics).
-``namespace`` (string, default ``/vtol``)
-    Namespace for the default topic list.
-``qos_depth`` (int, default 0 = keep all)
-    Subscription history (always reliable; volatile except the latched contract topics such as
-    ``fault_active``, which are transient local). Keep-all means a recorder that falls behind
-    (CPU contention) makes DDS hold and resend samples instead of overwriting them, so nothing is lost
-    as long as the publishers' own history holds them; with keep_last N (e.g. 1000) a backlog of more
-    than N samples per topic is silently dropped.
-``foxglove_port`` (int, default 0 = off)
-    Also serve every topic live over the Foxglove WebSocket protocol on 127.0.0.1:PORT (the raw CDR
-    it records, with the bag's ros2msg schemas; ``vtolft run --foxglove``).
-``flush_interval`` (double, default 0.5 s)
-    Longest wall time a received message waits in memory before its chunk is written; bounds what a
-    SIGKILL loses.
+Parameters: :class:`vtolft_ros.core.params.RecorderOptions` (``output`` required; ``topics``, ``types``,
+``namespace``, ``qos_depth``, ``flush_interval``, ``foxglove_port``: units, defaults and ranges there).
+Subscriptions are always reliable; volatile except the latched contract topics such as ``fault_active``,
+which are transient local. Keep-all (``qos_depth`` 0) means a recorder that falls behind (CPU contention)
+makes DDS hold and resend samples instead of overwriting them, so nothing is lost as long as the
+publishers' own history holds them; with keep_last N (e.g. 1000) a backlog of more than N samples per
+topic is silently dropped. ``foxglove_port`` serves every topic live over the Foxglove WebSocket protocol
+on 127.0.0.1 (the raw CDR it records, with the bag's ros2msg schemas; ``vtolft run --foxglove``).
 
 Messages are taken as serialized bytes (``raw=True``, never deserialized). Log (receive) time is the
 node clock: with ``use_sim_time:=true`` that is ``/clock`` time, which is 0 until the first
@@ -211,12 +195,8 @@ class RecorderNode:
                 type_name = rel_types[matches[0]]
             self.topic_types[topic] = type_name
 
-        depth = int(n.get_parameter("qos_depth").value)
-        if depth < 0:
-            raise BagError(f"parameter 'qos_depth' must be >= 0 (0 = keep all), got {depth}")
+        depth = int(n.get_parameter("qos_depth").value)         # (ranges checked above: >= 0, > 0 s)
         flush = float(n.get_parameter("flush_interval").value)
-        if flush <= 0:
-            raise BagError(f"parameter 'flush_interval' must be > 0 s, got {flush}")
         qos = QoSProfile(
             history=HistoryPolicy.KEEP_ALL if depth == 0 else HistoryPolicy.KEEP_LAST,
             depth=max(depth, 1), reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -261,8 +241,6 @@ class RecorderNode:
         The same raw CDR bytes that go into the bag are logged to a channel per topic, with the same
         ``ros2msg`` schema (definition with dependencies) as the bag's: nothing is re-encoded.
         """
-        if not 0 < port < 65536:
-            raise BagError(f"parameter 'foxglove_port' = {port}: must be a TCP port in 1..65535 (0 = no live view)")
         import foxglove
 
         from vtolft_ros.bag.msgdefs import message_definition, normalize_type_name
