@@ -37,6 +37,8 @@ from .pid import conversion as pid_conversion, lpf_coeff
 from .plant import initial_state
 from .envelope import envelope_code
 from .loop_schedule import EVENT_TOL_S, LoopSchedule
+from .mixer import thrusts_from_wrench
+from .quaternion import body_rate_from_quat_rate, quat_mul, rotate_inv
 from .wind import Turbulence
 
 _TRAJ_KINDS = ("circle", "hover", "figure_eight")
@@ -213,11 +215,7 @@ def _extract(u0x, u0y, u0z):
 
 def _mix(thrust, t0, t1, t2, l, c, fm):
     """thrusts_from_wrench + saturate; returns (unsaturated (4,N), saturated (4,N))."""
-    a = 0.5 * (thrust + t2 / c)
-    b = 0.5 * (thrust - t2 / c)
-    ty = t1 / l
-    tx = t0 / l
-    f = np.array([0.5 * (a + ty), 0.5 * (b - tx), 0.5 * (a - ty), 0.5 * (b + tx)])
+    f = np.array(thrusts_from_wrench(thrust, (t0, t1, t2), l, c))
     return f, _clip(f, 0.0, fm)
 
 
@@ -294,12 +292,7 @@ class _ProposedAtt(_Rows):
         q = x / n
         d = xd / n
         r = q[0] * d[0] + q[1] * d[1] + q[2] * d[2] + q[3] * d[3]
-        qd = d - r * q
-        q0, q1, q2, q3 = q
-        d0, d1, d2, d3 = qd
-        wc = (2.0 * (-q1 * d0 + q0 * d1 + q3 * d2 - q2 * d3),
-              2.0 * (-q2 * d0 - q3 * d1 + q0 * d2 + q1 * d3),
-              2.0 * (-q3 * d0 + q2 * d1 - q1 * d2 + q0 * d3))
+        wc = body_rate_from_quat_rate(q, d - r * q)
         (p00, p01), (p10, p11) = self.phi
         g0, g1 = self.gam
         self.fx = p00 * x + p01 * xd + g0 * u
@@ -309,24 +302,12 @@ class _ProposedAtt(_Rows):
     def step(self, q, w, qc_raw, thrust):
         J, jq, k3, k4 = self.J, self.jq, self.k3, self.k4
         qc, wc = self._filter(np.array(qc_raw))
-        a0, a1, a2, a3 = qc[0], -qc[1], -qc[2], -qc[3]
-        b0, b1, b2, b3 = q
-        e0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
-        e1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
-        e2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
-        e3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+        e0, e1, e2, e3 = quat_mul((qc[0], -qc[1], -qc[2], -qc[3]), q)      # (20)
         if self.shortest:
             fl = e0 < 0.0
             e0, e1, e2, e3 = (np.where(fl, -e0, e0), np.where(fl, -e1, e1), np.where(fl, -e2, e2),
                               np.where(fl, -e3, e3))
-        # R~^T w_c = rotate((e0, -e1, -e2, -e3), wc)
-        r0, r1, r2, r3 = e0, -e1, -e2, -e3
-        v0, v1, v2 = wc
-        tx = 2.0 * (r2 * v2 - r3 * v1)
-        ty = 2.0 * (r3 * v0 - r1 * v2)
-        tz = 2.0 * (r1 * v1 - r2 * v0)
-        wcb = (v0 + r0 * tx + (r2 * tz - r3 * ty), v1 + r0 * ty + (r3 * tx - r1 * tz),
-               v2 + r0 * tz + (r1 * ty - r2 * tx))
+        wcb = rotate_inv((e0, e1, e2, e3), wc)                                   # R~^T w_c
         er = (e1, e2, e3)
         we = [w[i] - wcb[i] for i in range(3)]
         s = [we[i] + k3 * er[i] for i in range(3)]
@@ -457,12 +438,7 @@ class _PidAtt(_Rows):
         return [self]
 
     def step(self, q, w, q_c, thrust):
-        a0, a1, a2, a3 = q[0], -q[1], -q[2], -q[3]
-        b0, b1, b2, b3 = q_c
-        e0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
-        e1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
-        e2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
-        e3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+        e0, e1, e2, e3 = quat_mul((q[0], -q[1], -q[2], -q[3]), q_c)
         fl = e0 < 0.0
         e = (np.where(fl, -e1, e1), np.where(fl, -e2, e2), np.where(fl, -e3, e3))
         ka, wm = self.ka, self.w_max
