@@ -65,6 +65,7 @@ from math import exp, pi, radians, sqrt, tan
 from .attitude_control import AttitudeOutput
 from .mixer import saturate, thrusts_from_wrench
 from .position_control import PositionOutput, extract_attitude
+from .quaternion import quat_mul
 
 
 def conversion(vehicle, gains):
@@ -238,12 +239,7 @@ class PidAttitudeController:
 
     def step(self, q, w, q_c, thrust) -> AttitudeOutput:
         # q_e = q^-1 (.) q_c (rotation from the current to the desired attitude), canonical
-        a0, a1, a2, a3 = q[0], -q[1], -q[2], -q[3]
-        b0, b1, b2, b3 = q_c
-        e0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
-        e1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
-        e2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
-        e3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+        e0, e1, e2, e3 = quat_mul((q[0], -q[1], -q[2], -q[3]), q_c)
         if e0 < 0.0:
             e1, e2, e3 = -e1, -e2, -e3
         ka, wm = self.kp_att, self.w_max

@@ -8,9 +8,6 @@
 
 from math import asin, atan2, cos, sin, sqrt
 
-Vec3 = tuple
-Quat = tuple
-
 
 def skew(x):
     """Cross-product matrix x^x (the paper's superscript x / *), as a row tuple of tuples."""
