@@ -202,13 +202,16 @@ class SlackCollector:
             if d > self.auto_pause_max_s:
                 self.auto_pause_max_s = d
 
-    def start(self):
-        """After start-up: freeze the heap, stop automatic collection."""
-        self._manual = True
+    def _collect(self, generation: int = 2):
+        self._manual = True     # not one of gc's own pauses (_on_gc)
         try:
-            gc.collect()
+            gc.collect(generation)
         finally:
             self._manual = False
+
+    def start(self):
+        """After start-up: freeze the heap, stop automatic collection."""
+        self._collect()
         gc.freeze()
         gc.disable()
         self.active = True
@@ -231,12 +234,8 @@ class SlackCollector:
         if n < self.young_threshold or (slack_s < self.min_slack_s and n < 20 * self.young_threshold):
             return False
         full = self.full_every and (self.collections + 1) % self.full_every == 0
-        self._manual = True
         t0 = time.perf_counter()
-        try:
-            gc.collect(2 if full else 0)
-        finally:
-            self._manual = False
+        self._collect(2 if full else 0)
         d = time.perf_counter() - t0
         self.collections += 1
         self.full += bool(full)
