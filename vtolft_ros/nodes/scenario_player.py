@@ -91,27 +91,26 @@ class ScenarioPlayerNode(Node):
         self.get_logger().info(f"scenario {sc.name}: {len(events)} fault/wind events to play")
 
     def poll(self):
-        if not self.ready and self.player.matched(self.readers):
-            self.ready = True
-        if self.ready:
-            self._play()
-            if self.player.next >= len(self.player.events):
-                self._poll.cancel()
+        if self._play() and self.player.next >= len(self.player.events):
+            self._poll.cancel()
 
     def on_clock(self, msg):
         # play what is due at once: in lockstep the plant holds at each scheduled time until it arrives
         self.t = msg.clock.sec + msg.clock.nanosec * 1e-9
+        self._play()
+
+    def _play(self) -> bool:
+        """Play what is due, once both topics have their readers; False while they have not."""
         if not self.ready and self.player.matched(self.readers):
             self.ready = True
-        if self.ready:
-            self._play()
-
-    def _play(self):
+        if not self.ready:
+            return False
         n = self.player.play(self.t)
         if n:
             self.get_logger().debug(f"t = {max(self.t, 0.0):.3f} s: played {n} scheduled input(s)")
             if self.player.next >= len(self.player.events):
                 self.get_logger().info(f"all {len(self.player.events)} scheduled inputs played")
+        return True
 
 
 def main(args=None) -> int:
