@@ -96,12 +96,8 @@ class _TrajRows(_Rows):
         n = len(trajs)
         self.kind = np.array([_TRAJ_KINDS.index(t.kind) for t in trajs], dtype=np.int64)
         self.c = _f([t.c for t in trajs]).T.copy()           # (3, N)
-        self.h = _f([t.h for t in trajs])
-        self.k = _f([t.k for t in trajs])
-        self.r = _f([getattr(t, "r", 0.0) for t in trajs])
-        self.w = _f([getattr(t, "w", 0.0) for t in trajs])
-        self.phi = _f([getattr(t, "phi", 0.0) for t in trajs])
-        self.amp = _f([getattr(t, "a", 0.0) for t in trajs])
+        for name, attr in (("h", "h"), ("k", "k"), ("r", "r"), ("w", "w"), ("phi", "phi"), ("amp", "a")):
+            setattr(self, name, _f([getattr(t, attr, 0.0) for t in trajs]))
         assert self.c.shape == (3, n)
         return self
 
@@ -649,14 +645,9 @@ class Batch(_Rows):
         self._ev_wait = 0
         # turbulence: one exact sequence per distinct parameter set
         n_ticks = int(round(horizon_s / self.dt)) + 2
-        uniq = []
-        ids = []
-        for r in rows:
-            if r.turbulence not in uniq:
-                uniq.append(r.turbulence)
-            ids.append(uniq.index(r.turbulence))
+        uniq = list(dict.fromkeys(r.turbulence for r in rows))
         self.turb = np.stack([turbulence_sequence(tp, self.dt, n_ticks) for tp in uniq])   # (U, T, 3)
-        self.turb_id = np.array(ids, dtype=np.int64)
+        self.turb_id = np.array([uniq.index(r.turbulence) for r in rows], dtype=np.int64)
         self.ids = np.arange(n)
         self.tags = [r.tag for r in rows]
         self.end_k = np.full(n, -1, dtype=np.int64)     # tick count at which a row ended (crash), -1 = running
@@ -979,10 +970,7 @@ def simulate_batch(scenarios, controller=None, params=None, duration=None, row_g
     out = []
     for i in range(b.n):
         end = b.end_k[i]
-        if end >= 0:
-            m = T[:, i] < end * b.dt - 1e-12
-        else:
-            m = np.ones(len(T), dtype=bool)
+        m = T[:, i] < end * b.dt - 1e-12 if end >= 0 else np.ones(len(T), dtype=bool)
         out.append({"t": T[m, i], "p": P[m, :, i], "p0": P0[m, :, i], "crashed": bool(b.crashed[i]),
                     "crash_code": int(b.crashed[i]),
                     "end_time": (end if end >= 0 else n_ticks) * b.dt,
