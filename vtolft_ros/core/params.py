@@ -729,12 +729,12 @@ def check_conditions(params: Params, a0_bar: float, controller: str = "proposed"
     v, p = params.vehicle, params.position
     g = v.gravity
     out = []
+    if a0_bar >= g:
+        out.append(f"Assumption 1: sup|p0''| = {a0_bar:.3f} m/s^2 must be < g = {g}")
     if controller == "pid":
         bound = (g - a0_bar - p.u_bar - p.delta_u_bar) / 2
         details: dict = {"prop1_bound": bound, "loop": "pid: not analysed (PX4-style cascade; only Assumption 1 "
                                                          "is checked)"}
-        if a0_bar >= g:
-            out.append(f"Assumption 1: sup|p0''| = {a0_bar:.3f} m/s^2 must be < g = {g}")
         return ConditionReport(a0_bar, bound, out, details)
     lut = loop_under_test(params, controller)
     est_p = lut["estimator_p"]
@@ -744,8 +744,6 @@ def check_conditions(params: Params, a0_bar: float, controller: str = "proposed"
     for loop, e, tau in (("position", est_p, lut["tau_p"]), ("attitude", lut["estimator_a"], lut["tau_a"])):
         what.append(f"{loop}: " + (f"estimator time constant {tau:.4g} s" if e else "no estimator"))
     details["loop"] = f"{controller}: " + ", ".join(what)
-    if a0_bar >= g:
-        out.append(f"Assumption 1: sup|p0''| = {a0_bar:.3f} m/s^2 must be < g = {g}")
     if est_p and p.u_bar >= g - a0_bar:
         out.append(f"Assumption 2: position.u_bar = {p.u_bar} must be < g - a0_bar = {g - a0_bar:.3f} m/s^2")
     if p.k2[2] >= bound:
@@ -753,14 +751,11 @@ def check_conditions(params: Params, a0_bar: float, controller: str = "proposed"
                 else f"(g - a0_bar)/2 = ({g} - {a0_bar:.3f})/2 (no estimator)")
         out.append(f"Proposition 1: position.k2[2] (kappa_2z) = {p.k2[2]} must be < {expl} = {bound:.3f} "
                    "(non-singular extraction)")
-    for i, roots in enumerate(hurwitz_attitude_roots(params)):
-        if any(not r.real < 0 for r in roots):   # (NaN roots of absurd values fail too)
-            out.append(f"Hurwitz (43), axis {'xyz'[i]}: roots {roots} not in the open left half-plane "
-                       "(attitude.k3, attitude.k4)")
-    for i, roots in enumerate(hurwitz_position_roots(params)):
-        if any(not r.real < 0 for r in roots):   # (NaN roots of absurd values fail too)
-            out.append(f"Hurwitz (45), axis {'xyz'[i]}: roots {roots} not in the open left half-plane "
-                       "(position.k1, position.k2)")
+    for eq, roots_xyz, gains in (("43", hurwitz_attitude_roots(params), "attitude.k3, attitude.k4"),
+                                 ("45", hurwitz_position_roots(params), "position.k1, position.k2")):
+        for i, roots in enumerate(roots_xyz):
+            if any(not r.real < 0 for r in roots):   # (NaN roots of absurd values fail too)
+                out.append(f"Hurwitz ({eq}), axis {'xyz'[i]}: roots {roots} not in the open left half-plane ({gains})")
     gains_p = "position.k1, position.k2" + (", observer.l_p" if controller == "observer" and est_p else
                                              ", position.alpha_p" if est_p else "")
     for i in range(3):
