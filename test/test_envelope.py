@@ -13,7 +13,6 @@ from vtolft_ros.core import envelope as E
 from vtolft_ros.core.batch import simulate_batch
 from vtolft_ros.core.scenario import scenario_from_dict
 from vtolft_ros.core.simulation import simulate
-from vtolft_ros.errors import ConfigError
 
 
 def _sinking(plant_rate, v=0.55, t_fault=4.0, duration=8.0, crash_speed=5.0):
@@ -66,13 +65,6 @@ def test_ground_impact_ends_the_run_at_the_plant_step():
     b = simulate_batch([sc])[0]
     assert b["crash_code"] == E.GROUND_IMPACT and b["end_time"] == pytest.approx(r.duration_s, abs=1e-9)
     assert r.pos["t"][-1] < r.duration_s
-
-
-def test_check_period_is_derived_from_the_rates():
-    assert E.check_period_ticks(600.0, 120.0) == 5
-    assert E.check_period_ticks(3000.0, 120.0) == 25
-    with pytest.raises(ConfigError):
-        E.check_period_ticks(600.0, 130.0)
 
 
 def _q(tilt):

@@ -4,8 +4,8 @@
 ONE implementation for every loop (vtolft_ros.core.simulation, vtolft_ros.core.batch, the
 plant_simulator node, the benchmarks). The plant itself ends a run at the step where it happens on
 a ground impact faster than ``plant.crash_speed`` or a non-finite state (vtolft_ros.core.plant).
-Beyond that, at EVERY position tick (period :func:`check_period_ticks` plant steps, derived from
-``plant.rate_hz`` / ``position.rate_hz``), the state at that tick is checked against the reference
+Beyond that, at EVERY position tick (every ``plant.rate_hz`` / ``position.rate_hz`` plant steps:
+:func:`vtolft_ros.core.loop_schedule.loop_divisors`), the state at that tick is checked against the reference
 the position controller uses at that tick:
 
 - diverged: |p - p0| > :data:`DIVERGENCE_M`;
@@ -22,8 +22,6 @@ The check is written once over numpy arrays: a scalar loop passes one vehicle, t
 
 from __future__ import annotations
 
-from ..errors import ConfigError
-
 DIVERGENCE_M = 50.0       #: |p - p0| beyond which a run is ended as diverged (m)
 TOUCHDOWN_REF_Z = 0.3     #: back on the ground while the reference is above this height (m) = crash
 
@@ -31,14 +29,6 @@ TOUCHDOWN_REF_Z = 0.3     #: back on the ground while the reference is above thi
 OK, GROUND_IMPACT, NON_FINITE, DIVERGED, FLIPPED, TOUCHDOWN = 0, 1, 2, 3, 4, 5
 CODE_NAMES = {GROUND_IMPACT: "ground impact", NON_FINITE: "non-finite state", DIVERGED: "diverged",
               FLIPPED: "flipped", TOUCHDOWN: "unplanned touchdown"}
-
-
-def check_period_ticks(plant_rate_hz: float, position_rate_hz: float) -> int:
-    """Plant steps between two envelope checks: one position period (the rates must divide)."""
-    d = plant_rate_hz / position_rate_hz
-    if not (d >= 1 - 1e-9 and abs(d - round(d)) <= 1e-9):
-        raise ConfigError(f"position.rate_hz = {position_rate_hz} Hz must divide plant.rate_hz = {plant_rate_hz} Hz")
-    return int(round(d))
 
 
 def envelope_code(p, p0, q, airborne, ever_airborne):
