@@ -472,14 +472,12 @@ class Stopper:
 
     def __init__(self):
         self.stop = False
-        self.signal = None
         self.terms = 0        # SIGTERMs: one during the drain (ros2 launch escalating SIGINT -> SIGTERM) cuts it short
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, self._handler)
 
     def _handler(self, signum, frame):
         self.stop = True
-        self.signal = signum
         if signum == signal.SIGTERM:
             self.terms += 1
 
