@@ -627,9 +627,7 @@ class Batch(_Rows):
         self.motor = np.zeros((4, n))
         self.airborne = self.X[2] > 0.05
         self.ever_airborne = self.airborne.copy()
-        # crash codes of vtolft_ros.core.envelope: 0 = no; 1 ground impact; 2 non-finite; 3 diverged; 4 flipped;
-        # 5 unplanned touchdown
-        self.crashed = np.zeros(n, dtype=np.int64)
+        self.crashed = np.zeros(n, dtype=np.int64)      # crash codes of vtolft_ros.core.envelope (OK ... TOUCHDOWN)
         self.k = np.zeros(n, dtype=np.int64)
         self.qc = np.zeros((4, n))
         self.qc[0] = 1.0
