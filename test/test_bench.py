@@ -9,7 +9,7 @@ import pytest
 
 from vtolft_ros.bench import PARTS, TARGETS
 from vtolft_ros.bench.cli import parse_parts
-from vtolft_ros.bench.runner import markdown, render, rows
+from vtolft_ros.bench.runner import render, rows
 from vtolft_ros.errors import ConfigError
 
 PY = sys.executable
@@ -118,8 +118,6 @@ def test_table_renders_every_part_from_a_results_document():
                     "python": "3", "rclpy": "7"}, "table": table, "wall_s": {"total": 1.0}}
     text = render(doc)
     assert "loop executable RTF" in text and "bare ping 6.50x" in text
-    md = markdown(doc)
-    assert md.splitlines()[0].startswith("| part | figure |") and len(md.splitlines()) == len(table) + 2
 
 
 @pytest.mark.slow
@@ -133,8 +131,8 @@ def test_bare_ping_loop_runs(tmp_path):
 def test_lockstep_without_the_recorder_runs_the_loop_executable_through_the_run_orchestrator(tmp_path):
     """The bench's no-recorder lockstep figure comes from orchestrate.Run and the `loop` executable users
     run (no second orchestrator): the run completes from the plant's status report, and writes no bag."""
-    from vtolft_ros.bench.rosloop import lockstep_no_recorder
-    r = lockstep_no_recorder(tmp_path, 1.0, composed=True)
+    from vtolft_ros.bench.rosloop import lockstep_run
+    r = lockstep_run(tmp_path, 1.0, record=False)
     assert r["end_reason"] == "completed" and r["duration_s"] == pytest.approx(1.0), r
     assert r["composed"] is True and r["recorder"] is False and r["real_time_factor"] > 0
     assert not (tmp_path / "run" / "bag").exists()

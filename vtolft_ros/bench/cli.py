@@ -42,15 +42,10 @@ def parse_parts(spec: str | None) -> list:
 
 def command_line(args) -> str:
     """The vtolft command that reproduces these results."""
-    words = ["vtolft", "bench"]
-    if args.quick:
-        words.append("--quick")
-    if args.json:
-        words.append("--json")
-    if args.only:
-        words += ["--only", args.only]
-    if args.out:
-        words += ["--out", args.out]
+    words = ["vtolft", "bench"] + ["--quick"] * args.quick + ["--json"] * args.json
+    for flag, value in (("--only", args.only), ("--out", args.out)):
+        if value:
+            words += [flag, value]
     return " ".join(words)
 
 

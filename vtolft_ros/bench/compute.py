@@ -38,38 +38,31 @@ def _inputs(sc, controller, duration):
     return pos, att, res
 
 
+def _time_steps(step, inputs, into: list) -> None:
+    """Call ``step(*args)`` for every ``args`` of ``inputs``, appending each call's time (ns) to ``into``."""
+    pc = time.perf_counter_ns
+    for args in inputs:
+        c0 = pc()
+        step(*args)
+        into.append(pc() - c0)
+
+
 def bench_controllers(quick: bool) -> dict:
     """Per controller: position and attitude step time, median and p99 over replayed closed-loop inputs."""
     from ..core.controllers import make_attitude_controller, make_position_controller
     from ..core.params import CONTROLLERS
     sc = load_scenario(SCENARIO)
     duration, passes = (8.0, 2) if quick else (25.0, 5)
-    pc = time.perf_counter_ns
-    # the cost of the timing itself (two clock reads around an empty call of the same arity)
-    nop = lambda *a: None
-    over = []
-    for _ in range(5000):
-        c0 = pc()
-        nop(1, 2, 3, 4, 5)
-        over.append(pc() - c0)
+    over = []      # the cost of the timing itself (two clock reads around an empty call of the same arity)
+    _time_steps(lambda *a: None, [(1, 2, 3, 4, 5)] * 5000, over)
     out = {"scenario": SCENARIO, "replay_duration_s": duration, "passes": passes, "paper_mt_us": PAPER_MT_US,
            "timer_overhead_median_us": float(np.median(over)) * 1e-3, "controllers": {}, "notes": []}
     for name in CONTROLLERS:
         pos_in, att_in, res = _inputs(sc, name, duration)
         tp, ta = [], []
         for _ in range(passes):
-            ctrl = make_position_controller(name, sc.params)
-            step = ctrl.step
-            for args in pos_in:
-                c0 = pc()
-                step(*args)
-                tp.append(pc() - c0)
-            ctrl = make_attitude_controller(name, sc.params)
-            step = ctrl.step
-            for args in att_in:
-                c0 = pc()
-                step(*args)
-                ta.append(pc() - c0)
+            _time_steps(make_position_controller(name, sc.params).step, pos_in, tp)
+            _time_steps(make_attitude_controller(name, sc.params).step, att_in, ta)
         sp, sa = _stats_us(tp), _stats_us(ta)
         out["controllers"][name] = {"position": sp, "attitude": sa,
                                     "sum_median_us": sp["median_us"] + sa["median_us"],
@@ -87,14 +80,9 @@ def _bench_diagnosis(sc, res, passes: int) -> dict:
     j = np.searchsorted(P["t"], A["t"] + 1e-9, side="right") - 1
     ins = [(float(A["t"][i]), tup(A["rotor_cmd"][i]), tup(A["tau_hat"][i]), tup(P["u_hat"][j[i]]), tup(A["q"][i]))
            for i in range(len(A["t"]))]
-    pc = time.perf_counter_ns
     ts = []
     for _ in range(passes):
-        step = make_fault_estimator("proposed", sc.params).step
-        for args in ins:
-            c0 = pc()
-            step(*args)
-            ts.append(pc() - c0)
+        _time_steps(make_fault_estimator("proposed", sc.params).step, ins, ts)
     return _stats_us(ts)
 
 

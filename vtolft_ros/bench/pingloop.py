@@ -54,37 +54,38 @@ PLANT_HZ, POS_HZ, ATT_HZ = 600.0, 120.0, 200.0
 
 
 class _Base:
-    def __init__(self, name, ns):
-        import rclpy
+    def __init__(self, name, ns, full=False):
         from rclpy.node import Node
-        self.rclpy = rclpy
-        self.node = Node(name, namespace=ns, enable_rosout=False, start_parameter_services=False)
+        from ..nodes import convert as C
         from ..nodes.common import LOOP_QOS
-        self.qos = LOOP_QOS
+        self.node = Node(name, namespace=ns, enable_rosout=False, start_parameter_services=False)
+        self.C, self.qos, self.full = C, LOOP_QOS, full
+        self.future = None      # main's: done when the role has finished
 
-    def when_matched(self, pubs, start, extra_check=None):
+    def odometry_when_matched(self, pubs, rate):
+        """Subscribe :meth:`on_odom` to the odometry ticks at ``rate`` (the nodes' lockstep reader) once every
+        publisher of ``pubs`` is matched (the nodes' start handshake)."""
         from rclpy.clock import Clock, ClockType
+        from ..nodes.common import subscribe_odometry
         state = {}
 
         def poll():
-            if all(p.get_subscription_count() >= 1 for p in pubs) and (extra_check is None or extra_check()):
+            if all(p.get_subscription_count() >= 1 for p in pubs):
                 state["t"].cancel()
-                start()
+                self.node.mode = "lockstep"
+                subscribe_odometry(self.node, self.on_odom, rate, self.qos)
         state["t"] = self.node.create_timer(0.02, poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 class PlantLike(_Base):
     def __init__(self, ns, duration, full, clock_div=15, subscribers=2):
-        super().__init__("bench_plant", ns)
+        super().__init__("bench_plant", ns, full)
         self.subscribers = int(subscribers)
         from geometry_msgs.msg import Vector3Stamped
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock as ClockMsg
         from sensor_msgs.msg import JointState
-        from ..nodes import convert as C
-        self.C, self.ClockMsg = C, ClockMsg
         n = self.node
-        self.full = full
         self.pub_clock = n.create_publisher(ClockMsg, "/clock", self.qos)
         self.pub_odom = n.create_publisher(Odometry, "odometry", self.qos)
         if full:
@@ -103,7 +104,6 @@ class PlantLike(_Base):
         self.deferred = []
         self.x = (0.1, 0.2, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.t0 = self.t1 = None
-        self.future = None
         self.started = False
         self.discovered = None
         from rclpy.clock import Clock, ClockType
@@ -170,25 +170,17 @@ class PlantLike(_Base):
 
 class PosLike(_Base):
     def __init__(self, ns, full):
-        super().__init__("bench_position", ns)
+        super().__init__("bench_position", ns, full)
         from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
         from trajectory_msgs.msg import MultiDOFJointTrajectory
-        from ..nodes import convert as C
-        self.C = C
         n = self.node
-        self.full = full
         self.pub_att = n.create_publisher(QuaternionStamped, "attitude_setpoint", self.qos)
         self.pub_thr = n.create_publisher(Vector3Stamped, "thrust_setpoint", self.qos)
         if full:
             self.pub_ref = n.create_publisher(MultiDOFJointTrajectory, "reference", self.qos)
             self.pub_est = n.create_publisher(Vector3Stamped, "position_controller/estimate", self.qos)
-        self.when_matched([self.pub_att, self.pub_thr], self._start)
+        self.odometry_when_matched([self.pub_att, self.pub_thr], POS_HZ)
         self.ref = ((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-
-    def _start(self):
-        from ..nodes.common import subscribe_odometry
-        self.node.mode = "lockstep"
-        subscribe_odometry(self.node, self.on_odom, POS_HZ, self.qos)
 
     def on_odom(self, msg):
         C = self.C
@@ -205,13 +197,10 @@ class PosLike(_Base):
 
 class AttLike(_Base):
     def __init__(self, ns, full):
-        super().__init__("bench_attitude", ns)
+        super().__init__("bench_attitude", ns, full)
         from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
         from sensor_msgs.msg import JointState
-        from ..nodes import convert as C
-        self.C = C
         n = self.node
-        self.full = full
         self.pub_cmd = n.create_publisher(JointState, "rotor_thrust_cmd", self.qos)
         if full:
             self.pub_est = n.create_publisher(Vector3Stamped, "attitude_controller/estimate", self.qos)
@@ -221,12 +210,7 @@ class AttLike(_Base):
         self.sp_q, self.sp_t = {}, {}
         self.setpoint = None
         self.pending = None
-        self.when_matched([self.pub_cmd], self._start)
-
-    def _start(self):
-        from ..nodes.common import subscribe_odometry
-        self.node.mode = "lockstep"
-        subscribe_odometry(self.node, self.on_odom, ATT_HZ, self.qos)
+        self.odometry_when_matched([self.pub_cmd], ATT_HZ)
 
     def on_q(self, msg):
         s = self.C.stamp_ns(msg.header.stamp)
@@ -308,7 +292,6 @@ class Timers(_Base):
             lst = self.marks.setdefault(f"{r:g}", [])
             self.node.create_timer(1.0 / r, (lambda lst: lambda: lst.append(time.perf_counter()))(lst), clock=steady)
         self.node.create_timer(duration, self._done, clock=steady)
-        self.future = None
 
     def _done(self):
         self.result = self.marks

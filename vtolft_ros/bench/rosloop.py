@@ -56,6 +56,12 @@ def _result(path: Path) -> dict:
         return {}
 
 
+def _bag_counts(bag) -> dict:
+    """{topic: messages} from a finished bag's metadata.yaml."""
+    meta = yaml.safe_load((Path(bag) / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    return {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+
+
 def _wait_subscribed(domain: int, node_name: str, topics: list, proc: Proc, timeout: float) -> bool:
     """Wait (through the ROS graph) until ``node_name`` subscribes to every topic; False if ``proc`` died."""
     ls = Listener(domain, name="bench_listener")
@@ -142,9 +148,7 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
     bag_loss = None
     if record:
         try:
-            meta = yaml.safe_load((Path(summary["bag"]) / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-            bag_loss = _bag_loss({t["topic_metadata"]["name"]: t["message_count"]
-                                  for t in meta["topics_with_message_count"]}, duration)
+            bag_loss = _bag_loss(_bag_counts(summary["bag"]), duration)
         except (OSError, KeyError, TypeError, ValueError):
             pass
     return {"scenario": scenario, "controller": controller, "duration_s": summary.get("duration_s"),
@@ -153,13 +157,6 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
             "real_time_factor": _rtf(window) or summary.get("real_time_factor"), "window": window,
             "wall_total_s": total, "end_reason": summary.get("end_reason"),
             "mt_position_us": summary.get("mt_position_us"), "mt_attitude_us": summary.get("mt_attitude_us")}
-
-
-def lockstep_no_recorder(work: Path, duration: float, controller: str = "proposed",
-                         scenario: str = LOCKSTEP_SCENARIO, composed: bool = False) -> dict:
-    """The loop without the recorder (the three node processes, or ``composed``: the ``loop`` executable),
-    started by the same orchestrator as ``vtolft run``."""
-    return lockstep_run(work, duration, controller, scenario, composed, record=False)
 
 
 # -------------------------------------------------------------------------------------------------
@@ -196,8 +193,7 @@ def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: 
             time.sleep(1.0)
             rec.stop(signal.SIGINT, 15.0)
             try:
-                meta = yaml.safe_load((work / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-                res["recorded_total"] = sum(t["message_count"] for t in meta["topics_with_message_count"])
+                res["recorded_total"] = sum(_bag_counts(work / "bag").values())
             except (OSError, KeyError, TypeError, ValueError):
                 res["recorded_total"] = None
     finally:
@@ -211,8 +207,9 @@ def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: 
     return res
 
 
-#: per-topic messages per sim second of the lockstep loop (what a lossless bag holds)
-LOOP_RATES = {"odometry": 280, "clock": 120, "attitude_setpoint": 120, "thrust_setpoint": 120, "reference": 120,
+#: per-topic messages per sim second of the lockstep loop's fixed-rate topics (what a lossless bag holds; not
+#: /clock, which lockstep also publishes at the input barriers)
+LOOP_RATES = {"odometry": 280, "attitude_setpoint": 120, "thrust_setpoint": 120, "reference": 120,
               "position_controller/estimate": 120, "wind_active": 120, "rotor_thrust_cmd": 200, "rotor_thrust": 200,
               "attitude_controller/estimate": 200, "attitude_controller/q_c_filtered": 200, "disturbance/force": 200,
               "disturbance/torque": 200}
@@ -220,15 +217,9 @@ LOOP_RATES = {"odometry": 280, "clock": 120, "attitude_setpoint": 120, "thrust_s
 
 def _bag_loss(counts: dict, duration: float) -> dict:
     """Expected vs recorded messages of the fixed-rate loop topics."""
-    exp = rec = 0
-    for rel, rate in LOOP_RATES.items():
-        name = "/clock" if rel == "clock" else f"{NS}/{rel}"
-        if rel == "clock":
-            continue    # lockstep also publishes /clock at barriers: not a fixed count
-        e = int(round(rate * duration))
-        exp += e
-        rec += min(int(counts.get(name, 0)), e)
-    return {"expected": exp, "recorded": rec, "lost": exp - rec}
+    exp = {f"{NS}/{rel}": int(round(rate * duration)) for rel, rate in LOOP_RATES.items()}
+    rec = sum(min(int(counts.get(name, 0)), e) for name, e in exp.items())
+    return {"expected": sum(exp.values()), "recorded": rec, "lost": sum(exp.values()) - rec}
 
 
 def bench_lockstep(work: Path, quick: bool) -> dict:
@@ -247,23 +238,23 @@ def bench_lockstep(work: Path, quick: bool) -> dict:
 
     from .cpu import CpuSampler
 
-    def sampled(fn, *a):
+    def sampled(fn, *a, **kw):
         with CpuSampler() as cs:
-            r = fn(*a)
+            r = fn(*a, **kw)
             time.sleep(0.1)
         if r.get("window"):
             r["cpu"] = cs.window(*r["window"])
         return r
 
-    def attempt(key, fn, *a):
-        _attempt(out, key, sampled, fn, *a)
+    def attempt(key, fn, *a, **kw):
+        _attempt(out, key, sampled, fn, *a, **kw)
     attempt("bare", ping_loop, work / "ping_critical", dur, "critical")
     attempt("bare_full", ping_loop, work / "ping_full", dur, "full")
     attempt("bare_recorder", ping_loop, work / "ping_full_rec", dur, "full", True)
-    attempt("ros", lockstep_run, work / "lockstep", dur, "proposed", LOCKSTEP_SCENARIO, True)
-    attempt("ros_processes", lockstep_run, work / "lockstep_procs", dur, "proposed", LOCKSTEP_SCENARIO, False)
-    attempt("ros_no_recorder", lockstep_no_recorder, work / "lockstep_norec", dur)
-    attempt("composed", lockstep_no_recorder, work / "composed", dur, "proposed", LOCKSTEP_SCENARIO, True)
+    attempt("ros", lockstep_run, work / "lockstep", dur)
+    attempt("ros_processes", lockstep_run, work / "lockstep_procs", dur, composed=False)
+    attempt("ros_no_recorder", lockstep_run, work / "lockstep_norec", dur, composed=False, record=False)
+    attempt("composed", lockstep_run, work / "composed", dur, record=False)
     # the floor again at the end: the machine is shared, so bracket the loop runs with it and
     # take the ratios against the mean of the two
     attempt("bare_after", ping_loop, work / "ping_critical_after", dur, "critical")
@@ -463,8 +454,7 @@ def bench_recorder(work: Path, quick: bool) -> dict:
         if rec is not None:
             rec.stop(signal.SIGINT, 30.0)
         lease.release()
-    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    counts = _bag_counts(bag)
     out = {"seconds_per_step": secs, "steps": [], "highest_lossless_rate": None}
     for i, s in enumerate(pub["steps"]):
         recorded = sum(counts.get(f"/bench/s{i}/{k}", 0) for k, _ in flood.KINDS)

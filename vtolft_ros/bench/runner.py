@@ -44,11 +44,12 @@ def meta(quick: bool, parts) -> dict:
             "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
             "platform": platform.platform(), "load_average_at_start": load, "quick": quick, "parts": list(parts)}
 
-def run(parts, quick: bool, workdir: Path | None = None, keep: bool = False, log=None) -> dict:
-    """Run ``parts`` (names from :data:`PARTS`) and return the results document."""
+def run(parts, quick: bool, workdir: Path | None = None) -> dict:
+    """Run ``parts`` (names from :data:`PARTS`) and return the results document; ``workdir``: where the runs
+    go and stay (default: a temporary directory, removed)."""
     from . import compute, messages, rosloop
     from .cpu import CpuSampler
-    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    log = lambda s: print(s, file=sys.stderr, flush=True)
     fns = {"controller": lambda w: compute.bench_controllers(quick),
            "inprocess": lambda w: compute.bench_inprocess(quick),
            "lockstep": lambda w: rosloop.bench_lockstep(w, quick),
@@ -87,7 +88,7 @@ def run(parts, quick: bool, workdir: Path | None = None, keep: bool = False, log
             log(f"vtolft bench: {p} done in {doc['wall_s'][p]:.1f} s")
     finally:
         doc["wall_s"]["total"] = time.perf_counter() - t_all
-        if own and not keep:
+        if own:
             shutil.rmtree(work, ignore_errors=True)
         else:
             doc["meta"]["workdir"] = str(work)
@@ -131,41 +132,44 @@ def rows(res: dict) -> list:
         out.append({"part": part, "figure": figure, "value": value, "baseline": baseline,
                     "ratio": None if ratio is None else round(ratio, 4), "target": target, "met": _met(met, target)})
 
-    r = res.get("controller")
+    def part(name, label, n=80):
+        """The results of part ``name``; None if absent or failed (a failed part gets its error row, the
+        first ``n`` characters of the error)."""
+        r = res.get(name)
+        if r and "error" in r:
+            row(name, label, "error: " + r["error"][:n])
+            return None
+        return r
+
+    r = part("controller", "step time", None)
     if r:
-        if "error" in r:
-            row("controller", "step time", "error: " + r["error"])
-        else:
-            mt = r["paper_mt_us"]
-            for name, c in r["controllers"].items():
-                p, a = c["position"], c["attitude"]
-                row("controller", f"{name} position med/p99 us", f"{p['median_us']:.1f} / {p['p99_us']:.1f}",
-                    f"paper MT {mt:g}", p["median_us"] / mt)
-                row("controller", f"{name} attitude med/p99 us", f"{a['median_us']:.1f} / {a['p99_us']:.1f}",
-                    f"paper MT {mt:g}", a["median_us"] / mt)
-                s = c["sum_median_us"]
-                row("controller", f"{name} pos+att median us", f"{s:.1f}", f"paper MT {mt:g}", s / mt,
-                    f"< {TARGETS['controller_step_us']:g}", s < TARGETS["controller_step_us"])
-            d = r.get("diagnosis")
-            if d:
-                a = r["controllers"]["proposed"]["attitude"]
-                row("controller", "fault estimator med/p99 us", f"{d['median_us']:.1f} / {d['p99_us']:.1f}",
-                    f"proposed attitude step {a['median_us']:.1f}", d["median_us"] / a["median_us"],
-                    f"< {TARGETS['diagnosis_step_us']:g}", d["median_us"] < TARGETS["diagnosis_step_us"])
-    r = res.get("inprocess")
+        mt = r["paper_mt_us"]
+        for name, c in r["controllers"].items():
+            p, a = c["position"], c["attitude"]
+            row("controller", f"{name} position med/p99 us", f"{p['median_us']:.1f} / {p['p99_us']:.1f}",
+                f"paper MT {mt:g}", p["median_us"] / mt)
+            row("controller", f"{name} attitude med/p99 us", f"{a['median_us']:.1f} / {a['p99_us']:.1f}",
+                f"paper MT {mt:g}", a["median_us"] / mt)
+            s = c["sum_median_us"]
+            row("controller", f"{name} pos+att median us", f"{s:.1f}", f"paper MT {mt:g}", s / mt,
+                f"< {TARGETS['controller_step_us']:g}", s < TARGETS["controller_step_us"])
+        d = r.get("diagnosis")
+        if d:
+            a = r["controllers"]["proposed"]["attitude"]
+            row("controller", "fault estimator med/p99 us", f"{d['median_us']:.1f} / {d['p99_us']:.1f}",
+                f"proposed attitude step {a['median_us']:.1f}", d["median_us"] / a["median_us"],
+                f"< {TARGETS['diagnosis_step_us']:g}", d["median_us"] < TARGETS["diagnosis_step_us"])
+    r = part("inprocess", "RTF", None)
     if r:
-        if "error" in r:
-            row("inprocess", "RTF", "error: " + r["error"])
-        else:
-            for name, s in r["scenarios"].items():
-                row("inprocess", f"{name} RTF", f"{s['real_time_factor']:.1f}x",
-                    f"bare loop {s['bare_loop_real_time_factor']:.0f}x", s["ratio_to_bare"],
-                    f">= {TARGETS['inprocess_rtf']:g}", s["real_time_factor"] >= TARGETS["inprocess_rtf"])
-            b = r.get("breakdown_case2")
-            if b:
-                row("inprocess", "case2 ms wall per sim s", f"{b['wall_ms_per_sim_s']:.2f}",
-                    f"plant {b['plant_step_ms_per_sim_s']:.2f}, ctrl {b['controllers_ms_per_sim_s']:.2f}, "
-                    f"wind {b['wind_ms_per_sim_s']:.2f}, rest {b['other_ms_per_sim_s']:.2f}")
+        for name, s in r["scenarios"].items():
+            row("inprocess", f"{name} RTF", f"{s['real_time_factor']:.1f}x",
+                f"bare loop {s['bare_loop_real_time_factor']:.0f}x", s["ratio_to_bare"],
+                f">= {TARGETS['inprocess_rtf']:g}", s["real_time_factor"] >= TARGETS["inprocess_rtf"])
+        b = r.get("breakdown_case2")
+        if b:
+            row("inprocess", "case2 ms wall per sim s", f"{b['wall_ms_per_sim_s']:.2f}",
+                f"plant {b['plant_step_ms_per_sim_s']:.2f}, ctrl {b['controllers_ms_per_sim_s']:.2f}, "
+                f"wind {b['wind_ms_per_sim_s']:.2f}, rest {b['other_ms_per_sim_s']:.2f}")
     r = res.get("lockstep")
     if r:
         bare = r.get("bare_mean_real_time_factor") or (r.get("bare") or {}).get("real_time_factor")
@@ -187,12 +191,11 @@ def rows(res: dict) -> list:
                 row("lockstep", label, "error: " + s["error"][:80])
                 continue
             v = s.get("real_time_factor")
-            bag = s.get("bag_loss")
-            extra = f"; bag lost {bag['lost']} of {bag['expected']}" if bag else ""
+            value = f"{_f(v, '{:.2f}')}x"
             if key in ("bare", "bare_after"):
-                row("lockstep", label, f"{_f(v, '{:.2f}')}x", "the floor: no physics, no control")
+                row("lockstep", label, value, "the floor: no physics, no control")
             elif key == "composed":
-                row("lockstep", label, f"{_f(v, '{:.2f}')}x", bl, s.get("ratio_to_bare"),
+                row("lockstep", label, value, bl, s.get("ratio_to_bare"),
                     f">= {TARGETS['composed_rtf']:g}", None if v is None else v >= TARGETS["composed_rtf"])
             elif key in ("ros", "ros_processes"):
                 ok = None if v is None or not bare else (v >= TARGETS["lockstep_rtf"] and
@@ -201,14 +204,14 @@ def rows(res: dict) -> list:
                     else "vtolft run --no-composed"
                 vs_rec = f"; {s['ratio_to_bare_recorder']:.2f} of bare ping + recorder {br:.2f}x" \
                     if s.get("ratio_to_bare_recorder") and br else ""
-                row("lockstep", label, f"{_f(v, '{:.2f}')}x", f"{how}; {bl}{vs_rec}{extra}", s.get("ratio_to_bare"),
+                bag = s.get("bag_loss")
+                lost = f"; bag lost {bag['lost']} of {bag['expected']}" if bag else ""
+                row("lockstep", label, value, f"{how}; {bl}{vs_rec}{lost}", s.get("ratio_to_bare"),
                     f">= {TARGETS['lockstep_rtf']:g} and >= {TARGETS['lockstep_vs_bare']:g} bare", ok)
-            elif key == "bare_recorder":
+            else:       # bare_full, bare_recorder (with its recorded count), ros_no_recorder
                 rec = s.get("recorded_total")
-                row("lockstep", label, f"{_f(v, '{:.2f}')}x",
-                    bl + (f"; {rec} messages recorded" if rec is not None else ""), s.get("ratio_to_bare"))
-            else:
-                row("lockstep", label, f"{_f(v, '{:.2f}')}x", bl, s.get("ratio_to_bare"))
+                row("lockstep", label, value, bl + (f"; {rec} messages recorded" if rec is not None else ""),
+                    s.get("ratio_to_bare"))
             c = s.get("cpu") or {}
             if c.get("available"):
                 per = c.get("cpu_ms_per_sim_s") or {}
@@ -216,113 +219,95 @@ def rows(res: dict) -> list:
                 row("lockstep", "  CPU ms per sim s", f"{c.get('ours_cpu_ms_per_sim_s', 0):.0f}",
                     f"{top}; cores: ours {c['ours_cores']:.2f}, others {_f(c.get('others_cores'), '{:.2f}')} "
                     f"of {c['cpu_count']}")
-    r = res.get("messages")
+    r = part("messages", "per-message cost")
     if r:
-        if "error" in r:
-            row("messages", "per-message cost", "error: " + r["error"][:80])
-        else:
-            o = r["per_message_us"].get("odometry", {})
-            row("messages", "odometry build / read us", f"{o.get('build_us', 0):.1f} / {o.get('read_us', 0):.1f}",
-                f"rclpy {o.get('rclpy_build_serialize_us', 0):.1f} / {o.get('rclpy_deserialize_us', 0):.1f}; "
-                f"{o.get('bytes')} B")
-            row("messages", "Python msg work, ms per sim s", f"{r['loop_ms_per_sim_s']:.1f}",
-                f"rclpy messages {r.get('rclpy_loop_ms_per_sim_s', 0):.1f}; {r['messages_per_sim_s']} msgs/sim s "
-                f"published, {r['critical_path_messages_per_sim_s']} on the critical path")
-    r = res.get("realtime")
+        o = r["per_message_us"].get("odometry", {})
+        row("messages", "odometry build / read us", f"{o.get('build_us', 0):.1f} / {o.get('read_us', 0):.1f}",
+            f"rclpy {o.get('rclpy_build_serialize_us', 0):.1f} / {o.get('rclpy_deserialize_us', 0):.1f}; "
+            f"{o.get('bytes')} B")
+        row("messages", "Python msg work, ms per sim s", f"{r['loop_ms_per_sim_s']:.1f}",
+            f"rclpy messages {r.get('rclpy_loop_ms_per_sim_s', 0):.1f}; {r['messages_per_sim_s']} msgs/sim s "
+            f"published, {r['critical_path_messages_per_sim_s']} on the critical path")
+    r = part("realtime", "period error")
+    runs = (r.get("runs") or ({"5s": r} if "loops" in r else {})) if r else {}
+    for name, run in runs.items():
+        if "error" in run:
+            row("realtime", f"{name} period error", "error: " + run["error"][:80])
+            continue
+        tag = name + (f" ({', '.join(f'{k}={v}' for k, v in run['env'].items())})" if run.get("env") else "")
+        for key, L in run["loops"].items():
+            c, s = L["controller_diagnostics"], L["subscriber_arrivals"]
+            ok = None
+            if c.get("error_p99_ms") is not None and c.get("error_max_ms") is not None:
+                ok = (c["error_p99_ms"] <= TARGETS["realtime_p99_err_ms"]
+                      and c["error_max_ms"] <= TARGETS["realtime_max_err_ms"] and not c.get("missed"))
+            b = L.get("bare_timer") or {}
+            base = (f"bare timer {_f(b.get('error_p50_ms'), '{:.3f}')} / {_f(b.get('error_p99_ms'), '{:.3f}')} / "
+                    f"{_f(b.get('error_max_ms'), '{:.2f}')}, {b.get('missed', 'n/a')} missed") if b else ""
+            gc_txt = ""
+            if c.get("gc_auto_pauses") is not None:
+                gc_txt = (f"; gc: {_f(c.get('gc_slack_collections'), '{:.0f}')} in the slack (max "
+                          f"{_f(c.get('gc_slack_pause_max_ms'), '{:.2f}')} ms), "
+                          f"{_f(c.get('gc_auto_pauses'), '{:.0f}')} automatic")
+            if c.get("sched_fifo"):
+                gc_txt += f"; SCHED_FIFO {c['sched_fifo']}"
+            row("realtime", f"{tag} {key} period err p50/p99/max ms, missed",
+                f"{_f(c.get('error_p50_ms'), '{:.3f}')} / {_f(c.get('error_p99_ms'), '{:.3f}')} / "
+                f"{_f(c.get('error_max_ms'), '{:.2f}')}, {_f(c.get('missed'), '{:.0f}')} of "
+                f"{_f(c.get('periods'), '{:.0f}')}", (base + gc_txt).lstrip("; "),
+                (c["error_p99_ms"] / b["error_p99_ms"]) if c.get("error_p99_ms") is not None
+                and b.get("error_p99_ms") else None,
+                f"p99 <= {TARGETS['realtime_p99_err_ms']:g}, max <= {TARGETS['realtime_max_err_ms']:g}, "
+                "0 missed", ok)
+            sok = None if s.get("error_p99_ms") is None else s["error_p99_ms"] <= TARGETS["realtime_subscriber_p99_ms"]
+            row("realtime", f"{tag} {key} at subscriber p50/p99/max, missed",
+                f"{_f(s.get('error_p50_ms'), '{:.3f}')} / {_f(s.get('error_p99_ms'), '{:.3f}')} / "
+                f"{_f(s.get('error_max_ms'), '{:.2f}')}, {s.get('missed', 'n/a')} of {s.get('periods', 0)}",
+                f"nominal {L['nominal_ms']:.3f} ms; incl. DDS delivery", None,
+                f"p99 <= {TARGETS['realtime_subscriber_p99_ms']:g}", sok)
+    r = part("recorder", "lossless rate")
     if r:
-        if "error" in r:
-            row("realtime", "period error", "error: " + r["error"][:80])
-        else:
-            runs = r.get("runs") or ({"5s": r} if "loops" in r else {})
-            for name, run in runs.items():
-                if "error" in run:
-                    row("realtime", f"{name} period error", "error: " + run["error"][:80])
-                    continue
-                tag = name + (f" ({', '.join(f'{k}={v}' for k, v in run['env'].items())})" if run.get("env") else "")
-                for key, L in run["loops"].items():
-                    c, s = L["controller_diagnostics"], L["subscriber_arrivals"]
-                    ok = None
-                    if c.get("error_p99_ms") is not None and c.get("error_max_ms") is not None:
-                        ok = (c["error_p99_ms"] <= TARGETS["realtime_p99_err_ms"]
-                              and c["error_max_ms"] <= TARGETS["realtime_max_err_ms"] and not c.get("missed"))
-                    b = L.get("bare_timer") or {}
-                    base = (f"bare timer {_f(b.get('error_p50_ms'), '{:.3f}')} / {_f(b.get('error_p99_ms'), '{:.3f}')} / "
-                            f"{_f(b.get('error_max_ms'), '{:.2f}')}, {b.get('missed', 'n/a')} missed") if b else ""
-                    gc_txt = ""
-                    if c.get("gc_auto_pauses") is not None:
-                        gc_txt = (f"; gc: {_f(c.get('gc_slack_collections'), '{:.0f}')} in the slack (max "
-                                  f"{_f(c.get('gc_slack_pause_max_ms'), '{:.2f}')} ms), "
-                                  f"{_f(c.get('gc_auto_pauses'), '{:.0f}')} automatic")
-                    if c.get("sched_fifo"):
-                        gc_txt += f"; SCHED_FIFO {c['sched_fifo']}"
-                    row("realtime", f"{tag} {key} period err p50/p99/max ms, missed",
-                        f"{_f(c.get('error_p50_ms'), '{:.3f}')} / {_f(c.get('error_p99_ms'), '{:.3f}')} / "
-                        f"{_f(c.get('error_max_ms'), '{:.2f}')}, {_f(c.get('missed'), '{:.0f}')} of "
-                        f"{_f(c.get('periods'), '{:.0f}')}", (base + gc_txt).lstrip("; "),
-                        (c["error_p99_ms"] / b["error_p99_ms"]) if c.get("error_p99_ms") is not None
-                        and b.get("error_p99_ms") else None,
-                        f"p99 <= {TARGETS['realtime_p99_err_ms']:g}, max <= {TARGETS['realtime_max_err_ms']:g}, "
-                        "0 missed", ok)
-                    sok = None if s.get("error_p99_ms") is None else \
-                        s["error_p99_ms"] <= TARGETS["realtime_subscriber_p99_ms"]
-                    row("realtime", f"{tag} {key} at subscriber p50/p99/max, missed",
-                        f"{_f(s.get('error_p50_ms'), '{:.3f}')} / {_f(s.get('error_p99_ms'), '{:.3f}')} / "
-                        f"{_f(s.get('error_max_ms'), '{:.2f}')}, {s.get('missed', 'n/a')} of {s.get('periods', 0)}",
-                        f"nominal {L['nominal_ms']:.3f} ms; incl. DDS delivery", None,
-                        f"p99 <= {TARGETS['realtime_subscriber_p99_ms']:g}", sok)
-    r = res.get("recorder")
+        hl = r.get("highest_lossless_rate")
+        tried = ", ".join(f"{s['rate_target']:.0f}{'' if s['lossless'] else ' LOSS'}"
+                          f"{'' if s['publisher_sustained'] else ' (pub ' + _f(s['rate_achieved'], '{:.0f}') + ')'}"
+                          for s in r["steps"])
+        row("recorder", "highest lossless msg/s", _f(hl, "{:.0f}"), f"tried {tried}; the loop makes {LOOP_MSGS} "
+            f"msgs per sim s ({5 * LOOP_MSGS}/s at 5x)", None,
+            f">= {TARGETS['recorder_msgs']:g}", None if hl is None else hl >= TARGETS["recorder_msgs"])
+    r = part("sweep", "throughput")
     if r:
-        if "error" in r:
-            row("recorder", "lossless rate", "error: " + r["error"][:80])
+        single = r["single_run"]["vehicle_s_per_s"]
+        row("sweep", "single simulate() vehicle-s/s", f"{single:.0f}")
+        for n, p in r["parallel"].items():
+            row("sweep", f"{n}-process simulate() vehicle-s/s", f"{p['vehicle_s_per_s']:.0f}",
+                f"single {single:.0f}", p["speedup_vs_single"], f">= {TARGETS['sweep_vs']:g}",
+                p["vehicle_s_per_s"] >= TARGETS["sweep_vs"])
+        s = r.get("studies_sweep") or {}
+        if s.get("status") == "measured":
+            g = s.get("grid") or {}
+            grid = (f"{len(g.get('controller', []))} controllers x faults {g.get('faults')} x wind {g.get('wind')} "
+                    f"x onset {g.get('onset')}") if g else "?"
+            vp = s.get("vehicle_s_on_path_per_s", s["vehicle_s_per_s"])
+            ok = vp >= TARGETS["sweep_vs"] and (s.get("runs") or 0) >= TARGETS["sweep_runs"]
+            row("sweep", "vtolft sweep vehicle-s/s (runs on the bisection path)", f"{vp:.0f}",
+                f"single simulate() {single:.0f}; {grid} = {s.get('jobs')} jobs, {s.get('runs')} runs, "
+                f"{s.get('workers')} workers, lookahead {s.get('lookahead', 1)}: "
+                f"{s.get('vehicle_seconds_on_path', s['vehicle_seconds']):.0f} vehicle-s on the path of "
+                f"{s['vehicle_seconds']:.0f} simulated ({s['vehicle_s_per_s']:.0f}/s, "
+                f"{_f(s.get('vehicle_s_per_cpu_s'), '{:.0f}')} per CPU-s) in {s['wall_s']:.1f} s (whole command; "
+                f"sweep proper {_f(s.get('sweep_reported_vehicle_s_per_s'), '{:.0f}')})",
+                vp / single, f">= {TARGETS['sweep_vs']:g}, >= {TARGETS['sweep_runs']} runs", ok)
         else:
-            hl = r.get("highest_lossless_rate")
-            tried = ", ".join(f"{s['rate_target']:.0f}{'' if s['lossless'] else ' LOSS'}"
-                              f"{'' if s['publisher_sustained'] else ' (pub ' + _f(s['rate_achieved'], '{:.0f}') + ')'}"
-                              for s in r["steps"])
-            row("recorder", "highest lossless msg/s", _f(hl, "{:.0f}"), f"tried {tried}; the loop makes {LOOP_MSGS} "
-                f"msgs per sim s ({5 * LOOP_MSGS}/s at 5x)", None,
-                f">= {TARGETS['recorder_msgs']:g}", None if hl is None else hl >= TARGETS["recorder_msgs"])
-    r = res.get("sweep")
-    if r:
-        if "error" in r:
-            row("sweep", "throughput", "error: " + r["error"][:80])
-        else:
-            single = r["single_run"]["vehicle_s_per_s"]
-            row("sweep", "single simulate() vehicle-s/s", f"{single:.0f}")
-            for n, p in r["parallel"].items():
-                row("sweep", f"{n}-process simulate() vehicle-s/s", f"{p['vehicle_s_per_s']:.0f}",
-                    f"single {single:.0f}", p["speedup_vs_single"], f">= {TARGETS['sweep_vs']:g}",
-                    p["vehicle_s_per_s"] >= TARGETS["sweep_vs"])
-            s = r.get("studies_sweep") or {}
-            if s.get("status") == "measured":
-                g = s.get("grid") or {}
-                grid = (f"{len(g.get('controller', []))} controllers x faults {g.get('faults')} x wind {g.get('wind')} "
-                        f"x onset {g.get('onset')}") if g else "?"
-                vp = s.get("vehicle_s_on_path_per_s", s["vehicle_s_per_s"])
-                ok = vp >= TARGETS["sweep_vs"] and (s.get("runs") or 0) >= TARGETS["sweep_runs"]
-                row("sweep", "vtolft sweep vehicle-s/s (runs on the bisection path)", f"{vp:.0f}",
-                    f"single simulate() {single:.0f}; {grid} = {s.get('jobs')} jobs, {s.get('runs')} runs, "
-                    f"{s.get('workers')} workers, lookahead {s.get('lookahead', 1)}: "
-                    f"{s.get('vehicle_seconds_on_path', s['vehicle_seconds']):.0f} vehicle-s on the path of "
-                    f"{s['vehicle_seconds']:.0f} simulated ({s['vehicle_s_per_s']:.0f}/s, "
-                    f"{_f(s.get('vehicle_s_per_cpu_s'), '{:.0f}')} per CPU-s) in {s['wall_s']:.1f} s (whole command; "
-                    f"sweep proper {_f(s.get('sweep_reported_vehicle_s_per_s'), '{:.0f}')})",
-                    vp / single, f">= {TARGETS['sweep_vs']:g}, >= {TARGETS['sweep_runs']} runs", ok)
-            else:
-                row("sweep", "vtolft sweep", s.get("status", "n/a"))
-    r = res.get("profile")
-    if r:
-        if "error" in r:
-            row("profile", "lockstep", "error: " + r["error"][:80])
-        else:
-            for name, p in r["processes"].items():
-                if "error" in p:
-                    row("profile", f"{name}", "error: " + p["error"])
-                    continue
-                top = p.get("top_tottime") or []
-                row("profile", f"{name} top 3 (CPU self time)",
-                    "; ".join(f"{_fn(t['function'])} {_f(t.get('share'), '{:.0%}')}"
-                              for t in top[:3]), f"of {_f(p.get('total_s'), '{:.1f}')} CPU s (whole process)")
+            row("sweep", "vtolft sweep", s.get("status", "n/a"))
+    r = part("profile", "lockstep")
+    for name, p in (r["processes"].items() if r else ()):
+        if "error" in p:
+            row("profile", f"{name}", "error: " + p["error"])
+            continue
+        top = p.get("top_tottime") or []
+        row("profile", f"{name} top 3 (CPU self time)", "; ".join(f"{_fn(t['function'])} {_f(t.get('share'), '{:.0%}')}"
+                                                                 for t in top[:3]),
+            f"of {_f(p.get('total_s'), '{:.1f}')} CPU s (whole process)")
     return out
 
 
@@ -349,12 +334,4 @@ def render(doc: dict) -> str:
     return "\n".join(lines)
 
 
-def markdown(doc: dict) -> str:
-    cols = ("part", "figure", "value", "baseline", "ratio", "target", "met")
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for r in doc["table"]:
-        lines.append("| " + " | ".join(_cell(r[c]).replace("|", "/") for c in cols) + " |")
-    return "\n".join(lines)
-
-
-__all__ = ["run", "rows", "render", "markdown", "meta", "PARTS"]
+__all__ = ["run", "rows", "render", "meta", "PARTS"]
