@@ -1,3 +1,21 @@
 # SPDX-License-Identifier: Apache-2.0
 """Studies on top of the core: the paper's tables re-run (``vtolft reproduce``) and the fault-tolerance
 envelope (``vtolft sweep``). No rclpy needed except to write bags (``vtolft_ros.bag.sim_bag``)."""
+
+
+def run_all(fn, items, jobs: int, progress=None, chunksize: int = 1) -> list:
+    """``[fn(x) for x in items]``, in this process (``jobs`` <= 1, or one item) or in a pool of up to ``jobs``
+    worker processes (``fn`` and the items picklable); ``progress(done, total)`` after each result."""
+    from concurrent.futures import ProcessPoolExecutor
+    items = list(items)
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(items))) if jobs > 1 and len(items) > 1 else None
+    out: list = []
+    try:
+        for r in (pool.map(fn, items, chunksize=chunksize) if pool else map(fn, items)):
+            out.append(r)
+            if progress:
+                progress(len(out), len(items))
+    finally:
+        if pool:
+            pool.shutdown()
+    return out

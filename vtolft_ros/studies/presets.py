@@ -25,9 +25,9 @@ parallel processes.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
@@ -35,6 +35,7 @@ from ..core import params as P
 from ..core.batch import simulate_batch
 from ..core.metrics import convergence_time, tracking_metrics
 from ..core.scenario import load_scenario
+from . import run_all
 
 PRINTED = {"alpha_p": 4.0, "k4": 5.0}
 #: the readings of the printed alpha_p = 4 (s)
@@ -158,18 +159,7 @@ def preset_study(jobs: int = 1, seeds=SEEDS, progress=None) -> dict:
     cands = candidates()
     n_chunks = max(1, min(len(cands), max(jobs, 1) * 3))        # chunks of a few candidates (memory, progress)
     chunks = [cands[i::n_chunks] for i in range(n_chunks)]
-    res = []
-    if jobs <= 1:
-        for ch in chunks:
-            res += evaluate(ch, seeds)
-            if progress:
-                progress(len(res), len(cands))
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            for r in ex.map(evaluate, chunks, [seeds] * len(chunks)):
-                res += r
-                if progress:
-                    progress(len(res), len(cands))
+    res = [c for r in run_all(functools.partial(evaluate, seeds=seeds), chunks, jobs, progress) for c in r]
     order = {(c["alpha_p"], c["k4"]): i for i, c in enumerate(cands)}
     res.sort(key=lambda c: order[(c["alpha_p"], c["k4"])])
     judged = [judge(c) for c in res]

@@ -35,12 +35,12 @@ loss criterion (vtolft_ros.studies.sweep.LossCriterion) on the 10 s after each f
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -52,7 +52,7 @@ from ..core.scenario import load_preset, load_scenario
 from ..core.schedule import Schedule, validate_fault
 from ..core.simulation import simulate
 from ..errors import ConfigError
-from . import fault_level as FL, presets
+from . import fault_level as FL, presets, run_all
 from .presets import seed_variants
 from .sweep import LossCriterion, assess_trace
 
@@ -185,20 +185,7 @@ def run_seeds(runs, jobs: int, seeds, quick: bool = False, progress=None) -> dic
                   for c in ctrls for lab in labels]
     items.sort(key=lambda it: it["scenario"] != "paper-sim")       # longest first
     out: dict = {}
-    if jobs <= 1:
-        res = []
-        for it in items:
-            res.append(_seed_run(it))
-            if progress:
-                progress(len(res), len(items))
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            res = []
-            for r in ex.map(_seed_run, items, chunksize=1):
-                res.append(r)
-                if progress:
-                    progress(len(res), len(items))
-    for r in res:
+    for r in run_all(_seed_run, items, jobs, progress):
         out.setdefault((r["key"], r["controller"]), []).append(r)
     return out
 
@@ -606,12 +593,7 @@ def section_fault_level(out: Path, jobs: int, quick: bool, seeds=SEEDS):
     if quick:
         return None, ["## Fault level (envelope)", "", "Skipped in --quick."]
     ctrls = ("proposed", "pid")
-    if jobs <= 1:
-        res = [FL.run(c, seeds) for c in ctrls]
-    else:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(ctrls))) as ex:
-            res = list(ex.map(FL.run, ctrls, [seeds] * len(ctrls)))
-    F = {r["controller"]: r for r in res}
+    F = {r["controller"]: r for r in run_all(functools.partial(FL.run, seeds=seeds), ctrls, jobs)}
     L = ["## Fault level (envelope): tolerated rotor-1 loss in Case III", "",
          "Case III (4 m/s wind, v3 = 10 %, v4 = 15 % from 10 s); at 20 s the faults become (v1, 0, 0, 0) as in the "
          "scenarios; tolerated v1 by bisection "
@@ -682,19 +664,7 @@ def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: boo
     items = [{"key": key, "scenario": sc, "controller": c, "quick": quick, "bags": bags, "out": str(out)}
              for key, sc, ctrls in runs for c in ctrls]
     order = sorted(range(len(items)), key=lambda i: items[i]["scenario"] != "paper-sim")   # longest first
-    results = {}
-    if n <= 1:
-        for i in order:
-            results[i] = _run_one(items[i])
-            if progress:
-                progress(len(results), len(items), "nominal runs")
-    else:
-        with ProcessPoolExecutor(max_workers=min(n, len(items))) as ex:
-            futs = {i: ex.submit(_run_one, items[i]) for i in order}
-            for i in order:
-                results[i] = futs[i].result()
-                if progress:
-                    progress(len(results), len(items), "nominal runs")
+    results = dict(zip(order, run_all(_run_one, [items[i] for i in order], n, prog("nominal runs"))))
     R = {(items[i]["key"], items[i]["controller"]): results[i] for i in range(len(items))}
     figures = {}
     for key, _sc, ctrls in runs:

@@ -29,10 +29,10 @@ import json
 import math
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from ..errors import ConfigError
+from . import run_all
 
 # The core (and with it numpy) is imported inside the functions: `vtolft` imports this module at start-up
 # for its add_parser, and `vtolft --help` should not pay for it.
@@ -333,18 +333,9 @@ def robustness(out: Path, *, seeds: int = 2, duration: float | None = None, jobs
     job_list = jobs_for(grid, seeds, dur)
     n_jobs = jobs or min(os.cpu_count() or 1, 4)
     t0 = time.perf_counter()
-    rows = []
-    if n_jobs == 1:
-        for i, j in enumerate(job_list):
-            rows.append(run_point(j))
-            if progress:
-                progress(i + 1, len(job_list))
-    else:
-        with ProcessPoolExecutor(max_workers=n_jobs) as ex:
-            for i, r in enumerate(ex.map(run_point, job_list, chunksize=2)):
-                rows.append(r)
-                if progress and ((i + 1) % 10 == 0 or i + 1 == len(job_list)):
-                    progress(i + 1, len(job_list))
+    every_10th = (lambda done, total: progress(done, total) if done % 10 == 0 or done == total else None) \
+        if progress else None
+    rows = run_all(run_point, job_list, n_jobs, every_10th, chunksize=2)
     wall = time.perf_counter() - t0
     agg = aggregate(rows)
     meta = {"command": f"vtolft robustness{' --quick' if quick else ''} --seeds {seeds}"

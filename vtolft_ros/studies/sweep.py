@@ -45,7 +45,6 @@ import json
 import math
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,6 +56,7 @@ from ..core.plant import initial_state
 from ..core.scenario import load_scenario
 from ..core.schedule import Schedule, validate_fault, validate_wind
 from ..errors import ConfigError
+from . import run_all
 
 REASONS = ("tracking", "crashed", "excursion", "not recovered", "incomplete")
 FAULT_SETS = ("1", "1+2", "2", "3", "4")
@@ -578,19 +578,7 @@ def run_specs(specs, jobs: int | None = None, dask_address: str | None = None, p
             if isinstance(dask_address, str):
                 client.close()
         return results
-    n = jobs or os.cpu_count() or 1
-    if n <= 1 or len(specs) == 1:
-        for s in specs:
-            results.append(run_chunk(s))
-            if progress:
-                progress(len(results), len(specs))
-        return results
-    with ProcessPoolExecutor(max_workers=min(n, len(specs))) as ex:
-        for r in ex.map(run_chunk, specs):
-            results.append(r)
-            if progress:
-                progress(len(results), len(specs))
-    return results
+    return run_all(run_chunk, specs, jobs or os.cpu_count() or 1, progress)
 
 
 def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, winds=DEFAULT_WIND,
