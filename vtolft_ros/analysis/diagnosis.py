@@ -217,15 +217,14 @@ def _yn(x):
 
 def figure(t, v, faults, events, t_end, path, title: str = "") -> None:
     """Estimated vs true v_i per rotor, with the detector's onsets and clearances."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
     t = np.asarray(t, float)
     v = np.asarray(v, float).reshape(-1, 4)
     changes = sorted((float(a), tuple(b)) for a, b in faults) or [(0.0, (0.0,) * 4)]
     if changes[0][0] > 0:
         changes.insert(0, (0.0, (0.0,) * 4))
-    fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
+    fig = Figure(figsize=(9, 8))
+    axes = fig.subplots(4, 1, sharex=True)
     for i, ax in enumerate(axes):
         ts = [c[0] for c in changes] + [t_end]
         vs = [c[1][i] for c in changes] + [changes[-1][1][i]]
@@ -242,7 +241,6 @@ def figure(t, v, faults, events, t_end, path, title: str = "") -> None:
     fig.suptitle(title or "Fault diagnosis: estimated vs true loss of effectiveness")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
-    plt.close(fig)
 
 
 # ------------------------------------------------------------------------------------------------

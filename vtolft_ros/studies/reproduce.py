@@ -107,15 +107,18 @@ def load(name):
     return v45_scenario() if name == "case3-v45" else load_scenario(name)
 
 
+def _assess(res, onset: float) -> dict:
+    """The sweep's loss criterion on the |e| of an in-process run ``res`` after ``onset``."""
+    return assess_trace(res.pos["t"], np.linalg.norm(res.pos["p"] - res.pos["p0"], axis=1), onset, res.crashed)
+
+
 def _run_one(item: dict) -> dict:
     """Worker: simulate one (scenario, controller), write its bag, return summary + compact series."""
     t0 = time.perf_counter()
     out = {"key": item["key"], "scenario": item["scenario"], "controller": item["controller"]}
     try:
         sc = load(item["scenario"])
-        dur = sc.duration
-        if item.get("quick"):
-            dur = min(dur, QUICK_DURATION.get(sc.name, QUICK_DEFAULT))
+        dur = min(sc.duration, QUICK_DURATION.get(sc.name, QUICK_DEFAULT)) if item.get("quick") else sc.duration
         rep = check_conditions(sc.params, sc.a0_bar(), item["controller"])
         out["condition_violations"] = list(rep.violations)
         res = simulate(sc, controller=item["controller"], duration=dur)
@@ -123,14 +126,8 @@ def _run_one(item: dict) -> dict:
         out["diagnosis"] = reproduction_entry(res, sc, item["out"], item["key"], item["controller"])
         out["faults"] = [(float(t), tuple(v)) for t, v in res.faults]
         out["fault_events"] = [(float(t), tuple(v)) for t, v in sc.fault_events() if t > 0]
-        t = res.pos["t"]
-        e = res.pos["p"] - res.pos["p0"]
-        out["t"] = t
-        out["e"] = e
-        crit = LossCriterion()
-        en = np.linalg.norm(e, axis=1)
-        out["loss"] = [dict(onset_s=float(on), fault=list(v), **assess_trace(t, en, on, res.crashed, crit))
-                       for on, v in out["fault_events"]]
+        out["t"], out["e"] = res.pos["t"], res.pos["p"] - res.pos["p0"]
+        out["loss"] = [dict(onset_s=float(on), fault=list(v), **_assess(res, on)) for on, v in out["fault_events"]]
         out["duration_s"] = res.duration_s
         out["scenario_duration_s"] = dur
         out["steady_state_start"] = sc.steady_state_start
@@ -165,11 +162,7 @@ def _seed_run(item: dict) -> dict:
         sm = res.summary()
         out["summary"] = {k: sm[k] for k in ("md_m", "sd_m", "rmse_m", "max_error_m", "ec_n", "ct_s", "crashed",
                                               "crash_reason")}
-        t = res.pos["t"]
-        en = np.linalg.norm(res.pos["p"] - res.pos["p0"], axis=1)
-        crit = LossCriterion()
-        out["loss"] = [dict(onset_s=float(on), **assess_trace(t, en, on, res.crashed, crit))
-                       for on, _v in sc.fault_events() if on > 0]
+        out["loss"] = [dict(onset_s=float(on), **_assess(res, on)) for on, _v in sc.fault_events() if on > 0]
     except Exception as exc:              # noqa: BLE001 - reported in the report
         out["error"] = f"{type(exc).__name__}: {exc}"
     return out
@@ -329,21 +322,19 @@ def seed_verdicts(S: dict, F: dict | None) -> list:
                               - (a["ct_s"] if a["ct_s"] is not None else math.inf)
                               if a["ct_s"] is not None or b["ct_s"] is not None else None),
                 "s", "margin = CT_PID - CT_proposed", _ct_zero_note(prop))
-    if True:
-        F = F or {}
-        for c, kind, lim, txt in (
-                ("proposed", "tolerates", 0.35, "the proposed controller tolerates v1 = 35 % (Case III ex. 1)"),
-                ("proposed", "loses", 0.45, "the proposed controller fails when v1 reaches 45 % (Section 6.2.3)"),
-                ("pid", "tolerates", 0.30, "PID tolerates v1 = 30 % (Case II, implied by Table 4)"),
-                ("pid", "loses", 0.35, "PID loses tracking at v1 = 35 % (Section 6.2.3)")):
-            th = F.get(c, {}).get("thresholds", [])
-            if kind == "tolerates":
-                ms, thr = [t["v_max"] - lim for t in th], f"margin = tolerated v1 - {lim:g}"
-            else:
-                ms, thr = [lim - t["v_lost"] for t in th], f"margin = {lim:g} - smallest lost v1"
-            add(f"Fault level: {txt}", ms, "", f"bisection to 0.01; {thr}",
-                "tolerated v1 over seeds: " + (f"{min(t['v_max'] for t in th):.3f}-{max(t['v_max'] for t in th):.3f}"
-                                               if th else "n/a (not run)"))
+    for c, kind, lim, txt in (
+            ("proposed", "tolerates", 0.35, "the proposed controller tolerates v1 = 35 % (Case III ex. 1)"),
+            ("proposed", "loses", 0.45, "the proposed controller fails when v1 reaches 45 % (Section 6.2.3)"),
+            ("pid", "tolerates", 0.30, "PID tolerates v1 = 30 % (Case II, implied by Table 4)"),
+            ("pid", "loses", 0.35, "PID loses tracking at v1 = 35 % (Section 6.2.3)")):
+        th = (F or {}).get(c, {}).get("thresholds", [])
+        if kind == "tolerates":
+            ms, thr = [t["v_max"] - lim for t in th], f"margin = tolerated v1 - {lim:g}"
+        else:
+            ms, thr = [lim - t["v_lost"] for t in th], f"margin = {lim:g} - smallest lost v1"
+        add(f"Fault level: {txt}", ms, "", f"bisection to 0.01; {thr}",
+            "tolerated v1 over seeds: " + (f"{min(t['v_max'] for t in th):.3f}-{max(t['v_max'] for t in th):.3f}"
+                                           if th else "n/a (not run)"))
     return V
 
 
@@ -528,17 +519,11 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
                       ("ex.1 PID (not in the paper's table)", "case3-ex1", "pid", None),
                       ("ex.2 proposed", "case3-ex2", "proposed", PAPER["table6"]["case3-ex2"]),
                       ("ex.2 PID (not in the paper's table)", "case3-ex2", "pid", None)])
-    L += [""]
-    for k in ("case3-ex1", "case3-ex2"):
-        if k in figures:
-            L.append(f"![{k}]({figures[k]})")
+    L += ["", *(f"![{k}]({figures[k]})" for k in ("case3-ex1", "case3-ex2") if k in figures)]
     L += ["", "## Case I (no table in the paper) and v1 = 45 %", ""]
     L += _table46(R, [("Case I proposed", "case1", "proposed", None), ("Case I nonsingular", "case1", "nonsingular", None),
                       ("v1 = 45 % proposed", "case3-v45", "proposed", None), ("v1 = 45 % PID", "case3-v45", "pid", None)])
-    L += [""]
-    for k in ("case1", "case3-v45"):
-        if k in figures:
-            L.append(f"![{k}]({figures[k]})")
+    L += ["", *(f"![{k}]({figures[k]})" for k in ("case1", "case3-v45") if k in figures)]
     for name in ("seeds", "fault_level"):
         if name in sections:
             L += [""] + sections.pop(name)

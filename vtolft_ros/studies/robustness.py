@@ -63,6 +63,10 @@ def scenario_for(axis: str, level, seed: int, base="case2"):
     sc = load_scenario(base)
     sc = dataclasses.replace(sc, turbulence=dataclasses.replace(sc.turbulence, seed=sc.turbulence.seed + seed))
     mocap = PROFILES["mocap"]
+    if axis in ("bandwidth", "bandwidth_latency"):     # the estimators' alpha, then noise or latency as below
+        x, alpha = level
+        sc = sc.with_params(P.replace(sc.params, position={"alpha_p": float(alpha)}, attitude={"alpha_a": float(alpha)}))
+        axis, level = ("noise" if axis == "bandwidth" else "latency"), x
     if axis == "noise":
         return sc.with_sensors(mocap.scaled(float(level), latency_steps=0, seed=seed, profile=f"mocap noise x{level:g}"))
     if axis == "latency":
@@ -72,13 +76,6 @@ def scenario_for(axis: str, level, seed: int, base="case2"):
         return sc.with_model_error({"mass": float(level)})
     if axis == "inertia":
         return sc.with_model_error({"inertia": [float(level)] * 3})
-    if axis in ("bandwidth", "bandwidth_latency"):
-        x, alpha = level
-        sc = sc.with_params(P.replace(sc.params, position={"alpha_p": float(alpha)}, attitude={"alpha_a": float(alpha)}))
-        if axis == "bandwidth_latency":
-            return sc.with_sensors(SensorParams(rate_hz=sc.params.plant.rate_hz, latency_steps=int(x), seed=seed,
-                                                profile=f"delay {int(x)} steps"))
-        return sc.with_sensors(mocap.scaled(float(x), latency_steps=0, seed=seed, profile=f"mocap noise x{x:g}"))
     raise ValueError(axis)
 
 
@@ -187,18 +184,14 @@ def measure_rtf_ratio(duration: float = 10.0, repeats: int = 5) -> dict:
 
 
 def figures(agg, grid, out: Path) -> list:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    paths = []
     axes_main = [a for a in ("noise", "latency", "mass", "inertia") if a in grid]
-    if axes_main:
-        paths.append(_main_figure(plt, agg, grid, axes_main, out))
-    return paths + _bandwidth_figure(plt, agg, grid, out)
+    return ([_main_figure(agg, grid, axes_main, out)] if axes_main else []) + _bandwidth_figure(agg, grid, out)
 
 
-def _main_figure(plt, agg, grid, axes_main, out):
-    fig, axs = plt.subplots(1, len(axes_main), figsize=(4.2 * len(axes_main), 3.6), squeeze=False)
+def _main_figure(agg, grid, axes_main, out):
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(4.2 * len(axes_main), 3.6))
+    axs = fig.subplots(1, len(axes_main), squeeze=False)
     for ax, axis in zip(axs[0], axes_main):
         levels = grid[axis]
         xs = list(range(len(levels)))
@@ -223,39 +216,38 @@ def _main_figure(plt, agg, grid, axes_main, out):
     fig.tight_layout()
     p = out / "robustness.png"
     fig.savefig(p, dpi=110)
-    plt.close(fig)
     return p
 
 
-def _bandwidth_figure(plt, agg, grid, out):
-    paths = []
+def _bandwidth_figure(agg, grid, out):
+    from matplotlib.figure import Figure
     panels = [a for a in ("bandwidth", "bandwidth_latency") if a in grid]
-    if panels:
-        fig, axs = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 3.8), squeeze=False)
-        for ax, axis in zip(axs[0], panels):
-            xs_ = sorted({lv[0] for lv in grid[axis]})
-            alphas = sorted({lv[1] for lv in grid[axis]})
-            for n in xs_:
-                ys = []
-                for a in alphas:
-                    g = agg.get((axis, json.dumps([n, a]), "proposed"))
-                    ys.append(g["mean"] if g and g["mean"] is not None else float("nan"))
-                ax.plot(alphas, ys, "o-", label=f"noise x{n:g}" if axis == "bandwidth" else f"latency {n} steps")
-            ax.set_xscale("log")
-            ax.set_yscale("log")
-            ax.set_xlabel("estimator time constant alpha_p = alpha_a (s)")
-            ax.set_ylabel("steady-state RMSE (m)")
-            ax.axvline(0.25, color="grey", ls=":", label="paper-experiment alpha_p (0.25 s)")
-            ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=8)
-            ax.set_title("proposed: estimator bandwidth vs " + ("noise" if axis == "bandwidth" else "latency")
-                         + " (missing = crashed)")
-        fig.tight_layout()
-        p = out / "bandwidth.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-    return paths
+    if not panels:
+        return []
+    fig = Figure(figsize=(5.5 * len(panels), 3.8))
+    axs = fig.subplots(1, len(panels), squeeze=False)
+    for ax, axis in zip(axs[0], panels):
+        xs_ = sorted({lv[0] for lv in grid[axis]})
+        alphas = sorted({lv[1] for lv in grid[axis]})
+        for n in xs_:
+            ys = []
+            for a in alphas:
+                g = agg.get((axis, json.dumps([n, a]), "proposed"))
+                ys.append(g["mean"] if g and g["mean"] is not None else float("nan"))
+            ax.plot(alphas, ys, "o-", label=f"noise x{n:g}" if axis == "bandwidth" else f"latency {n} steps")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("estimator time constant alpha_p = alpha_a (s)")
+        ax.set_ylabel("steady-state RMSE (m)")
+        ax.axvline(0.25, color="grey", ls=":", label="paper-experiment alpha_p (0.25 s)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title("proposed: estimator bandwidth vs " + ("noise" if axis == "bandwidth" else "latency")
+                     + " (missing = crashed)")
+    fig.tight_layout()
+    p = out / "bandwidth.png"
+    fig.savefig(p, dpi=110)
+    return [p]
 
 
 def render(agg, grid, meta) -> str:
@@ -277,29 +269,21 @@ def render(agg, grid, meta) -> str:
             L.append(f"| {_level_text(axis, lv)} | " + " | ".join(_cell(agg.get((axis, json.dumps(lv), c)))
                                                           for c in CONTROLLERS) + " |")
         L.append("")
-    if "bandwidth" in grid:
-        noises = sorted({lv[0] for lv in grid["bandwidth"]})
-        alphas = sorted({lv[1] for lv in grid["bandwidth"]})
-        L += ["## Estimator bandwidth against noise (proposed)", "", "![bandwidth](bandwidth.png)", "",
-              "| alpha_p = alpha_a (s) | " + " | ".join(f"noise x{n:g}" for n in noises) + " | paper's conditions |",
-              "|---|" + "---|" * (len(noises) + 1)]
-        for a in alphas:
-            cells = [agg.get(("bandwidth", json.dumps([n, a]), "proposed")) for n in noises]
-            cond = "hold" if all(c and c["conditions_ok"] for c in cells) else "**violated**"
-            L.append(f"| {a:g} | " + " | ".join(_cell(c) for c in cells) + f" | {cond} |")
-        L.append("")
-    if "bandwidth_latency" in grid:
-        ds = sorted({lv[0] for lv in grid["bandwidth_latency"]})
-        alphas = sorted({lv[1] for lv in grid["bandwidth_latency"]})
-        L += ["## Estimator bandwidth against latency (proposed, no noise)", ""]
-        if "bandwidth" not in grid:
+    for axis in ("bandwidth", "bandwidth_latency"):     # noise (with the paper's conditions) or latency vs alpha
+        if axis not in grid:
+            continue
+        noise = axis == "bandwidth"
+        xs = sorted({lv[0] for lv in grid[axis]})
+        L += [f"## Estimator bandwidth against {'noise (proposed)' if noise else 'latency (proposed, no noise)'}", ""]
+        if noise or "bandwidth" not in grid:
             L += ["![bandwidth](bandwidth.png)", ""]
-        L += [
-              "| alpha_p = alpha_a (s) | " + " | ".join(f"latency {d} ({d / 0.6:.0f} ms)" for d in ds) + " |",
-              "|---|" + "---|" * len(ds)]
-        for a in alphas:
-            L.append(f"| {a:g} | " + " | ".join(_cell(agg.get(("bandwidth_latency", json.dumps([d, a]), "proposed")))
-                                              for d in ds) + " |")
+        L += ["| alpha_p = alpha_a (s) | " + " | ".join(f"noise x{x:g}" if noise else f"latency {x} ({x / 0.6:.0f} ms)"
+                                                     for x in xs) + (" | paper's conditions |" if noise else " |"),
+              "|---|" + "---|" * (len(xs) + noise)]
+        for a in sorted({lv[1] for lv in grid[axis]}):
+            cells = [agg.get((axis, json.dumps([x, a]), "proposed")) for x in xs]
+            cond = "hold" if all(c and c["conditions_ok"] for c in cells) else "**violated**"
+            L.append(f"| {a:g} | " + " | ".join(_cell(c) for c in cells) + (f" | {cond} |" if noise else " |"))
         L.append("")
     rtf = meta.get("rtf")
     if rtf:
