@@ -102,21 +102,25 @@ def cmd_list(args) -> int:
 # ------------------------------------------------------------------------------------------------
 # vtolft run: the options, their checks, the progress bar and the summary (the run itself: orchestrate.Run)
 
-def sensors_argument(parser):
-    parser.add_argument("--sensors", metavar="PROFILE", help="measured state for the controllers: off, mocap or "
-                        "onboard (vtolft_ros/core/sensors.py; default: the scenario's sensors section, usually off)")
+def loop_options(p, out_help: str):
+    """The options `vtolft sim` and `vtolft run` share: the scenario, its controller, duration and measured state."""
+    from .core.params import CONTROLLERS
+    p.add_argument("scenario", help="bundled scenario name (see 'vtolft list') or a scenario YAML path")
+    p.add_argument("--controller", choices=CONTROLLERS, help="controller (default: the scenario's)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--out", help=out_help)
+    p.add_argument("--duration", type=float, help="override the scenario duration (s)")
+    p.add_argument("--sensors", metavar="PROFILE", help="measured state for the controllers: off, mocap or "
+                   "onboard (vtolft_ros/core/sensors.py; default: the scenario's sensors section, usually off)")
+    p.add_argument("--allow-violations", action="store_true",
+                   help="run even if the parameters violate the paper's conditions (warn instead)")
 
 
 def add_run_parser(sub):
-    from .core.params import CONTROLLERS
     from .topics import DEFAULT_NAMESPACE
     r = sub.add_parser("run", help="run a scenario as the ROS 2 three-process loop, recorded to an MCAP bag")
-    r.add_argument("scenario", help="bundled scenario name or scenario YAML path")
-    r.add_argument("--controller", choices=CONTROLLERS, help="controller (default: the scenario's)")
+    loop_options(r, "run directory (bag in OUT/bag; default runs/<scenario>-<controller>-<time>)")
     r.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    r.add_argument("--out", help="run directory (bag in OUT/bag; default runs/<scenario>-<controller>-<time>)")
-    r.add_argument("--json", action="store_true", help="print one JSON object")
-    r.add_argument("--duration", type=float, help="override the scenario duration (s)")
     r.add_argument("--time-scale", type=float, default=1.0, help="realtime mode: sim seconds per wall second")
     r.add_argument("--domain-id", type=int, help="ROS domain id (default: a free one reserved for this run)")
     r.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="vehicle namespace (default /vtol)")
@@ -136,9 +140,6 @@ def add_run_parser(sub):
                    "repeatable; validated with the scenario before anything starts")
     r.add_argument("--no-diagnosis", action="store_true",
                    help="do not start the fault_estimator (the fault diagnosis; it never changes the loop's results)")
-    r.add_argument("--allow-violations", action="store_true", help="run even if the parameters violate the "
-                   "paper's conditions")
-    sensors_argument(r)
     r.set_defaults(func=cmd_run)
 
 
@@ -292,14 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("sim", help="run a scenario in-process (no ROS) and print its metrics")
-    s.add_argument("scenario", help="bundled scenario name (see 'vtolft list') or a scenario YAML path")
-    s.add_argument("--controller", choices=CONTROLLERS, help="controller (default: the scenario's)")
-    s.add_argument("--json", action="store_true", help="print one JSON object")
-    s.add_argument("--out", help="also write a rosbag2-compatible MCAP bag directory here")
-    s.add_argument("--duration", type=float, help="override the scenario duration (s)")
-    sensors_argument(s)
-    s.add_argument("--allow-violations", action="store_true",
-                   help="run even if the parameters violate the paper's conditions (warn instead)")
+    loop_options(s, "also write a rosbag2-compatible MCAP bag directory here")
     s.set_defaults(func=cmd_sim)
 
     c = sub.add_parser("check", help="check a preset or scenario against the paper's conditions")

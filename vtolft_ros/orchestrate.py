@@ -519,10 +519,12 @@ class Run:
         """The command that starts executable ``name`` (before its ``--ros-args``); the bench wraps it."""
         return node_command(name)
 
-    def _start(self, name, params_file, env):
+    def _start(self, name, env):
+        """Start executable ``name`` with its params file (``params/<name>.yaml``)."""
         rec = self.procs.get("recorder")
         extra = ("-p", f"recorder_pid:={rec.p.pid}") if name != "recorder" and rec is not None else ()
-        cmd = self.command(name) + ["--ros-args", "--params-file", str(params_file), "-r", f"__ns:={self.ns}", *extra]
+        cmd = self.command(name) + ["--ros-args", "--params-file", str(self.out / "params" / f"{name}.yaml"),
+                                    "-r", f"__ns:={self.ns}", *extra]
         self.procs[name] = Proc(name, cmd, self.out / "logs" / f"{name}.log", env)
 
     def _execute(self, bag: Path, domain: int) -> dict:
@@ -541,8 +543,8 @@ class Run:
                           time_scale=self.time_scale, stall_timeout=self.stall_timeout,
                           allow_violations=self.allow_violations, recorder_present=self.record, composed=self.composed,
                           diagnosis=self.diagnosis)
-        rec_params = write_recorder_params(out / "params" / "recorder.yaml", bag, self.ns, self.foxglove_port) \
-            if self.record else None
+        if self.record:
+            write_recorder_params(out / "params" / "recorder.yaml", bag, self.ns, self.foxglove_port)
         info = run_description(sc, self.controller, self.mode, self.duration, self.ns, composed=self.composed,
                                domain_id=domain)
 
@@ -562,7 +564,7 @@ class Run:
         end_info = {}
         try:
             if self.record:
-                self._start("recorder", rec_params, env)
+                self._start("recorder", env)
                 rec = self.procs["recorder"]
                 # its latched status: every subscription exists
                 if not ls.wait_state(RECORDER_STATUS, READY, rec, 30.0, lambda: bool(self.interrupted)):
@@ -573,14 +575,10 @@ class Run:
             if self.foxglove_port:
                 log.warning(f"vtolft: Foxglove live view on ws://127.0.0.1:{self.foxglove_port} (Foxglove: Open "
                             "connection > Foxglove WebSocket; layout share/vtolft_ros/foxglove/vtolft.json)")
-            if self.composed:
-                self._start("loop", out / "params" / "loop.yaml", env)
-            else:
-                self._start("position_controller", out / "params" / "position_controller.yaml", env)
-                self._start("attitude_controller", out / "params" / "attitude_controller.yaml", env)
-                if self.diagnosis:
-                    self._start(DIAG_NODE, out / "params" / f"{DIAG_NODE}.yaml", env)
-                self._start("plant_simulator", out / "params" / "plant_simulator.yaml", env)
+            diag = (DIAG_NODE,) if self.diagnosis else ()
+            for name in ("loop",) if self.composed else ("position_controller", "attitude_controller", *diag,
+                                                          "plant_simulator"):
+                self._start(name, env)
             # wait until the plant and the recorder hear our inputs
             t_end = time.monotonic() + 30.0
             while not player.matched(2 if self.record else 1):
@@ -695,15 +693,14 @@ class Run:
     def _check_alive(self, t: float | None = None):
         self._check_recorder_running(t)
         for name, p in self.procs.items():
-            if name == self.plant_proc and not p.alive() and p.p.returncode == 0:
+            if p.alive() or (name == self.plant_proc and p.p.returncode == 0):
                 continue
-            if not p.alive():
-                at = f" at sim time {t:.2f} s" if t is not None and t >= 0 else ""
-                if name == "recorder":
-                    raise RunError(self._died("recorder", f"{_exit_text(p.p.returncode)}{at}: the run was stopped "
-                                              "(nothing more could be recorded); its bag is recovered from the "
-                                              "completed chunks (what it covers is stated below)"))
-                raise RunError(self._died(name, _exit_text(p.p.returncode) + at))
+            at = f" at sim time {t:.2f} s" if t is not None and t >= 0 else ""
+            if name == "recorder":
+                raise RunError(self._died("recorder", f"{_exit_text(p.p.returncode)}{at}: the run was stopped "
+                                          "(nothing more could be recorded); its bag is recovered from the "
+                                          "completed chunks (what it covers is stated below)"))
+            raise RunError(self._died(name, _exit_text(p.p.returncode) + at))
 
     # -- input rejections reported by the nodes --------------------------------------------------
     def _on_diagnostics(self, msg):
@@ -722,15 +719,12 @@ class Run:
             node = st.name.partition("/")[2]
             if counts:
                 self.rejections[node] = counts
-            for kv in st.values:
-                for key, into in (("superseded.", self.superseded), ("flood_periods.", self.floods)):
-                    if kv.key.startswith(key):
-                        try:
-                            into.setdefault(node, {})[kv.key[len(key):]] = int(kv.value)
-                        except ValueError:
-                            pass
+            rep = parse_status((kv.key, kv.value) for kv in st.values)    # superseded.* and flood_periods.* counts
+            for key, into in (("superseded", self.superseded), ("flood_periods", self.floods)):
+                if key in rep:
+                    into.setdefault(node, {}).update(rep[key])
             level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
-            if node == "plant_simulator" and any(kv.key == "end_reason" for kv in st.values):
+            if node == "plant_simulator" and "end_reason" in rep:
                 # the plant ended: the controllers' "odometry stale" that follows is the shutdown, not news
                 self._plant_ended = True
                 if level >= 1:
