@@ -116,18 +116,19 @@ def rss_figures(pid="self") -> dict:
     return out
 
 
-def process_name() -> str:
-    """The program of this process: the node's executable, or the module of ``python -m``."""
+def process_name(pid="self") -> str:
+    """The program of process ``pid``: the node's executable (``python3 .../lib/vtolft_ros/plant_simulator``), or
+    the module of ``python -m`` (its last part); for another process that is gone, its pid."""
     try:
-        words = [w.decode(errors="replace") for w in Path("/proc/self/cmdline").read_bytes().split(b"\0") if w]
+        words = [w.decode(errors="replace") for w in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0") if w]
     except OSError:
-        words = list(sys.argv)
+        words = list(sys.argv) if pid == "self" else []
     if len(words) > 1 and Path(words[0]).name.startswith("python") and not words[1].startswith("-"):
         words = words[1:]
     for i, w in enumerate(words):
         if w == "-m" and i + 1 < len(words):
             return words[i + 1].rsplit(".", 1)[-1]
-    return Path(words[0]).name if words else "python"
+    return Path(words[0]).name if words else ("python" if pid == "self" else str(pid))
 
 
 class Probe:

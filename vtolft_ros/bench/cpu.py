@@ -32,6 +32,16 @@ def _children(pid: int) -> list:
     return out
 
 
+def process_tree(pid: int) -> list:
+    """``pid`` and all its descendants (children of any of its threads), parents first."""
+    seen, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        seen.append(p)
+        todo += _children(p)
+    return seen
+
+
 def _cpu_s(pid: int):
     try:
         s = Path(f"/proc/{pid}/stat").read_text()
@@ -99,19 +109,11 @@ class CpuSampler:
             self._thread.join(2.0)
         return False
 
-    def _pids(self):
-        seen, todo = [], [os.getpid()]
-        while todo:
-            p = todo.pop()
-            seen.append(p)
-            todo += _children(p)
-        return seen
-
     def _run(self):
         while not self._stop.is_set():
             t = time.perf_counter()
             cpu = {}
-            for p in self._pids():
+            for p in process_tree(os.getpid()):
                 c = _cpu_s(p)
                 if c is not None:
                     cpu[p] = c

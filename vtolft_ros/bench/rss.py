@@ -20,24 +20,8 @@ import sys
 import time
 from pathlib import Path
 
-from ..memtrace import rss_figures
-
-
-def _children(pid: int) -> list:
-    try:
-        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
-    except OSError:
-        return []
-    return [int(x) for x in text.split()]
-
-
-def tree(pid: int) -> list:
-    out, todo = [], [pid]
-    while todo:
-        p = todo.pop()
-        out.append(p)
-        todo.extend(_children(p))
-    return out
+from ..memtrace import process_name, rss_figures
+from .cpu import process_tree
 
 
 def rss_parts(pid: int):
@@ -46,25 +30,6 @@ def rss_parts(pid: int):
     if "rss_kb" not in f:
         return None
     return [f.get(k) for k in ("rss_kb", "anon_kb", "file_kb", "shmem_kb")]
-
-
-def rss_kb(pid: int):
-    parts = rss_parts(pid)
-    return parts[0] if parts else None
-
-
-def name(pid: int) -> str:
-    try:
-        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    except OSError:
-        return str(pid)
-    words = [a.decode(errors="replace") for a in argv if a]
-    if len(words) > 1 and Path(words[0]).name.startswith("python") and not words[1].startswith("-"):
-        words = words[1:]             # python3 .../lib/vtolft_ros/plant_simulator
-    for i, w in enumerate(words):     # python -m vtolft_ros.nodes.x / .../bin/x
-        if w == "-m" and i + 1 < len(words):
-            return words[i + 1].rsplit(".", 1)[-1]
-    return Path(words[0]).name if words else str(pid)
 
 
 def growth(samples: dict, settle: float) -> dict:
@@ -111,10 +76,10 @@ def main(argv=None) -> int:
     try:
         while p.poll() is None:
             t = time.monotonic() - t0
-            for pid in tree(p.pid):
+            for pid in process_tree(p.pid):
                 kb = rss_parts(pid)
                 if kb is not None:
-                    key = f"{name(pid)}[{pid}]"
+                    key = f"{process_name(pid)}[{pid}]"
                     samples.setdefault(key, []).append([round(t, 1), kb[0]])
                     parts.setdefault(key, []).append([round(t, 1)] + kb[1:])
             Path(a.out).write_text(json.dumps({"cmd": cmd, "samples": samples, "parts": parts,
