@@ -10,20 +10,14 @@
 Imports are lazy so that ``vtolft`` starts fast.
 """
 
-__all__ = ["load_run", "RunData", "analyze_bag", "Options", "write_report", "compare_bags", "default_report_dir"]
+#: name -> the module that defines it
+_MODULE = {"load_run": "rundata", "RunData": "rundata", "analyze_bag": "analyze", "Options": "analyze",
+           "default_report_dir": "analyze", "write_report": "report", "compare_bags": "compare"}
+__all__ = list(_MODULE)
 
 
 def __getattr__(name):
-    if name in ("load_run", "RunData"):
-        from . import rundata
-        return getattr(rundata, name)
-    if name in ("analyze_bag", "Options", "default_report_dir"):
-        from . import analyze
-        return getattr(analyze, name)
-    if name == "write_report":
-        from .report import write_report
-        return write_report
-    if name == "compare_bags":
-        from .compare import compare_bags
-        return compare_bags
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    if name not in _MODULE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+    return getattr(importlib.import_module(f"{__name__}.{_MODULE[name]}"), name)

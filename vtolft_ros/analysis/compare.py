@@ -16,12 +16,12 @@ from ..errors import BagError, ConfigError
 from ..summary import json_safe
 from .analyze import analyze_bag
 
-#: (key, column header, unit, how to rank: value -> sort key; None = unknown)
-METRICS = (("md_m", "MD", "m", abs), ("sd_m", "SD", "m", None), ("ct_s", "CT", "s", None), ("ec_n", "EC", "N", None),
-           ("rmse_m", "RMSE", "m", None), ("max_error_m", "max", "m", None),
-           ("mt_position_us", "MT position", "us", None), ("mt_attitude_us", "MT attitude", "us", None))
-_FMT = {"md_m": "{:.4f}", "sd_m": "{:.4f}", "rmse_m": "{:.4f}", "max_error_m": "{:.4f}", "ct_s": "{:.2f}",
-        "ec_n": "{:.3f}", "mt_position_us": "{:.1f}", "mt_attitude_us": "{:.1f}"}
+#: (key, column header, unit, how to rank: value -> sort key (None: the value), format)
+METRICS = (("md_m", "MD", "m", abs, "{:.4f}"), ("sd_m", "SD", "m", None, "{:.4f}"), ("ct_s", "CT", "s", None, "{:.2f}"),
+           ("ec_n", "EC", "N", None, "{:.3f}"), ("rmse_m", "RMSE", "m", None, "{:.4f}"),
+           ("max_error_m", "max", "m", None, "{:.4f}"), ("mt_position_us", "MT position", "us", None, "{:.1f}"),
+           ("mt_attitude_us", "MT attitude", "us", None, "{:.1f}"))
+_FMT = {key: fmt for key, *_, fmt in METRICS}
 
 
 def _label_runs(results, bags):
@@ -37,10 +37,7 @@ def _label_runs(results, bags):
     for i, lab in enumerate(base):
         if base.count(lab) > 1:
             b = Path(bags[i])
-            if b.suffix in (".mcap", ".part"):
-                name = f"{b.parent.name}/{b.name}"
-            else:
-                name = f"{b.parent.name}/{b.name}" if b.name == "bag" else b.name
+            name = f"{b.parent.name}/{b.name}" if b.suffix in (".mcap", ".part") or b.name == "bag" else b.name
             labels[i] = f"{lab} ({name})"
     base = list(labels)
     for i, lab in enumerate(base):   # still equal (same names): number them
@@ -56,7 +53,7 @@ def _fmt(key, v):
 def better_lines(rows):
     """One "which is better" entry per metric: {key: {"ranking": [labels], "line": text}}."""
     out = {}
-    for key, name, unit, fn in METRICS:
+    for key, name, unit, fn, spec in METRICS:
         have = [r for r in rows if r[key] is not None or key == "ct_s"]
         if len(have) < 2 or all(r[key] is None for r in have):
             out[key] = {"ranking": [], "line": f"**{name}**: not comparable (known for fewer than two runs)"}
@@ -71,7 +68,7 @@ def better_lines(rows):
         shown = (lambda v: abs(v)) if fn is abs else (lambda v: v)   # noqa: E731
 
         vals = [r[key] for r in ranked if r[key] is not None]
-        fmt = _FMT[key] if len({_FMT[key].format(v) for v in vals}) == len(set(vals)) else "{:.6g}"
+        fmt = spec if len({spec.format(v) for v in vals}) == len(set(vals)) else "{:.6g}"
 
         def val(r):
             v = r[key]
@@ -100,11 +97,9 @@ def markdown_table(rows) -> str:
     head = "| Strategy | MD, m | SD, m | CT, s | EC, N | RMSE, m | max, m | MT pos/att, us | crashed |"
     L = [head, "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        L.append(f"| {r['label']} | {_fmt('md_m', r['md_m'])} | {_fmt('sd_m', r['sd_m'])} | "
-                 f"{_fmt('ct_s', r['ct_s'])} | {_fmt('ec_n', r['ec_n'])} | {_fmt('rmse_m', r['rmse_m'])} | "
-                 f"{_fmt('max_error_m', r['max_error_m'])} | "
-                 f"{_fmt('mt_position_us', r['mt_position_us'])} / {_fmt('mt_attitude_us', r['mt_attitude_us'])} | "
-                 f"{'yes' if r['crashed'] else 'no'} |")
+        cells = [_fmt(k, r[k]) for k in ("md_m", "sd_m", "ct_s", "ec_n", "rmse_m", "max_error_m")]
+        L.append(f"| {r['label']} | {' | '.join(cells)} | {_fmt('mt_position_us', r['mt_position_us'])} / "
+                 f"{_fmt('mt_attitude_us', r['mt_attitude_us'])} | {'yes' if r['crashed'] else 'no'} |")
     return "\n".join(L)
 
 
