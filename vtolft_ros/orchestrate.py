@@ -273,40 +273,18 @@ class Proc:
         return self.p.returncode
 
 
-class StatusWatch:
-    """The latched run status of the processes (:data:`vtolft_ros.topics.STATUS_TOPICS`), heard through
-    ``node``: what the orchestrator waits for (the recorder's ``ready``, the plant's ``ended`` report)
-    instead of reading their logs. ``latest[rel]`` is the last report (a dict, see
-    :func:`vtolft_ros.topics.parse_status`) of topic ``rel`` (e.g. ``"plant_simulator/status"``)."""
-
-    def __init__(self, node, topics=STATUS_TOPICS):
-        from diagnostic_msgs.msg import DiagnosticStatus
-
-        from .nodes.common import LATCHED_QOS
-        self.latest: dict = {}
-        self._subs = []
-        for t in topics:
-            def on_status(msg, rel=t.name):
-                rep = parse_status((kv.key, kv.value) for kv in msg.values)
-                rep["message"] = msg.message
-                self.latest[rel] = rep
-            self._subs.append(node.create_subscription(DiagnosticStatus, t.name, on_status, LATCHED_QOS))
-
-    def state(self, topic) -> str | None:
-        """The state (``ready``, ``running``, ``ended``, ...) last reported on ``topic`` (a Topic), or None."""
-        return (self.latest.get(topic.name) or {}).get("state")
-
-    def report(self, topic) -> dict:
-        return dict(self.latest.get(topic.name) or {})
-
-
 class Listener:
-    """An rclpy context and node of its own in ``domain`` (the orchestrator's, the bench's): spin it
-    while waiting for its :class:`StatusWatch`."""
+    """An rclpy context and node of its own in ``domain`` (the orchestrator's, the bench's), hearing the latched
+    run status of the processes (:data:`vtolft_ros.topics.STATUS_TOPICS`): what the orchestrator waits for (the
+    recorder's ``ready``, the plant's ``ended`` report) instead of reading their logs. ``latest[rel]`` is the
+    last report (a dict, see :func:`vtolft_ros.topics.parse_status`) of topic ``rel`` (e.g.
+    ``"plant_simulator/status"``)."""
 
     def __init__(self, domain: int, namespace: str = DEFAULT_NAMESPACE, name: str = "vtolft_listener"):
         import rclpy
-        from .nodes.common import make_executor
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        from .nodes.common import LATCHED_QOS, make_executor
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"     # as the processes of a run (localhost only)
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
@@ -314,7 +292,20 @@ class Listener:
                                       start_parameter_services=False)
         self.ex = make_executor(self.ctx)
         self.ex.add_node(self.node)
-        self.status = StatusWatch(self.node)
+        self.latest: dict = {}
+        for t in STATUS_TOPICS:
+            def on_status(msg, rel=t.name):
+                rep = parse_status((kv.key, kv.value) for kv in msg.values)
+                rep["message"] = msg.message
+                self.latest[rel] = rep
+            self.node.create_subscription(DiagnosticStatus, t.name, on_status, LATCHED_QOS)
+
+    def state(self, topic) -> str | None:
+        """The state (``ready``, ``running``, ``ended``, ...) last reported on ``topic`` (a Topic), or None."""
+        return (self.latest.get(topic.name) or {}).get("state")
+
+    def report(self, topic) -> dict:
+        return dict(self.latest.get(topic.name) or {})
 
     def spin(self, seconds: float):
         end = time.monotonic() + seconds
@@ -327,12 +318,12 @@ class Listener:
         """Spin until ``topic`` reports ``state``; False on timeout, if ``proc`` died, or ``interrupted()``."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if self.status.state(topic) == state:
+            if self.state(topic) == state:
                 return True
             if (proc is not None and not proc.alive()) or interrupted():
                 return False
             self.spin(0.05)
-        return self.status.state(topic) == state
+        return self.state(topic) == state
 
     def close(self):
         try:
@@ -550,7 +541,7 @@ class Run:
 
         # the orchestrator's own node, in a context of its own (rclpy's signal handlers stay off: ours are in place)
         ls = Listener(domain, self.ns, name="vtolft_orchestrator")
-        node, status, spin = ls.node, ls.status, ls.spin
+        node, spin = ls.node, ls.spin
         clock = {"t": -1.0}
         player = SchedulePlayer(node, events)
 
@@ -602,9 +593,9 @@ class Run:
                 if not plant.alive():
                     # its end report, published (latched) before it exited: at most a spin away
                     t_wait = time.monotonic() + 2.0
-                    while status.state(PLANT_STATUS) != ENDED and time.monotonic() < t_wait:
+                    while ls.state(PLANT_STATUS) != ENDED and time.monotonic() < t_wait:
                         spin(0.02)
-                    end_info = status.report(PLANT_STATUS) if status.state(PLANT_STATUS) == ENDED else {}
+                    end_info = ls.report(PLANT_STATUS) if ls.state(PLANT_STATUS) == ENDED else {}
                     if end_info.get("cannot_keep_up") or plant.p.returncode == EXIT_CANNOT_KEEP_UP:
                         raise RunError(f"{self.plant_proc}: {end_info.get('end_reason', 'cannot keep up')}",
                                        exit_code=EXIT_CANNOT_KEEP_UP)
