@@ -219,7 +219,7 @@ def assess_trace(t, e, onset: float, crashed: bool = False, crit: LossCriterion 
 # bisection
 
 def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: float = 0.01, probes: int = 1,
-                      lookahead: int = 1):
+                      lookahead: int = 1, path: list | None = None):
     """Per-job threshold of a monotone predicate, all jobs searched together.
 
     ``evaluate(jobs, v) -> lost`` (bool array) for job indices ``jobs`` at values ``v`` (a job may appear
@@ -232,7 +232,8 @@ def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: 
     could need (its subtree of depth L, 2^L - 1 points; the first round: ``lo`` and the first L - 1 steps), then
     walks the bisection through them: the same points, the same arithmetic, so the same result as L = 1 in L times
     fewer rounds (each round is one batch of simulations as long as its slowest row), at the price of the points
-    off the path. ``n_evaluations`` counts the points on the path only (as L = 1 would).
+    off the path. ``n_evaluations`` counts the points on the path only (as L = 1 would); ``path`` (a list), if given,
+    gets those points as (job, v).
     Returns (v_ok, v_lost, lost_at_lo, n_evaluations) arrays.
     """
     if probes < 1:
@@ -241,7 +242,7 @@ def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: 
         raise ConfigError(f"lookahead {lookahead} with probes {probes}: lookahead must be >= 1, and above 1 only "
                           "with probes = 1 (bisection); use --lookahead 1 with --probes k > 1")
     if lookahead > 1:
-        return _bisect_lookahead(evaluate, n, lo, hi, tol, lookahead)
+        return _bisect_lookahead(evaluate, n, lo, hi, tol, lookahead, [] if path is None else path)
     ok = np.full(n, float(lo))
     bad = np.full(n, float(hi))
     evals = np.zeros(n, dtype=np.int64)
@@ -269,8 +270,8 @@ def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: 
     return ok, bad, lost_lo, evals
 
 
-def _bisect_lookahead(evaluate, n, lo, hi, tol, depth):
-    """bisect_thresholds with probes = 1 and lookahead = ``depth`` (see there)."""
+def _bisect_lookahead(evaluate, n, lo, hi, tol, depth, path: list):
+    """bisect_thresholds with probes = 1 and lookahead = ``depth`` (see there); the points on the path go to ``path``."""
     ok, bad = [float(lo)] * n, [float(hi)] * n
     lost_lo = [False] * n
     evals = [0] * n
@@ -310,6 +311,7 @@ def _bisect_lookahead(evaluate, n, lo, hi, tol, depth):
             if not started[j]:
                 started[j] = True
                 evals[j] += 1
+                path.append((j, float(lo)))
                 if outcome[(j, float(lo))]:
                     lost_lo[j] = True
                     bad[j] = float(lo)
@@ -319,6 +321,7 @@ def _bisect_lookahead(evaluate, n, lo, hi, tol, depth):
                 if (j, m) not in outcome:
                     break
                 evals[j] += 1
+                path.append((j, m))
                 if outcome[(j, m)]:
                     bad[j] = m
                 else:
@@ -490,8 +493,9 @@ def run_chunk(spec: dict) -> dict:
                 at_lost[(int(j), float(vv))] = (rsn, float(mx))
         return r["lost"]
 
+    path: list = []         # with lookahead > 1: the runs on the bisection path (what lookahead = 1 simulates)
     ok, bad, lost0, evals = bisect_thresholds(evaluate, len(runner.jobs), 0.0, hi, tol, spec.get("probes", 1),
-                                              spec.get("lookahead", 1))
+                                              spec.get("lookahead", 1), path)
     prm = runner.params
     rows = []
     for j, (label, w, on, seed) in enumerate(runner.jobs):
@@ -501,23 +505,8 @@ def run_chunk(spec: dict) -> dict:
                      "censored": bool(ok[j] >= hi - tol), "reason_at_v_lost": rsn, "max_error_at_v_lost_m": mx,
                      "evaluations": int(evals[j]),
                      "static_limit": static_limit(prm.vehicle, w, prm.plant.drag_coefficient)})
-    # the runs on the bisection path (what lookahead = 1 simulates): replay each job's bisection from its outcomes
-    lookahead = spec.get("lookahead", 1)
-    if lookahead > 1:
-        used = set()
-        for j in range(len(runner.jobs)):
-            used.add(runner.key(j, 0.0))
-            a, b = 0.0, float(hi)
-            while not lost0[j] and b - a > tol + 1e-12:
-                m = float(np.float64(a) + (np.float64(b) - np.float64(a)) * 0.5)
-                used.add(runner.key(j, m))
-                if (j, m) in at_lost:
-                    b = m
-                else:
-                    a = m
-        path_ticks = runner.pre_ticks + sum(runner.run_ticks.get(k, 0) for k in used)
-    else:
-        path_ticks = runner.veh_ticks
+    path_ticks = runner.pre_ticks + sum(runner.run_ticks.get(k, 0) for k in {runner.key(j, v) for j, v in path}) \
+        if path else runner.veh_ticks
     return {"rows": rows, "vehicle_seconds": runner.veh_ticks * runner.dt,
             "vehicle_seconds_on_path": path_ticks * runner.dt, "wall_s": time.perf_counter() - wall0,
             "cpu_s": time.process_time() - cpu0, "batches": runner.batches, "batch_rows": runner.batch_rows,
@@ -708,10 +697,8 @@ def summary_markdown(rows, info, params) -> str:
          ", ".join(f"{static_limit(params.vehicle, w, params.plant.drag_coefficient):.3f} at {w:g} m/s" for w in winds)
          + ".", ""]
     for f in fsets:
-        L.append(f"## Rotor{'s' if '+' in f else ''} {f}")
-        L.append("")
-        L.append("| controller | " + " | ".join(f"{w:g} m/s" for w in winds) + " |")
-        L.append("|---|" + "---|" * len(winds))
+        L += [f"## Rotor{'s' if '+' in f else ''} {f}", "", "| controller | " + " | ".join(f"{w:g} m/s" for w in winds)
+              + " |", "|---|" + "---|" * len(winds)]
         for c in ctrls:
             cells = []
             for w in winds:
@@ -725,12 +712,10 @@ def summary_markdown(rows, info, params) -> str:
                     txt = (txt + f" (lost@0 in {nl}/{len(rr)})") if nl < len(rr) else f"lost@0 ({nl}/{len(rr)})"
                 cells.append(txt)
             L.append(f"| {c} | " + " | ".join(cells) + " |")
-        L.append("| static limit | " + " | ".join(
-            f"{static_limit(params.vehicle, w, params.plant.drag_coefficient):.3f}" for w in winds) + " |")
-        L.append("")
+        L += ["| static limit | " + " | ".join(
+            f"{static_limit(params.vehicle, w, params.plant.drag_coefficient):.3f}" for w in winds) + " |", ""]
     if "proposed" in ctrls:
-        L.append("## The proposed controller against the static limit")
-        L.append("")
+        L += ["## The proposed controller against the static limit", ""]
         for f in fsets:
             rr = [r for r in rows if r["controller"] == "proposed" and r["faults"] == f and not r["nominal_lost"]]
             if not rr:
@@ -741,8 +726,7 @@ def summary_markdown(rows, info, params) -> str:
                      f"where it tracks without a fault, i.e. {100 * worst / lim0:.0f}-{100 * best / lim0:.0f} % of the "
                      f"static hover limit {lim0:.3f}.")
         L.append("")
-    L.append("## Run statistics")
-    L.append("")
+    L += ["## Run statistics", ""]
     vs = info.get("vehicle_seconds_per_wall_s")
     L.append(f"- {len(rows)} jobs in {info['chunks']} chunks on {info['workers']} worker(s)"
              f"{' (Dask)' if info['dask'] else ''}; {info['vehicle_seconds']:.0f} simulated vehicle-seconds in "
@@ -754,7 +738,6 @@ def summary_markdown(rows, info, params) -> str:
         L.append(f"- Bisection lookahead {info['lookahead']}: {vp:.0f} of those vehicle-seconds are runs on the "
                  f"bisection path (what lookahead 1 simulates, in {info['lookahead']} times more rounds) = "
                  f"{vp / info['wall_s']:.0f} per wall-s; the rest are the points off the path.")
-    L.append("- Outputs: `envelope.csv` (one row per controller/fault set/wind/onset/seed), `envelope_<controller>.png`, "
-             "`sweep.json`.")
-    L.append("")
+    L += ["- Outputs: `envelope.csv` (one row per controller/fault set/wind/onset/seed), `envelope_<controller>.png`, "
+          "`sweep.json`.", ""]
     return "\n".join(L)
