@@ -192,10 +192,10 @@ def test_venv_install_layout():
 
 @venv_only
 def test_venv_config_dir_is_source_tree():
-    from vtolft_ros.resources import config_dir, scenarios_dir
+    from vtolft_ros.resources import config_dir
 
     assert config_dir() == REPO / "config"
-    assert scenarios_dir().is_dir()
+    assert (config_dir() / "scenarios").is_dir()
 
 
 @venv_only

@@ -57,8 +57,3 @@ def config_dir() -> Path:
         + ". Install the package (./scripts/setup_venv.sh, pip install, or colcon build) or run from"
         " a source checkout."
     )
-
-
-def scenarios_dir() -> Path:
-    """``config_dir() / "scenarios"``."""
-    return config_dir() / "scenarios"

@@ -68,26 +68,20 @@ def render_markdown(result: dict, figures: list) -> str:
     r = result
     st = r.get("settings", {})
     title = f"{r.get('scenario') or 'unknown scenario'} / {r.get('controller') or 'unknown controller'}"
-    L = [f"# Run report: {title}", ""]
-    L.append(f"Bag: `{r.get('bag')}`  ")
     d = r.get("data", {})
-    L.append(f"Data: {d.get('t_start_s', 0):.3f}-{d.get('t_end_s', 0):.3f} s, {d.get('position_ticks')} position "
-             f"ticks, {d.get('attitude_ticks')} attitude ticks  ")
-    L.append(f"Duration {_v(r.get('duration_s'), '{:.3f}', ' s')}; end: {r.get('end_reason') or 'unknown'}; "
-             f"crashed: {'**yes**' if r.get('crashed') else 'no'}")
-    L.append("")
+    L = [f"# Run report: {title}", "", f"Bag: `{r.get('bag')}`  ",
+         f"Data: {d.get('t_start_s', 0):.3f}-{d.get('t_end_s', 0):.3f} s, {d.get('position_ticks')} position "
+         f"ticks, {d.get('attitude_ticks')} attitude ticks  ",
+         f"Duration {_v(r.get('duration_s'), '{:.3f}', ' s')}; end: {r.get('end_reason') or 'unknown'}; "
+         f"crashed: {'**yes**' if r.get('crashed') else 'no'}", ""]
     if r.get("partial") or r.get("warnings"):
-        L.append("## Warnings")
-        L.append("")
+        L += ["## Warnings", ""]
         if r.get("partial"):
-            L.append("> **Partial analysis**: " + ("the bag is truncated; only the recovered part is analysed. "
-                                                  if d.get("truncated") else "")
-                     + ("some topics are missing; the sections that need them say so." if d.get("topics_missing")
-                        else ""))
-            L.append("")
-        for w in r.get("warnings", []):
-            L.append(f"- {w}")
-        L.append("")
+            L += ["> **Partial analysis**: " + ("the bag is truncated; only the recovered part is analysed. "
+                                               if d.get("truncated") else "")
+                  + ("some topics are missing; the sections that need them say so." if d.get("topics_missing")
+                     else ""), ""]
+        L += [f"- {w}" for w in r.get("warnings", [])] + [""]
     L += ["## Metrics", "", "| Metric | Value | Definition |", "|---|---|---|"]
     tss = st.get("steady_state_start_s")
     L.append(f"| MD | {_v(r.get('md_m'), unit=' m')} | mean of pooled signed error components, t >= {tss:g} s |")
@@ -98,9 +92,8 @@ def render_markdown(result: dict, figures: list) -> str:
              f"{st.get('ct_hold_s'):g} s |")
     L.append(f"| EC | {_v(r.get('ec_n'), '{:.3f}', ' N')} | mean total actual rotor thrust |")
     L.append(f"| MT position | {_v(r.get('mt_position_us'), '{:.1f}', ' us')} | mean compute time of a position step |")
-    L.append(f"| MT attitude | {_v(r.get('mt_attitude_us'), '{:.1f}', ' us')} | mean compute time of an attitude "
-             "step |")
-    L.append("")
+    L += [f"| MT attitude | {_v(r.get('mt_attitude_us'), '{:.1f}', ' us')} | mean compute time of an attitude "
+          "step |", ""]
     pa = r.get("per_axis") or {}
     if pa:
         L += ["| Axis | mean (m) | std (m) | max \\|.\\| (m) |", "|---|---|---|---|"]
@@ -126,9 +119,8 @@ def render_markdown(result: dict, figures: list) -> str:
                     f"; vehicle (truth) mass {rz['vehicle_truth']['mass']:g} kg, inertia {_vec(rz['vehicle_truth']['inertia'])}; "
                     f"controllers' model mass {rz['vehicle_model']['mass']:g} kg, inertia "
                     f"{_vec(rz['vehicle_model']['inertia'])}" if rz.get("vehicle_truth") and rz.get("vehicle_model") else "") + ".")
-        for g in rz.get("gusts") or []:
-            L.append(f"- Gust: {g.get('type')} " + ", ".join(f"{k} {v}" for k, v in g.items() if k != "type"))
-        L.append("")
+        L += [f"- Gust: {g.get('type')} " + ", ".join(f"{k} {v}" for k, v in g.items() if k != "type")
+              for g in rz.get("gusts") or []] + [""]
     L += ["## Fault phases", ""]
     phases = r.get("fault_phases") or []
     if not phases:

@@ -82,9 +82,8 @@ def label(pid: int) -> str | None:
     if "vtolft_ros.bench.pingloop" in text:
         i = argv.index("vtolft_ros.bench.pingloop")
         return f"ping_{argv[i + 1]}" if i + 1 < len(argv) else "pingloop"
-    for mod in ("flood",):
-        if f"vtolft_ros.bench.{mod}" in text:
-            return mod
+    if "vtolft_ros.bench.flood" in text:
+        return "flood"
     return os.path.basename(argv[0])
 
 

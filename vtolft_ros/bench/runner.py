@@ -31,14 +31,11 @@ def meta(quick: bool, parts) -> dict:
         load = os.getloadavg()
     except OSError:
         load = None
-    cpu_model = None
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu_model = line.split(":", 1)[1].strip()
-                break
+        cpu_model = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                          if ln.startswith("model name")), None)
     except OSError:
-        pass
+        cpu_model = None
     return {"timestamp": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "cpu_count": os.cpu_count(), "cpu_model": cpu_model,
             "python": platform.python_version(), "rclpy": rclpy_v,
             "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),
