@@ -26,9 +26,8 @@ from . import signals as S
 from .diagnosis import score_run
 from .rundata import bag_info, load_run
 
-DEFAULT_STEADY_STATE_START = 10.0
-DEFAULT_CT_THRESHOLD = 0.1
-DEFAULT_CT_HOLD = 1.0
+#: the metric settings without a run description or flag: steady-state start (s), CT threshold (m), CT hold (s)
+DEFAULTS = {"steady_state_start": 10.0, "ct_threshold": 0.1, "ct_hold": 1.0}
 DEFAULT_F_MAX = 5.4          # N, Section 6 of the paper ("maximum output of each propeller")
 
 #: keys of `vtolft sim --json` (same meaning here); real_time_factor only if the run directory has it
@@ -188,11 +187,8 @@ def analyze_run(rd, options: Options | None = None) -> dict:
     if not info:
         warnings.append("no run description (vtolft_run.json) beside the bag: scenario unknown, settings are "
                         "defaults or flags")
-    t_ss = opts.steady_state_start if opts.steady_state_start is not None else \
-        float(info.get("steady_state_start", DEFAULT_STEADY_STATE_START))
-    ct_thr = opts.ct_threshold if opts.ct_threshold is not None else \
-        float(info.get("ct_threshold", DEFAULT_CT_THRESHOLD))
-    ct_hold = opts.ct_hold if opts.ct_hold is not None else float(info.get("ct_hold", DEFAULT_CT_HOLD))
+    t_ss, ct_thr, ct_hold = (getattr(opts, k) if getattr(opts, k) is not None else float(info.get(k, v))
+                             for k, v in DEFAULTS.items())
     m = run_metrics(pos, att, t_ss, ct_thr, ct_hold)
     dpos = rd.diagnostics.get("vtolft/position_controller", {})
     datt = rd.diagnostics.get("vtolft/attitude_controller", {})

@@ -180,26 +180,23 @@ def markdown(sc: dict | None, heading: str = "## Fault diagnosis") -> list[str]:
     if sc is None:
         return L + ["No `fault_estimate` in the bag (the controller has no estimator, or the fault_estimator did "
                     "not run).", ""]
-    L.append(f"Threshold {sc['threshold']:g}, clearing below {sc['threshold'] * sc['clear_ratio']:g}, settled "
-             f"window from onset + {sc['settle_s']:g} s. Verdict against the targets (every onset detected within "
-             f"{TARGET_DELAY_S:g} s, isolated, settled error <= {TARGET_ERROR:g}, no false alarm before the first "
-             f"fault): **{'met' if sc['met'] else 'NOT met'}**.")
-    L.append("")
+    L += [f"Threshold {sc['threshold']:g}, clearing below {sc['threshold'] * sc['clear_ratio']:g}, settled "
+          f"window from onset + {sc['settle_s']:g} s. Verdict against the targets (every onset detected within "
+          f"{TARGET_DELAY_S:g} s, isolated, settled error <= {TARGET_ERROR:g}, no false alarm before the first "
+          f"fault): **{'met' if sc['met'] else 'NOT met'}**.", ""]
     if sc["onsets"]:
         L += ["| onset (s) | rotor | true v | detected | delay (s) | estimated onset (s) |", "|---|---|---|---|---|---|"]
         for o in sc["onsets"]:
             L.append(f"| {o['t_s']:.3f} | {o['rotor']} | {o['v']:g} | {'yes' if o['detected'] else '**no**'} | "
                      f"{_f(o['delay_s'])} | {_f(o['estimated_onset_s'])} |")
         L.append("")
-    for c in sc["clearances"]:
-        L.append(f"- rotor {c['rotor']} fault ended at {c['t_s']:.3f} s: "
-                 + (f"cleared after {c['delay_s']:.3f} s" if c["cleared"] else "**not cleared**"))
-    for b in sc["below_threshold"]:
-        L.append(f"- rotor {b['rotor']}: v = {b['v']:g} from {b['t_s']:.3f} s is below the threshold (not scored)")
-    L.append(f"- false alarms: {len(sc['false_alarms'])} ({sc['false_alarms_before_first_fault']} before the first "
-             "fault)" + "".join(f"; rotor {f['rotor']} at {f['t_s']:.3f} s" for f in sc["false_alarms"]))
-    L.append("")
-    L += ["| phase onset (s) | true v | settled mean v^ | max \\|v^ - v\\| | largest = faulty | detected set |",
+    L += [f"- rotor {c['rotor']} fault ended at {c['t_s']:.3f} s: "
+          + (f"cleared after {c['delay_s']:.3f} s" if c["cleared"] else "**not cleared**") for c in sc["clearances"]]
+    L += [f"- rotor {b['rotor']}: v = {b['v']:g} from {b['t_s']:.3f} s is below the threshold (not scored)"
+          for b in sc["below_threshold"]]
+    L += [f"- false alarms: {len(sc['false_alarms'])} ({sc['false_alarms_before_first_fault']} before the first "
+          "fault)" + "".join(f"; rotor {f['rotor']} at {f['t_s']:.3f} s" for f in sc["false_alarms"]), "",
+          "| phase onset (s) | true v | settled mean v^ | max \\|v^ - v\\| | largest = faulty | detected set |",
           "|---|---|---|---|---|---|"]
     for p in sc["phases"]:
         if "estimate_mean" not in p:

@@ -258,8 +258,8 @@ def bench_lockstep(work: Path, quick: bool) -> dict:
     # the floor again at the end: the machine is shared, so bracket the loop runs with it and
     # take the ratios against the mean of the two
     attempt("bare_after", ping_loop, work / "ping_critical_after", dur, "critical")
-    b0 = (out.get("bare") or {}).get("real_time_factor")
-    b1 = (out.get("bare_after") or {}).get("real_time_factor")
+    rtf = lambda key: (out.get(key) or {}).get("real_time_factor")
+    b0, b1 = rtf("bare"), rtf("bare_after")
     vals = [b for b in (b0, b1) if b]
     bare = sum(vals) / len(vals) if vals else None
     out["bare_mean_real_time_factor"] = bare
@@ -268,15 +268,13 @@ def bench_lockstep(work: Path, quick: bool) -> dict:
     out["notes"].append("ratio_to_bare: against the mean of the bare ping loop run first and last (bare, "
                         "bare_after); bare_spread = |first - last| / mean, a measure of how much the machine's "
                         "load changed meanwhile")
+    br = rtf("bare_recorder")
     for k in ("ros", "ros_processes", "ros_no_recorder", "composed", "bare_full", "bare_recorder"):
-        r = (out.get(k) or {}).get("real_time_factor")
+        r = rtf(k)
         if r and bare:
             out[k]["ratio_to_bare"] = r / bare
-    # what our code costs beyond the transport and a recorder: the recorded runs against the bare recorded loop
-    br = (out.get("bare_recorder") or {}).get("real_time_factor")
-    for k in ("ros", "ros_processes"):
-        r = (out.get(k) or {}).get("real_time_factor")
-        if r and br:
+        # what our code costs beyond the transport and a recorder: the recorded runs against the bare recorded loop
+        if r and br and k in ("ros", "ros_processes"):
             out[k]["ratio_to_bare_recorder"] = r / br
     return out
 
