@@ -56,12 +56,8 @@ def _text(result) -> str:
     L = [buf.getvalue().rstrip("\n")]
     for ph in result.get("fault_phases", []):
         v = "[" + ", ".join(f"{x:g}" for x in ph["fault"]) + "]"
-        if ph["recovered"] is None:
-            rec = "no samples"
-        elif not ph["recovered"]:
-            rec = "not recovered"
-        else:
-            rec = f"recovered {ph['recovery_time_s']:.2f} s after onset"
+        rec = "no samples" if ph["recovered"] is None else \
+            f"recovered {ph['recovery_time_s']:.2f} s after onset" if ph["recovered"] else "not recovered"
         peak = "n/a" if ph["peak_error_m"] is None else f"{ph['peak_error_m']:.4f} m at {ph['peak_time_s']:.2f} s"
         L.append(f"phase {ph['index']}     t = {ph['onset_s']:.3f} s  v = {v}  peak |e| {peak}  "
                  f"(threshold {ph['recovery_threshold_m']:.3f} m): {rec}")
@@ -109,7 +105,7 @@ def cmd_compare(args) -> int:
     from .compare import compare_bags
     res = compare_bags(args.bags, args.out, _options(args))
     if args.json:
-        _print_json({k: v for k, v in res.items()})
+        _print_json(res)
     else:
         sys.stdout.write(res["markdown"])
         if res["out"]:

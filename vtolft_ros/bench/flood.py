@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
@@ -37,9 +36,8 @@ def _messages(C, t_ns):
 def _write(path, out: dict):
     print("FLOOD_END " + json.dumps(out), flush=True)     # the log, for people
     if path:
-        with open(path + ".tmp", "w") as fh:
-            json.dump(out, fh)
-        os.replace(path + ".tmp", path)
+        from ..bag.writer import atomic_write_text
+        atomic_write_text(path, json.dumps(out))
 
 
 def main(argv=None) -> int:

@@ -40,7 +40,6 @@ inputs only once its outputs are matched) as the nodes; the values are constants
 from __future__ import annotations
 
 import argparse
-import os
 import json
 import signal
 import sys
@@ -344,9 +343,8 @@ def main(argv=None) -> int:
                 break
         result = obj.arrivals if a.role == "observe" else getattr(obj, "result", None)
         if a.result and result is not None:
-            with open(a.result + ".tmp", "w") as fh:
-                json.dump(result, fh)
-            os.replace(a.result + ".tmp", a.result)
+            from ..bag.writer import atomic_write_text
+            atomic_write_text(a.result, json.dumps(result))
     finally:
         obj.node.destroy_node()
         try:
