@@ -43,17 +43,19 @@ def _onsets(result):
             if not (ph["index"] == 0 and ph["nominal"] and ph["onset_s"] <= 1e-9)]
 
 
-def _marks(ax, result, label_faults=False, legend_entries=True):
+def _marks(ax, result, label_faults=False, legend_entries=True, text=None, steady=True):
+    """The fault onsets (each written ``text(v)``, default the fault vector, if ``label_faults``) and, if ``steady``,
+    the steady-state start; in the legend if ``legend_entries``."""
     first = True
     for t, v in _onsets(result):
         ax.axvline(t, color="tab:red", ls="--", lw=1.0, alpha=0.8,
                    label="fault onset" if first and legend_entries else None)
         if label_faults:
-            ax.annotate(f"v={_fmt_fault(v)}", xy=(t, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -2),
-                        textcoords="offset points", ha="left", va="top", fontsize=7, color="tab:red")
+            ax.annotate(text(v) if text else f"v={_fmt_fault(v)}", xy=(t, 1.0), xycoords=("data", "axes fraction"),
+                        xytext=(2, -2), textcoords="offset points", ha="left", va="top", fontsize=7, color="tab:red")
         first = False
     tss = result.get("settings", {}).get("steady_state_start_s")
-    if tss is not None:
+    if steady and tss is not None:
         ax.axvline(tss, color="0.5", ls=":", lw=1.0, label="steady-state start" if legend_entries else None)
 
 
@@ -209,13 +211,7 @@ def rotors(rd, result, path: Path):
         if fmax is not None:
             ax.axhline(fmax, color="k", ls="--", lw=1.0, label=f"limit f_max = {fmax:g} N")
         ax.axhline(0.0, color="0.6", lw=0.8)
-        first = True
-        for to, v in _onsets(result):
-            ax.axvline(to, color="tab:red", ls="--", lw=1.0, alpha=0.8,
-                       label="fault onset" if first and i == 0 else None)
-            ax.annotate(f"$v_{i + 1}$={v[i]:g}", xy=(to, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -2),
-                        textcoords="offset points", ha="left", va="top", fontsize=7, color="tab:red")
-            first = False
+        _marks(ax, result, True, i == 0, text=lambda v, i=i: f"$v_{i + 1}$={v[i]:g}", steady=False)
         if sat:
             ax.text(0.01, 0.03, f"command at 0 or f_max: {100 * sat[i]['total']:.1f} % of ticks",
                     transform=ax.transAxes, fontsize=7, va="bottom",
