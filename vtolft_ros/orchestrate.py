@@ -106,14 +106,12 @@ def environ_restored(keys):
 
 def node_command(name: str) -> list:
     """The executable `ros2 run vtolft_ros <name>` would start, else ``python -m <module>``."""
-    try:
+    with contextlib.suppress(Exception):
         os.environ.update({"AMENT_PREFIX_PATH": ament_env(os.environ)["AMENT_PREFIX_PATH"]})
         from ament_index_python.packages import get_package_prefix
         exe = Path(get_package_prefix("vtolft_ros")) / "lib" / "vtolft_ros" / name
         if exe.is_file() and os.access(exe, os.X_OK):
             return [str(exe)]
-    except Exception:
-        pass
     return [sys.executable, "-m", MODULES[name]]
 
 
@@ -187,23 +185,19 @@ class DomainLease:
                                    f"({who}, lock {path}); two runs in one domain take each other's messages. "
                                    "Omit --domain-id (a free one is reserved) or choose another id")
                 continue
-            try:
+            with contextlib.suppress(OSError):
                 tmp = pid_file.with_name(f"{i}.pid.{os.getpid()}")
                 tmp.write_text(str(os.getpid()))
                 os.replace(tmp, pid_file)
-            except OSError:
-                pass
             self.fh, self.id, self._pid_file = fh, i, pid_file
             return
         raise RunError("no free ROS domain id in 1..101 (all reserved by running vtolft runs); pass --domain-id")
 
     def release(self):
         if self.fh is not None:
-            try:
+            with contextlib.suppress(OSError):
                 if self._pid_file.read_text().strip() == str(os.getpid()):
                     self._pid_file.unlink()
-            except OSError:
-                pass
             self.fh.close()
             self.fh = None
 
@@ -671,10 +665,8 @@ class Run:
             return
         if now - self._recorder_stopped_since < RECORDER_STOPPED_LIMIT_S:
             return
-        try:
+        with contextlib.suppress(OSError):
             rec.p.send_signal(signal.SIGCONT)
-        except OSError:
-            pass
         at = f" at sim time {t:.2f} s" if t is not None and t >= 0 else ""
         raise RunError(f"the recorder (pid {rec.p.pid}) was stopped (SIGSTOP, Ctrl-Z or a debugger) for "
                        f"{RECORDER_STOPPED_LIMIT_S:g} s{at}: the run was ended before the middleware gives it up "
@@ -793,19 +785,16 @@ class Run:
         """
         rec = self.procs.get("recorder")
         if rec is not None and rec.alive() and rec.state() in ("T", "t"):
-            try:        # a stopped recorder acknowledges nothing: the nodes' drain would wait for it in vain
+            # a stopped recorder acknowledges nothing: the nodes' drain would wait for it in vain
+            with contextlib.suppress(OSError):
                 rec.p.send_signal(signal.SIGCONT)
-            except OSError:
-                pass
         grace = 15.0 if rec is not None and rec.alive() else 3.0
         nodes = [self.procs[n] for n in ("plant_simulator", "position_controller", "attitude_controller", "loop",
                                          DIAG_NODE) if n in self.procs]
         for p in nodes:
             if p.alive():
-                try:
+                with contextlib.suppress(OSError):
                     p.p.send_signal(signal.SIGINT)
-                except OSError:
-                    pass
         end = time.monotonic() + grace
         codes = {}
         for p in nodes:

@@ -6,6 +6,7 @@ No ROS imports at module level; ament_index_python is only tried as one of the f
 
 import os
 import sys
+from contextlib import suppress
 from pathlib import Path
 
 from vtolft_ros.errors import ConfigError
@@ -28,11 +29,9 @@ def _candidate_config_dirs():
     if source is not None:
         yield source
     # ament index: ROS installs and colcon workspaces (needs AMENT_PREFIX_PATH).
-    try:
+    with suppress(Exception):  # not installed, not on AMENT_PREFIX_PATH, or a broken index entry
         from ament_index_python.packages import get_package_share_directory
         yield Path(get_package_share_directory(PACKAGE_NAME)) / "config"
-    except Exception:  # not installed, not on AMENT_PREFIX_PATH, or a broken index entry
-        pass
     # <prefix>/share/vtolft_ros/config for the prefix this module is installed in
     # (<prefix>/lib/pythonX.Y/site-packages/vtolft_ros), e.g. `pip install --prefix`, colcon.
     for ancestor in list(_PACKAGE_DIR.parents)[:5]:

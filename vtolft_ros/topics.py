@@ -8,6 +8,7 @@ of the paper.
 The README's topic table is generated from / checked against this list.
 """
 
+from contextlib import suppress
 from dataclasses import dataclass
 
 
@@ -125,10 +126,8 @@ def parse_status(pairs) -> dict:
     for k, v in pairs:
         prefix = next((p for p in _COUNT_PREFIXES if k.startswith(p)), None)
         if prefix is not None:
-            try:
+            with suppress(ValueError):
                 out.setdefault(prefix[:-1], {})[k[len(prefix):]] = int(v)
-            except ValueError:
-                pass
             continue
         ty = STATUS_FIELDS.get(k, str)
         if v == "" and ty is not str or (v == "" and k == "crashed"):

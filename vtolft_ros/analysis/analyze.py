@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+from contextlib import suppress
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -110,25 +111,19 @@ def _f_max(bag, info: dict, override) -> tuple[float, str]:
         return float(override), "--f-max"
     r = run_dir_of(bag)
     if r is not None and (r / "params" / "plant_simulator.yaml").is_file():
-        try:
+        with suppress(Exception):  # noqa: BLE001 - fall through to the next source
             import yaml
             doc = yaml.safe_load((r / "params" / "plant_simulator.yaml").read_text())
             v = float(doc["/**"]["ros__parameters"]["vehicle"]["rotor_thrust_max"])
             return v, f"vehicle.rotor_thrust_max in {r / 'params' / 'plant_simulator.yaml'}"
-        except Exception:  # noqa: BLE001 - fall through to the next source
-            pass
     if info.get("scenario"):
-        try:
+        with suppress(VtolftError, OSError, ValueError):
             sc = load_scenario(str(info["scenario"]))
             return float(sc.params.vehicle.rotor_thrust_max), f"vehicle.rotor_thrust_max of scenario {sc.name}"
-        except (VtolftError, OSError, ValueError):
-            pass
     if info.get("preset"):
-        try:
+        with suppress(VtolftError, OSError, ValueError):
             return float(load_preset(str(info["preset"])).vehicle.rotor_thrust_max), \
                 f"vehicle.rotor_thrust_max of preset {info['preset']}"
-        except (VtolftError, OSError, ValueError):
-            pass
     return DEFAULT_F_MAX, "default (paper Section 6: 5.4 N)"
 
 
@@ -206,10 +201,8 @@ def analyze_run(rd, options: Options | None = None) -> dict:
     rtf = None
     rdir = run_dir_of(rd.bag_path) if rd.bag_path else None
     if rdir is not None and (rdir / "summary.json").is_file():
-        try:
+        with suppress(OSError, ValueError):
             rtf = json.loads((rdir / "summary.json").read_text()).get("real_time_factor")
-        except (OSError, ValueError):
-            pass
     out = {"scenario": info.get("scenario"), "controller": controller, "duration_s": duration,
            "md_m": m.get("md_m"), "sd_m": m.get("sd_m"), "rmse_m": m.get("rmse_m"),
            "max_error_m": m.get("max_error_m"), "ec_n": m.get("ec_n"), "ct_s": m.get("ct_s"),

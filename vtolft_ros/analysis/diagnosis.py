@@ -27,6 +27,7 @@ this analysis see. Definitions (also in the report):
 from __future__ import annotations
 
 import math
+from contextlib import suppress
 from pathlib import Path
 
 import numpy as np
@@ -249,12 +250,10 @@ def reproduction_entry(res, scenario, out_dir, key: str, controller: str) -> dic
     if sc is None:
         return None
     name = f"fig_diagnosis_{key}__{controller}.png"
-    try:
+    with suppress(Exception):  # noqa: BLE001 - a figure must not lose the report
         figure(res.att["t"], res.att["fault_est"], res.faults, res.diagnosis_events, res.duration_s,
                Path(out_dir) / name, f"{key} / {controller}: estimated vs true v_i")
         sc["figure"] = name
-    except Exception:   # noqa: BLE001 - a figure must not lose the report
-        pass
     return sc
 
 

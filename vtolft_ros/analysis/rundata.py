@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import math
 from array import array
+from contextlib import suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -406,12 +407,10 @@ def bag_info(path: Path) -> dict:
     meta = d / "metadata.yaml"
     if meta.is_file():
         import yaml
-        try:
+        with suppress(Exception):  # noqa: BLE001 - RecursionError, bad types: no run description
             info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"].get("custom_data") or {}
             if "vtolft_run" in info:
                 got = json.loads(info["vtolft_run"])
                 if isinstance(got, dict):
                     return got
-        except Exception:  # noqa: BLE001 - RecursionError, bad types: no run description
-            pass
     return {}

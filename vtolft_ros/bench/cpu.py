@@ -14,6 +14,7 @@ import os
 import threading
 import time
 from bisect import bisect_left
+from contextlib import suppress
 from pathlib import Path
 
 _TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
@@ -21,14 +22,10 @@ _TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 def _children(pid: int) -> list:
     out = []
-    try:
+    with suppress(OSError):
         for task in Path(f"/proc/{pid}/task").iterdir():
-            try:
+            with suppress(OSError):
                 out += [int(x) for x in (task / "children").read_text().split()]
-            except OSError:
-                pass
-    except OSError:
-        pass
     return out
 
 

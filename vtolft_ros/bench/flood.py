@@ -17,6 +17,7 @@ import argparse
 import json
 import sys
 import time
+from contextlib import suppress
 
 KINDS = (("odometry", "nav_msgs/msg/Odometry"), ("vector", "geometry_msgs/msg/Vector3Stamped"),
          ("quaternion", "geometry_msgs/msg/QuaternionStamped"), ("joint", "sensor_msgs/msg/JointState"))
@@ -101,10 +102,8 @@ def main(argv=None) -> int:
         return 0
     finally:
         node.destroy_node()
-        try:
+        with suppress(Exception):
             rclpy.shutdown()
-        except Exception:
-            pass
 
 
 if __name__ == "__main__":

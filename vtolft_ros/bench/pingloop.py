@@ -44,6 +44,7 @@ import json
 import signal
 import sys
 import time
+from contextlib import suppress
 
 from .. import wire as O
 from ..core.loop_schedule import LoopSchedule, is_tick, last_tick_stamp
@@ -347,10 +348,8 @@ def main(argv=None) -> int:
             atomic_write_text(a.result, json.dumps(result))
     finally:
         obj.node.destroy_node()
-        try:
+        with suppress(Exception):
             rclpy.shutdown()
-        except Exception:
-            pass
     return code
 
 

@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 import time
+from contextlib import suppress
 from pathlib import Path
 
 import numpy as np
@@ -147,10 +148,8 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
     window = _clock_window(arrivals)
     bag_loss = None
     if record:
-        try:
+        with suppress(OSError, KeyError, TypeError, ValueError):
             bag_loss = _bag_loss(_bag_counts(summary["bag"]), duration)
-        except (OSError, KeyError, TypeError, ValueError):
-            pass
     return {"scenario": scenario, "controller": controller, "duration_s": summary.get("duration_s"),
             "bag_loss": bag_loss, "composed": summary.get("composed"), "recorder": record,
             "real_time_factor_summary": summary.get("real_time_factor"),

@@ -10,6 +10,7 @@ import sys
 import tempfile
 import time
 import traceback
+from contextlib import suppress
 from pathlib import Path
 
 from . import PARTS, TARGETS
@@ -22,11 +23,9 @@ def meta(quick: bool, parts) -> dict:
     from importlib.metadata import version
     rclpy_v = "unknown"
     for dist in ("ros-jazzy-rclpy", "rclpy"):
-        try:
+        with suppress(Exception):
             rclpy_v = version(dist)
             break
-        except Exception:
-            pass
     try:
         load = os.getloadavg()
     except OSError:

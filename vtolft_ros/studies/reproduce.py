@@ -41,6 +41,7 @@ import math
 import os
 import time
 import traceback
+from contextlib import suppress
 from pathlib import Path
 
 import numpy as np
@@ -656,11 +657,9 @@ def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: boo
         rr = [R[(key, c)] for c in ctrls if "summary" in R[(key, c)]]
         if rr:
             name = f"fig_{key}.png"
-            try:
+            with suppress(Exception):  # noqa: BLE001 - a figure must not lose the report
                 _figure(out / name, rr, TITLES[key])
                 figures[key] = name
-            except Exception:   # noqa: BLE001 - a figure must not lose the report
-                pass
     times["nominal runs"] = time.perf_counter() - t0
 
     # 3. over turbulence seeds

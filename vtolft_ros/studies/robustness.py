@@ -65,7 +65,8 @@ def scenario_for(axis: str, level, seed: int, base="case2"):
     mocap = PROFILES["mocap"]
     if axis in ("bandwidth", "bandwidth_latency"):     # the estimators' alpha, then noise or latency as below
         x, alpha = level
-        sc = sc.with_params(P.replace(sc.params, position={"alpha_p": float(alpha)}, attitude={"alpha_a": float(alpha)}))
+        sc = sc.with_params(P.replace(sc.params, position={"alpha_p": float(alpha)},
+                                      attitude={"alpha_a": float(alpha)}))
         axis, level = ("noise" if axis == "bandwidth" else "latency"), x
     if axis == "noise":
         return sc.with_sensors(mocap.scaled(float(level), latency_steps=0, seed=seed, profile=f"mocap noise x{level:g}"))

@@ -271,7 +271,7 @@ def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: 
 
 
 def _bisect_lookahead(evaluate, n, lo, hi, tol, depth, path: list):
-    """bisect_thresholds with probes = 1 and lookahead = ``depth`` (see there); the points on the path go to ``path``."""
+    """bisect_thresholds with probes = 1 and lookahead = ``depth`` (see there); the path's points go to ``path``."""
     ok, bad = [float(lo)] * n, [float(hi)] * n
     lost_lo = [False] * n
     evals = [0] * n
