@@ -796,9 +796,7 @@ class Run:
                 with contextlib.suppress(OSError):
                     p.p.send_signal(signal.SIGINT)
         end = time.monotonic() + grace
-        codes = {}
-        for p in nodes:
-            codes[p.name] = p.stop(signal.SIGINT, max(0.1, end - time.monotonic()))
+        codes = {p.name: p.stop(signal.SIGINT, max(0.1, end - time.monotonic())) for p in nodes}
         if rec is not None:
             codes["recorder"] = rec.stop(signal.SIGINT, 15.0)
         return codes

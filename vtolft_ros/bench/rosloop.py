@@ -500,10 +500,8 @@ def bench_profile(work: Path, quick: bool, top: int = 15) -> dict:
             continue
         st = pstats.Stats(str(f))
         total = st.total_tt
-        rows = []
-        for (file, line, fn), (cc, nc, tt, ct, _callers) in st.stats.items():
-            rows.append((tt, ct, nc, f"{Path(file).name}:{line}({fn})"))
-        rows.sort(reverse=True)
+        rows = sorted(((tt, ct, nc, f"{Path(file).name}:{line}({fn})")
+                       for (file, line, fn), (_cc, nc, tt, ct, _callers) in st.stats.items()), reverse=True)
         out["processes"][name] = {"total_s": total, "top_tottime": [
             {"function": r[3], "tottime_s": r[0], "cumtime_s": r[1], "calls": r[2],
              "share": r[0] / total if total else None}

@@ -97,14 +97,9 @@ def run_point(job) -> dict:
 
 
 def jobs_for(grid, seeds: int, duration: float):
-    out = []
-    for axis, levels in grid.items():
-        ctrls = ("proposed",) if axis.startswith("bandwidth") else CONTROLLERS
-        for c in ctrls:
-            for lv in levels:
-                for s in range(seeds):
-                    out.append((c, axis, lv, s, duration))
-    return out
+    """The runs of the study: (controller, axis, level, seed, duration); the bandwidth axes for proposed only."""
+    return [(c, axis, lv, s, duration) for axis, levels in grid.items()
+            for c in (("proposed",) if axis.startswith("bandwidth") else CONTROLLERS) for lv in levels for s in range(seeds)]
 
 
 def aggregate(rows):

@@ -355,12 +355,8 @@ def fault_mask(label: str) -> tuple:
 
 def _base_rows(base, winds_seeds):
     x0 = initial_state(base.initial_position, tuple(math.radians(a) for a in base.initial_euler_deg))
-    rows = []
-    for w, seed in winds_seeds:
-        tp = dataclasses.replace(base.turbulence, seed=int(seed))
-        rows.append(RowSpec(base.trajectory(), x0, [(0.0, (0.0, 0.0, 0.0, 0.0))], [(0.0, (float(w), 0.0, 0.0))], tp,
-                            tag=(w, seed)))
-    return rows
+    return [RowSpec(base.trajectory(), x0, [(0.0, (0.0, 0.0, 0.0, 0.0))], [(0.0, (float(w), 0.0, 0.0))],
+                    dataclasses.replace(base.turbulence, seed=int(seed)), tag=(w, seed)) for w, seed in winds_seeds]
 
 
 class ChunkRunner:
