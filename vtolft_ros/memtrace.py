@@ -51,14 +51,10 @@ class _Mallinfo2(ctypes.Structure):
                  "keepcost")]
 
 
-def _libc():
-    try:
-        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-    except OSError:
-        return None
-
-
-_LIBC = _libc()
+try:
+    _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+except OSError:
+    _LIBC = None
 
 
 def heap_figures() -> dict:

@@ -156,17 +156,11 @@ def analyze_bag(bag, options: Options | None = None):
         raise BagError(f"{bag} does not exist; give a bag directory or an .mcap file")
     ns = opts.namespace
     if ns is None:
-        info0 = _peek_info(p)
-        ns = info0.get("namespace") or DEFAULT_NAMESPACE
+        ns = DEFAULT_NAMESPACE
+        with suppress(OSError):
+            ns = bag_info(p).get("namespace") or DEFAULT_NAMESPACE
     rd = load_run(p, ns)
     return analyze_run(rd, opts), rd
-
-
-def _peek_info(p: Path) -> dict:
-    try:
-        return bag_info(p)
-    except OSError:
-        return {}
 
 
 def analyze_run(rd, options: Options | None = None) -> dict:

@@ -115,10 +115,6 @@ def _clock_window(obs: dict):
     return [w0, w1, t1 - t0] if w1 > w0 else None
 
 
-def _rtf(window):
-    return window[2] / (window[1] - window[0]) if window else None
-
-
 # -------------------------------------------------------------------------------------------------
 # lockstep: the real loop through vtolft run (with the recorder)
 
@@ -153,7 +149,8 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
     return {"scenario": scenario, "controller": controller, "duration_s": summary.get("duration_s"),
             "bag_loss": bag_loss, "composed": summary.get("composed"), "recorder": record,
             "real_time_factor_summary": summary.get("real_time_factor"),
-            "real_time_factor": _rtf(window) or summary.get("real_time_factor"), "window": window,
+            "real_time_factor": (window[2] / (window[1] - window[0]) if window else None)
+            or summary.get("real_time_factor"), "window": window,
             "wall_total_s": total, "end_reason": summary.get("end_reason"),
             "mt_position_us": summary.get("mt_position_us"), "mt_attitude_us": summary.get("mt_attitude_us")}
 

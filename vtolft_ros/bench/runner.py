@@ -104,12 +104,6 @@ def _f(v, fmt="{:.1f}"):
     return "n/a" if v is None else fmt.format(v)
 
 
-def _met(ok, target):
-    if not target:
-        return ""
-    return "n/a" if ok is None else ("yes" if ok else "NO")
-
-
 def _fn(name: str) -> str:
     """'file.py:12(func)' -> 'func'; '~:0(<built-in method rclpy._rclpy_pybind11.publish>)' -> 'publish'."""
     inner = name[name.find("(") + 1:-1] if name.endswith(")") and "(" in name else name
@@ -126,7 +120,8 @@ def rows(res: dict) -> list:
 
     def row(part, figure, value, baseline="", ratio=None, target="", met=None):
         out.append({"part": part, "figure": figure, "value": value, "baseline": baseline,
-                    "ratio": None if ratio is None else round(ratio, 4), "target": target, "met": _met(met, target)})
+                    "ratio": None if ratio is None else round(ratio, 4), "target": target,
+                    "met": "" if not target else "n/a" if met is None else "yes" if met else "NO"})
 
     def part(name, label, n=80):
         """The results of part ``name``; None if absent or failed (a failed part gets its error row, the

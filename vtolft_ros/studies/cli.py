@@ -19,12 +19,6 @@ def _floats(text: str, what: str) -> tuple:
     return vals
 
 
-def _progress(label):
-    def cb(done, total):
-        print(f"vtolft {label}: {done}/{total} done", file=sys.stderr, flush=True)
-    return cb
-
-
 def cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
@@ -55,7 +49,9 @@ def cmd_sweep(args) -> int:
     res = sweep(Path(args.out), controllers=controllers, fault_sets=faults, winds=_floats(args.wind, "--wind"),
                 onsets=_floats(args.onset, "--onset"), seeds=args.seeds, jobs=args.jobs, dask_address=args.dask,
                 crit=crit, tol=args.tol, scenario=args.scenario, probes=args.probes,
-                lookahead=args.lookahead if args.lookahead is not None else (2 if args.probes == 1 else 1), progress=None if args.quiet else _progress("sweep"))
+                lookahead=args.lookahead if args.lookahead is not None else (2 if args.probes == 1 else 1),
+                progress=None if args.quiet else lambda d, t: print(f"vtolft sweep: {d}/{t} done", file=sys.stderr,
+                                                                    flush=True))
     info = res["info"]
     if args.diagnosis:   # the fault estimator's envelope (studies/diagnosis_sweep.py), appended to SUMMARY.md
         from .diagnosis_sweep import diagnosis_envelope
