@@ -51,6 +51,7 @@ class _Mallinfo2(ctypes.Structure):
                  "keepcost")]
 
 
+_LIBC: ctypes.CDLL | None
 try:
     _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
 except OSError:
