@@ -153,10 +153,8 @@ def resolve(topic: Topic, namespace: str = DEFAULT_NAMESPACE) -> str:
 
 def is_latched(name: str, namespace: str = DEFAULT_NAMESPACE) -> bool:
     """True if the absolute topic ``name`` is a latched contract topic (under ``namespace`` or any other)."""
-    for t in (*ALL_TOPICS, *STATUS_TOPICS):
-        if t.latched and (name == resolve(t, namespace) or (not t.name.startswith("/") and name.endswith("/" + t.name))):
-            return True
-    return False
+    return any(t.latched and (name == resolve(t, namespace) or (not t.name.startswith("/") and name.endswith("/" + t.name)))
+               for t in (*ALL_TOPICS, *STATUS_TOPICS))
 
 
 def markdown_table(namespace: str = DEFAULT_NAMESPACE) -> str:

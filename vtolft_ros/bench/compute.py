@@ -148,11 +148,10 @@ def _breakdown(sc, duration: float) -> dict:
 
 def bench_inprocess(quick: bool) -> dict:
     from ..core.simulation import simulate
-    out = {"scenarios": {}}
     reps = 3
-    out["repetitions"] = reps
-    out["notes"] = ["real_time_factor: the best of the repetitions (the least disturbed by other load on the "
-                    "machine); real_time_factor_median beside it; bare loop likewise"]
+    out = {"scenarios": {}, "repetitions": reps,
+           "notes": ["real_time_factor: the best of the repetitions (the least disturbed by other load on the "
+                     "machine); real_time_factor_median beside it; bare loop likewise"]}
     for name in ("paper-sim", "case2"):
         sc = load_scenario(name)
         dur = 10.0 if quick else min(sc.duration, 60.0)
