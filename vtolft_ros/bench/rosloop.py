@@ -95,9 +95,8 @@ def _wait_exit(proc: Proc, timeout: float):
 
 
 def _observer(name: str, topics: list, result: Path, env: dict, logdir: Path) -> Proc:
-    cmd = _py("vtolft_ros.bench.pingloop") + ["observe", "--ns", NS, "--result", str(result), "--timeout", "600"]
-    for t in topics:
-        cmd += ["--topic", t]
+    cmd = _py("vtolft_ros.bench.pingloop") + ["observe", "--ns", NS, "--result", str(result), "--timeout", "600"] + \
+        [x for t in topics for x in ("--topic", t)]
     p = Proc(name, cmd, logdir / f"{name}.log", env)
     if not _wait_subscribed(int(env["ROS_DOMAIN_ID"]), "bench_observer", [t.partition(":")[0] for t in topics], p,
                             30.0):

@@ -88,9 +88,7 @@ def batch_summaries(scenarios, controller, params, duration=None, row_gains=None
 
 def candidates():
     """Every (alpha_p, k4) of the grid, plus the printed pair."""
-    out = [{"alpha_p": PRINTED["alpha_p"], "k4": PRINTED["k4"]}]
-    out += [{"alpha_p": a, "k4": k} for a in ALPHA_GRID for k in K4_GRID]
-    return out
+    return [dict(PRINTED)] + [{"alpha_p": a, "k4": k} for a in ALPHA_GRID for k in K4_GRID]
 
 
 def change(c) -> float:
@@ -134,11 +132,8 @@ def evaluate(cands, seeds=SEEDS) -> list:
 
 def passes(run) -> tuple:
     """(ok, margins) of one Case II/III run against rule (2): margins CT_limit - CT and paper SD - SD."""
-    ct_lim = CT_FACTOR * PAPER_CT
-    ct = run["ct_s"]
-    sd = run["sd_m"]
-    m_ct = (ct_lim - ct) if ct is not None else -math.inf
-    m_sd = (PAPER_SD[run["case"]] - sd) if sd is not None else -math.inf
+    m_ct = CT_FACTOR * PAPER_CT - run["ct_s"] if run["ct_s"] is not None else -math.inf
+    m_sd = PAPER_SD[run["case"]] - run["sd_m"] if run["sd_m"] is not None else -math.inf
     return (not run["crashed"] and m_ct >= 0 and m_sd >= 0), m_ct, m_sd
 
 
