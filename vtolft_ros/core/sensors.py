@@ -46,8 +46,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -140,6 +143,10 @@ def sample_divisor(params: SensorParams, plant_rate_hz: float) -> int:
 
 
 _BLOCK = 2048
+#: one entry of SensorModel.history: tick k of the first delivery, the sample's tick j, the 13 measured values
+HISTORY_DTYPE = np.dtype([("k", np.int64), ("j", np.int64), ("x", np.float64, (13,))])
+_pack_history = struct.Struct("@qq13d").pack
+_NEVER = 1 << 62     #: SensorModel.next_change with no sample buffered after the delivered one
 
 
 class SensorModel:
@@ -156,18 +163,24 @@ class SensorModel:
         #: no noise at all: the measurement is the (delayed, held) true state itself
         self.exact = not any((params.position_std, params.velocity_std, params.attitude_std, params.rate_std,
                               params.rate_bias_walk))
-        self._rows: list = []
-        self._ri = 0
         self._bias = np.zeros(3)
-        self.buf: deque[tuple[int, tuple, list]] = deque()          # (tick j, true state, noise row) of the samples not yet superseded
-        self._last: tuple | None = None
-        self._last_out: tuple | None = None
-        #: with keep_history(): per delivered sample, the tick k it was first delivered, its tick j, the measurement
-        self.history: tuple[list, list, list] | None = None
+        #: the next noise row (a new block when this one is used up)
+        self._next_row: Callable[[], Any] = iter(()).__next__
+        #: the samples not yet delivered, oldest first: (tick j, true state, noise row or None)
+        self.buf: deque[tuple[int, tuple, Any]] = deque()
+        self._last_out: tuple | None = None      # the latest delivery (j, measured state): the hold
+        #: :meth:`measured` at a tick k < next_change returns its previous output (the hold: no newer sample can be
+        #: deliverable): the tick j + D of the oldest sample not yet delivered; -1 before the first call, _NEVER with
+        #: none buffered
+        self.next_change = -1
+        #: with keep_history(): per delivered sample, the tick k it was first delivered, its tick j and the
+        #: measurement, packed (``np.frombuffer(history, HISTORY_DTYPE)``; packed, not kept as tuples: the garbage
+        #: collector would traverse them at every collection)
+        self.history: bytearray | None = None
 
     def keep_history(self):
         """Keep every delivered measurement in :attr:`history` (memory grows with the run: in-process only)."""
-        self.history = ([], [], [])
+        self.history = bytearray()
 
     def _noise_block(self):
         """Per sample: [dp(3), dv(3), dq(4), dw + bias(3)] for the next _BLOCK samples."""
@@ -188,27 +201,36 @@ class SensorModel:
         out[:, 6] = np.cos(half)
         out[:, 7:10] = s[:, None] * th
         out[:, 10:13] = p.rate_std * e[:, 9:12] + bias
-        return out.tolist()
+        # rows as tuples, not tolist()'s lists: the garbage collector untracks a tuple of floats at its first pass, a
+        # list it traverses at every collection and promotes to the oldest generation
+        return list(zip(*out.T.tolist()))
 
     def record(self, k: int, x):
-        """Sample instant ``k`` (a multiple of ``div``; callers check, it is the hot path) with true state ``x``."""
-        i = self._ri
-        if i == len(self._rows):
-            self._rows = self._noise_block()
-            i = 0
-        self._ri = i + 1
-        self.buf.append((k, x, self._rows[i]))
+        """Sample instant ``k`` (a multiple of ``div``, ascending; callers check, it is the hot path) with true state
+        ``x``."""
+        try:
+            r = self._next_row()
+        except StopIteration:
+            self._next_row = iter(self._noise_block()).__next__
+            r = self._next_row()
+        self.buf.append((k, x, r))
+        k += self.delay
+        if k < self.next_change:    # the oldest sample not yet delivered: the hold ends at its delivery
+            self.next_change = k
 
     def measured(self, k: int):
-        """(j, measured state) delivered at tick ``k``: the newest sample with j + D <= k (zero-order hold)."""
-        buf = self.buf
-        if len(buf) > 1:
-            lim = k - self.delay
-            while len(buf) > 1 and buf[1][0] <= lim:
-                buf.popleft()
-        e = buf[0]
-        if e is self._last:
+        """(j, measured state) delivered at tick ``k``: the newest sample with j + D <= k (zero-order hold; before
+        the first sample is available, the first sample). Between deliveries the same tuple (one comparison)."""
+        if k < self.next_change:
             return self._last_out
+        # the oldest buffered sample is deliverable (j + D <= k), or this is the first call (the first sample,
+        # available or not); then any newer deliverable ones supersede it
+        buf = self.buf
+        e = buf.popleft()
+        lim = k - self.delay
+        while buf and buf[0][0] <= lim:
+            e = buf.popleft()
+        self.next_change = buf[0][0] + self.delay if buf else _NEVER
         j, x, r = e
         if self.exact:
             m = x
@@ -221,11 +243,7 @@ class SensorModel:
                  q0 * d2 - q1 * d3 + q2 * d0 + q3 * d1,
                  q0 * d3 + q1 * d2 - q2 * d1 + q3 * d0,
                  wx + ep, wy + eq, wz + er)
-        self._last = e
         out = self._last_out = (j, m)
-        h = self.history
-        if h is not None:
-            h[0].append(k)
-            h[1].append(j)
-            h[2].append(m)
+        if self.history is not None:
+            self.history += _pack_history(k, j, *m)
         return out

@@ -38,7 +38,7 @@ from .loop_schedule import EVENT_TOL_S, LoopSchedule, next_events
 from .metrics import convergence_time, energy_consumption, tracking_metrics
 from .plant import Plant, initial_state
 from .scenario import Scenario, apply_model_error
-from .sensors import SensorModel
+from .sensors import HISTORY_DTYPE, SensorModel
 from .wind import WindField
 
 _NAN4 = (math.nan,) * 4
@@ -108,8 +108,8 @@ class ClosedLoop:
         #: the tick plan (which loops are due at tick k)
         self.schedule = LoopSchedule(prm, sense_div=self.sensors.div if self.sensors is not None else None)
         self.due = self.schedule.due(0)   #: what was due at the latest tick()
-        self.meas = x0           #: the state the controllers computed on at the latest loop tick
-        self.meas_tick = 0       #: the plant tick of its sample (stamp meas_tick * dt)
+        #: with sensors, the latest delivery (meas_tick, meas) of the sensor model (:meth:`SensorModel.measured`)
+        self.measurement = (0, x0)
         self.pos = make_position_controller(self.controller, self.model_params)
         self.att = make_attitude_controller(self.controller, self.model_params)
         # the fault diagnosis: reads the controllers' outputs (and their nominal model), feeds nothing back
@@ -135,6 +135,16 @@ class ClosedLoop:
         self.n_pos = 0
         self.n_att = 0
         self.stopped = False      #: True once the envelope check ended the run (at time self.k * self.dt)
+
+    @property
+    def meas(self):
+        """The state the controllers computed on at the latest loop tick (with sensors: the measurement)."""
+        return self.measurement[1]
+
+    @property
+    def meas_tick(self) -> int:
+        """The plant tick of the sample :attr:`meas` is from (stamp meas_tick * dt)."""
+        return self.measurement[0]
 
     def _next_event_time(self) -> float:
         fe, we, fi, wi = self.fault_events, self.wind_events, self._fi, self._wi
@@ -174,8 +184,9 @@ class ClosedLoop:
             if sense_due:
                 sens.record(k, x)
             if ctl_due:
-                self.meas_tick, x = sens.measured(k)
-                self.meas = x
+                if k >= sens.next_change:   # a newer sample is deliverable (else the hold: measured()'s own test)
+                    self.measurement = sens.measured(k)
+                x = self.measurement[1]
         if pos_due:
             ref = self.ref = self.traj(t)
             if self.plant.crashed is None:
@@ -250,7 +261,7 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
             end_reason = f"crashed: {plant.crashed}"
             break
     wall = time.perf_counter() - wall0
-    hist = sens.history if sens is not None and record else None
+    hist = np.frombuffer(sens.history, HISTORY_DTYPE) if sens is not None and sens.history is not None else None
     res = SimResult(scenario=scenario.name, controller=loop.controller, duration_s=round(loop.k * loop.dt, 9),
                     pos=_arrays(POS_SERIES, pos, hist, loop.dt), att=_arrays(ATT_SERIES, att, hist, loop.dt),
                     faults=faults, end_reason=end_reason, crashed=plant.crashed is not None, crash_reason=plant.crashed,
@@ -281,21 +292,19 @@ def _float_array(v) -> np.ndarray:
     return np.asarray(v, float)
 
 
-def _arrays(names: tuple, rows: list, history: tuple | None = None, dt: float = 0.0) -> dict:
+def _arrays(names: tuple, rows: list, history: np.ndarray | None = None, dt: float = 0.0) -> dict:
     """Rows of the series ``names`` -> {name: float array}. With sensors, ``history`` is the sensor model's
-    (:meth:`SensorModel.keep_history`: the tick each measurement was first delivered, its sample tick, the
-    measured 13-vector): at each recorded
+    deliveries (:meth:`SensorModel.keep_history`, as an array of :data:`~vtolft_ros.core.sensors.HISTORY_DTYPE`:
+    the tick each measurement was first delivered, its sample tick, the measured 13-vector): at each recorded
     tick k = t / dt (a loop tick, where the controllers took the measurement) the newest one delivered by k is
     the one they computed on: ``t_sample`` (its sample time j dt, s) and p/v/q/w_meas."""
     columns = zip(*rows) if rows else [[]] * len(names)
     out = {k: _float_array(v) for k, v in zip(names, columns)}
     if history is not None:
-        first, ticks, meas = history
-        n = len(first)
         k = np.rint(out["t"] / dt).astype(np.intp) if dt > 0 else np.zeros(0, np.intp)
-        i = np.searchsorted(np.fromiter(first, np.intp, count=n), k, side="right") - 1
-        x = _float_array(meas).reshape(-1, 13)[i]
-        out.update(t_sample=np.fromiter(ticks, float, count=n)[i] * dt,
+        i = np.searchsorted(history["k"], k, side="right") - 1
+        x = history["x"][i]
+        out.update(t_sample=history["j"].astype(float)[i] * dt,
                    p_meas=x[:, 0:3], v_meas=x[:, 3:6], q_meas=x[:, 6:10], w_meas=x[:, 10:13])
     return out
 
