@@ -146,7 +146,7 @@ _BLOCK = 2048
 #: one entry of SensorModel.history: tick k of the first delivery, the sample's tick j, the 13 measured values
 HISTORY_DTYPE = np.dtype([("k", np.int64), ("j", np.int64), ("x", np.float64, (13,))])
 _pack_history = struct.Struct("@qq13d").pack
-_NEVER = 1 << 62     #: SensorModel.next_change with no sample buffered after the delivered one
+_NEVER = 1 << 62     #: SensorModel.next_change with no sample buffered
 
 
 class SensorModel:

@@ -183,10 +183,9 @@ class ClosedLoop:
         if sens is not None:
             if sense_due:
                 sens.record(k, x)
-            if ctl_due:
-                if k >= sens.next_change:   # a newer sample is deliverable (else the hold: measured()'s own test)
-                    self.measurement = sens.measured(k)
-                x = self.measurement[1]
+            if ctl_due:     # (between deliveries measured() returns the held tuple after one comparison)
+                out = self.measurement = sens.measured(k)
+                x = out[1]
         if pos_due:
             ref = self.ref = self.traj(t)
             if self.plant.crashed is None:
