@@ -445,19 +445,27 @@ def test_a_rejected_input_in_lockstep_ends_the_run_with_a_clear_stall_reason(tmp
 
 
 def test_realtime_setpoint_loss_failsafe_and_recovery_on_real_processes(tmp_path):
-    """realtime `vtolft run`: the position controller frozen (SIGSTOP) for 3.5 s -> the attitude
-    controller keeps commanding, enters the failsafe (level hover at hover thrust, then descent),
-    and leaves it when the setpoints return (SIGCONT); the vehicle stays up and the run completes."""
+    """realtime `vtolft run`: the position controller frozen (SIGSTOP) until the descent begins (> 3 s)
+    -> the attitude controller keeps commanding, enters the failsafe (level hover at hover thrust, then
+    descent), and leaves it when the setpoints return (SIGCONT); the vehicle stays up, the run completes."""
     out = tmp_path / "rt"
     proc = start_run(out, "hover", "--mode", "realtime", "--duration", "14")
     wait_started(out, proc)
     time.sleep(5.0)                       # climbed to 1 m (0.5 m/s) and holding
     pid = pid_of(out, "position_controller")
+    att_log = out / "logs" / "attitude_controller.log"
     os.kill(pid, signal.SIGSTOP)
+    t_stop = time.monotonic()
     try:
-        time.sleep(3.3)                   # > setpoint_timeout 1 s + failsafe_hold 2 s: the descent begins
+        # > setpoint_timeout 1 s + failsafe_hold 2 s of wall time: the descent begins. The failsafe runs on
+        # the wall clock; on a loaded machine the realtime plant's sim time (the bag's stamps) may lag it,
+        # so wait for the attitude controller to say so (at most 20 s) rather than for a fixed time
+        time.sleep(3.3)
+        while "failsafe: descend" not in att_log.read_text(errors="replace") and time.monotonic() < t_stop + 20:
+            time.sleep(0.1)
     finally:
         os.kill(pid, signal.SIGCONT)
+    frozen = time.monotonic() - t_stop
     code, stdout, stderr = finish(proc, 180)
     assert code == 0, stderr[-3000:]
     summary = summary_of(stdout)
@@ -469,7 +477,8 @@ def test_realtime_setpoint_loss_failsafe_and_recovery_on_real_processes(tmp_path
                 for _t, _l, m in reader.messages("/vtol/attitude_setpoint"))
     gaps = [(b - a, a, b) for a, b in zip(sp, sp[1:])]
     gap, g0, g1 = max(gaps)
-    assert 3.0 < gap < 5.0, gaps[-5:]     # the freeze, in sim time (realtime at 1x)
+    # the freeze, in sim time (realtime at 1x; at most the wall time frozen, less where the plant lagged)
+    assert 1.0 < gap < frozen + 1.0, (frozen, gaps[-5:])
     cmd_t = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
              for _t, _l, m in reader.messages("/vtol/rotor_thrust_cmd")]
     in_gap = [t for t in cmd_t if g0 < t < g1]
@@ -483,7 +492,7 @@ def test_realtime_setpoint_loss_failsafe_and_recovery_on_real_processes(tmp_path
     assert abs(sum(z_end) / len(z_end) - 1.0) < 0.25   # back to the 1 m reference after recovery
 
     log = (out / "logs" / "attitude_controller.log").read_text(errors="replace")
-    assert "no fresh setpoint" in log and "failsafe" in log
+    assert "no fresh setpoint" in log and "failsafe: descend" in log
     assert "fresh setpoints again: leaving the failsafe" in log
     diag = statuses(bag, "vtolft/attitude_controller")
     assert any(v.get("failsafe") in ("hold", "descend") for _lvl, _msg, v in diag)
