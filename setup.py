@@ -125,6 +125,8 @@ setup(
         ],
         "test": [
             "pytest",
+            # the suite runs on every core (-n auto, one test file per worker: the README's test command)
+            "pytest-xdist",
             "hypothesis",
             "rosbags",
             # for the no-build-isolation pip install in test/test_packaging.py
