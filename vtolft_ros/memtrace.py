@@ -40,6 +40,7 @@ import os
 import sys
 import threading
 import time
+from contextlib import suppress
 from pathlib import Path
 
 ENV = "VTOLFT_MEMTRACE"
@@ -51,11 +52,9 @@ class _Mallinfo2(ctypes.Structure):
                  "keepcost")]
 
 
-_LIBC: ctypes.CDLL | None
-try:
+_LIBC: ctypes.CDLL | None = None
+with suppress(OSError):
     _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-except OSError:
-    _LIBC = None
 
 
 def heap_figures() -> dict:
@@ -116,10 +115,9 @@ def rss_figures(pid="self") -> dict:
 def process_name(pid="self") -> str:
     """The program of process ``pid``: the node's executable (``python3 .../lib/vtolft_ros/plant_simulator``), or
     the module of ``python -m`` (its last part); for another process that is gone, its pid."""
-    try:
+    words = list(sys.argv) if pid == "self" else []
+    with suppress(OSError):
         words = [w.decode(errors="replace") for w in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0") if w]
-    except OSError:
-        words = list(sys.argv) if pid == "self" else []
     if len(words) > 1 and Path(words[0]).name.startswith("python") and not words[1].startswith("-"):
         words = words[1:]
     for i, w in enumerate(words):

@@ -172,10 +172,9 @@ class DomainLease:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
                 fh.close()
-                try:
+                holder = 0
+                with contextlib.suppress(OSError, ValueError):
                     holder = int(pid_file.read_text().strip() or 0)
-                except (OSError, ValueError):
-                    holder = 0
                 if domain_id is not None:
                     if holder and holder in _ancestors():
                         self.id = domain_id   # reserved for us by our caller
@@ -834,10 +833,9 @@ def finalise_bag(bag: Path, t_reached: float | None = None) -> str:
         return "nothing recorded"
     parts = sorted(bag.glob("*.mcap.part"))
     need = sum(p.stat().st_size for p in parts) + 1_000_000     # the copy, its index and the metadata
-    try:
+    free = need
+    with contextlib.suppress(OSError):
         free = shutil.disk_usage(bag).free
-    except OSError:
-        free = need
     if parts and free < need:
         cov = _coverage(bag, t_reached)
         return (f"not rewritten: the filesystem has {free / 1e6:.1f} MB free and the recovery needs "

@@ -134,13 +134,11 @@ def parse_status(pairs) -> dict:
             out[k] = None
         elif ty is bool:
             out[k] = v == "true"
-        elif ty in (int, float):
-            try:
-                out[k] = ty(v)
-            except ValueError:
-                out[k] = v
         else:
             out[k] = v
+            if ty in (int, float):
+                with suppress(ValueError):
+                    out[k] = ty(v)
     return out
 
 

@@ -54,7 +54,7 @@ import importlib
 import signal
 import sys
 import traceback
-from contextlib import ExitStack
+from contextlib import ExitStack, suppress
 from typing import Any
 
 from vtolft_ros import topics as contract
@@ -290,10 +290,9 @@ class RecorderNode:
                 if -REFINE_WINDOW_NS < ahead < REFINE_WINDOW_NS:
                     now += ahead
             if not writer.has_topic(topic):
-                try:
+                qos = "[]"     # if the graph query fails: record without offered QoS rather than drop data
+                with suppress(Exception):
                     qos = qos_profiles_yaml_from_endpoints(self.node.get_publishers_info_by_topic(topic))
-                except Exception:  # graph query failed: record without offered QoS rather than drop data
-                    qos = "[]"
                 writer.add_topic(topic, type_name, qos)
                 print(f"first message on {topic}", flush=True)     # once per topic: the log shows what arrived
             log_ns = max(now, 0)
@@ -307,16 +306,12 @@ class RecorderNode:
     def finish(self) -> dict[str, int]:
         """Stop receiving, add never-published topics, close the bag; returns per-topic counts."""
         for sub in self._subs:
-            try:
+            with suppress(Exception):
                 self.node.destroy_subscription(sub)
-            except Exception:
-                pass
         self._subs = []
         if self._fox_server is not None:
-            try:
+            with suppress(Exception):
                 self._fox_server.stop()
-            except Exception:
-                pass
             self._fox_server = None
         for topic, type_name in self.topic_types.items():
             if not self.writer.has_topic(topic):
@@ -401,10 +396,8 @@ class TakeAllSpinner:
 
 def _close_quietly(rec: RecorderNode | None) -> None:
     if rec is not None:
-        try:
+        with suppress(Exception):
             rec.writer.close()
-        except Exception:
-            pass
 
 
 def main(args: list[str] | None = None) -> int:
@@ -464,10 +457,8 @@ def main(args: list[str] | None = None) -> int:
         _close_quietly(rec)
     finally:
         if rec is not None:
-            try:
+            with suppress(Exception):
                 rec.node.destroy_node()
-            except Exception:
-                pass
         rclpy.try_shutdown()
         # the handlers stay until the process exits: a signal during the DDS teardown (ros2 launch
         # escalating to SIGTERM on a loaded machine) must not kill it after the bag is complete

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import os
 import re
+from contextlib import suppress
 import tempfile
 import threading
 import time
@@ -245,16 +246,12 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def _fsync_dir(path: Path) -> None:
-    try:
+    with suppress(OSError):
         fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 # ----------------------------------------------------------------------------------------- BagWriter
@@ -336,10 +333,8 @@ class _ChunkIndexStore:
 
     def close(self) -> None:
         if self._file is not None:
-            try:
+            with suppress(OSError):
                 self._file.close()
-            except OSError:
-                pass
             self._file = None
 
 
@@ -514,11 +509,9 @@ class BagWriter:
         self.close()
 
     def __del__(self) -> None:  # pragma: no cover - best effort only; the .part stays readable anyway
-        try:
+        with suppress(Exception):
             if not self._closed:
                 self._file.flush()
-        except Exception:
-            pass
 
     # -- internals ------------------------------------------------------------------------------------
 
@@ -619,14 +612,11 @@ def write_metadata_from_mcap(bagdir: str | os.PathLike) -> Path:
                 type_name = schema.name if schema is not None else ""
                 thash = c.metadata.get("topic_type_hash", "")
                 if not thash and type_name:
-                    try:
+                    with suppress(BagError):
                         thash = msgdefs.type_hash(type_name)
-                    except BagError:
-                        thash = ""
-                try:
+                qos = []
+                with suppress(BagError):
                     qos = parse_qos_profiles_yaml(c.metadata.get("offered_qos_profiles", ""))
-                except BagError:
-                    qos = []
                 entry = {"name": c.topic, "type": type_name, "serialization_format": c.message_encoding,
                          "offered_qos_profiles": qos, "type_description_hash": thash, "message_count": 0}
                 topics[c.topic] = entry

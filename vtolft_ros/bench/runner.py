@@ -26,15 +26,12 @@ def meta(quick: bool, parts) -> dict:
         with suppress(Exception):
             rclpy_v = version(dist)
             break
-    try:
+    load = cpu_model = None
+    with suppress(OSError):
         load = os.getloadavg()
-    except OSError:
-        load = None
-    try:
+    with suppress(OSError):
         cpu_model = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
                           if ln.startswith("model name")), None)
-    except OSError:
-        cpu_model = None
     return {"timestamp": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "cpu_count": os.cpu_count(), "cpu_model": cpu_model,
             "python": platform.python_version(), "rclpy": rclpy_v,
             "rmw": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)"),

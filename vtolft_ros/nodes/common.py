@@ -34,6 +34,7 @@ import signal
 import sys
 import time
 from collections import deque
+from contextlib import suppress
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
@@ -570,11 +571,10 @@ class SafePublisher:
         return getattr(self._pub, name)
 
     def subscribers(self) -> str:
-        try:
+        names = []
+        with suppress(Exception):
             infos = self._node.get_subscriptions_info_by_topic(self._pub.topic_name)
             names = sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos})
-        except Exception:
-            names = []
         return ", ".join(names) or "none known"
 
     def _blocked(self, raw, msg, exc, err_type):
@@ -782,14 +782,10 @@ def run_nodes(factories, args=None, *, poll=0.05) -> int:
         return code
     finally:
         for node in nodes:
-            try:
+            with suppress(Exception):
                 node.destroy_node()
-            except Exception:
-                pass
-        try:
+        with suppress(Exception):
             rclpy.shutdown()
-        except Exception:
-            pass
 
 
 

@@ -46,6 +46,7 @@ import math
 import sys
 import threading
 import time
+from contextlib import suppress
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
@@ -568,14 +569,12 @@ class PlantSimulatorNode(VtolftNode):
         vals = {"t": f"{t:.3f}", "end_reason": reason, "inputs_received": self.inputs_received,
                 "user_inputs": self.user_inputs}
         level, _msg = self.guard.diag(vals, level, reason)
-        try:
+        with suppress(PublishBlocked):   # (the reason already says a subscriber stopped taking messages)
             self.flush_outputs()
             self.flush_fault_changes()
             if self.started and self.mode == "lockstep":
                 self.pub_clock.publish(O.clock(int(round(t * 1e9))))   # where the sim time ended
             self.pub_diag.publish(C.diagnostics(int(round(t * 1e9)), "vtolft/plant_simulator", level, reason, vals))
-        except PublishBlocked:
-            pass   # the reason already says a subscriber stopped taking messages
         wall = time.perf_counter() - self.loop_wall0 if self.loop_wall0 is not None else None
         self.end_report = {"end_reason": reason, "t": t, "crashed": self.plant.crashed, "exit_code": code,
                            "loop_wall_s": wall, "cannot_keep_up": code == CANNOT_KEEP_UP,

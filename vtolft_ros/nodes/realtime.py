@@ -29,6 +29,7 @@ import math
 import os
 import time
 from array import array
+from contextlib import suppress
 
 #: resolution of the whole-run error histogram (ms) and its range (ms; larger errors fall in the last bin,
 #: their exact maximum is kept separately)
@@ -220,10 +221,8 @@ class SlackCollector:
         if self.active:
             gc.enable()
             self.active = False
-        try:
+        with suppress(ValueError):
             gc.callbacks.remove(self._on_gc)
-        except ValueError:
-            pass
 
     def in_slack(self, slack_s: float) -> bool:
         """Collect if there is garbage to collect and ``slack_s`` (s to the next deadline) allows it (or,
@@ -310,10 +309,9 @@ def try_realtime_scheduling(cpu: int | None = None, fifo_priority: int | None = 
     Never required: what the OS refused is reported (``{"affinity": ..., "sched_fifo": ...}``).
     """
     out = {}
-    try:
+    tids = [0]
+    with suppress(OSError):
         tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        tids = [0]
     if cpu is not None:
         try:
             for t in tids:

@@ -45,6 +45,7 @@ import json
 import math
 import os
 import time
+from contextlib import suppress
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -341,10 +342,9 @@ def static_limit(vehicle, wind: float = 0.0, drag_coefficient: float = 0.0) -> f
 
 def fault_mask(label: str) -> tuple:
     """'1' -> (1, 0, 0, 0), '1+2' -> (1, 1, 0, 0) ..."""
-    try:
+    idx: set = set()
+    with suppress(ValueError):
         idx = {int(x) for x in str(label).split("+")}
-    except ValueError:
-        idx = set()
     if not idx or not idx <= {1, 2, 3, 4}:
         raise ConfigError(f"fault set {label!r}: expected rotor numbers 1-4 joined by '+', e.g. 1, 1+2, 3")
     return tuple(1.0 if i + 1 in idx else 0.0 for i in range(4))
