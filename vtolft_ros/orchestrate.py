@@ -847,9 +847,7 @@ def finalise_bag(bag: Path, t_reached: float | None = None) -> str:
         write_metadata_from_mcap(bag)
     except VtolftError as exc:
         cov = _coverage(bag, t_reached)
-        if cov:
-            return f"recovery failed ({exc}); the .part file is readable as it is: {cov}"
-        return f"unreadable: {exc}"
+        return f"recovery failed ({exc}); the .part file is readable as it is: {cov}" if cov else f"unreadable: {exc}"
     cov = _coverage(bag, t_reached)
     return f"recovered, truncated: {cov or 'the messages'} of the completed chunks of a recorder that did not finish"
 

@@ -19,9 +19,7 @@ def _source_config_dir():
     """``<checkout>/config`` when this module runs from a source tree (checkout, editable install,
     colcon --symlink-install), recognised by the package.xml next to the package directory."""
     root = _PACKAGE_DIR.parent
-    if (root / "package.xml").is_file() and (root / "config").is_dir():
-        return root / "config"
-    return None
+    return root / "config" if (root / "package.xml").is_file() and (root / "config").is_dir() else None
 
 
 def _candidate_config_dirs():

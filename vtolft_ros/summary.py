@@ -18,9 +18,7 @@ def json_safe(obj):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
         return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    return obj
+    return [json_safe(v) for v in obj] if isinstance(obj, (list, tuple)) else obj
 
 
 def print_summary(summary: dict, as_json: bool, stream=None):

@@ -144,9 +144,7 @@ def parse_status(pairs) -> dict:
 
 def resolve(topic: Topic, namespace: str = DEFAULT_NAMESPACE) -> str:
     """Absolute name of ``topic`` under ``namespace``."""
-    if topic.name.startswith("/"):
-        return topic.name
-    return namespace.rstrip("/") + "/" + topic.name
+    return topic.name if topic.name.startswith("/") else namespace.rstrip("/") + "/" + topic.name
 
 
 def is_latched(name: str, namespace: str = DEFAULT_NAMESPACE) -> bool:

@@ -120,9 +120,7 @@ def _flat(key, vals):
     """Row of floats for the buffers (odometry and reference are nested tuples)."""
     if key in ("odometry", "ground_truth/odometry"):
         return (*vals[0], *vals[1], *vals[2], *vals[3])
-    if key == "reference":
-        return (*vals[0], *vals[1], *vals[2])
-    return vals
+    return (*vals[0], *vals[1], *vals[2]) if key == "reference" else vals
 
 
 def _same(a, b) -> bool:

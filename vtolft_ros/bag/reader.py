@@ -110,9 +110,7 @@ class McapScan:
             return None
         f.seek(offset)
         opcode, length = struct.unpack("<BQ", f.read(9))
-        if offset + 9 + length > self._size:
-            return None
-        return opcode, f.read(length)
+        return None if offset + 9 + length > self._size else (opcode, f.read(length))
 
     def _index_from_summary(self, f) -> bool:
         if self._size < len(MAGIC) * 2 + _FOOTER_LEN - len(MAGIC):

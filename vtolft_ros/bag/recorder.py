@@ -127,9 +127,7 @@ def qos_profiles_yaml_from_endpoints(infos: list[Any]) -> str:
                 avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions)))
         except (BagError, AttributeError, TypeError, ValueError):
             continue
-    if not profiles:
-        return "[]"
-    return qos_profiles_yaml(*profiles)
+    return qos_profiles_yaml(*profiles) if profiles else "[]"
 
 
 def _default_types() -> dict[str, str]:
@@ -262,9 +260,7 @@ class RecorderNode:
             value = self.node.get_parameter(name).value
         except ParameterUninitializedException:
             return None
-        if value is None:
-            return None
-        return [str(v) for v in value]
+        return None if value is None else [str(v) for v in value]
 
     def _callback_for(self, topic: str, cls: Any = None):
         """The subscription's callback(data, info): writes the CDR bytes with their log and send times."""

@@ -81,9 +81,7 @@ class _Dumper(yaml.SafeDumper):
 
 
 def _represent_str(dumper: yaml.SafeDumper, data: str):
-    if data == "":
-        return dumper.represent_scalar("tag:yaml.org,2002:str", "", style='"')
-    return dumper.represent_str(data)
+    return dumper.represent_scalar("tag:yaml.org,2002:str", "", style='"') if data == "" else dumper.represent_str(data)
 
 
 def _represent_none(dumper: yaml.SafeDumper, _data: None):
@@ -149,9 +147,7 @@ def qos_profiles_yaml(*profiles: Mapping[str, Any], **single: Any) -> str:
     if profiles and single:
         raise BagError("give either profile dicts or qos_profile() keywords, not both")
     items = list(profiles) if profiles else [qos_profile(**single)]
-    if not items:
-        return "[]"
-    return _dump_block(items).rstrip("\n")
+    return _dump_block(items).rstrip("\n") if items else "[]"
 
 
 def parse_qos_profiles_yaml(text: str | None) -> list[dict[str, Any]]:

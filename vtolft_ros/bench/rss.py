@@ -27,9 +27,7 @@ from .cpu import process_tree
 def rss_parts(pid: int):
     """(VmRSS, RssAnon, RssFile, RssShmem) in kB, or None if the process is gone."""
     f = rss_figures(pid)
-    if "rss_kb" not in f:
-        return None
-    return [f.get(k) for k in ("rss_kb", "anon_kb", "file_kb", "shmem_kb")]
+    return [f.get(k) for k in ("rss_kb", "anon_kb", "file_kb", "shmem_kb")] if "rss_kb" in f else None
 
 
 def growth(samples: dict, settle: float) -> dict:

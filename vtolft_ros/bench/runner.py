@@ -302,9 +302,7 @@ def rows(res: dict) -> list:
 def _cell(v) -> str:
     if v is None:
         return ""
-    if isinstance(v, float):
-        return f"{v:.3g}"
-    return str(v)
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
 
 
 def render(doc: dict) -> str:

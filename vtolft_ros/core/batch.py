@@ -493,10 +493,7 @@ def turbulence_sequence(tp, dt, n):
     if have is not None and len(have) >= n:
         return have[:n]
     gen = Turbulence(tp, dt)
-    if not gen.enabled:
-        seq = np.zeros((n, 3))
-    else:
-        seq = np.array([gen.sample() for _ in range(n)], dtype=float)
+    seq = np.array([gen.sample() for _ in range(n)], dtype=float) if gen.enabled else np.zeros((n, 3))
     if len(_TURB_CACHE) > 64:
         _TURB_CACHE.clear()
     _TURB_CACHE[key] = seq

@@ -37,9 +37,7 @@ def estimator_spec(name: str, params: Params, loop: str):
 
 def _estimator(name: str, params: Params, loop: str, dt: float):
     spec = estimator_spec(name, params, loop)
-    if spec is None:
-        return None
-    return (DisturbanceObserver3 if spec[0] == "obs" else DynamicsEstimator3)(spec[1], dt)
+    return None if spec is None else (DisturbanceObserver3 if spec[0] == "obs" else DynamicsEstimator3)(spec[1], dt)
 
 
 def make_position_controller(name: str, params: Params):

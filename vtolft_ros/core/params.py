@@ -502,10 +502,7 @@ def ros_parameters_section(data: Any, path: Path, node: str = "/**") -> dict:
         if not isinstance(rp, dict):
             raise ConfigError(f"{path}: {key}.ros__parameters must be a mapping")
         for g, vals in rp.items():
-            if isinstance(vals, dict) and isinstance(merged.get(g), dict):
-                merged[g] = {**merged[g], **vals}
-            else:
-                merged[g] = vals
+            merged[g] = {**merged[g], **vals} if isinstance(vals, dict) and isinstance(merged.get(g), dict) else vals
         found = True
     if not found:
         raise ConfigError(f"{path}: no '/**' or '{node}' section with ros__parameters")

@@ -112,9 +112,7 @@ def error_quaternion(qc, q, shortest_path=True):
     Written out as in eq. (20): [qc0 q0 + qcr.qr, qc0 qr - q0 qcr - qcr^x qr].
     """
     e = quat_mul(quat_conj(qc), q)
-    if shortest_path and e[0] < 0.0:
-        return (-e[0], -e[1], -e[2], -e[3])
-    return e
+    return (-e[0], -e[1], -e[2], -e[3]) if shortest_path and e[0] < 0.0 else e
 
 
 def from_euler(roll, pitch, yaw):

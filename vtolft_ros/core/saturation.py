@@ -12,15 +12,11 @@ def smooth_saturation(x, a, b):
     """
     if x > a:
         return a + b * (1.0 - exp(-(x - a) / b))
-    if x < -a:
-        return -a - b * (1.0 - exp((x + a) / b))
-    return x
+    return -a - b * (1.0 - exp((x + a) / b)) if x < -a else x
 
 
 def smooth_saturation_derivative(x, a, b):
     """dF_{a,b}/dx: 1 on [-a, a], exp(-(|x| - a)/b) outside."""
     if x > a:
         return exp(-(x - a) / b)
-    if x < -a:
-        return exp((x + a) / b)
-    return 1.0
+    return exp((x + a) / b) if x < -a else 1.0

@@ -202,9 +202,7 @@ class VtolftNode(Node):
 
     def _ros_name(self, key: str) -> str:
         """Core name (vehicle.mass) -> this node's parameter name (model.mass on a controller)."""
-        if self.VEHICLE_AS != "vehicle" and key.startswith("vehicle."):
-            return self.VEHICLE_AS + key[7:]
-        return key
+        return self.VEHICLE_AS + key[7:] if self.VEHICLE_AS != "vehicle" and key.startswith("vehicle.") else key
 
     def _core_name(self, name: str) -> str:
         if self.VEHICLE_AS != "vehicle" and name.startswith(self.VEHICLE_AS + "."):

@@ -181,12 +181,8 @@ class FaultEstimatorNode(VtolftNode):
         if self.mode == "lockstep":
             q = self.odom.get(s)
             u = self._u_hat_at(last_tick_stamp(s, self.pos_rate))
-            if q is None or u is None:
-                return None
-            return q, u
-        if self.q_last is None:
-            return None
-        return self.q_last, self.u_hats[-1][1]
+            return None if q is None or u is None else (q, u)
+        return None if self.q_last is None else (self.q_last, self.u_hats[-1][1])
 
     def _drain(self):
         self.last_input = time.monotonic()

@@ -265,9 +265,7 @@ class PlantSimulatorNode(VtolftNode):
         """p0 for the envelope check at tick k: the newest reference used at or before the tick, else the scenario's."""
         cur = self.ref_used
         t_ns = int(round(k * 1e9 * self.dt))
-        if cur is not None and cur[0] <= t_ns + 1000:
-            return cur[1]
-        return self.traj(k * self.dt)[0]
+        return cur[1] if cur is not None and cur[0] <= t_ns + 1000 else self.traj(k * self.dt)[0]
 
     def on_fault(self, msg):
         marked = _fault_marked(msg)

@@ -88,9 +88,7 @@ class PeriodStats:
         import numpy as np
         a = np.frombuffer(self._ring, dtype=np.float64)
         n = min(self.count, self.window)
-        if n < self.window:
-            return a[:n].copy()
-        return np.concatenate((a[self._i:], a[:self._i]))
+        return a[:n].copy() if n < self.window else np.concatenate((a[self._i:], a[:self._i]))
 
     def run_error_quantile_ms(self, q: float) -> float | None:
         """Quantile ``q`` (0..1) of |period - nominal| over the whole run (ms; to ERR_BIN_MS, upper bin edge)."""

@@ -35,9 +35,7 @@ def isolated(res, faulty: set, onset: float, window: float) -> tuple[bool, float
     if any(e[1] not in faulty for e in onsets):
         return False, None
     hit = {e[1]: e[2] - onset for e in onsets if e[2] <= onset + window}
-    if set(hit) != faulty:
-        return False, None
-    return True, max(hit.values())
+    return (False, None) if set(hit) != faulty else (True, max(hit.values()))
 
 
 def one(base, label: str, wind: float, seed: int, onset: float, window: float, tol: float, v_hi: float) -> dict:

@@ -195,9 +195,7 @@ def verdict_of(margins) -> tuple:
     worst = min(ms)
     if k == n:
         return "holds", k, n, worst
-    if n - k > n / 2:
-        return "does not hold", k, n, worst
-    return "marginal", k, n, worst
+    return ("does not hold", k, n, worst) if n - k > n / 2 else ("marginal", k, n, worst)
 
 
 def _by_seed(runs):
@@ -246,9 +244,7 @@ def _loss_margin(run, onset, expect_lost):
 
 def _ct_margin(run, lo, hi):
     ct = run["summary"]["ct_s"]
-    if run["summary"]["crashed"] or ct is None:
-        return -math.inf
-    return min(ct - lo, hi - ct)
+    return -math.inf if run["summary"]["crashed"] or ct is None else min(ct - lo, hi - ct)
 
 
 def _ct_zero_note(runs) -> str:
@@ -359,9 +355,7 @@ def seeds_table(S: dict) -> list:
 # ------------------------------------------------------------------------------------------------
 
 def _fmt(x, spec=".4g"):
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "n/a"
-    return format(x, spec)
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
 
 def _cell(text) -> str:
@@ -694,6 +688,4 @@ def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: boo
 def _json(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)
+    return o.item() if isinstance(o, (np.floating, np.integer)) else str(o)

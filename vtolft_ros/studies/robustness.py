@@ -139,9 +139,7 @@ def _cell(a) -> str:
 def _level_text(axis, level):
     if axis == "latency":
         return f"{level} ({level / 0.6:.0f} ms)"
-    if axis == "bandwidth":
-        return f"noise x{level[0]:g}, alpha {level[1]:g} s"
-    return f"{level:g}"
+    return f"noise x{level[0]:g}, alpha {level[1]:g} s" if axis == "bandwidth" else f"{level:g}"
 
 
 def measure_rtf_ratio(duration: float = 10.0, repeats: int = 5) -> dict:
