@@ -80,8 +80,7 @@ def _text(result) -> str:
                  f"targets {'met' if dg['met'] else 'NOT met'}")
     if result.get("partial"):
         L.append("PARTIAL analysis (see warnings)")
-    for w in result.get("warnings", []):
-        L.append(f"warning: {w}")
+    L += [f"warning: {w}" for w in result.get("warnings", [])]
     return "\n".join(L) + "\n"
 
 

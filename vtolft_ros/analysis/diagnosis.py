@@ -187,9 +187,8 @@ def markdown(sc: dict | None, heading: str = "## Fault diagnosis") -> list[str]:
           f"fault): **{'met' if sc['met'] else 'NOT met'}**.", ""]
     if sc["onsets"]:
         L += ["| onset (s) | rotor | true v | detected | delay (s) | estimated onset (s) |", "|---|---|---|---|---|---|"]
-        for o in sc["onsets"]:
-            L.append(f"| {o['t_s']:.3f} | {o['rotor']} | {o['v']:g} | {'yes' if o['detected'] else '**no**'} | "
-                     f"{_f(o['delay_s'])} | {_f(o['estimated_onset_s'])} |")
+        L += [f"| {o['t_s']:.3f} | {o['rotor']} | {o['v']:g} | {'yes' if o['detected'] else '**no**'} | "
+              f"{_f(o['delay_s'])} | {_f(o['estimated_onset_s'])} |" for o in sc["onsets"]]
         L.append("")
     L += [f"- rotor {c['rotor']} fault ended at {c['t_s']:.3f} s: "
           + (f"cleared after {c['delay_s']:.3f} s" if c["cleared"] else "**not cleared**") for c in sc["clearances"]]

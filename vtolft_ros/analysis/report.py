@@ -143,8 +143,8 @@ def render_markdown(result: dict, figures: list) -> str:
     if sat.get("per_rotor"):
         L += [f"f_max = {sat['f_max_n']:g} N ({st.get('f_max_source')}).", "",
               "| Rotor | at 0 | at f_max | total |", "|---|---|---|---|"]
-        for i, s in enumerate(sat["per_rotor"]):
-            L.append(f"| {i + 1} | {_pct(s['low'])} | {_pct(s['high'])} | {_pct(s['total'])} |")
+        L += [f"| {i + 1} | {_pct(s['low'])} | {_pct(s['high'])} | {_pct(s['total'])} |"
+              for i, s in enumerate(sat["per_rotor"])]
     else:
         L.append("Unknown: the bag has no rotor_thrust_cmd.")
     L.append("")

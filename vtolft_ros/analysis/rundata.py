@@ -212,9 +212,8 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
                        f"from a vtolft loop with namespace {namespace}?")
     by_topic = {v: k for k, v in name.items() if v in present}
     bufs = {k: _Topic(_KINDS[k][2]) for k in by_topic.values() if _KINDS[k][2] is not None}
-    faults, diags, warnings, diag_events = [], {}, [], []
-    for k, ty in wrong.items():
-        warnings.append(f"{name[k]} has type {ty or '(none)'}, expected {want[k]}: ignored")
+    faults, diags, diag_events = [], {}, []
+    warnings = [f"{name[k]} has type {ty or '(none)'}, expected {want[k]}: ignored" for k, ty in wrong.items()]
     fast = {}        # topic -> True (layout parser verified), False (schema decoder)
     decoders = {}
     factory = None

@@ -556,14 +556,11 @@ def _rewrite_part(part: Path, target: Path) -> None:
         with open(tmp, "wb") as f:
             w = McapWriter(f, chunk_size=DEFAULT_CHUNK_SIZE, compression=CompressionType.NONE)
             w.start(profile=scan.profile or "ros2", library=scan.library or LIBRARY)
-            schema_map: dict[int, int] = {}
-            channel_map: dict[int, int] = {}
-            for sid, s in scan.schemas.items():
-                schema_map[sid] = w.register_schema(name=s.name, encoding=s.encoding, data=s.data)
-            for cid, c in scan.channels.items():
-                channel_map[cid] = w.register_channel(topic=c.topic, message_encoding=c.message_encoding,
-                                                      schema_id=schema_map.get(c.schema_id, 0),
-                                                      metadata=dict(c.metadata))
+            schema_map = {sid: w.register_schema(name=s.name, encoding=s.encoding, data=s.data)
+                          for sid, s in scan.schemas.items()}
+            channel_map = {cid: w.register_channel(topic=c.topic, message_encoding=c.message_encoding,
+                                                   schema_id=schema_map.get(c.schema_id, 0), metadata=dict(c.metadata))
+                           for cid, c in scan.channels.items()}
             for _channel, m in scan.iter_raw(file_order=True):
                 w.add_message(channel_id=channel_map[m.channel_id], log_time=m.log_time, data=m.data,
                               publish_time=m.publish_time, sequence=m.sequence)

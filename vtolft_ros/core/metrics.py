@@ -29,9 +29,8 @@ def tracking_metrics(t, p, p0, t_ss: float) -> dict:
     n = np.linalg.norm(es, axis=1)
     out.update(md_m=float(pooled.mean()), sd_m=float(pooled.std()), rmse_m=float(np.sqrt(np.mean(n * n))),
                max_error_m=float(n.max()))
-    for i, ax in enumerate("xyz"):
-        per_axis[ax] = {"mean_m": float(es[:, i].mean()), "std_m": float(es[:, i].std()),
-                               "max_abs_m": float(np.abs(es[:, i]).max())}
+    per_axis.update({ax: {"mean_m": float(es[:, i].mean()), "std_m": float(es[:, i].std()),
+                          "max_abs_m": float(np.abs(es[:, i]).max())} for i, ax in enumerate("xyz")})
     return out
 
 

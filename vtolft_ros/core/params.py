@@ -573,9 +573,7 @@ def node_parameters(node: str, params: Params, controller: str, options: dict | 
     plus ROS's ``use_sim_time``), each checked against the schema."""
     flat = flatten(params)
     va = vehicle_name(node)
-    out = {}
-    for k in node_keys(node, controller):
-        out[va + k[len("vehicle"):] if k.startswith("vehicle.") else k] = flat[k]
+    out = {va + k[len("vehicle"):] if k.startswith("vehicle.") else k: flat[k] for k in node_keys(node, controller)}
     own = NODE_OPTIONS.get(node)
     classes: list = [NodeOptions] + ([own] if own is not None else [])
     for name, v in (options or {}).items():
@@ -737,10 +735,9 @@ def check_conditions(params: Params, a0_bar: float, controller: str = "proposed"
     est_p = lut["estimator_p"]
     bound = (g - a0_bar - p.u_bar - p.delta_u_bar) / 2 if est_p else (g - a0_bar) / 2
     details = {"prop1_bound": bound}
-    what = []
-    for loop, e, tau in (("position", est_p, lut["tau_p"]), ("attitude", lut["estimator_a"], lut["tau_a"])):
-        what.append(f"{loop}: " + (f"estimator time constant {tau:.4g} s" if e else "no estimator"))
-    details["loop"] = f"{controller}: " + ", ".join(what)
+    details["loop"] = f"{controller}: " + ", ".join(
+        f"{loop}: " + (f"estimator time constant {tau:.4g} s" if e else "no estimator")
+        for loop, e, tau in (("position", est_p, lut["tau_p"]), ("attitude", lut["estimator_a"], lut["tau_a"])))
     if est_p and p.u_bar >= g - a0_bar:
         out.append(f"Assumption 2: position.u_bar = {p.u_bar} must be < g - a0_bar = {g - a0_bar:.3f} m/s^2")
     if p.k2[2] >= bound:

@@ -153,11 +153,9 @@ class StepTimer:
         return p
 
     def values(self) -> dict:
-        out = {"steps": self.n, "compute_time_mean_us": f"{self.total / self.n:.3f}" if self.n else "nan",
-               "compute_time_max_us": f"{self.max:.3f}"}
-        for k, v in self.periods.summary().items():
-            out[k] = v if isinstance(v, int) else f"{v:.4f}"
-        return out
+        return {"steps": self.n, "compute_time_mean_us": f"{self.total / self.n:.3f}" if self.n else "nan",
+                "compute_time_max_us": f"{self.max:.3f}",
+                **{k: v if isinstance(v, int) else f"{v:.4f}" for k, v in self.periods.summary().items()}}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -401,9 +399,7 @@ class RealtimeLoop:
 
     def values(self) -> dict:
         out = dict(self.collector.stats()) if self.collector is not None else {}
-        for k, v in self.scheduling.items():
-            out[f"sched_{k}"] = v
-        return out
+        return out | {f"sched_{k}": v for k, v in self.scheduling.items()}
 
     def stop(self):
         if self.collector is not None:

@@ -497,8 +497,7 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
           "runs, with the worst margin to the claim's threshold shown; **marginal**: in at least half but not all; **does not "
           "hold**: fails in more than half.", "",
           "| claim | verdict | holds in k/N, worst margin (threshold) |", "|---|---|---|"]
-    for v in verdicts:
-        L.append(f"| {_cell(v['claim'])} | **{v['verdict']}** | {_cell(v['evidence'])} |")
+    L += [f"| {_cell(v['claim'])} | **{v['verdict']}** | {_cell(v['evidence'])} |" for v in verdicts]
     if "preset_study" in sections:
         L += [""] + sections.pop("preset_study")
     L += ["", "## Table 2 (Section 5 simulation): ours beside the paper's", "",
@@ -527,10 +526,8 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
     L += ["", "## Loss-of-tracking check after each fault onset (nominal runs)", "",
           "| run | controller | onset (s) | new fault v | outcome | max abs(e) in window (m) | mean abs(e), last 2 s (m) |",
           "|---|---|---|---|---|---|---|"]
-    for (k, c), r in R.items():
-        for Lo in (r or {}).get("loss", []):
-            L.append(f"| {k} | {c} | {Lo['onset_s']:g} | {Lo['fault']} | {Lo['reason']} | {_fmt(Lo['max_error_m'], '.3f')} | "
-                     f"{_fmt(Lo['tail_mean_m'], '.3f')} |")
+    L += [f"| {k} | {c} | {Lo['onset_s']:g} | {Lo['fault']} | {Lo['reason']} | {_fmt(Lo['max_error_m'], '.3f')} | "
+          f"{_fmt(Lo['tail_mean_m'], '.3f')} |" for (k, c), r in R.items() for Lo in (r or {}).get("loss", [])]
     L += ["", *reproduction_section(R)]
     L += ["", "## Runs", "", "| run | controller | duration (s) | end | bag | wall (s) |", "|---|---|---|---|---|---|"]
     for (k, c), r in R.items():
@@ -541,8 +538,7 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
             continue
         bag = Path(r["bag"]).relative_to(out) if r.get("bag") else ("not written: " + r.get("bag_error", "--no-bags"))
         L.append(f"| {k} | {c} | {r['duration_s']:.1f} | {r['summary']['end_reason']} | {bag} | {r['wall_s']:.1f} |")
-        for viol in r.get("condition_violations", []):
-            L.append(f"|  | | | condition violated: {viol} | | |")
+        L += [f"|  | | | condition violated: {viol} | | |" for viol in r.get("condition_violations", [])]
     L += ["", "## Assumptions that differ from (or are missing in) the paper", ""]
     L += [f"- {a}" for a in _assumptions(quick)]
     L += [""]

@@ -259,9 +259,8 @@ def render(agg, grid, meta) -> str:
             continue
         L += [f"## {axis}: {AXIS_LABEL[axis]}", "", "| level | " + " | ".join(CONTROLLERS) + " |",
               "|---|" + "---|" * len(CONTROLLERS)]
-        for lv in grid[axis]:
-            L.append(f"| {_level_text(axis, lv)} | " + " | ".join(_cell(agg.get((axis, json.dumps(lv), c)))
-                                                          for c in CONTROLLERS) + " |")
+        L += [f"| {_level_text(axis, lv)} | " + " | ".join(_cell(agg.get((axis, json.dumps(lv), c)))
+                                                       for c in CONTROLLERS) + " |" for lv in grid[axis]]
         L.append("")
     for axis in ("bandwidth", "bandwidth_latency"):     # noise (with the paper's conditions) or latency vs alpha
         if axis not in grid:

@@ -305,9 +305,7 @@ def _bisect_lookahead(evaluate, n, lo, hi, tol, depth, path: list):
         if not jobs:
             break
         lost = np.asarray(evaluate(np.asarray(jobs, dtype=np.int64), np.asarray(pts, dtype=float)), dtype=bool)
-        outcome: dict = {}
-        for j, v, ls in zip(jobs, pts, lost):
-            outcome[(j, v)] = bool(ls)
+        outcome = {(j, v): bool(ls) for j, v, ls in zip(jobs, pts, lost)}
         for j in sorted(set(jobs)):
             if not started[j]:
                 started[j] = True
