@@ -102,14 +102,13 @@ def rss_figures(pid="self") -> dict:
     """VmRSS and its anonymous / file / shmem parts (kB) from /proc/PID/status; {} if it is gone."""
     keys = {"VmRSS:": "rss_kb", "RssAnon:": "anon_kb", "RssFile:": "file_kb", "RssShmem:": "shmem_kb"}
     out = {}
-    try:
+    with suppress(OSError):
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
             k = line.split(None, 1)[0] if line else ""
             if k in keys:
                 out[keys[k]] = int(line.split()[1])
-    except OSError:
-        return {}
-    return out
+        return out
+    return {}
 
 
 def process_name(pid="self") -> str:

@@ -127,18 +127,16 @@ def _exit_text(code) -> str:
     if code is None:
         return "is still running"
     if code < 0:
-        try:
+        with contextlib.suppress(ValueError):
             return f"was killed by {signal.Signals(-code).name}"
-        except ValueError:
-            return f"was killed by signal {-code}"
+        return f"was killed by signal {-code}"
     return f"exited with status {code}"
 
 
 def _parent_pid(pid: int) -> int:
-    try:
+    with contextlib.suppress(OSError, ValueError, IndexError):
         return int(Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[1])
-    except (OSError, ValueError, IndexError):
-        return 0
+    return 0
 
 
 def _ancestors() -> set:
@@ -238,16 +236,14 @@ class Proc:
 
     def state(self) -> str:
         """The kernel's process state letter (R, S, T = stopped, Z, ...; '' if gone)."""
-        try:
+        with contextlib.suppress(OSError, IndexError):
             return Path(f"/proc/{self.p.pid}/stat").read_text().rpartition(")")[2].split()[0]
-        except (OSError, IndexError):
-            return ""
+        return ""
 
     def text(self) -> str:
-        try:
+        with contextlib.suppress(OSError):
             return self.log.read_text(errors="replace")
-        except OSError:
-            return ""
+        return ""
 
     def tail(self, n: int = 12) -> str:
         return "\n".join(self.text().strip().splitlines()[-n:])
@@ -855,11 +851,10 @@ def finalise_bag(bag: Path, t_reached: float | None = None) -> str:
 def write_json(path: Path, data) -> bool:
     """Write JSON atomically (:func:`vtolft_ros.bag.writer.atomic_write_text`); False on failure (disk full)."""
     from .bag.writer import atomic_write_text
-    try:
+    with contextlib.suppress(VtolftError):
         atomic_write_text(path, json.dumps(data, indent=2))
         return True
-    except VtolftError:
-        return False
+    return False
 
 
 #: the keys `vtolft sim --json` prints, which `vtolft run` prints too (plus its own)

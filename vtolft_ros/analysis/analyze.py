@@ -128,11 +128,10 @@ def _f_max(bag, info: dict, override) -> tuple[float, str]:
 
 
 def _fnum(d, k):
-    try:
+    with suppress(KeyError, TypeError, ValueError):
         v = float(d[k])
         return v if math.isfinite(v) else None
-    except (KeyError, TypeError, ValueError):
-        return None
+    return None
 
 
 def _merge_faults(faults):

@@ -44,11 +44,10 @@ def _threshold(diagnostics: dict):
     """(threshold, clear_ratio, settle_s) the run's fault_estimator reported (defaults if it did not)."""
     st = diagnostics.get("vtolft/fault_estimator", {}) if diagnostics else {}
     d = DiagnosisParams()
-    try:
+    with suppress(ValueError):
         return (float(st.get("threshold", d.threshold)), float(st.get("clear_ratio", d.clear_ratio)),
                 float(st.get("settle_s", DEFAULT_SETTLE_S)))
-    except ValueError:
-        return d.threshold, d.clear_ratio, DEFAULT_SETTLE_S
+    return d.threshold, d.clear_ratio, DEFAULT_SETTLE_S
 
 
 def score(faults, t, v, conf, events, threshold: float, clear_ratio: float, t_end: float,

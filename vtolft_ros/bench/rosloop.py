@@ -51,10 +51,9 @@ def _py(module: str) -> list:
 
 def _result(path: Path) -> dict:
     """The JSON result file a bench process wrote at its end ({} if it wrote none)."""
-    try:
+    with suppress(OSError, ValueError):
         return json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return {}
+    return {}
 
 
 def _bag_counts(bag) -> dict:
@@ -364,10 +363,9 @@ def realtime_run(work: Path, duration: float, env_extra: dict | None = None, tim
         d = diags.get(diag_name, {})
 
         def f(k):
-            try:
+            with suppress(KeyError, TypeError, ValueError):
                 return float(d[k])
-            except (KeyError, TypeError, ValueError):
-                return None
+            return None
         ctl = {"error_p50_ms": f("run_error_p50_ms"), "error_p99_ms": f("run_error_p99_ms"),
                "error_max_ms": f("run_error_max_ms"), "missed": f("run_missed_periods"), "periods": f("run_periods"),
                "window_error_p99_ms": f("error_p99_ms"), "window_periods": f("periods"),

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from contextlib import suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,10 +56,9 @@ def config_dir() -> Path:
 
 def _exists(p: Path) -> bool:
     """Path.exists() that treats unusable names (NUL bytes, too long) as missing instead of raising."""
-    try:
+    with suppress(OSError, ValueError):
         return p.exists()
-    except (OSError, ValueError):
-        return False
+    return False
 
 
 def preset_path(name: str) -> Path:
