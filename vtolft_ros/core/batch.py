@@ -33,7 +33,7 @@ from ..errors import ConfigError
 from .command_filter import discretise_second_order
 from .controllers import estimator_spec
 from .params import Params
-from .pid import conversion as pid_conversion, lpf_coeff
+from .pid import PidAttitudeController, PidPositionController
 from .plant import initial_state
 from .envelope import envelope_code
 from .loop_schedule import EVENT_TOL_S, LoopSchedule
@@ -331,20 +331,11 @@ class _PidPos(_Rows):
     _fields = ("vint", "vprev", "vdot", "vinit")
 
     def __init__(self, params: Params, n):
-        v, gn = params.vehicle, params.pid
         self.dt = 1.0 / params.position.rate_hz
-        self.m, self.g = v.mass, v.gravity
-        acc, _tq, _tf = pid_conversion(v, gn)
-        self.kp = tuple(gn.pos_p)
-        self.kv = tuple(acc * k for k in gn.vel_p)
-        self.ki = tuple(acc * k for k in gn.vel_i)
-        self.kd = tuple(acc * k for k in gn.vel_d)
-        self.vmax_xy, self.vmax_z = gn.vel_max, gn.vel_max_z
-        self.tan_tilt = math.tan(math.radians(gn.tilt_max_deg))
-        self.a_min, self.a_max = gn.thr_min * acc, gn.thr_max * acc
-        self.acc_ff = gn.acc_feedforward
-        self.d_beta = lpf_coeff(gn.vel_d_cutoff_hz, self.dt)
-        self.arw = tuple(2.0 / k if k > 0.0 else 0.0 for k in self.kv[:2])
+        s = PidPositionController(params.vehicle, params.pid, self.dt)     # its gains, as the scalar core has them
+        self.m, self.g, self.kp, self.kv, self.ki, self.kd = s.m, s.g, s.kp, s.kv, s.ki, s.kd
+        self.vmax_xy, self.vmax_z, self.tan_tilt, self.a_min, self.a_max = s.vmax_xy, s.vmax_z, s.tan_tilt, s.a_min, s.a_max
+        self.acc_ff, self.d_beta, self.arw = s.acc_ff, s.d_beta, s.arw
         self.vint = np.zeros((3, n))
         self.vprev = np.zeros((3, n))
         self.vdot = np.zeros((3, n))
@@ -416,15 +407,11 @@ class _PidAtt(_Rows):
     _fields = ("rint", "wprev", "wdot", "winit")
 
     def __init__(self, params: Params, n):
-        v, gn = params.vehicle, params.pid
         self.dt = 1.0 / params.attitude.rate_hz
-        _acc, self.tq, _tf = pid_conversion(v, gn)
-        self.ka, self.kp, self.ki, self.kd = tuple(gn.att_p), tuple(gn.rate_p), tuple(gn.rate_i), tuple(gn.rate_d)
-        self.i_lim = gn.rate_i_limit
-        self.w_max = tuple(math.radians(x) for x in gn.rate_max_deg)
-        self.d_beta = lpf_coeff(gn.rate_d_cutoff_hz, self.dt)
-        self.l, self.c, self.fm = v.arm_length, v.yaw_moment_coeff, v.rotor_thrust_max
-        self.ifr = math.radians(400.0)
+        s = PidAttitudeController(params.vehicle, params.pid, self.dt)     # its gains, as the scalar core has them
+        self.tq, self.ka, self.kp, self.ki, self.kd, self.i_lim = s.tq, s.kp_att, s.kp, s.ki, s.kd, s.i_lim
+        self.w_max, self.d_beta, self.ifr = s.w_max, s.d_beta, s.i_factor_rate
+        self.l, self.c, self.fm = s.l, s.c, s.f_max
         self.rint = np.zeros((3, n))
         self.wprev = np.zeros((3, n))
         self.wdot = np.zeros((3, n))
