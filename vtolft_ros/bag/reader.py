@@ -532,5 +532,4 @@ def open_bag(path: str | os.PathLike) -> BagReader:
 
 def read_series(path: str | os.PathLike, topics: Sequence[str], extract: Mapping[str, Callable[[Any], Any]]
                 ) -> dict[str, tuple[Any, Any]]:
-    """Shortcut for ``open_bag(path).read_series(topics, extract)``."""
     return open_bag(path).read_series(topics, extract)

@@ -70,13 +70,8 @@ _SPIN_TIMEOUT_S = 0.1
 _DRAIN_MAX = 5000
 
 
-def _arrival_order(entry: tuple) -> tuple:
-    return entry[0], entry[1]
-#: with sim time, a stamped message whose header stamp is within this of the recorder's clock (ahead: the sim
-#: advanced between two /clock messages, lockstep sends /clock at 40 Hz, or the clock stalled under load;
-#: behind: the recorder lags the loop, e.g. behind the composed lockstep loop) is logged at its stamp. Wide
-#: enough for the 1-3 s clock stalls measured under load; far stamps (wall-clock stamps of a node left at
-#: use_sim_time:=false, a peer's far-future stamp) keep the receive time.
+#: with sim time, a stamped message whose header stamp is within this of the recorder's clock, ahead or behind,
+#: is logged at its stamp (the module docstring says why; wide enough for the 1-3 s clock stalls measured under load)
 REFINE_WINDOW_NS = 10_000_000_000
 CLOCK_TOPIC = "/clock"
 
@@ -367,7 +362,7 @@ class TakeAllSpinner:
         batch: list[tuple[int, int, Any, Any, Any]] = []
         for sub in subs:
             self._take(sub, batch)
-        batch.sort(key=_arrival_order)
+        batch.sort(key=lambda e: (e[0], e[1]))
         for _recv, _n, sub, msg, info in batch:
             if sub.raw:      # the recorder's own subscriptions take (data, info); the time source takes msg
                 sub.callback(msg, info)

@@ -388,7 +388,6 @@ class BagWriter:
 
     @property
     def topics(self) -> dict[str, str]:
-        """Registered topics: name -> type."""
         return {t.name: t.type for t in self._topics.values()}
 
     @property

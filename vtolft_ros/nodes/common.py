@@ -597,7 +597,6 @@ class SafePublisher:
 
 
 def safe_publisher(node, msg_type, topic, qos, timeout_s: float = PUBLISH_BLOCK_TIMEOUT_S) -> SafePublisher:
-    """``node.create_publisher`` wrapped in a :class:`SafePublisher`."""
     return SafePublisher(node, node.create_publisher(msg_type, topic, qos), timeout_s)
 
 
@@ -668,7 +667,6 @@ class LatchedPublisher(SafePublisher):
 
 
 def latched_publisher(node, msg_type, topic, timeout_s: float = PUBLISH_BLOCK_TIMEOUT_S) -> LatchedPublisher:
-    """``node.create_publisher(..., LATCHED_QOS)`` wrapped in a :class:`LatchedPublisher`."""
     return LatchedPublisher(node, node.create_publisher(msg_type, topic, LATCHED_QOS), timeout_s)
 
 
