@@ -89,9 +89,7 @@ def trajectory(rd, result, path: Path):
         i = min(int(np.searchsorted(t, to)), len(t) - 1)
         ax.scatter(*p[i], color="tab:red", marker="x", s=50,
                    label=f"fault onset {to:g} s v={_fmt_fault(v)}")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
+    ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title(_title(result, "3-D trajectory"))
     fig.savefig(path)
@@ -241,8 +239,7 @@ def error_overlay(runs, path: Path, title: str):
         if v is not None:
             ax.axvline(v, color="0.5", ls=":", lw=1.0, label="steady-state start")
     ax.plot([], [], color="0.3", ls="--", lw=0.8, label="fault onsets (run colour)")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("$|e| = |p - p_0|$ (m)")
+    ax.set(xlabel="time (s)", ylabel="$|e| = |p - p_0|$ (m)")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title)

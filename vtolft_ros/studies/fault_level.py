@@ -146,10 +146,9 @@ def figure(path, results: dict) -> None:
         ax.axvline(0.45, color="tab:red", ls="--", lw=0.8)
         ax.axvline(0.35, color="tab:purple", ls=":", lw=0.8)
         ax.grid(alpha=0.3)
-    ax1.set_ylabel("peak |e| in the 10 s window (m)")
-    ax2.set_ylabel("recovery time to |e| < 0.1 m (s)\n(10 = not recovered)")
-    ax2.set_xlabel("v1 stepped at 20 s (Case III, 4 m/s wind); bands: range over seeds; shaded: tolerated-v1 "
+    ax1.set(ylabel="peak |e| in the 10 s window (m)", title="Fault level: peak error and recovery vs rotor-1 loss")
+    ax2.set(ylabel="recovery time to |e| < 0.1 m (s)\n(10 = not recovered)",
+            xlabel="v1 stepped at 20 s (Case III, 4 m/s wind); bands: range over seeds; shaded: tolerated-v1 "
                    "spread; red dashed: paper's 45 %, purple dotted: 35 %")
     ax1.legend()
-    ax1.set_title("Fault level: peak error and recovery vs rotor-1 loss")
     fig.savefig(path)

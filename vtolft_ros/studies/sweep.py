@@ -657,9 +657,7 @@ def heatmap(rows, controller, fault_sets, winds, onsets, path):
                 ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="w" if grid[i, j] < 0.35 else "k")
         ax.set_xticks(range(len(onsets)), [f"{o:g}" for o in onsets])
         ax.set_yticks(range(len(winds)), [f"{w:g}" for w in winds])
-        ax.set_xlabel("fault onset (s)")
-        ax.set_ylabel("mean wind (m/s)")
-        ax.set_title(f"rotor{'s' if '+' in f else ''} {f}")
+        ax.set(xlabel="fault onset (s)", ylabel="mean wind (m/s)", title=f"rotor{'s' if '+' in f else ''} {f}")
     if im is not None:
         fig.colorbar(im, ax=list(axes), label="largest tolerated loss v_max")
     fig.suptitle(f"{controller}: fault-tolerance envelope (x: lost without any fault)")
