@@ -12,6 +12,11 @@ import sys
 from .errors import EXIT_CRASHED
 
 
+def na(x, fmt="{:.4f}", unit="") -> str:
+    """``fmt.format(x) + unit``, or "n/a" for None (a table's or a summary's figure)."""
+    return "n/a" if x is None else fmt.format(x) + unit
+
+
 def json_safe(obj):
     """JSON-safe: non-finite floats become null."""
     if isinstance(obj, float):
@@ -26,9 +31,7 @@ def print_summary(summary: dict, as_json: bool, stream=None):
     if as_json:
         stream.write(json.dumps(json_safe(summary)) + "\n")
         return
-
-    def f(v, unit="", fmt="{:.4f}"):
-        return "n/a" if v is None else fmt.format(v) + unit
+    f = lambda v, unit="", fmt="{:.4f}": na(v, fmt, unit)
     lines = [
         f"scenario     {summary['scenario']}   controller {summary['controller']}",
         f"duration     {f(summary['duration_s'], ' s', '{:.2f}')}   end: {summary.get('end_reason', '')}",

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..core.fault_estimator import estimator_time_constants
 from ..core.params import DiagnosisParams
+from ..summary import na
 
 DEFAULT_SETTLE_S = 3.0   #: without the run's own figure: >= 5 (alpha_a + alpha_p) of the shipped presets (2.25 s / 2.5 s)
 TARGET_ERROR = 0.05      #: the issue's target for the settled estimate
@@ -170,10 +171,6 @@ def score_sim(res, params, settle_s: float | None = None) -> dict | None:
                  d.clear_ratio, res.duration_s, settle_time(res.controller, params) if settle_s is None else settle_s)
 
 
-def _f(x, fmt="{:.3f}"):
-    return "n/a" if x is None else fmt.format(x)
-
-
 def markdown(sc: dict | None, heading: str = "## Fault diagnosis") -> list[str]:
     """Report lines for the scores ``sc`` (from :func:`score`)."""
     L = [heading, ""]
@@ -187,7 +184,7 @@ def markdown(sc: dict | None, heading: str = "## Fault diagnosis") -> list[str]:
     if sc["onsets"]:
         L += ["| onset (s) | rotor | true v | detected | delay (s) | estimated onset (s) |", "|---|---|---|---|---|---|"]
         L += [f"| {o['t_s']:.3f} | {o['rotor']} | {o['v']:g} | {'yes' if o['detected'] else '**no**'} | "
-              f"{_f(o['delay_s'])} | {_f(o['estimated_onset_s'])} |" for o in sc["onsets"]]
+              f"{na(o['delay_s'], '{:.3f}')} | {na(o['estimated_onset_s'], '{:.3f}')} |" for o in sc["onsets"]]
         L.append("")
     L += [f"- rotor {c['rotor']} fault ended at {c['t_s']:.3f} s: "
           + (f"cleared after {c['delay_s']:.3f} s" if c["cleared"] else "**not cleared**") for c in sc["clearances"]]
@@ -274,7 +271,7 @@ def reproduction_section(R: dict) -> list[str]:
         delays = ", ".join(f"r{o['rotor']} {o['delay_s']:.2f}" if o["detected"] else f"r{o['rotor']} **missed**"
                            for o in d["onsets"]) or "-"
         L.append(f"| {k} | {c} | {det}/{len(d['onsets'])} | {delays} | {_yn(d['isolated'])} | "
-                 f"{_f(d['max_settled_error'])} | {len(d['false_alarms'])} ({d['false_alarms_before_first_fault']}) "
+                 f"{na(d['max_settled_error'], '{:.3f}')} | {len(d['false_alarms'])} ({d['false_alarms_before_first_fault']}) "
                  f"| {'met' if d['met'] else '**not met**'} |")
         if d.get("figure"):
             figs.append(f"![diagnosis {k} {c}]({d['figure']})")

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 from ..errors import BagError
-from ..summary import json_safe
+from ..summary import json_safe, na as _v
 from .analyze import analyze_bag, default_report_dir
 from .diagnosis import markdown as diag_md
 
@@ -50,10 +50,6 @@ DEFINITIONS = """\
   refinement) maximising the cross-correlation of the mean-removed signals, positive = the
   estimate lags the truth; **corr**: that correlation, normalised (1 = same shape).
 """
-
-
-def _v(x, fmt="{:.4f}", unit=""):
-    return "n/a" if x is None else fmt.format(x) + unit
 
 
 def _vec(v):

@@ -25,16 +25,13 @@ from .writer import BagWriter, qos_profiles_yaml
 
 def realism_info(scenario) -> dict:
     """What a run's bag metadata (vtolft_run.json) says about its measured state, model and gusts."""
+    lists = lambda d: {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}   # tuples as JSON lists
     sens = scenario.sensors
     return {"sensors": None if sens is None else {**sens.__dict__, "description": sens.describe()},
-            "model_error": {k: list(v) if isinstance(v, tuple) else v for k, v in scenario.model_error.items()},
-            "model_error_text": scenario.describe_model_error(),
-            "vehicle_truth": {k: list(v) if isinstance(v, tuple) else v
-                              for k, v in scenario.params.vehicle.__dict__.items()},
-            "vehicle_model": {k: list(v) if isinstance(v, tuple) else v
-                              for k, v in scenario.model_params().vehicle.__dict__.items()},
-            "gusts": [{"type": type(g).__name__, **{k: (list(v) if isinstance(v, tuple) else v)
-                                                    for k, v in g.__dict__.items()}} for g in scenario.gusts]}
+            "model_error": lists(scenario.model_error), "model_error_text": scenario.describe_model_error(),
+            "vehicle_truth": lists(scenario.params.vehicle.__dict__),
+            "vehicle_model": lists(scenario.model_params().vehicle.__dict__),
+            "gusts": [{"type": type(g).__name__, **lists(g.__dict__)} for g in scenario.gusts]}
 
 
 def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPACE) -> Path:

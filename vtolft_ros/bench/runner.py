@@ -13,6 +13,7 @@ import traceback
 from contextlib import suppress
 from pathlib import Path
 
+from ..summary import na as _f
 from . import PARTS, TARGETS
 from .messages import RATES as _LOOP_RATES
 
@@ -96,10 +97,6 @@ def run(parts, quick: bool, workdir: Path | None = None) -> dict:
 
 # -------------------------------------------------------------------------------------------------
 # table
-
-def _f(v, fmt="{:.1f}"):
-    return "n/a" if v is None else fmt.format(v)
-
 
 def _fn(name: str) -> str:
     """'file.py:12(func)' -> 'func'; '~:0(<built-in method rclpy._rclpy_pybind11.publish>)' -> 'publish'."""
