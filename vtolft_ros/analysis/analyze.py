@@ -202,9 +202,7 @@ def analyze_run(rd, options: Options | None = None) -> dict:
            "crashed": crashed, "crash_reason": crash_reason, "end_reason": end_reason, "per_axis": m.get("per_axis"),
            "mt_position_us": _fnum(dpos, "compute_time_mean_us"), "mt_attitude_us": _fnum(datt, "compute_time_mean_us"),
            "real_time_factor": rtf, "bag": str(rd.bag_path)}
-    for k in ("mode", "domain_id"):        # what `vtolft run --json` adds, when the run description has it
-        if k in info:
-            out[k] = info[k]
+    out.update({k: info[k] for k in ("mode", "domain_id") if k in info})   # what `vtolft run --json` adds
     if out["mt_position_us"] is None or out["mt_attitude_us"] is None:
         warnings.append("MT unknown: no controller compute_time_mean_us in /diagnostics"
                         + (" (lost with the truncated end of the bag)" if rd.truncated else ""))

@@ -268,15 +268,13 @@ class InputGuard:
     def diag(self, values: dict, level: int = OK, message: str = "running"):
         """Add the counters to ``values``; returns (level, message) and starts a new period."""
         recent = [f"{t} {n}" for t, n in self.period.items() if n]
-        for t in self.topics:
-            values[f"rejected.{t}"] = self.total[t]
+        values.update({f"rejected.{t}": self.total[t] for t in self.topics})
         values["rejected_total"] = sum(self.total.values())
         values["rejected_last_period"] = sum(self.period.values())
         if self.renormalised:
             values["quaternions_renormalised"] = self.renormalised
         values["nonfinite_outputs"] = self.nonfinite_outputs
-        for t, n in self.superseded.items():
-            values[f"superseded.{t}"] = n
+        values.update({f"superseded.{t}": n for t, n in self.superseded.items()})
         floods = [(t, n) for t, n in self.arrived_period.items() if n > FLOOD_PER_PERIOD]
         self.arrived_period = {}
         if floods:
@@ -286,8 +284,7 @@ class InputGuard:
             message = (f"{message}; flood: " + ", ".join(f"{t} {n} messages" for t, n in floods) +
                        " in the last period (only the latest per plant step is used, the rest are counted in "
                        "superseded.<topic>)")
-        for t, n in self.flood_periods.items():
-            values[f"flood_periods.{t}"] = n
+        values.update({f"flood_periods.{t}": n for t, n in self.flood_periods.items()})
         if recent:
             level = max(level, WARN)
             last = "; ".join(f"{t}: {self.last_reason[t]}" for t, n in self.period.items() if n)

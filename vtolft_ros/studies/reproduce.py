@@ -420,9 +420,7 @@ def _table2(R):
          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in ("proposed", "observer"):
         r, P = R.get(("table2", c)), PAPER["table2"][c]
-        mt = None
-        if r and "summary" in r:
-            mt = ((_m(r, "mt_position_us") or 0) + (_m(r, "mt_attitude_us") or 0)) * 1e-6
+        mt = ((_m(r, "mt_position_us") or 0) + (_m(r, "mt_attitude_us") or 0)) * 1e-6 if r and "summary" in r else None
         L.append(f"| {c} | {_fmt(_m(r, 'md_m'))} | {P['md']:.4e} | {_fmt(_m(r, 'sd_m'))} | {P['sd']} | {_fmt(mt)} | "
                  f"{P['mt']:.4e} | {_fmt(_m(r, 'ec_n'), '.4f')} | {P['ec']} | {_fmt(_m(r, 'rmse_m'))} | "
                  f"{_fmt(_m(r, 'max_error_m'))} |")
@@ -540,8 +538,7 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
         L.append(f"| {k} | {c} | {r['duration_s']:.1f} | {r['summary']['end_reason']} | {bag} | {r['wall_s']:.1f} |")
         L += [f"|  | | | condition violated: {viol} | | |" for viol in r.get("condition_violations", [])]
     L += ["", "## Assumptions that differ from (or are missing in) the paper", ""]
-    L += [f"- {a}" for a in _assumptions(quick)]
-    L += [""]
+    L += [f"- {a}" for a in _assumptions(quick)] + [""]
     path = out / "REPRODUCTION.md"
     path.write_text("\n".join(L))
     return path
