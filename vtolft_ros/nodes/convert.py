@@ -89,7 +89,6 @@ def reference(t_ns: int, ref) -> MultiDOFJointTrajectory:
     m.header.stamp = stamp(t_ns)
     m.header.frame_id = WORLD
     m.joint_names = [BODY]
-    pt = MultiDOFJointTrajectoryPoint()
     tr = Transform()
     tr.translation.x, tr.translation.y, tr.translation.z = ref[0]
     tr.rotation.w = 1.0
@@ -97,10 +96,7 @@ def reference(t_ns: int, ref) -> MultiDOFJointTrajectory:
     tw.linear.x, tw.linear.y, tw.linear.z = ref[1]
     ac = Twist()
     ac.linear.x, ac.linear.y, ac.linear.z = ref[2]
-    pt.transforms = [tr]
-    pt.velocities = [tw]
-    pt.accelerations = [ac]
-    m.points = [pt]
+    m.points = [MultiDOFJointTrajectoryPoint(transforms=[tr], velocities=[tw], accelerations=[ac])]
     return m
 
 
@@ -119,11 +115,7 @@ def from_reference(m: MultiDOFJointTrajectory):
 def diagnostics(t_ns: int, name: str, level: int, message: str, values: dict) -> DiagnosticArray:
     arr = DiagnosticArray()
     arr.header.stamp = stamp(t_ns)
-    st = DiagnosticStatus()
-    st.level = bytes([level]) if isinstance(level, int) else level
-    st.name = name
-    st.message = message
-    st.hardware_id = "vtolft_ros"
-    st.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
-    arr.status = [st]
+    arr.status = [DiagnosticStatus(level=bytes([level]) if isinstance(level, int) else level, name=name, message=message,
+                                   hardware_id="vtolft_ros",
+                                   values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])]
     return arr
