@@ -179,14 +179,7 @@ class Schedule:
                     a = j / n
                     out.append((tj, tuple(c + a * (v - c) for c, v in zip(cur, val))))
                 cur = out[-1][1]
-        # merge events at the same time (last wins), keep order
-        merged: list[tuple[float, tuple]] = []
-        for t, v in out:
-            if merged and abs(merged[-1][0] - t) < 1e-12:
-                merged[-1] = (t, v)
-            else:
-                merged.append((t, v))
-        return merged
+        return _last_per_time(out)
 
     def value_at(self, t):
         val = self.initial
@@ -203,12 +196,15 @@ def schedule_plan(scenario):
     sorted by time, and the plant's lockstep input barriers ``(t s, cumulative number of events up to t)``."""
     ev = [(t, "fault", v) for t, v in scenario.fault_events()] + [(t, "wind", v) for t, v in scenario.wind_events()]
     ev.sort(key=lambda e: (e[0], e[1]))
-    barriers: list[tuple[float, int]] = []
-    n = 0
-    for t, _k, _v in ev:
-        n += 1
-        if barriers and abs(barriers[-1][0] - t) < 1e-12:
-            barriers[-1] = (t, n)
+    return ev, _last_per_time((t, n) for n, (t, _k, _v) in enumerate(ev, 1))
+
+
+def _last_per_time(pairs) -> list:
+    """(t, x) pairs in time order, those at the same time (within 1e-12 s) merged into the last of them."""
+    merged: list = []
+    for t, x in pairs:
+        if merged and abs(merged[-1][0] - t) < 1e-12:
+            merged[-1] = (t, x)
         else:
-            barriers.append((t, n))
-    return ev, barriers
+            merged.append((t, x))
+    return merged
