@@ -195,16 +195,11 @@ def start_from_env(env=None):
 # ------------------------------------------------------------------------------------------------
 # the report
 
-def _rows(path: Path) -> list:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
 def report(d: Path, since: float = 60.0, top: int = 12) -> str:
     import tracemalloc
     lines = []
     for jl in sorted(d.glob("*.jsonl")):
-        rows = _rows(jl)
-        rows_in = [r for r in rows if r["t"] >= since]
+        rows_in = [r for r in map(json.loads, filter(str.strip, jl.read_text().splitlines())) if r["t"] >= since]
         if len(rows_in) < 2:
             continue
         a, b = rows_in[0], rows_in[-1]
@@ -225,8 +220,7 @@ def report(d: Path, since: float = 60.0, top: int = 12) -> str:
                          f"{sum(st.size_diff for st in grew) / 1024:+.1f} kB in all that grew):")
             for st in grew[:top]:
                 lines.append(f"   {st.size_diff / 1024:+9.1f} kB {st.count_diff:+7d} blocks")
-                for fr in st.traceback.format()[-2 * 4:]:
-                    lines.append(f"        {fr.strip()}")
+                lines += [f"        {fr.strip()}" for fr in st.traceback.format()[-2 * 4:]]
     return "\n".join(lines)
 
 

@@ -33,11 +33,8 @@ class Trajectory:
 
     def a0_bar(self, duration: float, samples: int = 4001) -> float:
         """sup |p0''| over [0, duration] (Assumption 1), sampled densely (exact for the bundled shapes)."""
-        best = 0.0
-        for i in range(samples):
-            a = self(duration * i / (samples - 1))[2]
-            best = max(best, sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]))
-        return best
+        accs = (self(duration * i / (samples - 1))[2] for i in range(samples))
+        return max([0.0, *(sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]) for a in accs)])
 
 
 class Circle(Trajectory):
