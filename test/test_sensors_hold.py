@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from vtolft_ros.core import sensors as S
-from vtolft_ros.core.sensors import HISTORY_DTYPE, PROFILES, SensorModel, SensorParams
+from vtolft_ros.core.sensors import PROFILES, SensorModel, SensorParams
 
 
 class _Reference:
@@ -32,7 +32,7 @@ class _Reference:
 
     def record(self, k, x):
         if self.ri == len(self.rows):
-            self.rows, self.ri = self.rows_from._noise_block(), 0
+            self.rows, self.ri = list(self.rows_from._noise_block()), 0
         self.buf.append((k, x, self.rows[self.ri]))
         self.ri += 1
 
@@ -108,9 +108,9 @@ def test_hold_fast_path_returns_what_the_reference_model_returns(case, seed):
                 assert got[0] == want[0] and _bits(got[1]) == _bits(want[1]), k
                 assert (got is prev) == (want is ref_prev), k      # a hold hands out the very same tuple, as before
                 prev, ref_prev = got, want
-        h = np.frombuffer(new.history, HISTORY_DTYPE)
-        assert h["k"].tolist() == ref.history[0] and h["j"].tolist() == ref.history[1]
-        assert h["x"].tobytes() == np.asarray(ref.history[2], float).reshape(-1, 13).tobytes()
+        hk, hj, hx = new.deliveries()
+        assert hj.tolist() == ref.history[1] and (hk == hj + params.latency_steps).all()
+        assert hx.tobytes() == np.asarray(ref.history[2], float).reshape(-1, 13).tobytes()
     finally:
         S._BLOCK = old_block
 
@@ -127,7 +127,7 @@ def test_hold_is_one_comparison_and_history_only_grows_on_deliveries():
     assert m.next_change == 6
     assert m.measured(3) is first and m.measured(5) is first
     assert m.measured(6)[0] == 3 and m.measured(6) is m.measured(7)
-    assert len(m.history) == 2 * HISTORY_DTYPE.itemsize
+    assert len(m.history) == 2 and m.deliveries()[1].tolist() == [0, 3]
 
 
 def test_measured_before_any_sample_is_an_error():

@@ -48,8 +48,9 @@ import dataclasses
 import math
 import struct
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Iterator
 from dataclasses import dataclass
+from itertools import repeat
 from typing import Any
 
 import numpy as np
@@ -143,16 +144,15 @@ def sample_divisor(params: SensorParams, plant_rate_hz: float) -> int:
 
 
 _BLOCK = 2048
-#: one entry of SensorModel.history: tick k of the first delivery, the sample's tick j, the 13 measured values
-HISTORY_DTYPE = np.dtype([("k", np.int64), ("j", np.int64), ("x", np.float64, (13,))])
-_pack_history = struct.Struct("@qq13d").pack
+_ROW = struct.Struct("13d")     #: one noise row or one measured state, as 13 packed doubles
+_pack_row = _ROW.pack
 _NEVER = 1 << 62     #: SensorModel.next_change with no sample buffered
 
 
 class SensorModel:
     """The measurement of one run: :meth:`record` at every sample instant (plant ticks k with k % div == 0),
     :meth:`measured` at the loop ticks. With :meth:`keep_history` it also keeps each delivered measurement (the
-    in-process run's recording, :func:`vtolft_ros.core.simulation.simulate`)."""
+    in-process run's recording, :func:`vtolft_ros.core.simulation.simulate`; :meth:`deliveries`)."""
 
     def __init__(self, params: SensorParams, plant_rate_hz: float):
         self.params = params
@@ -164,29 +164,35 @@ class SensorModel:
         self.exact = not any((params.position_std, params.velocity_std, params.attitude_std, params.rate_std,
                               params.rate_bias_walk))
         self._bias = np.zeros(3)
-        #: the next noise row (a new block when this one is used up)
-        self._next_row: Callable[[], Any] = iter(()).__next__
-        #: the samples not yet delivered, oldest first: (tick j, true state, noise row or None)
-        self.buf: deque[tuple[int, tuple, Any]] = deque()
+        #: the noise rows, tuples (a new block when this one is used up; None without noise)
+        self._rows: Iterator[Any] = repeat(None) if self.exact else iter(())
+        #: the samples not yet delivered, oldest first: (tick j + D it becomes deliverable, tick j, true state,
+        #: noise row)
+        self.buf: deque[tuple[int, int, tuple, Any]] = deque()
         self._last_out: tuple | None = None      # the latest delivery (j, measured state): the hold
         #: :meth:`measured` at a tick k < next_change returns its previous output (the hold: no newer sample can be
         #: deliverable): the tick j + D of the oldest sample not yet delivered; -1 before the first call, _NEVER with
         #: none buffered
         self.next_change = -1
-        #: with keep_history(): per delivered sample, the tick k it was first delivered, its tick j and the
-        #: measurement, packed (``np.frombuffer(history, HISTORY_DTYPE)``; packed, not kept as tuples: the garbage
-        #: collector would traverse them at every collection)
-        self.history: bytearray | None = None
+        #: with keep_history(): each delivered measurement, packed (13 doubles; not kept as tuples: the garbage
+        #: collector would traverse them), and its sample's tick j (:meth:`deliveries`)
+        self.history: list[bytes] | None = None
+        self._history_j: list[int] = []
 
     def keep_history(self):
-        """Keep every delivered measurement in :attr:`history` (memory grows with the run: in-process only)."""
-        self.history = bytearray()
+        """Keep every delivered measurement (memory grows with the run: in-process only); see :meth:`deliveries`."""
+        self.history = []
+
+    def deliveries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """With :meth:`keep_history`: per delivered sample, in order, the tick j + D from which it was deliverable,
+        its tick j (int arrays) and the measured 13-vector (float array (n, 13), the state's units). Where
+        :meth:`measured` was called, it returned the newest of these with j + D <= k (the first before any)."""
+        j = np.array(self._history_j, np.int64)
+        return j + self.delay, j, np.frombuffer(b"".join(self.history or ()), np.float64).reshape(-1, 13)
 
     def _noise_block(self):
-        """Per sample: [dp(3), dv(3), dq(4), dw + bias(3)] for the next _BLOCK samples."""
+        """Per sample: [dp(3), dv(3), dq(4), dw + bias(3)] for the next _BLOCK samples, an iterator of tuples."""
         p = self.params
-        if self.exact:
-            return [None] * _BLOCK
         e = self.rng.standard_normal((_BLOCK, 15))
         th = p.attitude_std * e[:, 6:9]
         ang = np.sqrt((th * th).sum(axis=1))
@@ -201,22 +207,22 @@ class SensorModel:
         out[:, 6] = np.cos(half)
         out[:, 7:10] = s[:, None] * th
         out[:, 10:13] = p.rate_std * e[:, 9:12] + bias
-        # rows as tuples, not tolist()'s lists: the garbage collector untracks a tuple of floats at its first pass, a
-        # list it traverses at every collection and promotes to the oldest generation
-        return list(zip(*out.T.tolist()))
+        # each row becomes a tuple of floats when it is used (a list of them made 26,000 floats at once, half the
+        # cost of the noise)
+        return _ROW.iter_unpack(out.data)
 
     def record(self, k: int, x):
         """Sample instant ``k`` (a multiple of ``div``, ascending; callers check, it is the hot path) with true state
         ``x``."""
         try:
-            r = self._next_row()
+            r = next(self._rows)
         except StopIteration:
-            self._next_row = iter(self._noise_block()).__next__
-            r = self._next_row()
-        self.buf.append((k, x, r))
-        k += self.delay
-        if k < self.next_change:    # the oldest sample not yet delivered: the hold ends at its delivery
-            self.next_change = k
+            self._rows = self._noise_block()
+            r = next(self._rows)
+        d = k + self.delay
+        self.buf.append((d, k, x, r))
+        if d < self.next_change:    # the oldest sample not yet delivered: the hold ends at its delivery
+            self.next_change = d
 
     def measured(self, k: int):
         """(j, measured state) delivered at tick ``k``: the newest sample with j + D <= k (zero-order hold; before
@@ -227,12 +233,11 @@ class SensorModel:
         # available or not); then any newer deliverable ones supersede it
         buf = self.buf
         e = buf.popleft()
-        lim = k - self.delay
-        while buf and buf[0][0] <= lim:
+        while buf and buf[0][0] <= k:
             e = buf.popleft()
-        self.next_change = buf[0][0] + self.delay if buf else _NEVER
-        j, x, r = e
-        if self.exact:
+        self.next_change = buf[0][0] if buf else _NEVER
+        _d, j, x, r = e
+        if r is None:
             m = x
         else:   # the module docstring's model: p + dp, v + dv, q (x) dq, w + dw + b (unpacked: the hot path)
             px, py, pz, vx, vy, vz, q0, q1, q2, q3, wx, wy, wz = x
@@ -244,6 +249,8 @@ class SensorModel:
                  q0 * d3 + q1 * d2 - q2 * d1 + q3 * d0,
                  wx + ep, wy + eq, wz + er)
         out = self._last_out = (j, m)
-        if self.history is not None:
-            self.history += _pack_history(k, j, *m)
+        h = self.history
+        if h is not None:
+            h.append(_pack_row(*m))
+            self._history_j.append(j)
         return out

@@ -38,7 +38,7 @@ from .loop_schedule import EVENT_TOL_S, LoopSchedule, next_events
 from .metrics import convergence_time, energy_consumption, tracking_metrics
 from .plant import Plant, initial_state
 from .scenario import Scenario, apply_model_error
-from .sensors import HISTORY_DTYPE, SensorModel
+from .sensors import SensorModel
 from .wind import WindField
 
 _NAN4 = (math.nan,) * 4
@@ -260,7 +260,7 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
             end_reason = f"crashed: {plant.crashed}"
             break
     wall = time.perf_counter() - wall0
-    hist = np.frombuffer(sens.history, HISTORY_DTYPE) if sens is not None and sens.history is not None else None
+    hist = sens.deliveries() if sens is not None and sens.history is not None else None
     res = SimResult(scenario=scenario.name, controller=loop.controller, duration_s=round(loop.k * loop.dt, 9),
                     pos=_arrays(POS_SERIES, pos, hist, loop.dt), att=_arrays(ATT_SERIES, att, hist, loop.dt),
                     faults=faults, end_reason=end_reason, crashed=plant.crashed is not None, crash_reason=plant.crashed,
@@ -291,19 +291,20 @@ def _float_array(v) -> np.ndarray:
     return np.asarray(v, float)
 
 
-def _arrays(names: tuple, rows: list, history: np.ndarray | None = None, dt: float = 0.0) -> dict:
+def _arrays(names: tuple, rows: list, history: tuple | None = None, dt: float = 0.0) -> dict:
     """Rows of the series ``names`` -> {name: float array}. With sensors, ``history`` is the sensor model's
-    deliveries (:meth:`SensorModel.keep_history`, as an array of :data:`~vtolft_ros.core.sensors.HISTORY_DTYPE`:
-    the tick each measurement was first delivered, its sample tick, the measured 13-vector): at each recorded
-    tick k = t / dt (a loop tick, where the controllers took the measurement) the newest one delivered by k is
-    the one they computed on: ``t_sample`` (its sample time j dt, s) and p/v/q/w_meas."""
+    deliveries (:meth:`SensorModel.deliveries`: the tick j + D from which each delivered measurement was
+    deliverable, its sample tick j, the measured 13-vector): at each recorded tick k = t / dt (a loop tick, where
+    the controllers took the measurement) the newest one deliverable by k (the first before any) is the one they
+    computed on: ``t_sample`` (its sample time j dt, s) and p/v/q/w_meas."""
     columns = zip(*rows) if rows else [[]] * len(names)
     out = {k: _float_array(v) for k, v in zip(names, columns)}
     if history is not None:
         k = np.rint(out["t"] / dt).astype(np.intp) if dt > 0 else np.zeros(0, np.intp)
-        i = np.searchsorted(history["k"], k, side="right") - 1
-        x = history["x"][i]
-        out.update(t_sample=history["j"].astype(float)[i] * dt,
+        hk, hj, hx = history
+        i = np.maximum(np.searchsorted(hk, k, side="right") - 1, 0)
+        x = hx[i]
+        out.update(t_sample=hj.astype(float)[i] * dt,
                    p_meas=x[:, 0:3], v_meas=x[:, 3:6], q_meas=x[:, 6:10], w_meas=x[:, 10:13])
     return out
 
