@@ -271,7 +271,8 @@ def reproduction_section(R: dict) -> list[str]:
         delays = ", ".join(f"r{o['rotor']} {o['delay_s']:.2f}" if o["detected"] else f"r{o['rotor']} **missed**"
                            for o in d["onsets"]) or "-"
         L.append(f"| {k} | {c} | {det}/{len(d['onsets'])} | {delays} | {_yn(d['isolated'])} | "
-                 f"{na(d['max_settled_error'], '{:.3f}')} | {len(d['false_alarms'])} ({d['false_alarms_before_first_fault']}) "
+                 f"{na(d['max_settled_error'], '{:.3f}')} | "
+                 f"{len(d['false_alarms'])} ({d['false_alarms_before_first_fault']}) "
                  f"| {'met' if d['met'] else '**not met**'} |")
         if d.get("figure"):
             figs.append(f"![diagnosis {k} {c}]({d['figure']})")

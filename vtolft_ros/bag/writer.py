@@ -32,10 +32,10 @@ from __future__ import annotations
 
 import os
 import re
-from contextlib import suppress
 import tempfile
 import threading
 import time
+from contextlib import suppress
 from pathlib import Path
 from typing import Any, Mapping
 

@@ -334,8 +334,8 @@ class _PidPos(_Rows):
         self.dt = 1.0 / params.position.rate_hz
         s = PidPositionController(params.vehicle, params.pid, self.dt)     # its gains, as the scalar core has them
         self.m, self.g, self.kp, self.kv, self.ki, self.kd = s.m, s.g, s.kp, s.kv, s.ki, s.kd
-        self.vmax_xy, self.vmax_z, self.tan_tilt, self.a_min, self.a_max = s.vmax_xy, s.vmax_z, s.tan_tilt, s.a_min, s.a_max
-        self.acc_ff, self.d_beta, self.arw = s.acc_ff, s.d_beta, s.arw
+        self.vmax_xy, self.vmax_z, self.tan_tilt = s.vmax_xy, s.vmax_z, s.tan_tilt
+        self.a_min, self.a_max, self.acc_ff, self.d_beta, self.arw = s.a_min, s.a_max, s.acc_ff, s.d_beta, s.arw
         self.vint = np.zeros((3, n))
         self.vprev = np.zeros((3, n))
         self.vdot = np.zeros((3, n))

@@ -115,7 +115,7 @@ def from_reference(m: MultiDOFJointTrajectory):
 def diagnostics(t_ns: int, name: str, level: int, message: str, values: dict) -> DiagnosticArray:
     arr = DiagnosticArray()
     arr.header.stamp = stamp(t_ns)
-    arr.status = [DiagnosticStatus(level=bytes([level]) if isinstance(level, int) else level, name=name, message=message,
-                                   hardware_id="vtolft_ros",
+    arr.status = [DiagnosticStatus(level=bytes([level]) if isinstance(level, int) else level, name=name,
+                                   message=message, hardware_id="vtolft_ros",
                                    values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])]
     return arr
