@@ -67,7 +67,7 @@ def _wrappers():
 data_files = [
     ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
     ("share/" + package_name, ["package.xml"]),
-    ("share/" + package_name + "/config", _sorted_glob("config/*.yaml")),
+    ("share/" + package_name + "/config", _sorted_glob("config/*.yaml") + _sorted_glob("config/*.xml")),
     ("share/" + package_name + "/config/scenarios", _sorted_glob("config/scenarios/*.yaml")),
     ("share/" + package_name + "/launch", _sorted_glob("launch/*.launch.py")),
     ("share/" + package_name + "/foxglove", _sorted_glob("foxglove/*.json")),

@@ -18,11 +18,13 @@ the run for ``vtolft analyze OUT/bag``. When the plant ends the run (duration re
 launch shuts down: every node gets SIGINT, the recorder finalises the bag. Ctrl-C does the same.
 """
 
+import os
 import time
 from pathlib import Path
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
+from launch.actions import (DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler,
+                            SetEnvironmentVariable)
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
@@ -59,8 +61,8 @@ def _setup(context):
 
     from vtolft_ros.core.scenario import load_scenario
     from vtolft_ros.core.fault_estimator import estimator_time_constants
-    from vtolft_ros.orchestrate import (DIAG_NODE, NODES, check_namespace, run_description, write_node_params,
-                                        write_recorder_params)
+    from vtolft_ros.orchestrate import (DIAG_NODE, NODES, check_namespace, fastdds_profile_env, run_description,
+                                        write_node_params, write_recorder_params)
 
     arg = {k: LaunchConfiguration(k).perform(context) for k in ARGS}
     sc = load_scenario(arg["scenario"])
@@ -82,6 +84,8 @@ def _setup(context):
     (out / "run.json").write_text(json.dumps(run_description(sc, controller, mode, duration, ns,
                                                              source="ros2 launch"), indent=2))
     actions = [LogInfo(msg=f"vtolft: {sc.name} / {controller}, {mode}, run directory {out}")]
+    # the run's Fast DDS profile (as `vtolft run`: the reliable writers' heartbeat period), unless one is set
+    actions += [SetEnvironmentVariable(k, v) for k, v in fastdds_profile_env(os.environ).items()]
     if record:
         rec = write_recorder_params(out / "params" / "recorder.yaml", bag, ns, int(arg["foxglove"] or 0))
         actions.append(Node(package="vtolft_ros", executable="recorder", namespace=ns, parameters=[str(rec)],

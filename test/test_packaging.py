@@ -51,7 +51,8 @@ def _module_exists(module):
 
 
 def _source_configs():
-    files = sorted((REPO / "config").glob("*.yaml")) + sorted((REPO / "config" / "scenarios").glob("*.yaml"))
+    files = (sorted((REPO / "config").glob("*.yaml")) + sorted((REPO / "config").glob("*.xml"))
+             + sorted((REPO / "config" / "scenarios").glob("*.yaml")))
     return [p.relative_to(REPO / "config") for p in files]
 
 

@@ -511,6 +511,34 @@ def odometry_complete(bag: Path) -> float:
     return last
 
 
+def last_stamp(bag: Path, topic: str) -> float:
+    """The latest header stamp (s) of ``topic`` in the bag."""
+    return max(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _t, _log, m in BagReader(bag).messages(topic))
+
+
+def test_a_drain_cut_short_is_reported_not_called_complete(tmp_path):
+    """The recorder stopped from the plant's start until the run ends (10 s later), then continued, and the
+    nodes given 0.2 s to have everything acknowledged (``--drain-timeout``): far too little for the writers to
+    repeat the ~10 s of messages the recorder missed. The bag cannot hold the loop's last messages, so it
+    must not be called complete: exit 2, ``bag_state`` "incomplete" naming the nodes that stopped with
+    messages unacknowledged, the bag still readable, nothing left running. (Before: a drain that ran out of
+    time was silent and the same bag was reported "complete".)"""
+    out = tmp_path / "run"
+    proc = start_run(out, "hover", "--duration", "120", "--drain-timeout", "0.2")
+    wait_started(out, proc)
+    os.kill(pid_of(out, "recorder"), signal.SIGSTOP)
+    code, _stdout, stderr = finish(proc, 240)
+    assert code == 2, stderr[-3000:]
+    assert "Traceback" not in stderr, stderr[-3000:]
+    bag = out / "bag"
+    assert_finalised(bag)
+    state = json.loads((bag / "vtolft_run.json").read_text())["bag_state"]
+    assert state.startswith("incomplete:") and "plant_simulator" in state, state
+    assert "--drain-timeout" in state
+    assert f"({state})" in stderr
+    assert not leftovers(out)
+
+
 def test_d4_a_stopped_recorder_on_real_processes(tmp_path):
     """Issue 15, defect 4, on real processes: the recorder of a lockstep run stopped (SIGSTOP).
     Continued after 5 s, the run goes on unharmed (the writers kept everything): exit 0, every message
@@ -545,5 +573,10 @@ def test_d4_a_stopped_recorder_on_real_processes(tmp_path):
             assert f"for {RECORDER_STOPPED_LIMIT_S:g} s" in line
             assert_finalised(bag)
             assert json.loads((bag / "vtolft_run.json").read_text())["bag_state"] == "complete"
-            assert odometry_complete(bag) > 1.0
+            # "complete" means every loop topic up to where the loop got, not only the recorder's finished file
+            # (seen in CI: odometry 0.235 s of a run that reached 13 s, still called complete)
+            reached = float(re.search(r"at sim time ([0-9.]+) s", line).group(1))
+            assert odometry_complete(bag) > reached - 0.5
+            for topic in ("/vtol/attitude_setpoint", "/vtol/rotor_thrust_cmd", "/vtol/rotor_thrust"):
+                assert last_stamp(bag, topic) > reached - 0.5, topic
         assert not leftovers(out), f"processes left running ({case})"

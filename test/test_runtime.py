@@ -202,3 +202,24 @@ def test_vtolft_shows_the_runs_warnings_on_stderr(capsys):
     capsys.readouterr()
     logging.getLogger("vtolft_ros.orchestrate").warning("vtolft: warning: plant_simulator: odometry stale")
     assert capsys.readouterr().err == "vtolft: warning: plant_simulator: odometry stale\n"
+
+
+def test_a_run_gets_the_packaged_fastdds_profile_unless_the_user_set_one(monkeypatch):
+    """run_env (every process of `vtolft run` and the bench) and the launch file name config/fastdds_profiles.xml,
+    a valid profile that makes reliable writers send heartbeats every 50 ms; a profile file the user set is kept."""
+    import xml.etree.ElementTree as ET
+    from vtolft_ros.orchestrate import fastdds_profile_env, run_env
+    from vtolft_ros.resources import config_dir
+    for k in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+        monkeypatch.delenv(k, raising=False)
+    path = run_env(7)["FASTRTPS_DEFAULT_PROFILES_FILE"]
+    assert path == str(config_dir() / "fastdds_profiles.xml")
+    ns = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    pub = ET.parse(path).getroot().find("p:publisher", ns)
+    assert pub.get("is_default_profile") == "true"
+    hb = pub.find("p:times/p:heartbeatPeriod", ns)
+    assert int(hb.find("p:sec", ns).text) == 0 and int(hb.find("p:nanosec", ns).text) == 50_000_000
+    monkeypatch.setenv("FASTDDS_DEFAULT_PROFILES_FILE", "/etc/mine.xml")
+    assert fastdds_profile_env({"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}) == {}
+    assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in run_env(7)
+    assert run_env(7)["FASTDDS_DEFAULT_PROFILES_FILE"] == "/etc/mine.xml"

@@ -135,6 +135,10 @@ def add_run_parser(sub):
                         "(default 8765): open it in Foxglove with 'Open connection'")
     r.add_argument("--no-report", action="store_true", help="do not write OUT/report (report.md and figures)")
     r.add_argument("--stall-timeout", type=float, default=10.0, help="wall seconds without progress that end the run")
+    r.add_argument("--drain-timeout", type=float, default=10.0,
+                   help="wall seconds each node may wait at its end for the recorder to take in what it published "
+                        "(a recorder that lagged or was stopped); the run reports the bag incomplete if that was "
+                        "not enough")
     r.add_argument("-p", "--param", action="append", default=[], metavar="GROUP.NAME=VALUE",
                    help="override one parameter of the scenario's set (value as YAML), e.g. -p position.alpha_p=0.3; "
                    "repeatable; validated with the scenario before anything starts")
@@ -208,6 +212,8 @@ def validate_run_args(args):
                           "wall second; the realtime loop reports when it cannot keep up)")
     if not (math.isfinite(args.stall_timeout) and args.stall_timeout > 0):
         raise ConfigError(f"--stall-timeout {args.stall_timeout}: must be a finite number > 0")
+    if not (math.isfinite(args.drain_timeout) and 0 <= args.drain_timeout <= 3600):
+        raise ConfigError(f"--drain-timeout {args.drain_timeout}: must be a number of seconds in [0, 3600]")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         raise ConfigError(f"--domain-id {args.domain_id}: must be in 0..232")
     check_namespace(args.namespace)
@@ -261,6 +267,7 @@ def cmd_run(args) -> int:
         if not args.no_progress and sys.stderr.isatty() else None
     run = Run(sc, controller, args.mode, out, namespace=args.namespace, domain_id=args.domain_id,
               duration=args.duration, time_scale=args.time_scale, progress=progress, stall_timeout=args.stall_timeout,
+              drain_timeout=args.drain_timeout,
               allow_violations=args.allow_violations,
               composed=args.composed if args.composed is not None else args.mode == "lockstep",
               foxglove_port=args.foxglove, diagnosis=False if args.no_diagnosis else None)

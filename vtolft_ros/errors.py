@@ -13,6 +13,10 @@ EXIT_ERROR = 2
 EXIT_CRASHED = 3
 EXIT_CANNOT_KEEP_UP = 5
 
+#: exit status of a loop node (not of ``vtolft``) that stopped before its reliable subscribers (the recorder)
+#: acknowledged everything it published: the bag lacks its last messages (``vtolft run`` says so)
+NODE_EXIT_NOT_ACKNOWLEDGED = 6
+
 
 class VtolftError(Exception):
     """Root of all vtolft_ros errors. ``exit_code``: the ``vtolft`` exit status it maps to."""

@@ -41,7 +41,8 @@ from pathlib import Path
 
 from .core import params as P
 from .core.schedule import schedule_plan
-from .errors import EXIT_CANNOT_KEEP_UP, ConfigError, RunError, VtolftError
+from .errors import EXIT_CANNOT_KEEP_UP, NODE_EXIT_NOT_ACKNOWLEDGED, ConfigError, RunError, VtolftError
+from .resources import config_dir
 from .summary import json_safe
 from .topics import (ALL_TOPICS, DEFAULT_NAMESPACE, ENDED, PLANT_STATUS, READY, RECORDER_STATUS,
                      STATUS_TOPICS, parse_status, resolve)
@@ -86,8 +87,26 @@ def run_env(domain: int) -> dict:
     localhost-only discovery, unbuffered output (their logs are read live)."""
     env = ament_env(os.environ)
     env.pop("ROS_LOCALHOST_ONLY", None)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
+               **fastdds_profile_env(env))
     return env
+
+
+#: the Fast DDS profile of a run (config/fastdds_profiles.xml: its reliable writers' heartbeat period)
+FASTDDS_PROFILE = "fastdds_profiles.xml"
+_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def fastdds_profile_env(env) -> dict:
+    """``{FASTRTPS_DEFAULT_PROFILES_FILE: <config>/fastdds_profiles.xml}``, or {} if ``env`` names a profile
+    file already (the user's is kept) or the file is not installed."""
+    if any(env.get(k) for k in _PROFILE_VARS):
+        return {}
+    with contextlib.suppress(ConfigError):
+        path = config_dir() / FASTDDS_PROFILE
+        if path.is_file():
+            return {_PROFILE_VARS[0]: str(path)}
+    return {}
 
 
 @contextlib.contextmanager
@@ -347,7 +366,7 @@ def check_namespace(ns: str) -> str:
 
 def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, namespace=DEFAULT_NAMESPACE,
                       duration=None, time_scale=1.0, stall_timeout=10.0, allow_violations=False,
-                      recorder_present=True, composed=False, diagnosis=False) -> dict:
+                      recorder_present=True, composed=False, diagnosis=False, drain_timeout=None) -> dict:
     """Write each node's params file (``<node>.yaml``, and ``loop.yaml`` if ``composed``) for a run of
     ``sc``; returns {node: path}. Used by `vtolft run`, the bench and ``launch/sim.launch.py``.
 
@@ -367,6 +386,7 @@ def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, names
     common = {"scenario": str(Path(sc.source).resolve()) if sc.source else sc.name, "controller": controller,
               "mode": mode, "use_sim_time": True, "recorder_present": bool(recorder_present),
               "allow_violations": bool(allow_violations),
+              "drain_timeout": float(P.NodeOptions.drain_timeout if drain_timeout is None else drain_timeout),
               # every loop node: the controllers' realtime timers run at rate x time_scale, as the plant does
               "time_scale": float(time_scale)}
     paths, flat = {}, {}
@@ -424,7 +444,8 @@ def run_description(sc, controller: str, mode: str, duration: float, namespace=D
 class Run:
     def __init__(self, scenario, controller: str, mode: str, out: Path, *, namespace=DEFAULT_NAMESPACE,
                  domain_id=None, duration=None, time_scale=1.0, progress=None, stall_timeout=10.0,
-                 allow_violations=False, composed=False, foxglove_port=0, diagnosis=None, record=True):
+                 allow_violations=False, composed=False, foxglove_port=0, diagnosis=None, record=True,
+                 drain_timeout=None):
         self.foxglove_port = int(foxglove_port or 0)
         #: start the recorder (False: the loop alone, as the bench measures it; no bag, no analysis)
         self.record = bool(record)
@@ -443,6 +464,8 @@ class Run:
         #: called with the sim time (s) each time it advances (`vtolft run`: its progress bar), or None
         self.progress = progress or None
         self.stall_timeout = stall_timeout
+        #: wall s each node may wait at its end for the recorder's acknowledgements (then it exits 6)
+        self.drain_timeout = P.NodeOptions.drain_timeout if drain_timeout is None else float(drain_timeout)
         self.allow_violations = bool(allow_violations)
         self.procs: dict[str, Proc] = {}
         self.interrupted = None
@@ -522,7 +545,7 @@ class Run:
         write_node_params(out / "params", sc, self.controller, self.mode, namespace=self.ns, duration=self.duration,
                           time_scale=self.time_scale, stall_timeout=self.stall_timeout,
                           allow_violations=self.allow_violations, recorder_present=self.record, composed=self.composed,
-                          diagnosis=self.diagnosis)
+                          diagnosis=self.diagnosis, drain_timeout=self.drain_timeout)
         if self.record:
             write_recorder_params(out / "params" / "recorder.yaml", bag, self.ns, self.foxglove_port)
         info = run_description(sc, self.controller, self.mode, self.duration, self.ns, composed=self.composed,
@@ -606,12 +629,23 @@ class Run:
         except RunError as exc:
             failure = exc
         finally:
-            self._stop_all()
+            codes = self._stop_all()
             ls.close()
         loop_wall = end_info.get("loop_wall_s")     # the plant's own measure of its loop (start to end)
         if not self.record:
             return self._unrecorded_result(end_info, failure, loop_wall, domain)
         bag_state = finalise_bag(bag, t_reached=clock["t"] if clock["t"] >= 0 else None)
+        unacked = [n for n, c in codes.items() if c == NODE_EXIT_NOT_ACKNOWLEDGED]
+        # a node that died leaves readers the others' drains wait for in vain (until its lease ends): with one,
+        # a drain that ran out does not tell about the recorder (that run fails anyway, naming the dead node)
+        peers_died = any(c not in (0, NODE_EXIT_NOT_ACKNOWLEDGED) for n, c in codes.items() if n != "recorder")
+        if unacked and bag_state == "complete" and not peers_died:
+            bag_state = (f"incomplete: {', '.join(unacked)} stopped before the recorder acknowledged everything "
+                         f"they published (--drain-timeout {self.drain_timeout:g} s): the bag lacks their last "
+                         "messages")
+            failure = failure or RunError("the recorder did not take in the whole run before the nodes stopped "
+                                          "(a recorder that lagged or was stopped); a longer --drain-timeout "
+                                          "gives it more time")
         info.update(end_reason=end_info.get("end_reason") or (f"failed: {failure}" if failure else "unknown"),
                     crashed=bool(end_info.get("crashed")), bag_state=bag_state, bag_truncated=bag_state != "complete",
                     inputs_rejected=self.rejection_summary(), inputs_superseded=self.superseded_summary())
@@ -783,7 +817,7 @@ class Run:
             # a stopped recorder acknowledges nothing: the nodes' drain would wait for it in vain
             with contextlib.suppress(OSError):
                 rec.p.send_signal(signal.SIGCONT)
-        grace = 15.0 if rec is not None and rec.alive() else 3.0
+        grace = self.drain_timeout + 5.0 if rec is not None and rec.alive() else 3.0
         nodes = [self.procs[n] for n in ("plant_simulator", "position_controller", "attitude_controller", "loop",
                                          DIAG_NODE) if n in self.procs]
         for p in nodes:

@@ -45,7 +45,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..core import params as P
 from ..core.loop_schedule import is_tick
 from ..core.scenario import apply_model_error, load_scenario
-from ..errors import ConfigError, VtolftError
+from ..errors import NODE_EXIT_NOT_ACKNOWLEDGED, ConfigError, VtolftError
 from ..wire import (STAMP, CdrError, parse_joint_state_effort, parse_odometry, parse_quaternion_stamped,
                     parse_vector3_stamped)
 from . import convert as C
@@ -482,7 +482,8 @@ class Stopper:
 
 
 #: longest wall time a stopping node waits for its subscribers (the recorder) to acknowledge what it
-#: published; a recorder that lags under load would otherwise lose the tail of the run
+#: published; a recorder that lags under load would otherwise lose the tail of the run (the ``drain_timeout``
+#: parameter of the loop nodes; this is its default and the bound of the plant's other flushes)
 DRAIN_TIMEOUT_S = 10.0
 
 
@@ -762,7 +763,9 @@ def run_nodes(factories, args=None, *, poll=0.05) -> int:
         for node in nodes:
             if hasattr(node, "on_shutdown"):
                 node.on_shutdown()
-        end = time.monotonic() + DRAIN_TIMEOUT_S
+        budget = float(nodes[0].get_parameter("drain_timeout").value) \
+            if nodes and nodes[0].has_parameter("drain_timeout") else DRAIN_TIMEOUT_S
+        end = time.monotonic() + budget
         rec_pid = recorder_pid(nodes[0]) if nodes else 0
         # ros2 launch sends SIGINT, then SIGTERM (after sigterm_timeout) and SIGKILL: a SIGTERM that
         # arrives while draining ends the drain, so the node still exits cleanly (vtolft run only
@@ -773,8 +776,11 @@ def run_nodes(factories, args=None, *, poll=0.05) -> int:
                 print(f"[vtolft] {node.get_name()}: the recorder (pid {rec_pid}) is gone: not waiting for its "
                       "acknowledgements", file=sys.stderr, flush=True)
                 break
-            drain_publishers(node, max(0.1, end - time.monotonic()), lambda: process_alive(rec_pid),
-                             abort=lambda: stopper.terms > terms)
+            if not drain_publishers(node, max(0.1, end - time.monotonic()), lambda: process_alive(rec_pid),
+                                    abort=lambda: stopper.terms > terms) and process_alive(rec_pid):
+                print(f"[vtolft] {node.get_name()}: stopped before the recorder acknowledged everything it published "
+                      f"(drain_timeout {budget:g} s): the bag lacks its last messages", file=sys.stderr, flush=True)
+                code = code or NODE_EXIT_NOT_ACKNOWLEDGED
         return code
     finally:
         for node in nodes:
