@@ -13,7 +13,7 @@ import os
 import signal
 import sys
 import time
-from contextlib import suppress
+from contextlib import ExitStack, contextmanager, suppress
 from pathlib import Path
 
 import numpy as np
@@ -86,6 +86,19 @@ def _wait_recorder(domain: int, rec: Proc, namespace: str = "/"):
         ls.close()
 
 
+@contextmanager
+def _domain(work: Path):
+    """A ROS domain reserved for one measurement: yields ``(domain id, environment, logs directory, stops)``.
+    Leaving stops every process registered as ``stops.callback(proc.stop, signal.SIGINT, timeout)``, the
+    last started first, then releases the domain."""
+    lease = DomainLease()
+    logs = work / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    with ExitStack() as stops:
+        stops.callback(lease.release)
+        yield lease.id, run_env(lease.id), logs, stops
+
+
 def _wait_exit(proc: Proc, timeout: float):
     end = time.monotonic() + timeout
     while proc.alive() and time.monotonic() < end:
@@ -93,13 +106,14 @@ def _wait_exit(proc: Proc, timeout: float):
     return not proc.alive()
 
 
-def _observer(name: str, topics: list, result: Path, env: dict, logdir: Path) -> Proc:
+def _observer(name: str, topics: list, result: Path, env: dict, logdir: Path, stops: ExitStack) -> Proc:
+    """The observer process (stopped on leaving ``stops``, see :func:`_domain`), once it subscribes to ``topics``."""
     cmd = _py("vtolft_ros.bench.pingloop") + ["observe", "--ns", NS, "--result", str(result), "--timeout", "600"] + \
         [x for t in topics for x in ("--topic", t)]
     p = Proc(name, cmd, logdir / f"{name}.log", env)
+    stops.callback(p.stop, signal.SIGINT, 10.0)
     if not _wait_subscribed(int(env["ROS_DOMAIN_ID"]), "bench_observer", [t.partition(":")[0] for t in topics], p,
                             30.0):
-        p.stop()
         raise RunError(f"bench observer did not start: {p.tail()}")
     return p
 
@@ -124,19 +138,13 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
     the plant's end report and from the /clock arrivals at an observer process."""
     from ..core.scenario import load_scenario
     sc = load_scenario(scenario)
-    lease = DomainLease()
-    env = run_env(lease.id)
     obs_file = work / "lockstep_clock.json"
-    (work / "logs").mkdir(parents=True, exist_ok=True)
-    obs = _observer("clock_observer", ["/clock:rosgraph_msgs/msg/Clock"], obs_file, env, work / "logs")
-    t0 = time.perf_counter()
-    try:
+    with _domain(work) as (domain, env, logs, stops):
+        _observer("clock_observer", ["/clock:rosgraph_msgs/msg/Clock"], obs_file, env, logs, stops)
+        t0 = time.perf_counter()
         summary = Run(sc, controller, "lockstep", work / "run", duration=duration, progress=False,
-                      domain_id=lease.id, composed=composed, record=record,
+                      domain_id=domain, composed=composed, record=record,
                       diagnosis=None if record else False).execute()
-    finally:
-        obs.stop(signal.SIGINT, 10.0)
-        lease.release()
     total = time.perf_counter() - t0
     arrivals = _result(obs_file)
     window = _clock_window(arrivals)
@@ -159,30 +167,27 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
 def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: bool = False) -> dict:
     """The bare three-process ping loop; ``recorder``: with the recorder executable recording every
     loop topic beside it (as ``vtolft run`` starts it: sim time, keep-all), the bare recorder baseline."""
-    lease = DomainLease()
-    env = run_env(lease.id)
-    logs = work / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
-    procs = {}
-    rec = None
-    try:
+    with _domain(work) as (domain, env, logs, stops):
+        rec = None
         if recorder:
             rfile = write_recorder_params(work / "recorder.yaml", work / "bag", NS)
             rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(rfile), "-r",
                                                               f"__ns:={NS}"], logs / "recorder.log", env)
-            _wait_recorder(lease.id, rec, NS)
+            stops.callback(rec.stop, signal.SIGINT, 15.0)
+            _wait_recorder(domain, rec, NS)
         result = work / f"ping_{pattern}.json"
         for role in ("pos", "att", "plant"):
             cmd = _py("vtolft_ros.bench.pingloop") + [role, "--ns", NS, "--duration", str(duration),
                                                       "--pattern", pattern, "--timeout", str(60 + 10 * duration)]
             if role == "plant":
                 cmd += ["--result", str(result)] + (["--subscribers", "3"] if recorder else [])
-            procs[role] = Proc(f"ping_{role}", cmd, logs / f"ping_{pattern}_{role}.log", env)
-        if not _wait_exit(procs["plant"], 90.0 + 10.0 * duration):
-            raise RunError(f"bare ping loop ({pattern}) did not finish: {procs['plant'].tail()}")
+            p = Proc(f"ping_{role}", cmd, logs / f"ping_{pattern}_{role}.log", env)
+            stops.callback(p.stop, signal.SIGINT, 5.0)
+        if not _wait_exit(p, 90.0 + 10.0 * duration):
+            raise RunError(f"bare ping loop ({pattern}) did not finish: {p.tail()}")
         res = _result(result)
         if not res:
-            raise RunError(f"bare ping loop ({pattern}) failed: {procs['plant'].tail()}")
+            raise RunError(f"bare ping loop ({pattern}) failed: {p.tail()}")
         if rec is not None:
             time.sleep(1.0)
             rec.stop(signal.SIGINT, 15.0)
@@ -190,12 +195,6 @@ def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: 
                 res["recorded_total"] = sum(_bag_counts(work / "bag").values())
             except (OSError, KeyError, TypeError, ValueError):
                 res["recorded_total"] = None
-    finally:
-        for p in procs.values():
-            p.stop(signal.SIGINT, 5.0)
-        if rec is not None:
-            rec.stop(signal.SIGINT, 15.0)
-        lease.release()
     res["pattern"] = pattern
     res["recorder"] = recorder
     return res
@@ -303,25 +302,19 @@ def _period_stats(arrivals, nominal_s: float) -> dict:
 def bare_timers(work: Path, duration: float, rates) -> dict:
     """Periods of bare steady timers on the nodes' executor, one process per rate (as the two
     controllers), run together."""
-    lease = DomainLease()
-    env = run_env(lease.id)
-    (work / "logs").mkdir(parents=True, exist_ok=True)
     procs = {}
     out = {}
-    try:
+    with _domain(work) as (_domain_id, env, logs, stops):
         for r in rates:
             cmd = _py("vtolft_ros.bench.pingloop") + ["timers", "--duration", str(duration), "--rate", str(r),
                                                       "--result", str(work / f"timers_{r:g}.json")]
-            procs[r] = Proc(f"timers_{r:g}", cmd, work / "logs" / f"timers_{r:g}.log", env)
+            procs[r] = Proc(f"timers_{r:g}", cmd, logs / f"timers_{r:g}.log", env)
+            stops.callback(procs[r].stop, signal.SIGINT, 5.0)
         for r, p in procs.items():
             if not _wait_exit(p, 60.0 + duration):
                 raise RunError(f"bare timers did not finish: {p.tail()}")
             marks = _result(work / f"timers_{r:g}.json").get(f"{float(r):g}", [])
             out[f"{float(r):g}"] = _period_stats([(w, 0.0) for w in marks], 1.0 / r)
-    finally:
-        for p in procs.values():
-            p.stop(signal.SIGINT, 5.0)
-        lease.release()
     return out
 
 
@@ -332,21 +325,14 @@ def realtime_run(work: Path, duration: float, env_extra: dict | None = None, tim
     from ..analysis.rundata import load_run
     from ..core.scenario import load_scenario
     sc = load_scenario(REALTIME_SCENARIO)
-    lease = DomainLease()
-    env = run_env(lease.id)
     obs_file = work / "realtime_arrivals.json"
-    (work / "logs").mkdir(parents=True, exist_ok=True)
-    obs = _observer("rt_observer", [f"{NS}/attitude_setpoint:geometry_msgs/msg/QuaternionStamped",
-                                    f"{NS}/rotor_thrust_cmd:sensor_msgs/msg/JointState",
-                                    f"{NS}/odometry:nav_msgs/msg/Odometry"], obs_file, env, work / "logs")
-    try:
-        with environ_restored(env_extra or {}):
-            os.environ.update(env_extra or {})
-            summary = Run(sc, sc.controller, "realtime", work / "run", duration=duration, progress=False,
-                          domain_id=lease.id).execute()
-    finally:
-        obs.stop(signal.SIGINT, 10.0)
-        lease.release()
+    with _domain(work) as (domain, env, logs, stops), environ_restored(env_extra or {}):
+        _observer("rt_observer", [f"{NS}/attitude_setpoint:geometry_msgs/msg/QuaternionStamped",
+                                  f"{NS}/rotor_thrust_cmd:sensor_msgs/msg/JointState",
+                                  f"{NS}/odometry:nav_msgs/msg/Odometry"], obs_file, env, logs, stops)
+        os.environ.update(env_extra or {})
+        summary = Run(sc, sc.controller, "realtime", work / "run", duration=duration, progress=False,
+                      domain_id=domain).execute()
     diags = load_run(Path(summary["bag"])).diagnostics
     arr = json.loads(obs_file.read_text()) if obs_file.exists() else {}
     odo = arr.get(f"{NS}/odometry") or []
@@ -409,20 +395,17 @@ def bench_recorder(work: Path, quick: bool) -> dict:
     secs = 1.0 if quick else 2.0
     steps = [(r, int(r * secs)) for r in rates]
     tops = flood.topics("/bench", len(steps))
-    lease = DomainLease()
-    env = run_env(lease.id)
     bag = work / "recorder_bag"
-    logs = work / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
-    pfile = write_recorder_params(work / "recorder.yaml", bag, topics=tops, use_sim_time=False)
-    rec = fl = None
-    try:
+    with _domain(work) as (domain, env, logs, stops):
+        pfile = write_recorder_params(work / "recorder.yaml", bag, topics=tops, use_sim_time=False)
         rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(pfile)],
                    logs / "recorder.log", env)
-        _wait_recorder(lease.id, rec)
+        stops.callback(rec.stop, signal.SIGINT, 30.0)
+        _wait_recorder(domain, rec)
         cmd = _py("vtolft_ros.bench.flood") + ["--prefix", "/bench", "--result", str(work / "flood.json")]
         cmd += [x for r, c in steps for x in ("--step", f"{r}:{c}")]
         fl = Proc("flood", cmd, logs / "flood.log", env)
+        stops.callback(fl.stop, signal.SIGINT, 5.0)
         if not _wait_exit(fl, 60.0 + sum(c / r + 1.0 for r, c in steps)):
             raise RunError(f"flood publisher did not finish: {fl.tail()}")
         pub = _result(work / "flood.json")
@@ -439,12 +422,6 @@ def bench_recorder(work: Path, quick: bool) -> dict:
                 break
             time.sleep(0.1)
         rec.stop(signal.SIGINT, 30.0)
-    finally:
-        if fl is not None:
-            fl.stop(signal.SIGINT, 5.0)
-        if rec is not None:
-            rec.stop(signal.SIGINT, 30.0)
-        lease.release()
     counts = _bag_counts(bag)
     out = {"seconds_per_step": secs, "steps": [], "highest_lossless_rate": None}
     for i, s in enumerate(pub["steps"]):
