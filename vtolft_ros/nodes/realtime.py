@@ -59,7 +59,6 @@ class PeriodStats:
         self.missed = 0        # whole run
         self.max_s = 0.0       # whole run
         self.max_err_s = 0.0   # whole run
-        self.total_s = 0.0
         nb = int(round(ERR_RANGE_MS / ERR_BIN_MS)) + 1
         self._hist = array("q", bytes(8 * nb))
         self._inv_bin = 1e3 / ERR_BIN_MS    # s -> bin index
@@ -71,7 +70,6 @@ class PeriodStats:
         self._ring[self._i] = period_s
         self._i = (self._i + 1) % self.window
         self.count += 1
-        self.total_s += period_s
         if period_s > self.max_s:
             self.max_s = period_s
         if period_s > self._missed_s:
@@ -179,7 +177,6 @@ class SlackCollector:
         self.collections = 0
         self.full = 0
         self.pause_max_s = 0.0
-        self.pause_total_s = 0.0
         self.auto_pauses = 0           # collections gc started by itself (allocation thresholds)
         self.auto_pause_max_s = 0.0
         self._t0 = None
@@ -234,7 +231,6 @@ class SlackCollector:
         d = time.perf_counter() - t0
         self.collections += 1
         self.full += bool(full)
-        self.pause_total_s += d
         if d > self.pause_max_s:
             self.pause_max_s = d
         return True
