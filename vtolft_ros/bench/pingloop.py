@@ -65,16 +65,12 @@ class _Base:
     def odometry_when_matched(self, pubs, rate):
         """Subscribe :meth:`on_odom` to the odometry ticks at ``rate`` (the nodes' lockstep reader) once every
         publisher of ``pubs`` is matched (the nodes' start handshake)."""
-        from rclpy.clock import Clock, ClockType
-        from ..nodes.common import subscribe_odometry
-        state = {}
+        from ..nodes.common import subscribe_odometry, when_matched
 
-        def poll():
-            if all(p.get_subscription_count() >= 1 for p in pubs):
-                state["t"].cancel()
-                self.node.mode = "lockstep"
-                subscribe_odometry(self.node, self.on_odom, rate, self.qos)
-        state["t"] = self.node.create_timer(0.02, poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        def start():
+            self.node.mode = "lockstep"
+            subscribe_odometry(self.node, self.on_odom, rate, self.qos)
+        when_matched(self.node, [(p, 1) for p in pubs], start)
 
 
 class PlantLike(_Base):
@@ -106,8 +102,8 @@ class PlantLike(_Base):
         self.t0 = self.t1 = None
         self.started = False
         self.discovered = None
-        from rclpy.clock import Clock, ClockType
-        self._timer = n.create_timer(0.05, self.try_start, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        from ..nodes.common import steady_timer
+        self._timer = steady_timer(n, 0.05, self.try_start)
 
     def try_start(self):
         if self.started:
@@ -285,13 +281,12 @@ class Timers(_Base):
 
     def __init__(self, ns, rates, duration):
         super().__init__("bench_timers", ns)
-        from rclpy.clock import Clock, ClockType
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        from ..nodes.common import steady_timer
         self.marks = {}
         for r in rates:
             lst = self.marks.setdefault(f"{r:g}", [])
-            self.node.create_timer(1.0 / r, (lambda lst: lambda: lst.append(time.perf_counter()))(lst), clock=steady)
-        self.node.create_timer(duration, self._done, clock=steady)
+            steady_timer(self.node, 1.0 / r, (lambda lst: lambda: lst.append(time.perf_counter()))(lst))
+        steady_timer(self.node, duration, self._done)
 
     def _done(self):
         self.result = self.marks

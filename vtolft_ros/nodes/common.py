@@ -38,6 +38,7 @@ from contextlib import suppress
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -314,16 +315,10 @@ class VtolftNode(Node):
         if ``recorder_present``), or the first messages would be lost: in lockstep the loop would
         deadlock, and the bag would miss them in both modes.
         """
-        extra = 1 if self.get_parameter("recorder_present").value else 0
-        from rclpy.clock import Clock, ClockType
-        state = {"timer": None}
-
-        def poll():
-            if all(pub.get_subscription_count() >= n + extra for pub, n in outputs):
-                state["timer"].cancel()
-                self.get_logger().info("outputs matched; taking inputs")
-                start()
-        state["timer"] = self.create_timer(0.02, poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        def matched():
+            self.get_logger().info("outputs matched; taking inputs")
+            start()
+        when_matched(self, outputs, matched, 1 if self.get_parameter("recorder_present").value else 0)
 
     def create_loop_timer(self, rate_hz: float, callback):
         """realtime mode: a wall-clock (steady) timer at ``rate_hz`` sim-time Hz, scaled by time_scale.
@@ -332,9 +327,7 @@ class VtolftNode(Node):
         120 Hz sim-time timer fired at ~20 Hz), so the loops pace on the steady clock and stamp
         their outputs with the current sim time.
         """
-        from rclpy.clock import Clock, ClockType
-        return self.create_timer(1.0 / (rate_hz * self.time_scale), callback,
-                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
+        return steady_timer(self, 1.0 / (rate_hz * self.time_scale), callback)
 
     def take_pending_params(self):
         """New validated params accepted by set_parameters since the last call (or None)."""
@@ -445,6 +438,20 @@ class ControllerNode(VtolftNode):
         vals = self.stats.values()
         print(f"[{self.kind}] steps={vals['steps']} compute_mean_us={vals['compute_time_mean_us']}",
               file=sys.stderr, flush=True)
+
+def steady_timer(node, period_s: float, callback):
+    """A timer of ``node`` on the steady (wall) clock: it fires whether or not /clock advances."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def when_matched(node, outputs, start, extra: int = 0):
+    """Call ``start()`` once every publisher in ``outputs`` [(pub, n)] has ``n + extra`` subscribers (polled)."""
+    def poll():
+        if all(pub.get_subscription_count() >= n + extra for pub, n in outputs):
+            timer.cancel()
+            start()
+    timer = steady_timer(node, 0.02, poll)
+
 
 def _plain(value):
     """ROS parameter value -> plain Python (arrays come back as array.array or numpy arrays)."""
@@ -697,12 +704,10 @@ def spin_until_done(ex, node, future, should_stop, poll: float = 0.05) -> None:
     lets Python run the signal handler and completes ``future`` once ``should_stop()`` is true (a
     SIGINT / SIGTERM while the executor waits is seen within ``poll`` s, as before).
     """
-    from rclpy.clock import Clock, ClockType
-
     def check():
         if should_stop() and not future.done():
             future.set_result("stopped by a signal")
-    timer = node.create_timer(poll, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    timer = steady_timer(node, poll, check)
     try:
         while not should_stop() and not future.done():
             ex.spin_until_future_complete(future, timeout_sec=SPIN_WAIT_S)

@@ -51,7 +51,6 @@ from contextlib import suppress
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
-from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -69,7 +68,7 @@ from ..wire import CdrError, parse_reference
 from . import convert as C
 from . import guard as G
 from .common import (DRAIN_TIMEOUT_S, LATCHED_QOS, LOOP_QOS, PublishBlocked, StartupError, VtolftNode, latched_publisher,
-                     process_alive, recorder_pid, run_node, safe_publisher, subscribe_fast)
+                     process_alive, recorder_pid, run_node, safe_publisher, steady_timer, subscribe_fast)
 from ..core import params as P
 from rclpy.serialization import deserialize_message
 
@@ -183,9 +182,8 @@ class PlantSimulatorNode(VtolftNode):
         self.create_subscription(Float64MultiArray, "fault", lambda d: self.on_user_raw("fault", d), LOOP_QOS,
                                  raw=True)
         self.create_subscription(Vector3Stamped, "wind", lambda d: self.on_user_raw("wind", d), LOOP_QOS, raw=True)
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._start_timer = self.create_timer(0.05, self.try_start, clock=steady)
-        self._stall_timer = self.create_timer(1.0, self.check_stall, clock=steady)
+        self._start_timer = steady_timer(self, 0.05, self.try_start)
+        steady_timer(self, 1.0, self.check_stall)
         self._discovered_at = None
         self.traj = sc.trajectory()
         self.ref_used = None       # (stamp_ns, p0) newest reference from the position controller

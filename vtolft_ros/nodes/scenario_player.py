@@ -20,7 +20,6 @@ import sys
 
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
@@ -29,7 +28,7 @@ from .. import wire
 from ..core.scenario import load_scenario
 from ..core.schedule import schedule_plan
 from ..errors import VtolftError
-from .common import LOOP_QOS, StartupError, run_node
+from .common import LOOP_QOS, StartupError, run_node, steady_timer
 from .guard import SCHEDULE_MARK, SCHEDULE_WIND_FRAME
 
 
@@ -87,7 +86,7 @@ class ScenarioPlayerNode(Node):
         self.t = -1.0
         self.ready = False
         self.create_subscription(ClockMsg, "/clock", self.on_clock, LOOP_QOS)
-        self._poll = self.create_timer(0.02, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._poll = steady_timer(self, 0.02, self.poll)
         self.get_logger().info(f"scenario {sc.name}: {len(events)} fault/wind events to play")
 
     def poll(self):
