@@ -19,3 +19,13 @@ def run_all(fn, items, jobs: int, progress=None, chunksize: int = 1) -> list:
         if pool:
             pool.shutdown()
     return out
+
+
+def span(vals, spec: str, empty: str = "n/a") -> str:
+    """'lo-hi' of the values that are not None, formatted with ``spec`` (one figure if they agree to it);
+    ``empty`` if there are none."""
+    vals = [v for v in vals if v is not None]
+    if not vals:
+        return empty
+    lo, hi = min(vals), max(vals)
+    return format(lo, spec) if abs(hi - lo) < 0.5 * 10 ** -int(spec[-2]) else f"{format(lo, spec)}-{format(hi, spec)}"

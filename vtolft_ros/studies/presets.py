@@ -35,7 +35,7 @@ from ..core import params as P
 from ..core.batch import simulate_batch
 from ..core.metrics import convergence_time, tracking_metrics
 from ..core.scenario import load_scenario
-from . import run_all
+from . import run_all, span
 
 PRINTED = {"alpha_p": 4.0, "k4": 5.0}
 #: the readings of the printed alpha_p = 4 (s)
@@ -164,14 +164,6 @@ def preset_study(jobs: int = 1, seeds=SEEDS, progress=None) -> dict:
             "wall_s": time.perf_counter() - t0}
 
 
-def _span(vals, spec):
-    vals = [v for v in vals if v is not None]
-    if not vals:
-        return "n/a"
-    lo, hi = min(vals), max(vals)
-    return format(lo, spec) if abs(hi - lo) < 0.5 * 10 ** -int(spec[-2]) else f"{format(lo, spec)}-{format(hi, spec)}"
-
-
 def markdown(study: dict) -> list:
     """The study's section of REPRODUCTION.md: the rule, the table, the choice."""
     ch = study["chosen"]
@@ -194,9 +186,9 @@ def markdown(study: dict) -> list:
                 continue
             cr = sum(r["crashed"] for r in rr)
             cts = [r["ct_s"] for r in rr]
-            ct = _span(cts, ".1f") + (" (never in some)" if any(x is None for x in cts) else "")
-            cells.append(f"{ct} / {_span([r['sd_m'] for r in rr], '.3f')} / {_span([r['rmse_m'] for r in rr], '.3f')}"
-                         f" / {_span([r['max_error_m'] for r in rr], '.3f')}" + (f" ({cr} crashed)" if cr else ""))
+            ct = span(cts, ".1f") + (" (never in some)" if any(x is None for x in cts) else "")
+            cells.append(f"{ct} / {span([r['sd_m'] for r in rr], '.3f')} / {span([r['rmse_m'] for r in rr], '.3f')}"
+                         f" / {span([r['max_error_m'] for r in rr], '.3f')}" + (f" ({cr} crashed)" if cr else ""))
         cond = "ok" if c["ok_conditions"] else "violated: " + "; ".join(v.split(":")[0] for v in c["violations"][:2])
         cond = cond.replace("discrete stability, attitude loop axis x at 200 Hz", "discrete stability (attitude)")
         mark = " **chosen**" if ch is not None and c["alpha_p"] == ch["alpha_p"] and c["k4"] == ch["k4"] else ""

@@ -57,7 +57,7 @@ from ..core.plant import initial_state
 from ..core.scenario import load_scenario
 from ..core.schedule import Schedule, validate_fault, validate_wind
 from ..errors import ConfigError
-from . import run_all
+from . import run_all, span
 
 REASONS = ("tracking", "crashed", "excursion", "not recovered", "incomplete")
 FAULT_SETS = ("1", "1+2", "2", "3", "4")
@@ -664,14 +664,6 @@ def heatmap(rows, controller, fault_sets, winds, onsets, path):
     fig.savefig(path)
 
 
-def _fmt_range(vals):
-    vals = [v for v in vals if v is not None]
-    if not vals:
-        return "-"
-    lo, hi = min(vals), max(vals)
-    return f"{lo:.2f}" if abs(hi - lo) < 5e-3 else f"{lo:.2f}-{hi:.2f}"
-
-
 def summary_markdown(rows, info, params) -> str:
     winds, fsets, ctrls = info["winds_mps"], info["fault_sets"], info["controllers"]
     lim0 = info["static_limit_hover"]
@@ -699,7 +691,7 @@ def summary_markdown(rows, info, params) -> str:
                     cells.append("-")
                     continue
                 nl = sum(r["nominal_lost"] for r in rr)
-                txt = _fmt_range([r["v_max"] for r in rr if not r["nominal_lost"]])
+                txt = span([r["v_max"] for r in rr if not r["nominal_lost"]], ".2f", "-")
                 if nl:
                     txt = (txt + f" (lost@0 in {nl}/{len(rr)})") if nl < len(rr) else f"lost@0 ({nl}/{len(rr)})"
                 cells.append(txt)
