@@ -891,15 +891,10 @@ def write_json(path: Path, data) -> bool:
     return False
 
 
-#: the keys `vtolft sim --json` prints, which `vtolft run` prints too (plus its own)
-SUMMARY_KEYS = ("scenario", "controller", "duration_s", "md_m", "sd_m", "rmse_m", "max_error_m", "ec_n", "ct_s",
-                "crashed", "crash_reason", "end_reason", "per_axis", "mt_position_us", "mt_attitude_us")
-
-
 def summarize_bag(bag: Path, info: dict):
     """The `vtolft sim` summary of a recorded run: the numbers `vtolft analyze` computes from the same
     bag (one implementation; ``info`` is the run description already written beside the bag), and the
     analysis it came from, ``(result, rundata)``, for the report (each run is analysed once)."""
-    from .analysis.analyze import Options, analyze_bag
+    from .analysis.analyze import SUMMARY_KEYS, Options, analyze_bag
     result, rd = analyze_bag(bag, Options(namespace=info.get("namespace", DEFAULT_NAMESPACE)))
     return {k: result.get(k) for k in SUMMARY_KEYS}, (result, rd)

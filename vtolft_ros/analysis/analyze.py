@@ -31,10 +31,9 @@ from .rundata import bag_info, load_run
 DEFAULTS = {"steady_state_start": 10.0, "ct_threshold": 0.1, "ct_hold": 1.0}
 DEFAULT_F_MAX = 5.4          # N, Section 6 of the paper ("maximum output of each propeller")
 
-#: keys of `vtolft sim --json` (same meaning here); real_time_factor only if the run directory has it
+#: the keys `vtolft sim --json` prints (same meaning here), which `vtolft run` prints too (plus its own)
 SUMMARY_KEYS = ("scenario", "controller", "duration_s", "md_m", "sd_m", "rmse_m", "max_error_m", "ec_n", "ct_s",
-                "crashed", "crash_reason", "end_reason", "per_axis", "mt_position_us", "mt_attitude_us",
-                "real_time_factor", "bag")
+                "crashed", "crash_reason", "end_reason", "per_axis", "mt_position_us", "mt_attitude_us")
 
 
 @dataclass
