@@ -75,13 +75,13 @@ def _fmt(v) -> str:
         return repr(v)
 
 
-def _first_bad(names, values, lim, unit):
+def _check_limits(names, values, lim, unit):
+    """Rejected for the first of ``values`` (named ``names``) outside [-lim, lim] or not finite."""
     for n, x in zip(names, values):
         if not -lim <= x <= lim:
             if math.isfinite(x):
-                return Rejected(f"{n} = {_fmt(x)} {unit}: beyond the plausible limit {lim:g} {unit}")
-            return Rejected(f"{n} = {_fmt(x)}: not a finite number")
-    return None
+                raise Rejected(f"{n} = {_fmt(x)} {unit}: beyond the plausible limit {lim:g} {unit}")
+            raise Rejected(f"{n} = {_fmt(x)}: not a finite number")
 
 
 def check_stamp(s, name="header.stamp") -> int:
@@ -105,9 +105,7 @@ def check_quaternion(w, x, y, z, name="quaternion"):
     n2 = w * w + x * x + y * y + z * z
     if -2 * QUAT_EXACT <= n2 - 1.0 <= 2 * QUAT_EXACT:
         return (w, x, y, z), False
-    bad = _first_bad((f"{name}.w", f"{name}.x", f"{name}.y", f"{name}.z"), (w, x, y, z), 1e300, "")
-    if bad is not None:
-        raise bad
+    _check_limits((f"{name}.w", f"{name}.x", f"{name}.y", f"{name}.z"), (w, x, y, z), 1e300, "")
     n = math.sqrt(n2) if math.isfinite(n2) else math.inf
     if not abs(n - 1.0) <= QUAT_TOL:
         raise Rejected(f"{name} = ({_fmt(w)}, {_fmt(x)}, {_fmt(y)}, {_fmt(z)}) has norm {_fmt(n)}: not a unit "
@@ -125,11 +123,11 @@ def check_odometry(m):
     wx, wy, wz = ta.x, ta.y, ta.z
     P, V, R = POS_LIMIT, VEL_LIMIT, RATE_LIMIT
     if not (-P <= px <= P and -P <= py <= P and -P <= pz <= P):
-        raise _first_bad(("pose.position.x", "pose.position.y", "pose.position.z"), (px, py, pz), P, "m")
+        _check_limits(("pose.position.x", "pose.position.y", "pose.position.z"), (px, py, pz), P, "m")
     if not (-V <= vx <= V and -V <= vy <= V and -V <= vz <= V):
-        raise _first_bad(("twist.linear.x", "twist.linear.y", "twist.linear.z"), (vx, vy, vz), V, "m/s")
+        _check_limits(("twist.linear.x", "twist.linear.y", "twist.linear.z"), (vx, vy, vz), V, "m/s")
     if not (-R <= wx <= R and -R <= wy <= R and -R <= wz <= R):
-        raise _first_bad(("twist.angular.x", "twist.angular.y", "twist.angular.z"), (wx, wy, wz), R, "rad/s")
+        _check_limits(("twist.angular.x", "twist.angular.y", "twist.angular.z"), (wx, wy, wz), R, "rad/s")
     o = m.pose.pose.orientation
     q, renorm = check_quaternion(o.w, o.x, o.y, o.z, "pose.orientation")
     return (px, py, pz), rotate(q, (vx, vy, vz)), q, (wx, wy, wz), renorm
@@ -139,7 +137,7 @@ def check_thrust_setpoint(m, t_max: float) -> float:
     v = m.vector
     x, y, z = v.x, v.y, v.z
     if not (-t_max <= x <= t_max and -t_max <= y <= t_max):
-        raise _first_bad(("vector.x", "vector.y"), (x, y), t_max, "N")
+        _check_limits(("vector.x", "vector.y"), (x, y), t_max, "N")
     if not 0.0 <= z <= t_max:
         if math.isfinite(z):
             raise Rejected(f"vector.z (collective thrust T0) = {_fmt(z)} N: must be in [0, {t_max:g}] N")
@@ -180,7 +178,7 @@ def check_wind(m):
     x, y, z = v.x, v.y, v.z
     L = WIND_LIMIT
     if not (-L <= x <= L and -L <= y <= L and -L <= z <= L):
-        raise _first_bad(("vector.x", "vector.y", "vector.z"), (x, y, z), L, "m/s")
+        _check_limits(("vector.x", "vector.y", "vector.z"), (x, y, z), L, "m/s")
     return (x, y, z)
 
 
@@ -192,17 +190,13 @@ def check_reference(m, g: float):
     pt = m.points[0]
     t = pt.transforms[0].translation
     p0 = (t.x, t.y, t.z)
-    bad = _first_bad(("translation.x", "translation.y", "translation.z"), p0, REF_POS_LIMIT, "m")
-    if bad is not None:
-        raise bad
+    _check_limits(("translation.x", "translation.y", "translation.z"), p0, REF_POS_LIMIT, "m")
     v0 = a0 = (0.0, 0.0, 0.0)
     if pt.velocities:
         v = pt.velocities[0].linear
         v0 = (v.x, v.y, v.z)
-        bad = _first_bad(("velocities[0].linear.x", "velocities[0].linear.y", "velocities[0].linear.z"), v0,
-                         REF_VEL_LIMIT, "m/s")
-        if bad is not None:
-            raise bad
+        _check_limits(("velocities[0].linear.x", "velocities[0].linear.y", "velocities[0].linear.z"), v0,
+                      REF_VEL_LIMIT, "m/s")
     if pt.accelerations:
         a = pt.accelerations[0].linear
         a0 = (a.x, a.y, a.z)
