@@ -25,13 +25,15 @@ def _install(rec: dict):
     clock = time.perf_counter
     calls = rec["calls"]
 
+    cpu = time.thread_time
+
     def wrap(tag, cb):
         def traced(*a, **kw):
-            t0 = clock()
+            t0, c0 = clock(), cpu()
             try:
                 return cb(*a, **kw)
             finally:
-                calls.append((tag, t0, clock()))
+                calls.append((tag, t0, clock(), cpu() - c0))
         return traced
 
     orig_timer, orig_sub = rn.Node.create_timer, rn.Node.create_subscription
@@ -45,9 +47,19 @@ def _install(rec: dict):
         return orig_sub(self, msg_type, topic, wrap(f"sub:{topic}", callback), *a, **kw)
     rn.Node.create_timer, rn.Node.create_subscription = create_timer, create_subscription
 
-    st = {"t0": None}
+    # every publish timed too (nested in the callback that made it: what a long tick spent its time on)
+    import rclpy.publisher as rp
+    orig_pub = rp.Publisher.publish
 
-    cpu = time.thread_time
+    def publish(self, msg):
+        t0, c0 = clock(), cpu()
+        try:
+            return orig_pub(self, msg)
+        finally:
+            calls.append((f"pub:{self.topic_name}", t0, clock(), cpu() - c0))
+    rp.Publisher.publish = publish
+
+    st = {"t0": None}
 
     def on_gc(phase, info):
         if phase == "start":
@@ -79,8 +91,10 @@ def attribute(rec: dict, nominal_s: float, late_ms: float = 1.0) -> dict:
     <tag>`` (another of the process's callbacks), or ``outside the process`` when the process's own
     work covers less than half of the delay (it was not running: the OS scheduler, DDS threads,
     other processes)."""
-    ticks = [(a, b) for tag, a, b in rec["calls"] if tag == "timer:on_timer"]
-    busy = sorted([(a, b, f"callback {tag}") for tag, a, b in rec["calls"] if tag != "timer:on_timer"] +
+    calls = [c[:3] for c in rec["calls"]]
+    ticks = [(a, b) for tag, a, b in calls if tag == "timer:on_timer"]
+    busy = sorted([(a, b, f"callback {tag}") for tag, a, b in calls if tag != "timer:on_timer"
+                   and not tag.startswith("pub:")] +
                   [(a, b, f"gc (generation {g[0]})") for g in rec["gc"] for a, b in [g[1:3]]] +
                   [(a, b, "own tick overran") for a, b in ticks])
     starts = [x[0] for x in busy]
@@ -117,11 +131,22 @@ def attribute(rec: dict, nominal_s: float, late_ms: float = 1.0) -> dict:
         worst.append((delay * 1e3, cause, start - ticks[0][0]))
     worst.sort(reverse=True)
     durs = {}
-    for tag, a, b in rec["calls"]:
+    for tag, a, b in calls:
         d = durs.setdefault(tag, [0, 0.0, 0.0])
         d[0] += 1
         d[1] += b - a
         d[2] = max(d[2], b - a)
+    # the longest ticks: their wall and CPU time and the publishes inside them
+    full = [c for c in rec["calls"] if c[0] == "timer:on_timer"]
+    pubs = sorted((c for c in rec["calls"] if c[0].startswith("pub:")), key=lambda c: c[1])
+    pstarts = [c[1] for c in pubs]
+    longest = []
+    t_first = ticks[0][0] if ticks else 0.0
+    for c in sorted(full, key=lambda c: c[2] - c[1], reverse=True)[:5]:
+        lo, hi = bisect.bisect_left(pstarts, c[1]), bisect.bisect_right(pstarts, c[2])
+        longest.append({"at_s": round(c[1] - t_first, 3), "wall_ms": round((c[2] - c[1]) * 1e3, 3),
+                        "cpu_ms": round(c[3] * 1e3, 3) if len(c) > 3 else None,
+                        "publishes": [(p[0][4:], round((p[2] - p[1]) * 1e3, 3)) for p in pubs[lo:hi]]})
     gcs = rec["gc"]
     by_gen: dict = {}
     for g in gcs:
@@ -135,7 +160,7 @@ def attribute(rec: dict, nominal_s: float, late_ms: float = 1.0) -> dict:
             "by_cause": causes, "worst": [{"delay_ms": round(d, 3), "cause": c, "at_s": round(t, 3)}
                                            for d, c, t in worst[:8]],
             "gc_pauses": len(gcs), "gc_pause_max_ms": max(((g[2] - g[1]) * 1e3 for g in gcs), default=0.0),
-            "callbacks": {tag: {"calls": n, "mean_us": tot / n * 1e6, "max_ms": mx * 1e3}
+            "longest_ticks": longest, "callbacks": {tag: {"calls": n, "mean_us": tot / n * 1e6, "max_ms": mx * 1e3}
                           for tag, (n, tot, mx) in durs.items()}}
 
 

@@ -368,7 +368,9 @@ class ControllerNode(VtolftNode):
         if self.mode == "realtime":
             self.started_at = self.wall_sim_s()
             self.watch_plant_end()
-            self.rt.start()     # start-up heap frozen, collections only in a tick's slack
+            # before the loop timer exists: first-call costs paid (the diagnostics path), start-up heap
+            # collected and frozen; collections only in a tick's slack from then on
+            self.rt.start(warm_up=self._warm_up_diagnostics)
             self.create_loop_timer(self.rate, self.rt.wrap(self.on_timer))
         self.get_logger().info(self.start_message())
 
@@ -423,6 +425,11 @@ class ControllerNode(VtolftNode):
     def diagnostic_values(self) -> dict:
         """The subclass's own /diagnostics values (after ``controller``)."""
         return {}
+
+    def _warm_up_diagnostics(self, values: dict):
+        """realtime start-up: build (not publish) a diagnostics message of ``values`` and this node's own
+        values, so that the first one of the run costs what the others do."""
+        C.diagnostics(0, self.DIAG_NAME, G.OK, "warm-up", values | self.diagnostic_values())
 
     def publish_diagnostics(self, t_ns, level=G.OK, message="running"):
         vals = self.stats.values()

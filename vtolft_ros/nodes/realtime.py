@@ -366,10 +366,30 @@ class RealtimeLoop:
         self.collector = SlackCollector() if gc_in_slack else None
         self.scheduling = {}
 
-    def start(self):
+    def start(self, warm_up=None):
+        """Once the node is set up, before the loop timer exists: the first-call costs of the tick's
+        paths paid (:meth:`warm_up`; ``warm_up(values)``, optional, builds the diagnostics message of
+        ``values`` without publishing it), then the optional scheduling, then the start-up heap
+        collected and frozen, so that none of it falls inside a period."""
+        vals = self.warm_up()
+        if warm_up is not None:
+            warm_up(vals)
         self.scheduling = scheduling_from_env()
         if self.collector is not None:
             self.collector.start()
+
+    def warm_up(self) -> dict:
+        """The diagnostics figures of a scratch loop with a few periods (the first summary imports
+        ``numpy.ma`` for ``np.percentile``: 12-16 ms measured, in the first tick that published
+        diagnostics: the one start-up overrun of each loop). The statistics of the run are untouched."""
+        scratch = StepTimer(self.stats.periods.nominal_s, window=8)
+        for i in range(4):
+            scratch.mark_period(i * self.nominal_wall_s)
+        scratch.add(1e-6)
+        vals = scratch.values()
+        if self.collector is not None:
+            vals.update(self.collector.stats())
+        return vals
 
     def measured_dt(self) -> float:
         """The last measured period in sim s (clamped to DT_CLAMP x nominal); nominal before the second tick."""
