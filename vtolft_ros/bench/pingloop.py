@@ -17,8 +17,9 @@ one ROS domain):
     On odometry stamped on a 200 Hz tick, waits for the setpoint pair of the latest position tick
     <= t, then replies with ``rotor_thrust_cmd`` (JointState, 4 efforts) stamped t.
 ``timers``
-    Bare steady-clock timers at ``--rate`` Hz (default 120 and 200) for ``--duration`` wall s, on
-    the same executor: writes ``{rate: [wall marks]}`` to ``--result`` (the realtime jitter floor).
+    Bare steady-clock timers at ``--rate`` Hz (default 120 and 200) for ``--duration`` wall s (or
+    until SIGINT), on the same executor: writes ``{rate: [wall marks]}`` to ``--result`` (the realtime
+    jitter floor).
 ``observe``
     Records the wall arrival time and the stamp of each message on the given topics (realtime
     period jitter as seen by a subscriber; /clock progress); on SIGINT/SIGTERM writes them to
@@ -283,6 +284,7 @@ class Timers(_Base):
         super().__init__("bench_timers", ns)
         from ..nodes.common import steady_timer
         self.marks = {}
+        self.result = self.marks     # (filled as they tick: what a SIGINT before the end writes)
         for r in rates:
             lst = self.marks.setdefault(f"{r:g}", [])
             steady_timer(self.node, 1.0 / r, (lambda lst: lambda: lst.append(time.perf_counter()))(lst))

@@ -299,37 +299,61 @@ def _period_stats(arrivals, nominal_s: float) -> dict:
             "missed": int((p > 1.5 * nom).sum())}
 
 
-def bare_timers(work: Path, duration: float, rates) -> dict:
-    """Periods of bare steady timers on the nodes' executor, one process per rate (as the two
-    controllers), run together."""
+def _timer_procs(work: Path, duration: float, rates, env: dict, logs: Path, stops) -> dict:
+    """Bare steady timers on the nodes' executor, one process per rate (as the two controllers), for
+    ``duration`` s or until stopped (leaving ``stops``: they write their marks then too)."""
     procs = {}
+    for r in rates:
+        cmd = _py("vtolft_ros.bench.pingloop") + ["timers", "--duration", str(duration), "--rate", str(r),
+                                                  "--result", str(work / f"timers_{r:g}.json"),
+                                                  "--timeout", str(duration + 60.0)]
+        procs[r] = Proc(f"timers_{r:g}", cmd, logs / f"timers_{r:g}.log", env)
+        stops.callback(procs[r].stop, signal.SIGINT, 5.0)
+    return procs
+
+
+def _timer_figures(work: Path, rates, window=None) -> dict:
+    """The period figures per rate of the marks :func:`_timer_procs` wrote (those in ``window`` = (lo, hi)
+    perf_counter s, if given)."""
     out = {}
-    with _domain(work) as (_domain_id, env, logs, stops):
-        for r in rates:
-            cmd = _py("vtolft_ros.bench.pingloop") + ["timers", "--duration", str(duration), "--rate", str(r),
-                                                      "--result", str(work / f"timers_{r:g}.json")]
-            procs[r] = Proc(f"timers_{r:g}", cmd, logs / f"timers_{r:g}.log", env)
-            stops.callback(procs[r].stop, signal.SIGINT, 5.0)
-        for r, p in procs.items():
-            if not _wait_exit(p, 60.0 + duration):
-                raise RunError(f"bare timers did not finish: {p.tail()}")
-            marks = _result(work / f"timers_{r:g}.json").get(f"{float(r):g}", [])
-            out[f"{float(r):g}"] = _period_stats([(w, 0.0) for w in marks], 1.0 / r)
+    for r in rates:
+        marks = _result(work / f"timers_{r:g}.json").get(f"{float(r):g}", [])
+        if window is not None:
+            marks = [w for w in marks if window[0] <= w <= window[1]]
+        out[f"{float(r):g}"] = _period_stats([(w, 0.0) for w in marks], 1.0 / r)
     return out
 
 
-def realtime_run(work: Path, duration: float, env_extra: dict | None = None, timers_s: float = 3.0) -> dict:
+def bare_timers(work: Path, duration: float, rates) -> dict:
+    """Periods of bare steady timers on the nodes' executor, one process per rate (as the two
+    controllers), run together."""
+    with _domain(work) as (_domain_id, env, logs, stops):
+        for p in _timer_procs(work, duration, rates, env, logs, stops).values():
+            if not _wait_exit(p, 60.0 + duration):
+                raise RunError(f"bare timers did not finish: {p.tail()}")
+    return _timer_figures(work, rates)
+
+
+def realtime_run(work: Path, duration: float, env_extra: dict | None = None, timers_s: float = 3.0,
+                 beside: bool = False) -> dict:
     """``vtolft run hover --mode realtime --duration D`` (``env_extra`` set in the nodes' environment): the
     controllers' own whole-run period figures (the last ``/diagnostics`` of each: run_* fields) and the
-    arrival periods of their outputs at a subscriber; then bare timers for ``timers_s`` s."""
+    arrival periods of their outputs at a subscriber; then bare timers for ``timers_s`` s (the machine's
+    floor without the run). ``beside``: bare timers also run during the run, in a domain of their own
+    (their periods while the plant's odometry flows: the same machine load as the loops, without the
+    loops' work and callbacks)."""
     from ..analysis.rundata import load_run
     from ..core.scenario import load_scenario
     sc = load_scenario(REALTIME_SCENARIO)
     obs_file = work / "realtime_arrivals.json"
+    rates = (sc.params.position.rate_hz, sc.params.attitude.rate_hz)
     with _domain(work) as (domain, env, logs, stops), environ_restored(env_extra or {}):
         _observer("rt_observer", [f"{NS}/attitude_setpoint:geometry_msgs/msg/QuaternionStamped",
                                   f"{NS}/rotor_thrust_cmd:sensor_msgs/msg/JointState",
                                   f"{NS}/odometry:nav_msgs/msg/Odometry"], obs_file, env, logs, stops)
+        if beside:
+            _sid, senv, slogs, sstops = stops.enter_context(_domain(work / "beside"))
+            _timer_procs(work / "beside", duration + 60.0, rates, senv, slogs, sstops)
         os.environ.update(env_extra or {})
         summary = Run(sc, sc.controller, "realtime", work / "run", duration=duration, progress=False,
                       domain_id=domain).execute()
@@ -337,8 +361,8 @@ def realtime_run(work: Path, duration: float, env_extra: dict | None = None, tim
     arr = json.loads(obs_file.read_text()) if obs_file.exists() else {}
     odo = arr.get(f"{NS}/odometry") or []
     lo, hi = (odo[0][0], odo[-1][0]) if odo else (-1e18, 1e18)
-    floor = bare_timers(work / "timers", timers_s, (sc.params.position.rate_hz, sc.params.attitude.rate_hz)) \
-        if timers_s else {}
+    near = _timer_figures(work / "beside", rates, window=(lo, hi)) if beside else {}
+    floor = bare_timers(work / "timers", timers_s, rates) if timers_s else {}
     out = {"scenario": REALTIME_SCENARIO, "duration_s": duration, "env": dict(env_extra or {}),
            "end_reason": summary.get("end_reason"), "loops": {}}
     for key, diag_name, topic, rate in (("position_120hz", "vtolft/position_controller", "attitude_setpoint",
@@ -361,7 +385,8 @@ def realtime_run(work: Path, duration: float, env_extra: dict | None = None, tim
         seen = [a for a in arr.get(f"{NS}/{topic}") or [] if lo <= a[0] <= hi]
         out["loops"][key] = {"nominal_ms": nominal * 1e3, "controller_diagnostics": ctl,
                              "subscriber_arrivals": _period_stats(seen, nominal),
-                             "bare_timer": floor.get(f"{float(rate):g}", {})}
+                             "bare_timer": floor.get(f"{float(rate):g}", {}),
+                             "bare_timer_beside": near.get(f"{float(rate):g}", {})}
     return out
 
 
@@ -374,13 +399,15 @@ def bench_realtime(work: Path, quick: bool) -> dict:
         "last /diagnostics: exact max and missed counts, p50/p99 from a fixed histogram to 5 us); "
         "subscriber_arrivals: arrival periods of their outputs at a subscriber process, counted from its first "
         "odometry to its last; bare_timer: steady timers at the same rates, one process per rate, same executor, "
-        "run just after the loop (the floor of this machine now); missed = periods > 1.5 x nominal"]}
+        "run just after the loop (the floor of this machine now); bare_timer_beside: the same timers running "
+        "during the loop, counted over the same window as the subscriber (the machine as loaded by the run, "
+        "without the loops' own work and callbacks); missed = periods > 1.5 x nominal"]}
 
     def attempt(key, *a, **kw):
         _attempt(out["runs"], key, realtime_run, *a, **kw)
-    attempt("5s", work / "rt5", 5.0, timers_s=3.0 if quick else 5.0)
+    attempt("5s", work / "rt5", 5.0, timers_s=3.0 if quick else 5.0, beside=True)
     if not quick:
-        attempt("60s", work / "rt60", 60.0, timers_s=10.0)
+        attempt("60s", work / "rt60", 60.0, timers_s=10.0, beside=True)
         attempt("5s_gc_auto", work / "rt5_gc_auto", 5.0, {"VTOLFT_RT_GC": "auto"}, timers_s=0)
         attempt("5s_sched_fifo", work / "rt5_fifo", 5.0, {"VTOLFT_RT_PRIORITY": "10"}, timers_s=0)
     return out

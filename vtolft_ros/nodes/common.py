@@ -359,6 +359,7 @@ class ControllerNode(VtolftNode):
         self.rt = RealtimeLoop(rate, self.time_scale, self.stats)
         self.next_diag_ns = 0
         self.next_stale_diag = 0.0
+        self.final_diag_sent = False   # realtime: the diagnostics of the whole run, once the plant ended it
 
     def start_message(self) -> str:
         raise NotImplementedError
@@ -399,7 +400,14 @@ class ControllerNode(VtolftNode):
     def odometry_fresh(self, now: float, t_ns: int) -> bool:
         """realtime: whether to command at ``now`` (wall_sim_s). Without valid odometry for
         ``odometry_timeout`` s (not before the plant starts, nor after it ended the run): warn once and
-        report it on /diagnostics once a second until it returns."""
+        report it on /diagnostics once a second until it returns.
+
+        The first tick after the plant reported the run's end publishes the diagnostics once more, so
+        that their whole-run figures (run_*) count every period of the run, not those up to the last
+        1 Hz report."""
+        if self.plant_ended and not self.final_diag_sent:
+            self.final_diag_sent = True
+            self.publish_diagnostics(t_ns, G.OK, "the plant ended the run: the figures of the whole run")
         if self.state is None or now - self.state_rx > self.odometry_timeout:
             if self.state_rx is None:
                 return False   # the plant has not started yet (it waits for every node and the recorder)

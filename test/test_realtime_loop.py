@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""A realtime controller's start-up work happens before its loop timer exists (issue 16).
+"""A realtime controller loop: start-up work before the loop timer exists, every period counted (issue 16).
 
 The one start-up overrun of each loop (12-17 ms of CPU in one tick, measured with ``vtolft bench
 --only rtcauses``) was the first diagnostics summary importing ``numpy.ma`` for ``np.percentile``
@@ -91,3 +91,35 @@ def test_rtcauses_names_the_overrun_and_what_the_longest_tick_spent():
     assert top["wall_ms"] == pytest.approx(13.0) and top["cpu_ms"] == pytest.approx(12.5)
     assert top["publishes"] == [("/diagnostics", pytest.approx(0.3))]
     assert "pub:/diagnostics" in out["callbacks"]
+
+
+def test_the_diagnostics_after_the_plant_ended_count_every_period_of_the_run(nodes):
+    """The whole-run figures (run_*) the bench reads come from the last /diagnostics: once the plant
+    reports the run's end, the next tick publishes them again, so the periods after the last 1 Hz
+    report are counted too."""
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from nav_msgs.msg import Odometry
+
+    from nodekit import stamp
+    from vtolft_ros.topics import ENDED
+    n = nodes(PositionControllerNode, mode="realtime")
+    clock = {"t": 100.0}
+    n.wall_sim_s = lambda: clock["t"]
+    n.started_at = 100.0
+    m = Odometry()
+    m.header.stamp = stamp(1_000_000)
+    m.pose.pose.orientation.w = 1.0
+    m.pose.pose.position.z = 1.0
+    n.on_odometry(m)
+    for _ in range(30):
+        n.on_timer()
+    assert len(n.pub_diag.msgs) == 1           # the first tick's report; then once a (sim) second
+    n.on_plant_status(DiagnosticStatus(values=[KeyValue(key="state", value=ENDED)]))
+    n.on_timer()
+    assert len(n.pub_diag.msgs) == 2
+    st = n.pub_diag.msgs[-1].status[0]
+    vals = {kv.key: kv.value for kv in st.values}
+    # the 30 ticks of the run: their 29 periods (the first tick after the end reports them)
+    assert "ended" in st.message and int(vals["run_periods"]) == 29
+    n.on_timer()
+    assert len(n.pub_diag.msgs) == 2           # once
