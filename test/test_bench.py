@@ -73,7 +73,8 @@ def _fake_results():
                                                            "error_max_ms": 1.0, "missed_at_least": 0},
             "subscriber_arrivals": {"periods": 10, "error_p50_ms": 0.1, "error_p99_ms": 0.5, "error_max_ms": 1.0,
                                     "missed": 0},
-            "bare_timer": {"error_p50_ms": 0.01, "error_p99_ms": 0.2, "error_max_ms": 0.5, "missed": 0}}
+            "bare_timer": {"error_p50_ms": 0.01, "error_p99_ms": 0.2, "error_max_ms": 0.5, "missed": 0},
+            "bare_timer_beside": {"error_p50_ms": 0.02, "error_p99_ms": 0.35, "error_max_ms": 0.9, "missed": 0}}
     return {
         "controller": {"paper_mt_us": 216.0, "controllers": {
             "proposed": {"position": {"median_us": 2.0, "p99_us": 3.0}, "attitude": {"median_us": 4.0, "p99_us": 9.0},
@@ -118,6 +119,8 @@ def test_table_renders_every_part_from_a_results_document():
                     "python": "3", "rclpy": "7"}, "table": table, "wall_s": {"total": 1.0}}
     text = render(doc)
     assert "loop executable RTF" in text and "bare ping 6.50x" in text
+    rt = next(r for r in table if r["part"] == "realtime" and "period err" in r["figure"])
+    assert "bare timer 0.010 / 0.200" in rt["baseline"] and "beside the run 0.020 / 0.350 / 0.90" in rt["baseline"]
 
 
 @pytest.mark.slow

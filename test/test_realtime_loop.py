@@ -123,3 +123,30 @@ def test_the_diagnostics_after_the_plant_ended_count_every_period_of_the_run(nod
     assert "ended" in st.message and int(vals["run_periods"]) == 29
     n.on_timer()
     assert len(n.pub_diag.msgs) == 2           # once
+
+
+def test_bare_timers_stopped_by_sigint_write_their_marks(tmp_path):
+    """The bench's bare timers beside a realtime run are stopped when the run ends (SIGINT), long before
+    their --duration: they must still write the marks they made."""
+    import json
+    import signal
+    import subprocess
+    import time
+
+    from vtolft_ros.orchestrate import DomainLease, run_env
+    lease = DomainLease()
+    out = tmp_path / "timers.json"
+    try:
+        p = subprocess.Popen([sys.executable, "-m", "vtolft_ros.bench.pingloop", "timers", "--duration", "60", "--rate",
+                              "200", "--result", str(out)], env=run_env(lease.id))
+        end = time.monotonic() + 30.0
+        time.sleep(2.0)
+        p.send_signal(signal.SIGINT)
+        while p.poll() is None and time.monotonic() < end:
+            time.sleep(0.05)
+        if p.poll() is None:
+            p.kill()
+    finally:
+        lease.release()
+    marks = json.loads(out.read_text())["200"]
+    assert p.returncode == 0 and len(marks) >= 20 and marks == sorted(marks)
