@@ -246,9 +246,9 @@ class NodeOptions:
                            "acknowledgements of a recorder that is gone", 0, 2**31 - 1)
     time_scale: float = _p(1.0, "sim s / wall s", "realtime mode: sim seconds per wall second (the loops' wall-clock "
                            "timers are scaled)", 0.0, 1000.0, lo_open=True)
-    drain_timeout: float = _p(10.0, "s", "wall s a stopping node waits for the recorder to acknowledge everything it "
-                              "published; a node stopped with samples unacknowledged exits with status 6 (the bag lacks "
-                              "its last messages)", 0.0, 3600.0)
+    drain_timeout: float = _p(10.0, "s", "wall s a stopping node waits for the recorder to acknowledge everything "
+                              "it published; a node stopped with samples unacknowledged exits with status 6 (the bag "
+                              "lacks its last messages)", 0.0, 3600.0)
 
 
 @dataclass(frozen=True)
