@@ -10,6 +10,7 @@ asserts on timing (generous timeouts only).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -516,17 +517,35 @@ def last_stamp(bag: Path, topic: str) -> float:
     return max(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _t, _log, m in BagReader(bag).messages(topic))
 
 
+def _state(pid: int) -> str:
+    """The process state letter of ``pid`` (R, S, T, Z, ...; "" once it is gone)."""
+    try:
+        return open(f"/proc/{pid}/stat").read().rpartition(")")[2].split()[0]
+    except (OSError, IndexError):
+        return ""
+
+
 def test_a_drain_cut_short_is_reported_not_called_complete(tmp_path):
-    """The recorder stopped from the plant's start until the run ends (10 s later), then continued, and the
-    nodes given 0.2 s to have everything acknowledged (``--drain-timeout``): far too little for the writers to
-    repeat the ~10 s of messages the recorder missed. The bag cannot hold the loop's last messages, so it
-    must not be called complete: exit 2, ``bag_state`` "incomplete" naming the nodes that stopped with
-    messages unacknowledged, the bag still readable, nothing left running. (Before: a drain that ran out of
-    time was silent and the same bag was reported "complete".)"""
+    """The recorder stopped from the plant's start until the run ends it (10 s later, it is continued), then
+    stopped again at once for the nodes' drain, which is given 0.2 s (``--drain-timeout``): the recorder cannot
+    acknowledge the ~10 s of messages it missed, so the bag cannot hold the loop's last messages and must not be
+    called complete: exit 2, ``bag_state`` "incomplete" naming the nodes that stopped with messages
+    unacknowledged (each says so in its log), the bag still readable, nothing left running. (Before: a drain that
+    ran out of time was silent and the same bag was reported "complete".)"""
     out = tmp_path / "run"
     proc = start_run(out, "hover", "--duration", "120", "--drain-timeout", "0.2")
     wait_started(out, proc)
-    os.kill(pid_of(out, "recorder"), signal.SIGSTOP)
+    pid = pid_of(out, "recorder")
+    os.kill(pid, signal.SIGSTOP)
+    end = time.monotonic() + 120
+    while _state(pid) != "T" and time.monotonic() < end:     # (the signal takes effect asynchronously)
+        time.sleep(0.001)
+    while _state(pid) == "T" and time.monotonic() < end:     # until the run continues it (RECORDER_STOPPED_LIMIT_S)
+        time.sleep(0.002)
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(3.0)         # the nodes' 0.2 s drains run out meanwhile (vtolft run continues it again to finish)
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(pid, signal.SIGCONT)
     code, _stdout, stderr = finish(proc, 240)
     assert code == 2, stderr[-3000:]
     assert "Traceback" not in stderr, stderr[-3000:]
@@ -534,8 +553,9 @@ def test_a_drain_cut_short_is_reported_not_called_complete(tmp_path):
     assert_finalised(bag)
     state = json.loads((bag / "vtolft_run.json").read_text())["bag_state"]
     assert state.startswith("incomplete:") and "plant_simulator" in state, state
-    assert "--drain-timeout" in state
+    assert "--drain-timeout 0.2 s" in state
     assert f"({state})" in stderr
+    assert "stopped before the recorder acknowledged" in (out / "logs" / "plant_simulator.log").read_text()
     assert not leftovers(out)
 
 
