@@ -527,6 +527,48 @@ def _event_table(lists, width, default):
     return tt, vv
 
 
+# ------------------------------------------------------------------------------------------------
+# RK4 stage layout (Batch._rk4): the stage state B (17, N) is x (13 rows: p, v, a0..a3, ox, oy, oz) and -a0..-a3
+# (rows 13-16); every product of a stage is L[r] R[r] with L = B.take(_RK_IL), R = B.take(_RK_IR) (rows 20-25 of L
+# first times J):
+#   0-7    a1 a3, a2 a3, a0 a2, -a0 a1, a0 a0, -a1 a1, -a2 a2, a3 a3         (the thrust direction R(q) e3)
+#   8-19   [-a1, a0, a3, -a2] ox, [-a2, -a3, a0, a1] oy, [-a3, a2, -a1, a0] oz   (q' = P(q) w, per column of P)
+#   20-25  (oy J2) oz, (oz J0) ox, (ox J1) oy, (oz J1) oy, (ox J2) oz, (oy J0) ox  (w x J w)
+_RK_IL = np.array([7, 8, 6, 13, 6, 14, 15, 9,
+                   14, 6, 9, 15, 15, 16, 6, 7, 16, 8, 14, 6,
+                   11, 12, 10, 12, 10, 11], dtype=np.intp)
+_RK_IR = np.array([9, 9, 8, 7, 6, 7, 8, 9,
+                   10, 10, 10, 10, 11, 11, 11, 11, 12, 12, 12, 12,
+                   12, 10, 11, 11, 12, 10], dtype=np.intp)
+
+
+class _RK4Buffers:
+    """Work arrays of Batch._rk4 / _plant_step for N rows (reused from tick to tick: nothing in them outlives a
+    step) and the inertia constants as full (k, N) blocks (a same-shape operation costs a third of a broadcast)."""
+
+    def __init__(self, n, J):
+        J0, J1, J2 = J
+        self.B = np.empty((17, n))
+        self.d = [np.empty((13, n)) for _ in range(4)]
+        self.tt, self.q4, self.w3, self.tm, self.tau = (np.empty((3, n)), np.empty((4, n)), np.empty((3, n)),
+                                                        np.empty((3, n)), np.empty((3, n)))
+        self.jj = np.repeat(np.array([J2, J0, J1, J1, J2, J0], dtype=float)[:, None], n, axis=1)
+        self.ij = np.repeat(np.array([1.0 / J0, 1.0 / J1, 1.0 / J2])[:, None], n, axis=1)
+
+
+_RK_BUFS: dict = {}
+
+
+def _rk4_buffers(n, J) -> _RK4Buffers:
+    key = (n, J)
+    bf = _RK_BUFS.get(key)
+    if bf is None:
+        if len(_RK_BUFS) > 64:
+            _RK_BUFS.clear()
+        bf = _RK_BUFS[key] = _RK4Buffers(n, J)
+    return bf
+
+
 class Batch(_Rows):
     """N closed loops stepped together. Build with :meth:`from_scenarios` or :meth:`from_rows`."""
 
@@ -802,8 +844,9 @@ class Batch(_Rows):
         """Plant.step over rows: saturation, motor lag, fault, RK4, renormalisation, ground, crash flags.
 
         ``f_cmd`` (4, N) commanded rotor thrusts (N), ``fault`` (4, N) loss of effectiveness, ``wind`` (3, N) m/s.
-        Returns the actual rotor thrusts (4, N). The common case (no row on the ground, every state finite)
-        takes the short path: the same values with fewer numpy calls."""
+        Returns the actual rotor thrusts (4, N) (their sum, the total thrust, is kept in ``_T``). The common case
+        (no row on the ground, every state finite) takes the short path: the same values with fewer numpy calls.
+        Floating-point errors are expected to be ignored by the caller (``np.errstate``, as :meth:`run`)."""
         sat = _clip(f_cmd, 0.0, self.fm)
         if self.tau_m > 0:
             mot = self.motor + self.motor_beta * (sat - self.motor)
@@ -811,83 +854,137 @@ class Batch(_Rows):
             mot = sat
         self.motor = mot
         fa = mot * (1.0 - fault)
-        l, c = self.l, self.cy
-        T = fa[0] + fa[1] + fa[2] + fa[3]
-        tau = (l * (fa[3] - fa[1]) + self.dtau[0], l * (fa[0] - fa[2]) + self.dtau[1],
-               c * (fa[0] - fa[1] + fa[2] - fa[3]) + self.dtau[2])
+        l, c, dtau = self.l, self.cy, self.dtau
+        f0, f1, f2, f3 = fa
+        T = f0 + f1
+        T += f2
+        T += f3                                                   # ((f0 + f1) + f2) + f3, as Plant.step
+        bufs = _rk4_buffers(self.X.shape[1], self.J)
+        tau = bufs.tau
+        a = tau[0]
+        np.subtract(f3, f1, out=a)
+        a *= l
+        a += dtau[0]                                              # l (f3 - f1) + dtau_x
+        a = tau[1]
+        np.subtract(f0, f2, out=a)
+        a *= l
+        a += dtau[1]                                              # l (f0 - f2) + dtau_y
+        a = tau[2]
+        np.subtract(f0, f1, out=a)
+        a += f2
+        a -= f3
+        a *= c
+        a += dtau[2]                                              # c (((f0 - f1) + f2) - f3) + dtau_z
         n = self._rk4(self.X, T, tau, wind)
-        with np.errstate(all="ignore"):
-            Q = n[6:10]
-            QQ = Q * Q
-            Q /= np.sqrt(((QQ[0] + QQ[1]) + QQ[2]) + QQ[3])    # renormalise q, as Plant.step
-        below = n[2] <= 0.0
+        Q = n[6:10]
+        QQ = Q * Q
+        s = QQ[0] + QQ[1]
+        s += QQ[2]
+        s += QQ[3]
+        Q /= np.sqrt(s)                                           # renormalise q, as Plant.step
+        z = n[2]
+        below = z <= 0.0
         if self.ground and np.count_nonzero(below):
             impact = below & self.airborne & (n[5] < -self.crash_speed) & (self.crashed == 0)
             self.crashed = np.where(impact, 1, self.crashed)
             n[2:6, below] = 0.0
-            up = n[2] > 0.05
+            up = z > 0.05
             self.airborne = np.where(below, False, self.airborne | up)
         else:
-            up = n[2] > 0.05
+            up = z > 0.05
             self.airborne = self.airborne | up
         self.ever_airborne = self.ever_airborne | up
-        fin = np.isfinite(n).all(axis=0)
-        if np.count_nonzero(fin) < fin.shape[0]:
+        if not math.isfinite(n.sum()):        # a finite sum: every entry finite (else the exact per-row test)
+            fin = np.isfinite(n).all(axis=0)
             bad = ~fin & (self.crashed == 0)
             self.crashed = np.where(bad, 2, self.crashed)
         self.X = n
+        self._T = T
         return fa
 
     def _rk4(self, x, T, tau, wind):
-        """Plant._rk4 over rows: the same four stages, in the same operation order (bit for bit).
+        """Plant._rk4 over rows: the same four stages, each row with the same operations in the same order (bit
+        for bit).
 
-        ``x`` (13, N) state, ``T`` (N,) total thrust (N), ``tau`` three (N,) body torques (N m), ``wind`` (3, N)
-        air velocity (m/s, world frame). One numpy call per scalar operation on contiguous (N,) rows: at sweep
-        batch sizes (5-300 rows) the cost is numpy's per-call overhead, and block operations on (3, N) / (4, N)
-        slices with broadcasting measured no faster (their iterator set-up costs ~1 us a call against ~0.3 us)."""
+        ``x`` (13, N) state, ``T`` (N,) total thrust (N), ``tau`` (3, N) (or three (N,)) body torques (N m),
+        ``wind`` (3, N) air velocity (m/s, world frame). At sweep batch sizes (5-300 rows) the cost is numpy's
+        per-call overhead (~0.5 us a call, a broadcast (k, N) by (N,) ~3x that), so a stage is a few calls on
+        blocks of the same shape: every product of the stage (the quaternion's with itself and with w, w's with
+        J w) is one row of a single product of two gathers (``take``) from the stage state stacked with -q (a
+        signed product -(a b) = (-a) b exactly, and a - b = a + (-b)), and the sums are written into preallocated
+        buffers (``out=``). Floating-point errors are expected to be ignored by the caller (``np.errstate``)."""
         m, g, dt = self.m, self.g, self.dt
-        tm = T / m
-        tm2 = 2.0 * tm
+        bf = _rk4_buffers(x.shape[1], self.J)
+        TM = bf.tm
+        np.divide(T, m, out=TM[2])             # tm = T / m
+        np.multiply(TM[2], 2.0, out=TM[0])     # tm2 = 2 tm
+        TM[1] = TM[0]
+        TAU = tau if isinstance(tau, np.ndarray) and tau.shape == (3, x.shape[1]) else np.array(tau, dtype=float)
         cdm = -self.cd / m
         h = 0.5 * dt
-        tx, ty, tz = tau
-        wnx, wny, wnz = wind[0], wind[1], wind[2]
-        J0, J1, J2 = self.J
-        iJ0, iJ1, iJ2 = 1.0 / J0, 1.0 / J1, 1.0 / J2
         ground = self.ground
+        B, TT, Q4, W3, IL, IR, JJ, IJ = bf.B, bf.tt, bf.q4, bf.w3, _RK_IL, _RK_IR, bf.jj, bf.ij
+        B13 = B[0:13]
+        QN = B[13:17]
 
-        def stage(S):
-            pz_, vx_, vy_, vz_, a0, a1, a2, a3, ox, oy, oz = S[2:13]
-            ax, ay, az = vx_ - wnx, vy_ - wny, vz_ - wnz
-            k = cdm * np.sqrt(ax * ax + ay * ay + az * az)
-            D = np.empty_like(S)
-            D[0:3] = S[3:6]
-            D[3] = tm2 * (a1 * a3 + a0 * a2) + k * ax
-            D[4] = tm2 * (a2 * a3 - a0 * a1) + k * ay
-            D[5] = dvz = tm * (a0 * a0 - a1 * a1 - a2 * a2 + a3 * a3) - g + k * az
+        def stage(D):
+            # the stage state is B[0:13], with -q in B[13:17]
+            V = B[3:6]
+            D[0:3] = V
+            AIR = V - wind
+            SQ = AIR * AIR
+            k = SQ[0] + SQ[1]
+            k += SQ[2]
+            np.sqrt(k, out=k)
+            k *= cdm                           # cdm sqrt(ax ax + ay ay + az az)
+            AIR *= k                           # k ax, k ay, k az
+            L = B.take(IL, axis=0)
+            L[20:26] *= JJ
+            R = B.take(IR, axis=0)
+            L *= R                             # every product of the stage, one per row (_RK_IL / _RK_IR)
+            np.add(L[0:2], L[2:4], out=TT[0:2])          # a1 a3 + a0 a2, a2 a3 - a0 a1
+            np.add(L[4], L[5], out=TT[2])
+            TT[2] += L[6]
+            TT[2] += L[7]                                # ((a0 a0 - a1 a1) - a2 a2) + a3 a3
+            np.multiply(TT, TM, out=TT)                  # tm2 (.), tm2 (.), tm (.)
+            TT[2] -= g
+            np.add(TT, AIR, out=D[3:6])
             if ground:
-                low = pz_ <= 0.0
+                low = B[2] <= 0.0
                 if _any(low):
-                    rest = low & (dvz <= 0.0)
+                    rest = low & (D[5] <= 0.0)
                     if _any(rest):
                         D[0:6, rest] = 0.0
             # q' = P(q) w; 0.5 ((-a1 ox - a2 oy) - a3 oz) as in Plant._rk4
-            D[6] = 0.5 * (-a1 * ox - a2 * oy - a3 * oz)
-            D[7] = 0.5 * (a0 * ox - a3 * oy + a2 * oz)
-            D[8] = 0.5 * (a3 * ox + a0 * oy - a1 * oz)
-            D[9] = 0.5 * (-a2 * ox + a1 * oy + a0 * oz)
+            np.add(L[8:12], L[12:16], out=Q4)
+            np.add(Q4, L[16:20], out=Q4)
+            np.multiply(Q4, 0.5, out=D[6:10])
             # J w' = tau - w x Jw
-            D[10] = (tx - (oy * J2 * oz - oz * J1 * oy)) * iJ0
-            D[11] = (ty - (oz * J0 * ox - ox * J2 * oz)) * iJ1
-            D[12] = (tz - (ox * J1 * oy - oy * J0 * ox)) * iJ2
-            return D
+            np.subtract(L[20:23], L[23:26], out=W3)
+            np.subtract(TAU, W3, out=W3)
+            np.multiply(W3, IJ, out=D[10:13])
 
-        with np.errstate(all="ignore"):
-            d1 = stage(x)
-            d2 = stage(x + h * d1)
-            d3 = stage(x + h * d2)
-            d4 = stage(x + dt * d3)
-            return x + (dt / 6.0) * (d1 + 2.0 * (d2 + d3) + d4)
+        def state(d, c):                 # B = x + c d (and -q)
+            np.multiply(d, c, out=B13)
+            np.add(B13, x, out=B13)
+            np.negative(B[6:10], out=QN)
+
+        d1, d2, d3, d4 = bf.d
+        B13[...] = x
+        np.negative(x[6:10], out=QN)
+        stage(d1)
+        state(d1, h)
+        stage(d2)
+        state(d2, h)
+        stage(d3)
+        state(d3, dt)
+        stage(d4)
+        np.add(d2, d3, out=d2)
+        d2 *= 2.0
+        d2 += d1
+        d2 += d4
+        d2 *= dt / 6.0
+        return x + d2                    # x + (dt / 6) (d1 + 2 (d2 + d3) + d4)
 
     # running ----------------------------------------------------------------------------------
     def run(self, n_ticks: int, record=None):
