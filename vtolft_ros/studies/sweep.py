@@ -654,7 +654,8 @@ def heatmap(rows, controller, fault_sets, winds, onsets, path):
         for i in range(len(winds)):
             for j in range(len(onsets)):
                 txt = "x" if nom[i, j] else ("" if np.isnan(grid[i, j]) else f"{grid[i, j]:.2f}")
-                ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="w" if grid[i, j] < 0.35 else "k")
+                ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="w" if grid[i, j] < 0.35 else "k",
+                        in_layout=False)
         ax.set_xticks(range(len(onsets)), [f"{o:g}" for o in onsets])
         ax.set_yticks(range(len(winds)), [f"{w:g}" for w in winds])
         ax.set(xlabel="fault onset (s)", ylabel="mean wind (m/s)", title=f"rotor{'s' if '+' in f else ''} {f}")
