@@ -531,27 +531,33 @@ def _event_table(lists, width, default):
 # RK4 stage layout (Batch._rk4): the stage state B (17, N) is x (13 rows: p, v, a0..a3, ox, oy, oz) and -a0..-a3
 # (rows 13-16); every product of a stage is L[r] R[r] with L = B.take(_RK_IL), R = B.take(_RK_IR) (rows 20-25 of L
 # first times J):
-#   0-7    a1 a3, a2 a3, a0 a2, -a0 a1, a0 a0, -a1 a1, -a2 a2, a3 a3         (the thrust direction R(q) e3)
+#   0-7    a1 a3, a2 a3, a0 a0, a0 a2, -a0 a1, -a1 a1, -a2 a2, a3 a3  (R(q) e3: rows 0-2 plus rows 3-5, then 6, 7)
 #   8-19   [-a1, a0, a3, -a2] ox, [-a2, -a3, a0, a1] oy, [-a3, a2, -a1, a0] oz   (q' = P(q) w, per column of P)
 #   20-25  (oy J2) oz, (oz J0) ox, (ox J1) oy, (oz J1) oy, (ox J2) oz, (oy J0) ox  (w x J w)
-_RK_IL = np.array([7, 8, 6, 13, 6, 14, 15, 9,
+_RK_IL = np.array([7, 8, 6, 6, 13, 14, 15, 9,
                    14, 6, 9, 15, 15, 16, 6, 7, 16, 8, 14, 6,
                    11, 12, 10, 12, 10, 11], dtype=np.intp)
-_RK_IR = np.array([9, 9, 8, 7, 6, 7, 8, 9,
+_RK_IR = np.array([9, 9, 6, 8, 7, 7, 8, 9,
                    10, 10, 10, 10, 11, 11, 11, 11, 12, 12, 12, 12,
                    12, 10, 11, 11, 12, 10], dtype=np.intp)
 
 
 class _RK4Buffers:
-    """Work arrays of Batch._rk4 / _plant_step for N rows (reused from tick to tick: nothing in them outlives a
-    step) and the inertia constants as full (k, N) blocks (a same-shape operation costs a third of a broadcast)."""
+    """Work arrays of Batch._rk4 / _plant_step for N rows and their views (reused from tick to tick: nothing in
+    them outlives a step), and the inertia constants as full (k, N) blocks (a same-shape operation costs a third
+    of a broadcast one)."""
 
     def __init__(self, n, J):
         J0, J1, J2 = J
-        self.B = np.empty((17, n))
+        self.B = B = np.empty((17, n))
+        self.B13, self.Bv, self.Bz, self.Bq, self.Bqn = B[0:13], B[3:6], B[2], B[6:10], B[13:17]
         self.d = [np.empty((13, n)) for _ in range(4)]
-        self.tt, self.q4, self.w3, self.tm, self.tau = (np.empty((3, n)), np.empty((4, n)), np.empty((3, n)),
-                                                        np.empty((3, n)), np.empty((3, n)))
+        self.dv = [(d[0:3], d[3:6], d[5], d[6:10], d[10:13]) for d in self.d]
+        self.air, self.sq, self.tt, self.q4, self.w3, self.tm, self.tau = (np.empty((3, n)) for _ in range(7))
+        self.q4 = np.empty((4, n))
+        self.k = np.empty(n)
+        self.low = np.empty(n, dtype=bool)
+        self.tt2 = self.tt[2]
         self.jj = np.repeat(np.array([J2, J0, J1, J1, J2, J0], dtype=float)[:, None], n, axis=1)
         self.ij = np.repeat(np.array([1.0 / J0, 1.0 / J1, 1.0 / J2])[:, None], n, axis=1)
 
@@ -598,6 +604,9 @@ class Batch(_Rows):
     pos: Union[_ProposedPos, _PidPos]
     att: Union[_ProposedAtt, _PidAtt]
     row_gains: bool = False
+    _tb = None                  # (L, 3, N) turbulence samples of the next ticks (_turbulence_now)
+    _tb_j = 0                   # the next one
+    _tb_k = None                # the ``k`` array they were gathered for (None: gather again)
     _ev_wait: int               # ticks before any row's next event can be due
     # per row (the last axis; listed in _fields)
     X: Array                    # (13, N) state: p (m), v (m/s), q (scalar first), w (rad/s, body)
@@ -804,7 +813,9 @@ class Batch(_Rows):
 
     def tick(self, record=None):
         """One plant tick for every row on the schedule (:mod:`vtolft_ros.core.loop_schedule`): events, due loops,
-        plant step. Returns True on a position tick."""
+        plant step. Returns True on a position tick. Floating-point errors are expected to be ignored by the caller
+        (``with np.errstate(all="ignore")`` around the loop, as :meth:`run`): a diverging row is flagged, not
+        reported."""
         k0 = int(self.k[0])
         t = self.k * self.dt
         self._apply_events(t)
@@ -821,14 +832,37 @@ class Batch(_Rows):
             self.thrust = thrust
         if att_due:
             self.cmd = self.att.step((X[6], X[7], X[8], X[9]), (X[10], X[11], X[12]), self.qc, self.thrust)
-        wind = self.wmean + self.turb[self.turb_id, self.k].T
-        fa = self._plant_step(self.cmd, self.fault, wind)
+        wind = self.wmean + self._turbulence_now(k0)
+        self._plant_step(self.cmd, self.fault, wind)
         if att_due:
             live = self.end_k < 0          # as simulate(): samples before the row's end time
-            self.ec_sum = self.ec_sum + np.where(live, ((fa[0] + fa[1]) + fa[2]) + fa[3], 0.0)
+            self.ec_sum = self.ec_sum + np.where(live, self._T, 0.0)     # _T: ((f0 + f1) + f2) + f3 of this step
             self.ec_n = self.ec_n + live
-        self.k = self.k + 1
+        k = self.k = self.k + 1
+        if self._tb_k is not None:
+            self._tb_k = k
         return pos_due
+
+    def _turbulence_now(self, k0):
+        """``turb[turb_id, k].T`` (3, N), the rows' turbulence samples at this tick, from a block of the next
+        ticks' samples gathered once (every row advances one tick per tick, so a row's samples are consecutive;
+        the block is rebuilt when it runs out or when ``k`` was replaced other than by :meth:`tick`)."""
+        if self.k is not self._tb_k or self._tb_j >= self._tb.shape[0]:
+            self._tb_k = None
+            length = min(600, self.turb.shape[1] - int(self.k.max()))
+            if length <= 0:
+                return self.turb[self.turb_id, self.k].T
+            off = self.k - k0
+            pairs, inv = np.unique(np.stack([self.turb_id, off]), axis=1, return_inverse=True)
+            blk = np.empty((length, 3, pairs.shape[1]))
+            for g, (u, o) in enumerate(pairs.T.tolist()):
+                blk[:, :, g] = self.turb[u, k0 + o:k0 + o + length, :]
+            self._tb = blk.take(inv.reshape(-1), axis=2)        # (length, 3, N)
+            self._tb_j = 0
+            self._tb_k = self.k
+        j = self._tb_j
+        self._tb_j = j + 1
+        return self._tb[j]
 
     def _check_envelope(self):
         """The envelope check of vtolft_ros.core.envelope at a position tick, on the state at this tick against
@@ -912,90 +946,92 @@ class Batch(_Rows):
         blocks of the same shape: every product of the stage (the quaternion's with itself and with w, w's with
         J w) is one row of a single product of two gathers (``take``) from the stage state stacked with -q (a
         signed product -(a b) = (-a) b exactly, and a - b = a + (-b)), and the sums are written into preallocated
-        buffers (``out=``). Floating-point errors are expected to be ignored by the caller (``np.errstate``)."""
+        buffers (``out``). Floating-point errors are expected to be ignored by the caller (``np.errstate``)."""
         m, g, dt = self.m, self.g, self.dt
+        add, sub, mul = np.add, np.subtract, np.multiply
         bf = _rk4_buffers(x.shape[1], self.J)
         TM = bf.tm
-        np.divide(T, m, out=TM[2])             # tm = T / m
-        np.multiply(TM[2], 2.0, out=TM[0])     # tm2 = 2 tm
+        tm = TM[2]
+        np.divide(T, m, tm)                  # tm = T / m
+        mul(tm, 2.0, TM[0])                  # tm2 = 2 tm
         TM[1] = TM[0]
         TAU = tau if isinstance(tau, np.ndarray) and tau.shape == (3, x.shape[1]) else np.array(tau, dtype=float)
         cdm = -self.cd / m
-        h = 0.5 * dt
         ground = self.ground
-        B, TT, Q4, W3, IL, IR, JJ, IJ = bf.B, bf.tt, bf.q4, bf.w3, _RK_IL, _RK_IR, bf.jj, bf.ij
-        B13 = B[0:13]
-        QN = B[13:17]
+        B, B13, BV, BZ, BQ, BQN = bf.B, bf.B13, bf.Bv, bf.Bz, bf.Bq, bf.Bqn
+        AIR, SQ, K, TT, TT2, Q4, W3, JJ, IJ, LOW = bf.air, bf.sq, bf.k, bf.tt, bf.tt2, bf.q4, bf.w3, bf.jj, bf.ij, bf.low
+        IL, IR = _RK_IL, _RK_IR
 
-        def stage(D):
+        def stage(D, views):
             # the stage state is B[0:13], with -q in B[13:17]
-            V = B[3:6]
-            D[0:3] = V
-            AIR = V - wind
-            SQ = AIR * AIR
-            k = SQ[0] + SQ[1]
-            k += SQ[2]
-            np.sqrt(k, out=k)
-            k *= cdm                           # cdm sqrt(ax ax + ay ay + az az)
-            AIR *= k                           # k ax, k ay, k az
+            D03, D36, D5, D610, D1013 = views
+            D03[...] = BV
+            sub(BV, wind, AIR)
+            mul(AIR, AIR, SQ)
+            add(SQ[0], SQ[1], K)
+            add(K, SQ[2], K)
+            np.sqrt(K, K)
+            mul(K, cdm, K)                   # cdm sqrt((ax ax + ay ay) + az az)
+            mul(AIR, K, AIR)                 # k ax, k ay, k az
             L = B.take(IL, axis=0)
-            L[20:26] *= JJ
-            R = B.take(IR, axis=0)
-            L *= R                             # every product of the stage, one per row (_RK_IL / _RK_IR)
-            np.add(L[0:2], L[2:4], out=TT[0:2])          # a1 a3 + a0 a2, a2 a3 - a0 a1
-            np.add(L[4], L[5], out=TT[2])
-            TT[2] += L[6]
-            TT[2] += L[7]                                # ((a0 a0 - a1 a1) - a2 a2) + a3 a3
-            np.multiply(TT, TM, out=TT)                  # tm2 (.), tm2 (.), tm (.)
-            TT[2] -= g
-            np.add(TT, AIR, out=D[3:6])
+            L20 = L[20:26]
+            mul(L20, JJ, L20)
+            mul(L, B.take(IR, axis=0), L)    # every product of the stage, one per row (_RK_IL / _RK_IR)
+            add(L[0:3], L[3:6], TT)          # a1 a3 + a0 a2, a2 a3 - a0 a1, a0 a0 - a1 a1
+            add(TT2, L[6], TT2)
+            add(TT2, L[7], TT2)              # ((a0 a0 - a1 a1) - a2 a2) + a3 a3
+            mul(TT, TM, TT)                  # tm2 (.), tm2 (.), tm (.)
+            sub(TT2, g, TT2)
+            add(TT, AIR, D36)
             if ground:
-                low = B[2] <= 0.0
-                if _any(low):
-                    rest = low & (D[5] <= 0.0)
+                np.less_equal(BZ, 0.0, LOW)
+                if np.count_nonzero(LOW):
+                    rest = LOW & (D5 <= 0.0)
                     if _any(rest):
                         D[0:6, rest] = 0.0
             # q' = P(q) w; 0.5 ((-a1 ox - a2 oy) - a3 oz) as in Plant._rk4
-            np.add(L[8:12], L[12:16], out=Q4)
-            np.add(Q4, L[16:20], out=Q4)
-            np.multiply(Q4, 0.5, out=D[6:10])
+            add(L[8:12], L[12:16], Q4)
+            add(Q4, L[16:20], Q4)
+            mul(Q4, 0.5, D610)
             # J w' = tau - w x Jw
-            np.subtract(L[20:23], L[23:26], out=W3)
-            np.subtract(TAU, W3, out=W3)
-            np.multiply(W3, IJ, out=D[10:13])
+            sub(L[20:23], L[23:26], W3)
+            sub(TAU, W3, W3)
+            mul(W3, IJ, D1013)
 
-        def state(d, c):                 # B = x + c d (and -q)
-            np.multiply(d, c, out=B13)
-            np.add(B13, x, out=B13)
-            np.negative(B[6:10], out=QN)
+        def state(d, c):                     # B = x + c d (and -q)
+            mul(d, c, B13)
+            add(B13, x, B13)
+            np.negative(BQ, BQN)
 
-        d1, d2, d3, d4 = bf.d
+        (d1, d2, d3, d4), (v1, v2, v3, v4) = bf.d, bf.dv
         B13[...] = x
-        np.negative(x[6:10], out=QN)
-        stage(d1)
+        np.negative(BQ, BQN)
+        h = 0.5 * dt
+        stage(d1, v1)
         state(d1, h)
-        stage(d2)
+        stage(d2, v2)
         state(d2, h)
-        stage(d3)
+        stage(d3, v3)
         state(d3, dt)
-        stage(d4)
-        np.add(d2, d3, out=d2)
-        d2 *= 2.0
-        d2 += d1
-        d2 += d4
-        d2 *= dt / 6.0
-        return x + d2                    # x + (dt / 6) (d1 + 2 (d2 + d3) + d4)
+        stage(d4, v4)
+        add(d2, d3, d2)
+        mul(d2, 2.0, d2)
+        add(d2, d1, d2)
+        add(d2, d4, d2)
+        mul(d2, dt / 6.0, d2)
+        return x + d2                        # x + (dt / 6) (d1 + 2 (d2 + d3) + d4)
 
     # running ----------------------------------------------------------------------------------
     def run(self, n_ticks: int, record=None):
         """Advance every row ``n_ticks`` ticks. Rows that crash keep being stepped (their state is frozen in
         ``end_k``)."""
-        for _ in range(n_ticks):
-            with np.errstate(all="ignore"):
+        with np.errstate(all="ignore"):
+            for _ in range(n_ticks):
                 self.tick(record)
-            newly = (self.crashed != 0) & (self.end_k < 0)
-            if _any(newly):
-                self.end_k = np.where(newly, self.k, self.end_k)
+                if np.count_nonzero(self.crashed):
+                    newly = (self.crashed != 0) & (self.end_k < 0)
+                    if _any(newly):
+                        self.end_k = np.where(newly, self.k, self.end_k)
         return self
 
 

@@ -432,30 +432,34 @@ class ChunkRunner:
         tr_e = [[] for _ in ks] if traces else None
 
         rec = error_recorder(holder)
-        for step in range(self.n_window + 1):
-            holder.clear()
-            alive = b.crashed == 0          # as simulate(): samples up to and including the crash tick
-            with np.errstate(all="ignore"):
+        seg = 0                             # ticks since the last compaction: row_ticks[rowmap] += seg then
+        with np.errstate(all="ignore"):
+            for step in range(self.n_window + 1):
+                holder.clear()
+                if traces:
+                    alive = b.crashed == 0      # as simulate(): samples up to and including the crash tick
                 b.tick(record=rec)
-            self.veh_ticks += b.n
-            row_ticks[rowmap] += 1
-            if "t" in holder:
-                tracker.update(rowmap, holder["t"], holder["e"])
-                if traces and step < self.n_window:
-                    for r, ti, ei, al in zip(rowmap, holder["t"], holder["e"], alive):
-                        if al:
-                            tr_t[r].append(ti)
-                            tr_e[r].append(ei)
-            cr = b.crashed != 0
-            if cr.any():
-                tracker.crash(rowmap[cr])
-            if "t" in holder:
-                done = tracker.done[rowmap]
-                if done.all():
-                    break
-                if not traces and done.sum() >= max(4, 0.25 * len(rowmap)):
-                    b = b.compact(~done)
-                    rowmap = rowmap[~done]
+                self.veh_ticks += b.n
+                seg += 1
+                if "t" in holder:
+                    tracker.update(rowmap, holder["t"], holder["e"])
+                    if traces and step < self.n_window:
+                        for r, ti, ei, al in zip(rowmap, holder["t"], holder["e"], alive):
+                            if al:
+                                tr_t[r].append(ti)
+                                tr_e[r].append(ei)
+                if np.count_nonzero(b.crashed):
+                    tracker.crash(rowmap[b.crashed != 0])
+                if "t" in holder:
+                    done = tracker.done[rowmap]
+                    if done.all():
+                        break
+                    if not traces and done.sum() >= max(4, 0.25 * len(rowmap)):
+                        row_ticks[rowmap] += seg
+                        seg = 0
+                        b = b.compact(~done)
+                        rowmap = rowmap[~done]
+        row_ticks[rowmap] += seg
         lost_u, reason_u = tracker.finish()
         for key, n in zip(ks, row_ticks):
             self.run_ticks[key] = self.run_ticks.get(key, 0) + int(n)
