@@ -38,7 +38,7 @@ from .plant import initial_state
 from .envelope import envelope_code
 from .loop_schedule import EVENT_TOL_S, LoopSchedule
 from .mixer import thrusts_from_wrench
-from .quaternion import body_rate_from_quat_rate, quat_mul, rotate_inv
+from .quaternion import quat_mul
 from .wind import Turbulence
 
 _TRAJ_KINDS = ("circle", "hover", "figure_eight")
@@ -169,22 +169,37 @@ class _EstRows(_Rows):
         return copy.copy(self)
 
     def estimate(self, x):
+        """The estimate (3, N) for the input ``x`` ((3, N) or three rows): (x - yx) c + yf, or xi + L x."""
+        X = x if isinstance(x, np.ndarray) else np.array(x)
         if self.kind == "est":
-            c = self.gain
-            return [(x[i] - self.s1[i]) * c + self.s2[i] for i in range(3)]
-        L = self.gain
-        return [self.s1[i] + L * x[i] for i in range(3)]
+            e = X - self.s1
+            e *= self.gain
+            e += self.s2
+            return e
+        e = X * self.gain
+        e += self.s1
+        return e
 
     def update(self, x, f):
+        X = x if isinstance(x, np.ndarray) else np.array(x)
+        F = f if isinstance(f, np.ndarray) else np.array(f)
         if self.kind == "est":
             b = self.beta
             yx, yf = self.s1, self.s2
-            self.s1 = np.array([yx[i] + b * (x[i] - yx[i]) for i in range(3)])
-            self.s2 = np.array([yf[i] + b * (f[i] - yf[i]) for i in range(3)])
+            s1 = X - yx
+            s1 *= b
+            s1 += yx                  # yx + b (x - yx)
+            s2 = F - yf
+            s2 *= b
+            s2 += yf                  # yf + b (f - yf)
+            self.s1, self.s2 = s1, s2
         else:
             a, L, xi = self.decay, self.gain, self.s1
             b = 1.0 - a
-            self.s1 = np.array([a * xi[i] + b * (f[i] - L * x[i]) for i in range(3)])
+            s1 = F - L * X
+            s1 *= b
+            s1 += a * xi              # a xi + b (f - L x)
+            self.s1 = s1
 
 
 def _smooth_sat(x, a, b):
@@ -233,24 +248,50 @@ class _ProposedPos(_Rows):
         return [self.est] if self.est is not None else []
 
     def step(self, p, v, p0, p0d, p0dd):
-        k1, k2, g = self.k1, self.k2, self.g
-        pe = [p[i] - p0[i] for i in range(3)]
-        ve = [v[i] - p0d[i] for i in range(3)]
-        z = [ve[i] + k1[i] * pe[i] for i in range(3)]
-        nz = 1.0 / np.sqrt(1.0 + z[0] * z[0] + z[1] * z[1] + z[2] * z[2])
-        nv = 1.0 / np.sqrt(1.0 + ve[0] * ve[0] + ve[1] * ve[1] + ve[2] * ve[2])
-        u0 = [p0dd[0] - k2[0] * (z[0] * nz + ve[0] * nv),
-              p0dd[1] - k2[1] * (z[1] * nz + ve[1] * nv),
-              g + p0dd[2] - k2[2] * (z[2] * nz + ve[2] * nv)]
+        """(q_c rows, thrust) for positions ``p``, velocities ``v`` and the reference ``p0``, ``p0d``, ``p0dd``
+        ((3, N) arrays or three rows each): the scalar law's operations per row, on (3, N) blocks."""
+        g = self.g
+        P, V, P0, P0D = _rows(p, 3), _rows(v, 3), _rows(p0, 3), _rows(p0d, 3)
+        k1, k2 = self._gains(P.shape[1])
+        VE = V - P0D
+        Z = P - P0
+        Z *= k1
+        Z += VE                                  # ve + k1 pe
+        ZZ = Z * Z
+        nz = 1.0 + ZZ[0]
+        nz += ZZ[1]
+        nz += ZZ[2]
+        nz = 1.0 / np.sqrt(nz)                   # 1 / sqrt(((1 + z0 z0) + z1 z1) + z2 z2)
+        VV = VE * VE
+        nv = 1.0 + VV[0]
+        nv += VV[1]
+        nv += VV[2]
+        nv = 1.0 / np.sqrt(nv)
+        Z *= nz
+        VV = VE * nv
+        Z += VV
+        Z *= k2                                  # k2 (z nz + ve nv)
+        A = np.array(p0dd, dtype=float)
+        A[2] += g                                # p0dd0, p0dd1, g + p0dd2
+        u0 = A - Z
         est = self.est
         if est is not None:       # (11) minus the saturated estimate, in the scalar law's operation order
-            uh = est.estimate(ve)
-            a, b = self.u_bar, self.du_bar
-            u0 = [u0[i] - _smooth_sat(uh[i], a, b) for i in range(3)]
-            est.update(ve, (p0dd[0] - u0[0], p0dd[1] - u0[1], g + p0dd[2] - u0[2]))
-        thrust = self.m * np.sqrt(u0[0] * u0[0] + u0[1] * u0[1] + u0[2] * u0[2])
-        qc, _ = _extract(*u0)
+            uh = est.estimate(VE)
+            u0 -= _smooth_sat(uh, self.u_bar, self.du_bar)
+            est.update(VE, A - u0)
+        UU = u0 * u0
+        tn = UU[0] + UU[1]
+        tn += UU[2]
+        thrust = self.m * np.sqrt(tn)
+        qc, _ = _extract(u0[0], u0[1], u0[2])
         return qc, thrust
+
+    def _gains(self, n):
+        """k1, k2 as full (3, N) blocks (a same-shape product costs a third of a broadcast one)."""
+        have = getattr(self, "_kk", None)
+        if have is None or have[0].shape[1] != n:
+            have = self._kk = (np.repeat(_f(self.k1)[:, None], n, axis=1), np.repeat(_f(self.k2)[:, None], n, axis=1))
+        return have
 
 
 class _ProposedAtt(_Rows):
@@ -277,18 +318,33 @@ class _ProposedAtt(_Rows):
     def _filter(self, u):
         x, xd = self.fx, self.fxd
         new = ~self.finit
-        if _any(new):
+        fresh = _any(new)
+        if fresh:
             x = np.where(new, u, x)
             xd = np.where(new, 0.0, xd)
             self.finit = np.ones_like(self.finit)
-        dot = u[0] * x[0] + u[1] * x[1] + u[2] * x[2] + u[3] * x[3]
-        flip = (dot < 0.0) & ~new
-        u = np.where(flip, -u, u)
-        n = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3])
+        UX = u * x
+        dot = UX[0] + UX[1]
+        dot += UX[2]
+        dot += UX[3]                                  # ((u0 x0 + u1 x1) + u2 x2) + u3 x3
+        flip = dot < 0.0
+        if fresh:
+            flip &= ~new
+        if _any(flip):
+            u = np.where(flip, -u, u)
+        XX = x * x
+        n = XX[0] + XX[1]
+        n += XX[2]
+        n += XX[3]
+        np.sqrt(n, n)
         q = x / n
         d = xd / n
-        r = q[0] * d[0] + q[1] * d[1] + q[2] * d[2] + q[3] * d[3]
-        wc = body_rate_from_quat_rate(q, d - r * q)
+        QD = q * d
+        r = QD[0] + QD[1]
+        r += QD[2]
+        r += QD[3]
+        d -= r * q
+        wc = _body_rate_rows(q, d)
         (p00, p01), (p10, p11) = self.phi
         g0, g1 = self.gam
         self.fx = p00 * x + p01 * xd + g0 * u
@@ -296,34 +352,96 @@ class _ProposedAtt(_Rows):
         return q, wc
 
     def step(self, q, w, qc_raw, thrust):
-        J, jq, k3, k4 = self.J, self.jq, self.k3, self.k4
+        """Rotor thrust commands (4, N) for attitudes ``q`` (4, N), body rates ``w`` (3, N) (arrays or rows), the
+        raw attitude command and the thrust: the scalar law's operations per row, on blocks (see _rk4)."""
+        k3, k4 = self.k3, self.k4
+        Q, W = _rows(q, 4), _rows(w, 3)
+        Jf, HJQ = self._consts(W.shape[1])
         qc, wc = self._filter(np.array(qc_raw))
-        e0, e1, e2, e3 = quat_mul((qc[0], -qc[1], -qc[2], -qc[3]), q)      # (20)
+        # (20): e = (qc0, -qc1, -qc2, -qc3) (.) q, the four terms of each component as four (4, N) blocks
+        L = np.concatenate((qc, -qc)).take(_QM_L, axis=0)
+        L *= Q.take(_QM_R, axis=0)
+        E = L[0:4] + L[4:8]
+        E += L[8:12]
+        E += L[12:16]
         if self.shortest:
-            fl = e0 < 0.0
-            e0, e1, e2, e3 = (np.where(fl, -e0, e0), np.where(fl, -e1, e1), np.where(fl, -e2, e2),
-                              np.where(fl, -e3, e3))
-        wcb = rotate_inv((e0, e1, e2, e3), wc)                                   # R~^T w_c
-        er = (e1, e2, e3)
-        we = [w[i] - wcb[i] for i in range(3)]
-        s = [we[i] + k3 * er[i] for i in range(3)]
-        jw = [J[i] * w[i] for i in range(3)]
-        g = (-(w[1] * jw[2] - w[2] * jw[1]), -(w[2] * jw[0] - w[0] * jw[2]), -(w[0] * jw[1] - w[1] * jw[0]))
-        c = (we[1] * wcb[2] - we[2] * wcb[1], we[2] * wcb[0] - we[0] * wcb[2], we[0] * wcb[1] - we[1] * wcb[0])
-        d = (er[1] * we[2] - er[2] * we[1] + e0 * we[0],
-             er[2] * we[0] - er[0] * we[2] + e0 * we[1],
-             er[0] * we[1] - er[1] * we[0] + e0 * we[2])
-        h = 0.5 * k3
-        qr = [g[i] + J[i] * c[i] + h * jq[i] * d[i] for i in range(3)]
-        js = [J[i] * s[i] for i in range(3)]
-        tau = [-er[i] - k4 * s[i] - qr[i] for i in range(3)]
+            fl = E[0] < 0.0
+            if _any(fl):
+                E = np.where(fl, -E, E)
+        # R~^T w_c = rotate((e0, -e1, -e2, -e3), w_c): v + q0 t + qr x t with t = 2 qr x v
+        LQ = np.concatenate((E, -E)).take(_ROT_Q, axis=0)
+        P = LQ * wc.take(_CYC, axis=0)
+        T = P[0:3] - P[3:6]
+        T *= 2.0
+        P = LQ * T.take(_CYC, axis=0)
+        WCB = E[0] * T
+        WCB += wc
+        WCB += P[0:3] - P[3:6]
+        ER = E[1:4]
+        WE = W - WCB
+        S = ER * k3
+        S += WE                                       # we + k3 er
+        JW = Jf * W
+        # w x Jw, we x wcb, er x we: one product of two gathers
+        P = np.concatenate((W, JW, WE, WCB, ER))
+        P = P.take(_CROSS_L, axis=0) * P.take(_CROSS_R, axis=0)
+        X3 = P[0:9] - P[9:18]
+        D = E[0] * WE
+        D += X3[6:9]                                  # (er x we) + e0 we
+        QR = Jf * X3[3:6]
+        QR -= X3[0:3]                                 # g + J c, g = -(w x Jw)
+        D *= HJQ
+        QR += D                                       # (g + J c) + (h jq) d
+        JS = Jf * S
+        TAU = -ER
+        TAU -= k4 * S
+        TAU -= QR                                     # ((-er) - k4 s) - qr
         est = self.est
         if est is not None:
-            th = est.estimate(js)
-            tau = [tau[i] - th[i] for i in range(3)]
-            est.update(js, [-qr[i] - tau[i] for i in range(3)])
-        _, cmd = _mix(thrust, tau[0], tau[1], tau[2], self.l, self.c, self.fm)
+            TAU -= est.estimate(JS)
+            est.update(JS, -QR - TAU)
+        _, cmd = _mix(thrust, TAU[0], TAU[1], TAU[2], self.l, self.c, self.fm)
         return cmd
+
+    def _consts(self, n):
+        """J and h jq (h = k3 / 2) as full (3, N) blocks."""
+        have = getattr(self, "_jj", None)
+        if have is None or have[0].shape[1] != n:
+            h = 0.5 * self.k3
+            have = self._jj = (np.repeat(_f(self.J)[:, None], n, axis=1),
+                               np.repeat(_f([h * j for j in self.jq])[:, None], n, axis=1))
+        return have
+
+
+# index tables of _ProposedAtt.step's gathers (rows of the stacked arrays named there)
+_QM_L = np.array([0, 0, 0, 0, 1, 5, 1, 5, 2, 6, 6, 2, 3, 3, 7, 7], dtype=np.intp)    # [qc; -qc]
+_QM_R = np.array([0, 1, 2, 3, 1, 0, 3, 2, 2, 3, 0, 1, 3, 2, 1, 0], dtype=np.intp)    # q
+_ROT_Q = np.array([6, 7, 5, 7, 5, 6], dtype=np.intp)        # [e; -e]: q2, q3, q1, q3, q1, q2 of (e0, -e1, -e2, -e3)
+_CYC = np.array([2, 0, 1, 1, 2, 0], dtype=np.intp)          # v2, v0, v1, v1, v2, v0
+# a x b for (a, b) = (w, Jw), (we, wcb), (er, we) in [w; Jw; we; wcb; er]: a_{i+1} b_{i+2} - a_{i+2} b_{i+1}
+_CROSS_L = np.array([a + i for a in (0, 6, 12) for i in (1, 2, 0)] + [a + i for a in (0, 6, 12) for i in (2, 0, 1)],
+                    dtype=np.intp)
+_CROSS_R = np.array([b + i for b in (3, 9, 6) for i in (2, 0, 1)] + [b + i for b in (3, 9, 6) for i in (1, 2, 0)],
+                    dtype=np.intp)
+#: omega = 4 P(q)^T q' (quaternion.body_rate_from_quat_rate): column j of the four terms, in [q; -q] and in q'
+_BR_L = np.array([5, 6, 7, 0, 7, 2, 3, 0, 5, 6, 1, 0], dtype=np.intp)
+_BR_R = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3], dtype=np.intp)
+
+
+def _body_rate_rows(q, qd):
+    """body_rate_from_quat_rate over rows: 2 (((t0 + t1) + t2) + t3) per component, as four (3, N) blocks."""
+    L = np.concatenate((q, -q)).take(_BR_L, axis=0)
+    L *= qd.take(_BR_R, axis=0)
+    W = L[0:3] + L[3:6]
+    W += L[6:9]
+    W += L[9:12]
+    W *= 2.0
+    return W
+
+
+def _rows(x, k):
+    """A (k, N) float array of k rows (itself if it is one)."""
+    return x if isinstance(x, np.ndarray) and x.ndim == 2 else np.array(x, dtype=float)
 
 
 class _PidPos(_Rows):
@@ -827,11 +945,11 @@ class Batch(_Rows):
             self._check_envelope()
             if record is not None:
                 record(self, t, ref)
-            qc, thrust = self.pos.step((X[0], X[1], X[2]), (X[3], X[4], X[5]), ref[0], ref[1], ref[2])
+            qc, thrust = self.pos.step(X[0:3], X[3:6], self.ref0, ref[1], ref[2])
             self.qc = np.array(qc)
             self.thrust = thrust
         if att_due:
-            self.cmd = self.att.step((X[6], X[7], X[8], X[9]), (X[10], X[11], X[12]), self.qc, self.thrust)
+            self.cmd = self.att.step(X[6:10], X[10:13], self.qc, self.thrust)
         wind = self.wmean + self._turbulence_now(k0)
         self._plant_step(self.cmd, self.fault, wind)
         if att_due:
