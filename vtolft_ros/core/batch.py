@@ -38,7 +38,6 @@ from .plant import initial_state
 from .envelope import envelope_code
 from .loop_schedule import EVENT_TOL_S, LoopSchedule
 from .mixer import thrusts_from_wrench
-from .quaternion import quat_mul
 from .wind import Turbulence
 
 _TRAJ_KINDS = ("circle", "hover", "figure_eight")
@@ -463,26 +462,35 @@ class _PidPos(_Rows):
         return [self]
 
     def step(self, p, v, p0, p0d, p0dd):
-        kp, kv, ki, kd, g = self.kp, self.kv, self.ki, self.kd, self.g
-        vs = [kp[i] * (p0[i] - p[i]) + p0d[i] for i in range(3)]
+        g = self.g
+        P, V = _rows(p, 3), _rows(v, 3)
+        KP, KV, KI, KD = self._consts(V.shape[1])
+        vs = _rows(p0, 3) - P
+        vs *= KP
+        vs += _rows(p0d, 3)                      # kp (p0 - p) + p0d
         nxy = np.sqrt(vs[0] * vs[0] + vs[1] * vs[1])
         with np.errstate(divide="ignore", invalid="ignore"):
             s = np.where(nxy > self.vmax_xy, self.vmax_xy / nxy, 1.0)
-        vs[0] = vs[0] * s
-        vs[1] = vs[1] * s
+        vs[0] *= s
+        vs[1] *= s
         vs[2] = _clip(vs[2], -self.vmax_z, self.vmax_z)
-        ev = [vs[i] - v[i] for i in range(3)]
+        ev = vs - V
         b, idt = self.d_beta, 1.0 / self.dt
-        vd, vp = self.vdot, self.vprev
-        ini = self.vinit
-        vd = np.array([np.where(ini, vd[i] + b * ((v[i] - vp[i]) * idt - vd[i]), vd[i]) for i in range(3)])
-        self.vdot = vd
-        self.vprev = np.array([v[0], v[1], v[2]])
+        vd, ini = self.vdot, self.vinit
+        nd = V - self.vprev
+        nd *= idt
+        nd -= vd
+        nd *= b
+        nd += vd                                 # vd + b ((v - vp) idt - vd)
+        self.vdot = vd = np.where(ini, nd, vd)
+        self.vprev = V.copy()
         self.vinit = np.ones_like(ini)
         vi = self.vint
-        a = [kv[i] * ev[i] + vi[i] - kd[i] * vd[i] for i in range(3)]
+        a = KV * ev
+        a += vi
+        a -= KD * vd                             # (kv ev + vi) - kd vd
         if self.acc_ff:
-            a = [a[i] + p0dd[i] for i in range(3)]
+            a += _rows(p0dd, 3)
         hx, hy = a[0], a[1]
         hn = np.sqrt(hx * hx + hy * hy)
         lim = self.tan_tilt * g
@@ -510,11 +518,21 @@ class _PidPos(_Rows):
         evx = np.where(sat, ev[0] - self.arw[0] * (a[0] - tv[0]), ev[0])
         evy = np.where(sat, ev[1] - self.arw[1] * (a[1] - tv[1]), ev[1])
         dt = self.dt
-        self.vint = _clip(np.array([vi[0] + ki[0] * evx * dt, vi[1] + ki[1] * evy * dt, vi[2] + ki[2] * evz * dt]),
-                            -g, g)
+        ie = np.array([evx, evy, evz])
+        ie *= KI
+        ie *= dt
+        ie += vi                                 # vi + (ki e) dt
+        self.vint = _clip(ie, -g, g)
         thrust = self.m * np.sqrt(tv[0] * tv[0] + tv[1] * tv[1] + tv[2] * tv[2])
         qc, _ = _extract(tv[0], tv[1], tv[2])
         return qc, thrust
+
+    def _consts(self, n):
+        """kp, kv, ki, kd as full (3, N) blocks."""
+        have = getattr(self, "_cc", None)
+        if have is None or have[0].shape[1] != n:
+            have = self._cc = tuple(np.repeat(_f(v)[:, None], n, axis=1) for v in (self.kp, self.kv, self.ki, self.kd))
+        return have
 
 
 _SIGNS = np.array([(0, 1, 1), (-1, 0, -1), (0, -1, 1), (1, 0, -1)], dtype=float)   # rotor x axis
@@ -539,39 +557,67 @@ class _PidAtt(_Rows):
         return [self]
 
     def step(self, q, w, q_c, thrust):
-        e0, e1, e2, e3 = quat_mul((q[0], -q[1], -q[2], -q[3]), q_c)
-        fl = e0 < 0.0
-        e = (np.where(fl, -e1, e1), np.where(fl, -e2, e2), np.where(fl, -e3, e3))
-        ka, wm = self.ka, self.w_max
-        ws = [_clip(2.0 * ka[i] * e[i], -wm[i], wm[i]) for i in range(3)]
-        er = [ws[i] - w[i] for i in range(3)]
+        """Rotor thrust commands (4, N): the scalar law's operations per row, on (3, N) blocks."""
+        Q, W = _rows(q, 4), _rows(w, 3)
+        KA2, WLO, WHI, KP, KI, KD, TQ = self._consts(W.shape[1])
+        # q_e = q^-1 (.) q_c, the four terms of each component as four (4, N) blocks (as _ProposedAtt.step)
+        L = np.concatenate((Q, -Q)).take(_QM_L, axis=0)
+        L *= _rows(q_c, 4).take(_QM_R, axis=0)
+        E = L[0:4] + L[4:8]
+        E += L[8:12]
+        E += L[12:16]
+        e = E[1:4]
+        fl = E[0] < 0.0
+        if _any(fl):
+            e = np.where(fl, -e, e)
+        ws = np.minimum(np.maximum(KA2 * e, WLO), WHI)     # _clip((2 ka) e, -wm, wm)
+        er = ws - W
         b, idt = self.d_beta, 1.0 / self.dt
-        wd, wp, ini = self.wdot, self.wprev, self.winit
-        wd = np.array([np.where(ini, wd[i] + b * ((w[i] - wp[i]) * idt - wd[i]), wd[i]) for i in range(3)])
-        self.wdot = wd
-        self.wprev = np.array([w[0], w[1], w[2]])
+        wd, ini = self.wdot, self.winit
+        nd = W - self.wprev
+        nd *= idt
+        nd -= wd
+        nd *= b
+        nd += wd                                           # wd + b ((w - wp) idt - wd)
+        self.wdot = wd = np.where(ini, nd, wd)
+        self.wprev = W.copy()
         self.winit = np.ones_like(ini)
-        kp, ki, kd, ri, tq = self.kp, self.ki, self.kd, self.rint, self.tq
-        u = [kp[i] * er[i] + ri[i] - kd[i] * wd[i] for i in range(3)]
-        tau = [tq[i] * u[i] for i in range(3)]
+        ri = self.rint
+        u = KP * er
+        u += ri
+        u -= KD * wd                                       # (kp er + ri) - kd wd
+        tau = TQ * u
         f, cmd = _mix(thrust, tau[0], tau[1], tau[2], self.l, self.c, self.fm)
-        over = f > self.fm          # (4, N)
-        under = f < 0.0
-        dt = self.dt
-        new = np.empty_like(ri)
-        for i in range(3):
-            s = _SIGNS[:, i][:, None]
-            pos = (((s > 0) & over) | ((s < 0) & under)).any(axis=0)
-            neg = (((s < 0) & over) | ((s > 0) & under)).any(axis=0)
-            ei = er[i]
-            ei = np.where(pos & (ei > 0.0), 0.0, ei)
-            ei = np.where(neg & (ei < 0.0), 0.0, ei)
-            fac = ei / self.ifr
-            fac = 1.0 - fac * fac
-            fac = np.where(fac < 0.0, 0.0, fac)
-            new[i] = _clip(ri[i] + fac * ki[i] * ei * dt, -self.i_lim, self.i_lim)
-        self.rint = new
+        # a rotor above f_max stops e growing in the direction of its sign, one below 0 the other way (_SIGNS)
+        ou = np.concatenate((f > self.fm, f < 0.0)).astype(float)
+        PN = np.dot(_PID_PUSH, ou) > 0.0                  # (6, N): pos (3), neg (3)
+        ei = np.where(PN[0:3] & (er > 0.0), 0.0, er)
+        ei = np.where(PN[3:6] & (ei < 0.0), 0.0, ei)
+        fac = ei / self.ifr
+        fac = 1.0 - fac * fac
+        fac = np.where(fac < 0.0, 0.0, fac)
+        fac *= KI
+        fac *= ei
+        fac *= self.dt
+        fac += ri                                          # ri + ((fac ki) ei) dt
+        self.rint = _clip(fac, -self.i_lim, self.i_lim)
         return cmd
+
+    def _consts(self, n):
+        """2 ka, -w_max, w_max, kp, ki, kd, tq as full (3, N) blocks."""
+        have = getattr(self, "_cc", None)
+        if have is None or have[0].shape[1] != n:
+            have = self._cc = tuple(np.repeat(_f(v)[:, None], n, axis=1) for v in (
+                [2.0 * k for k in self.ka], [-m for m in self.w_max], self.w_max, self.kp, self.ki, self.kd, self.tq))
+        return have
+
+
+#: which rotors push each axis' rate error: rows pos_0..2, neg_0..2 over [over_0..3; under_0..3] (from _SIGNS:
+#: pos_i = any(s_ri > 0 and over_r, or s_ri < 0 and under_r), neg_i the other way)
+_PID_PUSH = np.array([[1.0 if (s[r, i] > 0 if j < 4 else s[r, i] < 0) else 0.0 for j, r in enumerate((0, 1, 2, 3) * 2)]
+                      for s in [_SIGNS] for i in range(3)] +
+                     [[1.0 if (s[r, i] < 0 if j < 4 else s[r, i] > 0) else 0.0 for j, r in enumerate((0, 1, 2, 3) * 2)]
+                      for s in [_SIGNS] for i in range(3)])
 
 
 def _make_controllers(name, params, n):
