@@ -546,8 +546,9 @@ def make_specs(controllers, fault_sets, winds, onsets, seeds, n_workers, crit: L
     return specs
 
 
-def run_specs(specs, jobs: int | None = None, dask_address: str | None = None, progress=None):
-    """Run chunk specs: in-process (jobs == 1), in a process pool, or on a Dask cluster."""
+def run_specs(specs, jobs: int | None = None, dask_address: str | None = None, progress=None, while_waiting=None):
+    """Run chunk specs: in-process (jobs == 1), in a process pool, or on a Dask cluster (``while_waiting``:
+    :func:`~vtolft_ros.studies.run_all`'s)."""
     results = []
     if dask_address:
         try:
@@ -565,7 +566,7 @@ def run_specs(specs, jobs: int | None = None, dask_address: str | None = None, p
             if isinstance(dask_address, str):
                 client.close()
         return results
-    return run_all(run_chunk, specs, jobs or os.cpu_count() or 1, progress)
+    return run_all(run_chunk, specs, jobs or os.cpu_count() or 1, progress, while_waiting=while_waiting)
 
 
 def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, winds=DEFAULT_WIND,
@@ -596,7 +597,9 @@ def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, win
     specs = make_specs(controllers, fault_sets, winds, onsets, seeds, n_workers, crit, scenario, tol, probes=probes,
                        lookahead=lookahead)
     wall0 = time.perf_counter()
-    results = run_specs(specs, jobs=n_workers, dask_address=dask_address, progress=progress)
+    # the figures' matplotlib import while the workers run (the heat-map processes below are forked with it)
+    results = run_specs(specs, jobs=n_workers, dask_address=dask_address, progress=progress,
+                        while_waiting=_import_matplotlib if figures else None)
     wall = time.perf_counter() - wall0
     rows = [r for res in results for r in res["rows"]]
     rows.sort(key=lambda r: (controllers.index(r["controller"]), list(fault_sets).index(r["faults"]), r["wind_mps"],
@@ -616,10 +619,10 @@ def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, win
     _write_csv(out / "envelope.csv", rows)
     pngs = []
     if figures:
-        for c in controllers:
-            p = out / f"envelope_{c}.png"
-            heatmap([r for r in rows if r["controller"] == c], c, fault_sets, winds, onsets, p)
-            pngs.append(p.name)
+        maps = [([r for r in rows if r["controller"] == c], c, fault_sets, winds, onsets, out / f"envelope_{c}.png")
+                for c in controllers]
+        run_all(_heatmap_job, maps, 1 if dask_address else n_workers)      # one process per controller
+        pngs = [m[-1].name for m in maps]
     info["figures"] = pngs
     (out / "SUMMARY.md").write_text(summary_markdown(rows, info, base.params))
     (out / "sweep.json").write_text(json.dumps({"info": info, "rows": rows}, indent=1, default=float))
@@ -636,6 +639,14 @@ def _write_csv(path, rows):
         w.writeheader()
         for r in rows:
             w.writerow({k: (f"{r[k]:.4f}" if isinstance(r[k], float) else r[k]) for k in CSV_FIELDS})
+
+
+def _import_matplotlib():
+    import matplotlib.figure  # noqa: F401
+
+
+def _heatmap_job(args):
+    heatmap(*args)
 
 
 def heatmap(rows, controller, fault_sets, winds, onsets, path):
