@@ -76,7 +76,8 @@ def test_position_law_rows_equal_the_scalar_law(controller, opt, seed, scale):
     ref = [make_position_controller(controller, prm) for _ in range(N)]
     for _ in range(5):
         p, v, p0, p0d, p0dd = (scale * rng.uniform(-2.0, 2.0, (3, N)) for _ in range(5))
-        qc, thrust = pos.step(tuple(p), tuple(v), tuple(p0), tuple(p0d), tuple(p0dd))
+        with np.errstate(all="ignore"):          # as Batch.tick's callers
+            qc, thrust = pos.step(tuple(p), tuple(v), tuple(p0), tuple(p0d), tuple(p0dd))
         for i, c in enumerate(ref):
             out = c.step(_col(p, i), _col(v, i), _col(p0, i), _col(p0d, i), _col(p0dd, i))
             np.testing.assert_allclose([q[i] for q in qc], out[0], **TOL)
@@ -99,7 +100,8 @@ def test_attitude_law_rows_equal_the_scalar_law(controller, opt, seed, scale):
         w = scale * rng.uniform(-2.0, 2.0, (3, N))
         qc = _unit(rng.normal(size=(4, N)) * np.array([[1.0], [0.3], [0.3], [0.3]]) * rng.choice([-1.0, 1.0], N))
         thrust = rng.uniform(0.0, 25.0, N)
-        cmd = att.step(tuple(q), tuple(w), qc, thrust)
+        with np.errstate(all="ignore"):
+            cmd = att.step(tuple(q), tuple(w), qc, thrust)
         for i, c in enumerate(ref):
             out = c.step(_col(q, i), _col(w, i), _col(qc, i), float(thrust[i]))
             np.testing.assert_allclose(cmd[:, i], out[0], **TOL)
@@ -283,7 +285,8 @@ def test_the_loops_share_the_tick_plan():
     assert loop.n_att == sum(other.due(k).attitude for k in range(60)) == 10
     b = _batch(Params(), 2)
     b.schedule = other
-    pos_ticks = sum(bool(b.tick()) for _ in range(60))
+    with np.errstate(all="ignore"):
+        pos_ticks = sum(bool(b.tick()) for _ in range(60))
     assert pos_ticks == 6
     assert math.isclose(b.time()[0], 60 / 600.0)
 
@@ -325,6 +328,7 @@ def test_the_in_process_loop_and_the_batch_act_in_the_plans_order():
     b._plant_step = _spy(log, "plant", b._plant_step)
     for k in range(30):
         log.clear()
-        b.tick()
+        with np.errstate(all="ignore"):
+            b.tick()
         d = b.schedule.due(k)
         assert log == [p for p, on in zip(ORDER[3:], (d.position, d.attitude, True)) if on], (k, log)

@@ -100,14 +100,33 @@ class _TrajRows(_Rows):
         assert self.c.shape == (3, n)
         return self
 
+    def _uniform(self):
+        """(every row climbs, every row is a circle): the common case's shortcut (the same expressions without
+        the row selection), for these rows' arrays."""
+        have = getattr(self, "_uni", None)
+        if have is None or have[0] is not self.kind or have[1] is not self.k:
+            have = self._uni = (self.kind, self.k, bool((self.k > 0.0).all()), bool((self.kind == 0).all()))
+        return have[2], have[3]
+
     def __call__(self, t):
+        """(p0, p0', p0'') of the rows at their times ``t`` (N,), as three tuples of three rows. Floating-point
+        errors are expected to be ignored by the caller (as Batch.tick's)."""
         h, k = self.h, self.k
-        with np.errstate(over="ignore", invalid="ignore"):
-            e = np.exp(-k * t)
-        climb = k > 0.0
-        z = np.where(climb, self.c[2] + h * (1.0 - e), self.c[2] + h)
-        zd = np.where(climb, h * k * e, 0.0)
-        zdd = np.where(climb, -h * k * k * e, 0.0)
+        e = np.exp(-k * t)
+        all_climb, all_circle = self._uniform()
+        if all_climb:
+            z, zd, zdd = self.c[2] + h * (1.0 - e), h * k * e, -h * k * k * e
+        else:
+            climb = k > 0.0
+            z = np.where(climb, self.c[2] + h * (1.0 - e), self.c[2] + h)
+            zd = np.where(climb, h * k * e, 0.0)
+            zdd = np.where(climb, -h * k * k * e, 0.0)
+        if all_circle:
+            r, w = self.r, self.w
+            a = w * t + self.phi
+            ca, sa = np.cos(a), np.sin(a)
+            return ((self.c[0] + r * ca, self.c[1] + r * sa, z), (-r * w * sa, r * w * ca, zd),
+                    (-r * w * w * ca, -r * w * w * sa, zdd))
         kinds = self.kind
         px = self.c[0].copy()
         py = self.c[1].copy()
@@ -202,24 +221,25 @@ class _EstRows(_Rows):
 
 
 def _smooth_sat(x, a, b):
-    with np.errstate(over="ignore", invalid="ignore"):
-        hi = a + b * (1.0 - np.exp(-(x - a) / b))
-        lo = -a - b * (1.0 - np.exp((x + a) / b))
+    hi = a + b * (1.0 - np.exp(-(x - a) / b))
+    lo = -a - b * (1.0 - np.exp((x + a) / b))
     return np.where(x > a, hi, np.where(x < -a, lo, x))
 
 
 def _extract(u0x, u0y, u0z):
-    """extract_attitude (17), vectorised: (q_c components, singular)."""
+    """extract_attitude (17), vectorised: (q_c components, singular). Floating-point errors are expected to be
+    ignored by the caller (as Batch.tick's)."""
     n = np.sqrt(u0x * u0x + u0y * u0y + u0z * u0z)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c = (1.0 + u0z / n) * 0.5
-        q0 = np.sqrt(c)
-        k = 1.0 / (2.0 * n * q0)
-        q1 = -u0y * k
-        q2 = u0x * k
+    c = (1.0 + u0z / n) * 0.5
+    q0 = np.sqrt(c)
+    k = 1.0 / (2.0 * n * q0)
+    q1 = -u0y * k
+    q2 = u0x * k
     sing = (n <= 0.0) | ~(c > 1e-12)
-    one = np.ones_like(n)
     zero = np.zeros_like(n)
+    if not _any(sing):
+        return (q0, q1, q2, zero), sing
+    one = np.ones_like(n)
     return (np.where(sing, one, q0), np.where(sing, zero, q1), np.where(sing, zero, q2), zero), sing
 
 
@@ -469,10 +489,11 @@ class _PidPos(_Rows):
         vs *= KP
         vs += _rows(p0d, 3)                      # kp (p0 - p) + p0d
         nxy = np.sqrt(vs[0] * vs[0] + vs[1] * vs[1])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.where(nxy > self.vmax_xy, self.vmax_xy / nxy, 1.0)
-        vs[0] *= s
-        vs[1] *= s
+        lim_xy = nxy > self.vmax_xy
+        if _any(lim_xy):                         # (a factor 1.0 elsewhere: x * 1.0 = x)
+            s = np.where(lim_xy, self.vmax_xy / nxy, 1.0)
+            vs[0] *= s
+            vs[1] *= s
         vs[2] = _clip(vs[2], -self.vmax_z, self.vmax_z)
         ev = vs - V
         b, idt = self.d_beta, 1.0 / self.dt
@@ -494,29 +515,41 @@ class _PidPos(_Rows):
         hx, hy = a[0], a[1]
         hn = np.sqrt(hx * hx + hy * hy)
         lim = self.tan_tilt * g
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.where(hn > lim, lim / hn, 1.0)
-        hx = hx * s
-        hy = hy * s
+        tilt = hn > lim
+        if _any(tilt):
+            s = np.where(tilt, lim / hn, 1.0)
+            hx = hx * s
+            hy = hy * s
         inv = 1.0 / np.sqrt(hx * hx + hy * hy + g * g)
         n = (hx * inv, hy * inv, g * inv)
         tc = (a[2] + g) / n[2]
         at_min = tc <= self.a_min
-        tc = np.where(at_min, self.a_min, tc)
+        any_min = _any(at_min)
+        if any_min:
+            tc = np.where(at_min, self.a_min, tc)
         tv = [tc * n[0], tc * n[1], tc * n[2]]
         at_max = tv[2] >= self.a_max
-        tv[2] = np.where(at_max, self.a_max, tv[2])
+        any_max = _any(at_max)
+        if any_max:
+            tv[2] = np.where(at_max, self.a_max, tv[2])
         rem = self.a_max * self.a_max - tv[2] * tv[2]
         txy_max = np.sqrt(np.where(rem > 0.0, rem, 0.0))
         txy = np.sqrt(tv[0] * tv[0] + tv[1] * tv[1])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.where(txy > txy_max, txy_max / txy, 1.0)
-        tv[0] = tv[0] * s
-        tv[1] = tv[1] * s
-        evz = np.where((at_min & (ev[2] <= 0.0)) | (at_max & (ev[2] >= 0.0)), 0.0, ev[2])
+        lim_txy = txy > txy_max
+        if _any(lim_txy):
+            s = np.where(lim_txy, txy_max / txy, 1.0)
+            tv[0] = tv[0] * s
+            tv[1] = tv[1] * s
+        if any_min or any_max:
+            evz = np.where((at_min & (ev[2] <= 0.0)) | (at_max & (ev[2] >= 0.0)), 0.0, ev[2])
+        else:
+            evz = ev[2]
         sat = a[0] * a[0] + a[1] * a[1] > tv[0] * tv[0] + tv[1] * tv[1]
-        evx = np.where(sat, ev[0] - self.arw[0] * (a[0] - tv[0]), ev[0])
-        evy = np.where(sat, ev[1] - self.arw[1] * (a[1] - tv[1]), ev[1])
+        if _any(sat):
+            evx = np.where(sat, ev[0] - self.arw[0] * (a[0] - tv[0]), ev[0])
+            evy = np.where(sat, ev[1] - self.arw[1] * (a[1] - tv[1]), ev[1])
+        else:
+            evx, evy = ev[0], ev[1]
         dt = self.dt
         ie = np.array([evx, evy, evz])
         ie *= KI
