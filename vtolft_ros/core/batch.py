@@ -759,6 +759,8 @@ class _RK4Buffers:
         self.ij = np.repeat(np.array([1.0 / J0, 1.0 / J1, 1.0 / J2])[:, None], n, axis=1)
 
 
+_TAU_A = np.array([3, 0, 0], dtype=np.intp)      # the body torques from the rotor thrusts: f3 - f1, f0 - f2, f0 - f1
+_TAU_B = np.array([1, 2, 1], dtype=np.intp)
 _RK_BUFS: dict = {}
 
 
@@ -801,6 +803,7 @@ class Batch(_Rows):
     pos: Union[_ProposedPos, _PidPos]
     att: Union[_ProposedAtt, _PidAtt]
     row_gains: bool = False
+    _wc = None                  # (l, l, c) and dtau as (3, N) blocks (_wrench_consts)
     _tb = None                  # (L, 3, N) turbulence samples of the next ticks (_turbulence_now)
     _tb_j = 0                   # the next one
     _tb_k = None                # the ``k`` array they were gathered for (None: gather again)
@@ -1078,34 +1081,25 @@ class Batch(_Rows):
         Returns the actual rotor thrusts (4, N) (their sum, the total thrust, is kept in ``_T``). The common case
         (no row on the ground, every state finite) takes the short path: the same values with fewer numpy calls.
         Floating-point errors are expected to be ignored by the caller (``np.errstate``, as :meth:`run`)."""
-        sat = _clip(f_cmd, 0.0, self.fm)
+        sat = np.minimum(np.maximum(f_cmd, 0.0), self.fm)       # _clip
         if self.tau_m > 0:
             mot = self.motor + self.motor_beta * (sat - self.motor)
         else:
             mot = sat
         self.motor = mot
         fa = mot * (1.0 - fault)
-        l, c, dtau = self.l, self.cy, self.dtau
         f0, f1, f2, f3 = fa
         T = f0 + f1
         T += f2
         T += f3                                                   # ((f0 + f1) + f2) + f3, as Plant.step
-        bufs = _rk4_buffers(self.X.shape[1], self.J)
-        tau = bufs.tau
-        a = tau[0]
-        np.subtract(f3, f1, out=a)
-        a *= l
-        a += dtau[0]                                              # l (f3 - f1) + dtau_x
-        a = tau[1]
-        np.subtract(f0, f2, out=a)
-        a *= l
-        a += dtau[1]                                              # l (f0 - f2) + dtau_y
-        a = tau[2]
-        np.subtract(f0, f1, out=a)
-        a += f2
-        a -= f3
-        a *= c
-        a += dtau[2]                                              # c (((f0 - f1) + f2) - f3) + dtau_z
+        LC, DT = self._wrench_consts()
+        tau = fa.take(_TAU_A, axis=0)
+        tau -= fa.take(_TAU_B, axis=0)                            # f3 - f1, f0 - f2, f0 - f1
+        t2 = tau[2]
+        t2 += f2
+        t2 -= f3
+        tau *= LC
+        tau += DT                     # l (f3 - f1) + dtau_x, l (f0 - f2) + dtau_y, c (((f0 - f1) + f2) - f3) + dtau_z
         n = self._rk4(self.X, T, tau, wind)
         Q = n[6:10]
         QQ = Q * Q
@@ -1132,6 +1126,15 @@ class Batch(_Rows):
         self.X = n
         self._T = T
         return fa
+
+    def _wrench_consts(self):
+        """(l, l, c) and the disturbance torque as full (3, N) blocks."""
+        n = self.X.shape[1]
+        have = self._wc
+        if have is None or have[0].shape[1] != n:
+            have = self._wc = (np.repeat(_f([self.l, self.l, self.cy])[:, None], n, axis=1),
+                               np.repeat(_f(self.dtau)[:, None], n, axis=1))
+        return have
 
     def _rk4(self, x, T, tau, wind):
         """Plant._rk4 over rows: the same four stages, each row with the same operations in the same order (bit
