@@ -1049,7 +1049,7 @@ class Batch(_Rows):
         the block is rebuilt when it runs out or when ``k`` was replaced other than by :meth:`tick`)."""
         if self.k is not self._tb_k or self._tb_j >= self._tb.shape[0]:
             self._tb_k = None
-            length = min(600, self.turb.shape[1] - int(self.k.max()))
+            length = min(600, max(8, 1_500_000 // (3 * self.n)), self.turb.shape[1] - int(self.k.max()))   # <= 12 MB
             if length <= 0:
                 return self.turb[self.turb_id, self.k].T
             off = self.k - k0
