@@ -725,42 +725,44 @@ def _event_table(lists, width, default):
 
 
 # ------------------------------------------------------------------------------------------------
-# RK4 stage layout (Batch._rk4): the stage state B (17, N) is x (13 rows: p, v, a0..a3, ox, oy, oz) and -a0..-a3
-# (rows 13-16); every product of a stage is L[r] R[r] with L = B.take(_RK_IL), R = B.take(_RK_IR) (rows 20-25 of L
-# first times J):
-#   0-7    a1 a3, a2 a3, a0 a0, a0 a2, -a0 a1, -a1 a1, -a2 a2, a3 a3  (R(q) e3: rows 0-2 plus rows 3-5, then 6, 7)
-#   8-19   [-a1, a0, a3, -a2] ox, [-a2, -a3, a0, a1] oy, [-a3, a2, -a1, a0] oz   (q' = P(q) w, per column of P)
-#   20-25  (oy J2) oz, (oz J0) ox, (ox J1) oy, (oz J1) oy, (ox J2) oz, (oy J0) ox  (w x J w)
-_RK_IL = np.array([7, 8, 6, 6, 13, 14, 15, 9,
-                   14, 6, 9, 15, 15, 16, 6, 7, 16, 8, 14, 6,
-                   11, 12, 10, 12, 10, 11], dtype=np.intp)
-_RK_IR = np.array([9, 9, 6, 8, 7, 7, 8, 9,
-                   10, 10, 10, 10, 11, 11, 11, 11, 12, 12, 12, 12,
-                   12, 10, 11, 11, 12, 10], dtype=np.intp)
+# RK4 stage layout (Batch._rk4): the stage state B (20, N) is x (13 rows: p, v, a0..a3, ox, oy, oz), -a0..-a3
+# (rows 13-16) and the air-relative velocity v - wind (rows 17-19); every product of a stage is L[r] R[r] with
+# L = B.take(_RK_IL), R = B.take(_RK_IR) (rows 7-19 of L first times _RK4Buffers.jj: J, ones, -J):
+#   0-2    a1 a3, a2 a3, a0 a0                      | 10-12  a0 a2, -a0 a1, -a1 a1    (R(q) e3: 0-2 + 10-12, then
+#   3-6    [-a1, a0, a3, -a2] ox                    | 13-16  [-a2, -a3, a0, a1] oy     20, 21 into the third)
+#   7-9    (oy J2) oz, (oz J0) ox, (ox J1) oy       | 17-19  (oz -J1) oy, (ox -J2) oz, (oy -J0) ox   (w x J w)
+#   20-21  -a2 a2, a3 a3;  22-25  [-a3, a2, -a1, a0] oz  (q' = P(q) w: 3-6 + 13-16, then + 22-25);  26-28  air^2
+# so one sum L[0:10] + L[10:20] makes the first additions of the thrust direction, q' and w x J w together.
+_RK_IL = np.array([7, 8, 6, 14, 6, 9, 15, 11, 12, 10,
+                   6, 13, 14, 15, 16, 6, 7, 12, 10, 11,
+                   15, 9, 16, 8, 14, 6, 17, 18, 19], dtype=np.intp)
+_RK_IR = np.array([9, 9, 6, 10, 10, 10, 10, 12, 10, 11,
+                   8, 7, 7, 11, 11, 11, 11, 11, 12, 10,
+                   8, 9, 12, 12, 12, 12, 17, 18, 19], dtype=np.intp)
+_TAU_A = np.array([3, 0, 0], dtype=np.intp)      # the body torques from the rotor thrusts: f3 - f1, f0 - f2, f0 - f1
+_TAU_B = np.array([1, 2, 1], dtype=np.intp)
 
 
 class _RK4Buffers:
-    """Work arrays of Batch._rk4 / _plant_step for N rows and their views (reused from tick to tick: nothing in
-    them outlives a step), and the inertia constants as full (k, N) blocks (a same-shape operation costs a third
-    of a broadcast one)."""
+    """Work arrays of Batch._rk4 for N rows and their views (reused from tick to tick: nothing in them outlives a
+    step), and the inertia constants as full (k, N) blocks (a same-shape operation costs a third of a broadcast
+    one)."""
 
     def __init__(self, n, J):
         J0, J1, J2 = J
-        self.B = B = np.empty((17, n))
-        self.B13, self.Bv, self.Bz, self.Bq, self.Bqn = B[0:13], B[3:6], B[2], B[6:10], B[13:17]
+        self.B = B = np.empty((20, n))
+        self.B13, self.Bv, self.Bz, self.Bq, self.Bqn, self.Bair = B[0:13], B[3:6], B[2], B[6:10], B[13:17], B[17:20]
         self.d = [np.empty((13, n)) for _ in range(4)]
         self.dv = [(d[0:3], d[3:6], d[5], d[6:10], d[10:13]) for d in self.d]
-        self.air, self.sq, self.tt, self.q4, self.w3, self.tm, self.tau = (np.empty((3, n)) for _ in range(7))
-        self.q4 = np.empty((4, n))
+        self.s10 = s10 = np.empty((10, n))
+        self.tt, self.tt2, self.q4, self.w3 = s10[0:3], s10[2], s10[3:7], s10[7:10]
+        self.air, self.tm = np.empty((3, n)), np.empty((3, n))
         self.k = np.empty(n)
         self.low = np.empty(n, dtype=bool)
-        self.tt2 = self.tt[2]
-        self.jj = np.repeat(np.array([J2, J0, J1, J1, J2, J0], dtype=float)[:, None], n, axis=1)
+        self.jj = np.repeat(np.array([J2, J0, J1] + [1.0] * 7 + [-J1, -J2, -J0], dtype=float)[:, None], n, axis=1)
         self.ij = np.repeat(np.array([1.0 / J0, 1.0 / J1, 1.0 / J2])[:, None], n, axis=1)
 
 
-_TAU_A = np.array([3, 0, 0], dtype=np.intp)      # the body torques from the rotor thrusts: f3 - f1, f0 - f2, f0 - f1
-_TAU_B = np.array([1, 2, 1], dtype=np.intp)
 _RK_BUFS: dict = {}
 
 
@@ -1158,28 +1160,28 @@ class Batch(_Rows):
         TAU = tau if isinstance(tau, np.ndarray) and tau.shape == (3, x.shape[1]) else np.array(tau, dtype=float)
         cdm = -self.cd / m
         ground = self.ground
-        B, B13, BV, BZ, BQ, BQN = bf.B, bf.B13, bf.Bv, bf.Bz, bf.Bq, bf.Bqn
-        AIR, SQ, K, TT, TT2, Q4, W3, JJ, IJ, LOW = bf.air, bf.sq, bf.k, bf.tt, bf.tt2, bf.q4, bf.w3, bf.jj, bf.ij, bf.low
+        B, B13, BV, BZ, BQ, BQN, BAIR = bf.B, bf.B13, bf.Bv, bf.Bz, bf.Bq, bf.Bqn, bf.Bair
+        AIR, K, S10, TT, TT2, Q4, W3 = bf.air, bf.k, bf.s10, bf.tt, bf.tt2, bf.q4, bf.w3
+        JJ, IJ, LOW = bf.jj, bf.ij, bf.low
         IL, IR = _RK_IL, _RK_IR
 
         def stage(D, views):
             # the stage state is B[0:13], with -q in B[13:17]
             D03, D36, D5, D610, D1013 = views
             D03[...] = BV
-            sub(BV, wind, AIR)
-            mul(AIR, AIR, SQ)
-            add(SQ[0], SQ[1], K)
-            add(K, SQ[2], K)
+            sub(BV, wind, BAIR)
+            L = B.take(IL, axis=0)
+            L7 = L[7:20]
+            mul(L7, JJ, L7)
+            mul(L, B.take(IR, axis=0), L)    # every product of the stage, one per row (_RK_IL / _RK_IR)
+            add(L[26], L[27], K)
+            add(K, L[28], K)
             np.sqrt(K, K)
             mul(K, cdm, K)                   # cdm sqrt((ax ax + ay ay) + az az)
-            mul(AIR, K, AIR)                 # k ax, k ay, k az
-            L = B.take(IL, axis=0)
-            L20 = L[20:26]
-            mul(L20, JJ, L20)
-            mul(L, B.take(IR, axis=0), L)    # every product of the stage, one per row (_RK_IL / _RK_IR)
-            add(L[0:3], L[3:6], TT)          # a1 a3 + a0 a2, a2 a3 - a0 a1, a0 a0 - a1 a1
-            add(TT2, L[6], TT2)
-            add(TT2, L[7], TT2)              # ((a0 a0 - a1 a1) - a2 a2) + a3 a3
+            mul(BAIR, K, AIR)                # k ax, k ay, k az
+            add(L[0:10], L[10:20], S10)      # a1 a3 + a0 a2, a2 a3 - a0 a1, a0 a0 - a1 a1; (P w)'s first sums; w x Jw
+            add(TT2, L[20], TT2)
+            add(TT2, L[21], TT2)             # ((a0 a0 - a1 a1) - a2 a2) + a3 a3
             mul(TT, TM, TT)                  # tm2 (.), tm2 (.), tm (.)
             sub(TT2, g, TT2)
             add(TT, AIR, D36)
@@ -1190,11 +1192,9 @@ class Batch(_Rows):
                     if _any(rest):
                         D[0:6, rest] = 0.0
             # q' = P(q) w; 0.5 ((-a1 ox - a2 oy) - a3 oz) as in Plant._rk4
-            add(L[8:12], L[12:16], Q4)
-            add(Q4, L[16:20], Q4)
+            add(Q4, L[22:26], Q4)
             mul(Q4, 0.5, D610)
             # J w' = tau - w x Jw
-            sub(L[20:23], L[23:26], W3)
             sub(TAU, W3, W3)
             mul(W3, IJ, D1013)
 
