@@ -1019,11 +1019,14 @@ class Batch(_Rows):
         (``with np.errstate(all="ignore")`` around the loop, as :meth:`run`): a diverging row is flagged, not
         reported."""
         k0 = int(self.k[0])
-        t = self.k * self.dt
-        self._apply_events(t)
+        if self._ev_wait > 0:          # no row's next event can be due yet (_apply_events)
+            self._ev_wait -= 1
+        else:
+            self._apply_events(self.k * self.dt)
         X = self.X
         pos_due, att_due, _ctl, _sense, _clock, _status = self.schedule.due(k0)
         if pos_due:
+            t = self.k * self.dt
             ref = self.traj(t)
             self.ref0 = np.array(ref[0])
             self._check_envelope()
