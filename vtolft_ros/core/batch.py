@@ -221,9 +221,12 @@ class _EstRows(_Rows):
 
 
 def _smooth_sat(x, a, b):
+    up, down = x > a, x < -a
+    if not (_any(up) or _any(down)):     # every entry in the linear range: x itself
+        return x
     hi = a + b * (1.0 - np.exp(-(x - a) / b))
     lo = -a - b * (1.0 - np.exp((x + a) / b))
-    return np.where(x > a, hi, np.where(x < -a, lo, x))
+    return np.where(up, hi, np.where(down, lo, x))
 
 
 def _extract(u0x, u0y, u0z):
