@@ -753,6 +753,7 @@ class _RK4Buffers:
 
     def __init__(self, n, J):
         J0, J1, J2 = J
+        self.n = n
         self.B = B = np.empty((20, n))
         self.B13, self.Bv, self.Bz, self.Bq, self.Bqn, self.Bair = B[0:13], B[3:6], B[2], B[6:10], B[13:17], B[17:20]
         self.d = [np.empty((13, n)) for _ in range(4)]
@@ -809,6 +810,9 @@ class Batch(_Rows):
     att: Union[_ProposedAtt, _PidAtt]
     row_gains: bool = False
     _wc = None                  # (l, l, c) and dtau as (3, N) blocks (_wrench_consts)
+    _bf = None                  # _RK4Buffers for this many rows
+    _omf = None                 # (fault, 1 - fault): the effectiveness, while ``fault`` is that array unchanged
+    _air_all = None             # (airborne, ever_airborne) arrays known to be all True
     _tb = None                  # (L, 3, N) turbulence samples of the next ticks (_turbulence_now)
     _tb_j = 0                   # the next one
     _tb_k = None                # the ``k`` array they were gathered for (None: gather again)
@@ -1011,6 +1015,7 @@ class Batch(_Rows):
                     break
                 cur = getattr(self, target)
                 cur[:, due] = vv[i[due], :, rows[due]].T
+                self._omf = None               # the fault array changed in place
                 i = i + due
                 setattr(self, ii, i)
         slack = min(float(np.min(self.f_t[self.f_i, rows] - t)), float(np.min(self.w_t[self.w_i, rows] - t)))
@@ -1095,7 +1100,10 @@ class Batch(_Rows):
         else:
             mot = sat
         self.motor = mot
-        fa = mot * (1.0 - fault)
+        omf = self._omf
+        if omf is None or omf[0] is not fault:
+            omf = self._omf = (fault, 1.0 - fault)
+        fa = mot * omf[1]
         f0, f1, f2, f3 = fa
         T = f0 + f1
         T += f2
@@ -1123,10 +1131,15 @@ class Batch(_Rows):
             n[2:6, below] = 0.0
             up = z > 0.05
             self.airborne = np.where(below, False, self.airborne | up)
+            self.ever_airborne = self.ever_airborne | up
         else:
-            up = z > 0.05
-            self.airborne = self.airborne | up
-        self.ever_airborne = self.ever_airborne | up
+            known = self._air_all
+            if known is None or known[0] is not self.airborne or known[1] is not self.ever_airborne:
+                up = z > 0.05                  # (once every row is and was airborne, a | up stays all True)
+                air = self.airborne = self.airborne | up
+                ever = self.ever_airborne = self.ever_airborne | up
+                if np.count_nonzero(air) == air.shape[0] and np.count_nonzero(ever) == ever.shape[0]:
+                    self._air_all = (air, ever)
         if not math.isfinite(n.sum()):        # a finite sum: every entry finite (else the exact per-row test)
             fin = np.isfinite(n).all(axis=0)
             bad = ~fin & (self.crashed == 0)
@@ -1157,7 +1170,9 @@ class Batch(_Rows):
         buffers (``out``). Floating-point errors are expected to be ignored by the caller (``np.errstate``)."""
         m, g, dt = self.m, self.g, self.dt
         add, sub, mul = np.add, np.subtract, np.multiply
-        bf = _rk4_buffers(x.shape[1], self.J)
+        bf = self._bf
+        if bf is None or bf.n != x.shape[1]:
+            bf = self._bf = _rk4_buffers(x.shape[1], self.J)
         TM = bf.tm
         tm = TM[2]
         np.divide(T, m, tm)                  # tm = T / m
