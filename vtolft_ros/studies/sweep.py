@@ -112,6 +112,11 @@ class LossTracker:
         self.max_e = np.full(n, np.nan)            # max |e| in the window (NaN: no sample yet)
         self.last_t = np.full(n, -np.inf)
         self.t_decided = np.full(n, np.nan)
+        # the window's bounds per row, as update() compares them (onset - 1e-9, (onset + window) - 1e-9, and
+        # the start of the recovery span ((onset + window) - recover_span) - 1e-9)
+        self._lo = self.onset - 1e-9
+        self._hi = self.onset + crit.window - 1e-9
+        self._tail0 = self.onset + crit.window - crit.recover_span - 1e-9
 
     def crash(self, rows, t: float | None = None):
         rows = np.asarray(rows, dtype=np.int64)
@@ -127,12 +132,15 @@ class LossTracker:
         t = np.asarray(t, float)
         e = np.asarray(e, float)
         live = ~self.done[rows]
-        on = self.onset[rows]
-        inwin = live & (t >= on - 1e-9) & (t < on + c.window - 1e-9)
-        ended = live & (t >= on + c.window - 1e-9)
-        r = rows[inwin]
-        if len(r):
-            ti, ei = t[inwin], e[inwin]
+        hi = self._hi[rows]
+        inwin = live & (t >= self._lo[rows]) & (t < hi)
+        ended = live & (t >= hi)
+        n_in = np.count_nonzero(inwin)
+        if n_in:
+            if n_in == len(rows):          # every row in its window (the common case): no selection
+                r, ti, ei = rows, t, e
+            else:
+                r, ti, ei = rows[inwin], t[inwin], e[inwin]
             self.max_e[r] = np.fmax(self.max_e[r], np.where(np.isfinite(ei), ei, np.inf))
             self.last_t[r] = ti
             above = ~(ei <= c.lost_error)            # NaN counts as above
@@ -145,10 +153,14 @@ class LossTracker:
                 self.reason[rr] = 2
                 self.done[rr] = True
                 self.t_decided[rr] = ti[exc]
-            tail = ti >= on[inwin] + c.window - c.recover_span - 1e-9
-            self.tail_sum[r[tail]] += ei[tail]
-            self.tail_n[r[tail]] += 1.0
-        if ended.any():
+            tail = ti >= self._tail0[r]
+            n_tail = np.count_nonzero(tail)
+            if n_tail:
+                if n_tail < len(r):
+                    r, ei = r[tail], ei[tail]
+                self.tail_sum[r] += ei
+                self.tail_n[r] += 1.0
+        if np.count_nonzero(ended):
             self._close(rows[ended], t[ended])
 
     def _close(self, rows, t):
