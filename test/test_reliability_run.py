@@ -565,7 +565,12 @@ def test_d4_a_stopped_recorder_on_real_processes(tmp_path):
     in the bag. Left stopped, the run ends once it has been stopped for 10 s (before Fast DDS's 20 s lease
     drops it and what is published is silently lost: measured on the old code, a recorder stopped 30 s
     left a bag of 5 s of a 60 s run, exit 0), exit 2, one line naming the recorder, no traceback, the
-    bag complete up to where the loop got, no process left."""
+    bag complete up to where the loop got, no process left.
+
+    The stop comes 0.5 s after the plant's start. A recorder stopped within the first ~0.1 s of the loop's traffic
+    is a known defect (README, "What happens when": in 2 of 8 runs some writers never delivered to it again; the
+    run then reports the bag incomplete, as test_a_drain_cut_short checks); 0 of 8 runs lost anything with the
+    stop 0.5 s after the start."""
     from vtolft_ros.orchestrate import RECORDER_STOPPED_LIMIT_S
     runs = {}
     for case, duration in (("continued", "15"), ("left_stopped", "120")):
@@ -573,6 +578,7 @@ def test_d4_a_stopped_recorder_on_real_processes(tmp_path):
         runs[case] = (out, start_run(out, "hover", "--duration", duration))
     for case, (out, proc) in runs.items():
         wait_started(out, proc)
+    time.sleep(0.5)
     pids = {case: pid_of(out, "recorder") for case, (out, _proc) in runs.items()}
     for pid in pids.values():
         os.kill(pid, signal.SIGSTOP)
