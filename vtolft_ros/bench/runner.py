@@ -231,8 +231,9 @@ def rows(res: dict) -> list:
                     f"{_f(b.get('error_max_ms'), '{:.2f}')}, {b.get('missed', 'n/a')} missed") if b else ""
             bb = L.get("bare_timer_beside") or {}
             if bb.get("error_p99_ms") is not None:
-                base += (f"; beside the run {_f(bb.get('error_p50_ms'), '{:.3f}')} / {_f(bb.get('error_p99_ms'), '{:.3f}')}"
-                         f" / {_f(bb.get('error_max_ms'), '{:.2f}')}, {bb.get('missed', 'n/a')} missed")
+                base += (f"; beside the run {_f(bb.get('error_p50_ms'), '{:.3f}')} / "
+                         f"{_f(bb.get('error_p99_ms'), '{:.3f}')} / {_f(bb.get('error_max_ms'), '{:.2f}')}, "
+                         f"{bb.get('missed', 'n/a')} missed")
             gc_txt = ""
             if c.get("gc_auto_pauses") is not None:
                 gc_txt = (f"; gc: {_f(c.get('gc_slack_collections'), '{:.0f}')} in the slack (max "
