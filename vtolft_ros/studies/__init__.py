@@ -6,16 +6,20 @@ envelope (``vtolft sweep``). No rclpy needed except to write bags (``vtolft_ros.
 def run_all(fn, items, jobs: int, progress=None, chunksize: int = 1, while_waiting=None) -> list:
     """``[fn(x) for x in items]``, in this process (``jobs`` <= 1, or one item) or in a pool of up to ``jobs``
     worker processes (``fn`` and the items picklable); ``progress(done, total)`` after each result.
-    ``while_waiting()``, if given, is called once the items are submitted to the pool (this process would
-    otherwise only wait), or after the items when they run in this process."""
-    from concurrent.futures import ProcessPoolExecutor
+    ``while_waiting()``, if given, is called once the first item has finished in the pool (a core is free then and
+    this process would otherwise only wait), or after the items when they run in this process."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
     items = list(items)
     pool = ProcessPoolExecutor(max_workers=min(jobs, len(items))) if jobs > 1 and len(items) > 1 else None
     out: list = []
     try:
-        results = pool.map(fn, items, chunksize=chunksize) if pool else map(fn, items)
         if pool and while_waiting:
+            futs = [pool.submit(fn, x) for x in items]
+            next(as_completed(futs))
             while_waiting()
+            results = (f.result() for f in futs)
+        else:
+            results = pool.map(fn, items, chunksize=chunksize) if pool else map(fn, items)
         for r in results:
             out.append(r)
             if progress:

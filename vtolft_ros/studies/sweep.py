@@ -444,7 +444,7 @@ class ChunkRunner:
         tr_e = [[] for _ in ks] if traces else None
 
         rec = error_recorder(holder)
-        seg = 0                             # ticks since the last compaction: row_ticks[rowmap] += seg then
+        seg = n_crashed = 0                 # ticks, crashed rows since the last compaction (row_ticks[rowmap] += seg)
         with np.errstate(all="ignore"):
             for step in range(self.n_window + 1):
                 holder.clear()
@@ -460,15 +460,17 @@ class ChunkRunner:
                             if al:
                                 tr_t[r].append(ti)
                                 tr_e[r].append(ei)
-                if np.count_nonzero(b.crashed):
+                nc = np.count_nonzero(b.crashed)
+                if nc != n_crashed:         # a row newly crashed (crash codes stay set; crash() skips the rows done)
                     tracker.crash(rowmap[b.crashed != 0])
+                    n_crashed = nc
                 if "t" in holder:
                     done = tracker.done[rowmap]
                     if done.all():
                         break
                     if not traces and done.sum() >= max(4, 0.25 * len(rowmap)):
                         row_ticks[rowmap] += seg
-                        seg = 0
+                        seg = n_crashed = 0
                         b = b.compact(~done)
                         rowmap = rowmap[~done]
         row_ticks[rowmap] += seg
@@ -609,7 +611,8 @@ def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, win
     specs = make_specs(controllers, fault_sets, winds, onsets, seeds, n_workers, crit, scenario, tol, probes=probes,
                        lookahead=lookahead)
     wall0 = time.perf_counter()
-    # the figures' matplotlib import while the workers run (the heat-map processes below are forked with it)
+    # the figures' matplotlib import once the first chunk has finished (on the core it left; the heat-map
+    # processes below are forked with it)
     results = run_specs(specs, jobs=n_workers, dask_address=dask_address, progress=progress,
                         while_waiting=_import_matplotlib if figures else None)
     wall = time.perf_counter() - wall0
