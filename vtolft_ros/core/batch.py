@@ -62,6 +62,17 @@ Array = np.ndarray
 Gain = Union[float, np.ndarray]
 
 
+def _filtered_rate(x, prev, d, init, beta, idt):
+    """The PID's filtered derivative of ``x`` per row (3, N): ``d + beta ((x - prev) idt - d)`` where ``init``
+    (a previous ``x`` exists), else ``d`` unchanged; the scalar PID's operations in its order (core/pid.py)."""
+    nd = x - prev
+    nd *= idt
+    nd -= d
+    nd *= beta
+    nd += d
+    return np.where(init, nd, d)
+
+
 class _Rows:
     """Per-row arrays listed in ``_fields`` (rows on the last axis); take/concat them. Everything else an object
     holds (parameters, gains) is shared by a copy (:func:`copy.copy`)."""
@@ -499,16 +510,9 @@ class _PidPos(_Rows):
             vs[1] *= s
         vs[2] = _clip(vs[2], -self.vmax_z, self.vmax_z)
         ev = vs - V
-        b, idt = self.d_beta, 1.0 / self.dt
-        vd, ini = self.vdot, self.vinit
-        nd = V - self.vprev
-        nd *= idt
-        nd -= vd
-        nd *= b
-        nd += vd                                 # vd + b ((v - vp) idt - vd)
-        self.vdot = vd = np.where(ini, nd, vd)
+        self.vdot = vd = _filtered_rate(V, self.vprev, self.vdot, self.vinit, self.d_beta, 1.0 / self.dt)
         self.vprev = V.copy()
-        self.vinit = np.ones_like(ini)
+        self.vinit = np.ones_like(self.vinit)
         vi = self.vint
         a = KV * ev
         a += vi
@@ -608,16 +612,9 @@ class _PidAtt(_Rows):
             e = np.where(fl, -e, e)
         ws = np.minimum(np.maximum(KA2 * e, WLO), WHI)     # _clip((2 ka) e, -wm, wm)
         er = ws - W
-        b, idt = self.d_beta, 1.0 / self.dt
-        wd, ini = self.wdot, self.winit
-        nd = W - self.wprev
-        nd *= idt
-        nd -= wd
-        nd *= b
-        nd += wd                                           # wd + b ((w - wp) idt - wd)
-        self.wdot = wd = np.where(ini, nd, wd)
+        self.wdot = wd = _filtered_rate(W, self.wprev, self.wdot, self.winit, self.d_beta, 1.0 / self.dt)
         self.wprev = W.copy()
-        self.winit = np.ones_like(ini)
+        self.winit = np.ones_like(self.winit)
         ri = self.rint
         u = KP * er
         u += ri
