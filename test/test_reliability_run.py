@@ -526,8 +526,8 @@ def _state(pid: int) -> str:
 
 
 def test_a_drain_cut_short_is_reported_not_called_complete(tmp_path):
-    """The recorder stopped from the plant's start until the run ends it (10 s later, it is continued), then
-    stopped again at once for the nodes' drain, which is given 0.2 s (``--drain-timeout``): the recorder cannot
+    """The recorder stopped 0.5 s after the plant's start until the run ends it (10 s later, it is continued), then
+    kept stopped through the nodes' drain, which is given 0.2 s (``--drain-timeout``): the recorder cannot
     acknowledge the ~10 s of messages it missed, so the bag cannot hold the loop's last messages and must not be
     called complete: exit 2, ``bag_state`` "incomplete" naming the nodes that stopped with messages
     unacknowledged (each says so in its log), the bag still readable, nothing left running. (Before: a drain that
@@ -535,6 +535,7 @@ def test_a_drain_cut_short_is_reported_not_called_complete(tmp_path):
     out = tmp_path / "run"
     proc = start_run(out, "hover", "--duration", "120", "--drain-timeout", "0.2")
     wait_started(out, proc)
+    time.sleep(0.5)         # some of the run in the bag first (an overloaded machine took only 8 samples before)
     pid = pid_of(out, "recorder")
     os.kill(pid, signal.SIGSTOP)
     end = time.monotonic() + 120
@@ -542,8 +543,14 @@ def test_a_drain_cut_short_is_reported_not_called_complete(tmp_path):
         time.sleep(0.001)
     while _state(pid) == "T" and time.monotonic() < end:     # until the run continues it (RECORDER_STOPPED_LIMIT_S)
         time.sleep(0.002)
-    os.kill(pid, signal.SIGSTOP)
-    time.sleep(3.0)         # the nodes' 0.2 s drains run out meanwhile (vtolft run continues it again to finish)
+    # kept stopped for 3 s: vtolft run continues it once more before it stops the nodes (its _stop_all), so it is
+    # stopped again each time it runs; the nodes' 0.2 s drains run out meanwhile
+    hold = time.monotonic() + 3.0
+    while time.monotonic() < hold:
+        if _state(pid) not in ("T", ""):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGSTOP)
+        time.sleep(0.0005)
     with contextlib.suppress(ProcessLookupError):
         os.kill(pid, signal.SIGCONT)
     code, _stdout, stderr = finish(proc, 240)
