@@ -61,8 +61,8 @@ def _setup(context):
 
     from vtolft_ros.core.scenario import load_scenario
     from vtolft_ros.core.fault_estimator import estimator_time_constants
-    from vtolft_ros.orchestrate import (DIAG_NODE, NODES, check_namespace, fastdds_profile_env, run_description,
-                                        write_node_params, write_recorder_params)
+    from vtolft_ros.orchestrate import (DIAG_NODE, NODES, check_namespace, fastdds_profile_env, recorder_env,
+                                        run_description, write_node_params, write_recorder_params)
 
     arg = {k: LaunchConfiguration(k).perform(context) for k in ARGS}
     sc = load_scenario(arg["scenario"])
@@ -85,11 +85,15 @@ def _setup(context):
                                                              source="ros2 launch"), indent=2))
     actions = [LogInfo(msg=f"vtolft: {sc.name} / {controller}, {mode}, run directory {out}")]
     # the run's Fast DDS profile (as `vtolft run`: the reliable writers' heartbeat period), unless one is set
-    actions += [SetEnvironmentVariable(k, v) for k, v in fastdds_profile_env(os.environ).items()]
+    profile = fastdds_profile_env(os.environ)
+    actions += [SetEnvironmentVariable(k, v) for k, v in profile.items()]
     if record:
         rec = write_recorder_params(out / "params" / "recorder.yaml", bag, ns, int(arg["foxglove"] or 0))
+        # with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the recorder over UDP on 127.0.0.1 (as `vtolft run`)
+        env = {**os.environ, **profile}
+        rec_env = {k: v for k, v in recorder_env(env).items() if env.get(k) != v}
         actions.append(Node(package="vtolft_ros", executable="recorder", namespace=ns, parameters=[str(rec)],
-                            output="screen", **STOP))
+                            output="screen", additional_env=rec_env, **STOP))
     nodes = {n: Node(package="vtolft_ros", executable=n, namespace=ns, parameters=[str(paths[n])], output="screen",
                      **STOP) for n in ((*NODES, DIAG_NODE) if diagnosis else NODES)}
     actions += list(nodes.values())

@@ -5,7 +5,10 @@
 Runs ``vtolft run hover --duration 15 --no-composed`` N times; each time the recorder is stopped (SIGSTOP) as
 soon as the plant logs ``starting`` (or ``--delay`` s later) and continued 5 s later. Prints, per run, the exit
 status, the bag's odometry / attitude_setpoint / rotor_thrust_cmd counts (complete: 4200 / 1800 / 3000) and the
-bag state; then how many runs lost messages. Measured 2026-12-22: 2 of 8 with no delay, 0 of 8 with 0.5 s.
+bag state (and the run's last error lines if it failed); then how many runs lost messages. Measured 2026-12-22
+with the recorder on shared memory: 2 of 8 with no delay, 0 of 8 with 0.5 s; later that day 1 of 8, then,
+interleaved with runs on UDP under the same load, 2 of 22 (shared memory) against 0 of 22 (every process on UDP);
+with the recorder alone on UDP (config/fastdds_recorder.xml, the default since) 0 of 10.
 
     .venv/bin/python scripts/repro_recorder_early_stop.py 8 [--delay 0.5] [--out /tmp/early]
 """
@@ -45,7 +48,7 @@ def main() -> int:
         os.kill(pid, signal.SIGSTOP)
         time.sleep(5.0)
         os.kill(pid, signal.SIGCONT)
-        proc.communicate(timeout=240)
+        err = proc.communicate(timeout=240)[1]
         meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
         c = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
         got = tuple(c.get(f"/vtol/{t}") for t in ("odometry", "attitude_setpoint", "rotor_thrust_cmd"))
@@ -53,6 +56,8 @@ def main() -> int:
         state = json.loads((out / "bag" / "vtolft_run.json").read_text())["bag_state"]
         print(f"{i}: exit {proc.returncode}, odometry/attitude_setpoint/rotor_thrust_cmd {got}, bag {state[:60]}",
               flush=True)
+        if proc.returncode:
+            print("   " + "\n   ".join(err.strip().splitlines()[-6:]), flush=True)
     print(f"messages lost in {lost} of {a.runs} runs")
     return 0
 

@@ -66,12 +66,12 @@ def ros():
 
 
 class Recorder:
-    def __init__(self, output: Path, topics: list[str] | None, *extra: str):
+    def __init__(self, output: Path, topics: list[str] | None, *extra: str, env: dict | None = None):
         cmd = [sys.executable, "-m", "vtolft_ros.bag.recorder", "--ros-args", "-p", f"output:={output}", *extra]
         if topics is not None:
             cmd += ["-p", f"topics:=[{','.join(topics)}]"]
-        self.proc = subprocess.Popen(cmd, cwd=REPO, env=_ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
+        self.proc = subprocess.Popen(cmd, cwd=REPO, env=env or _ros_env(), stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
         self.lines: queue.Queue[str] = queue.Queue()
         self.out: list[str] = []
         threading.Thread(target=self._pump, daemon=True).start()
@@ -383,6 +383,78 @@ def test_sigterm_and_default_topic_list(tmp_path, ros):
         assert {c.topic: c.msgcount for c in ar.connections} == counts
         data = [list(ar.deserialize(raw, c.msgtype).data) for c, _, raw in ar.messages()]
     assert [d[0] for d in data] == pytest.approx([0.1 * i for i in range(10)])
+
+
+def _shm_ports(pid) -> int:
+    """Fast DDS shared-memory segments mapped by process ``pid``."""
+    return sum("/dev/shm/fastrtps" in line for line in Path(f"/proc/{pid}/maps").read_text().splitlines())
+
+
+def _udp_addresses(pid) -> set[str]:
+    """Local IPv4 addresses of the UDP sockets process ``pid`` holds (/proc/<pid>/fd matched to /proc/net/udp)."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    addrs = set()
+    for line in Path(f"/proc/{pid}/net/udp").read_text().splitlines()[1:]:
+        cols = line.split()
+        if cols[9] in inodes:
+            hex_ip = cols[1].split(":")[0]
+            addrs.add(".".join(str(int(hex_ip[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+    return addrs
+
+
+def test_the_recorder_of_a_run_takes_the_loop_over_loopback_udp_not_shared_memory(tmp_path, ros):
+    """recorder_env (the recorder of `vtolft run`, the bench and the launch file with LOCALHOST discovery): no
+    shared-memory port (a recorder stopped while writers delivered over shared memory could lose whole writers),
+    every socket on 127.0.0.1, and it still records what a LOCALHOST process publishes, all of it."""
+    from geometry_msgs.msg import Vector3Stamped
+
+    from vtolft_ros.orchestrate import fastdds_profile_env, recorder_env
+    env = recorder_env({**_ros_env(), **fastdds_profile_env({})})
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"].endswith("fastdds_recorder.xml")
+    out = tmp_path / "udp"
+    rec = Recorder(out, ["/t/udp"], "-p", "types:=[geometry_msgs/msg/Vector3Stamped]", env=env)
+    try:
+        rec.wait_ready()
+        node, pubs = _publishers(ros, {"/t/udp": Vector3Stamped}, depth=500)
+        for i in range(300):
+            m = Vector3Stamped()
+            m.vector.x = float(i)
+            pubs["/t/udp"].publish(m)
+        _all_acked(pubs)
+        assert _shm_ports(os.getpid()) > 0        # this LOCALHOST process uses shared memory: the check sees it
+        assert _shm_ports(rec.proc.pid) == 0
+        addrs = _udp_addresses(rec.proc.pid)
+        assert addrs == {"127.0.0.1"}, addrs
+        _stop_once_acked(rec, node, pubs, signal.SIGINT)
+    finally:
+        rec.kill()
+    meta = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["message_count"] == 300
+
+
+def test_recorder_env_only_for_localhost_runs_with_the_packaged_profile():
+    """The recorder's profile replaces only the packaged loop profile under LOCALHOST discovery: a user's own
+    profile, or another discovery range (a launch across hosts), is left as it is."""
+    from vtolft_ros.orchestrate import fastdds_profile_env, recorder_env
+    ours = fastdds_profile_env({})
+    base = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "9"}
+    for env in ({**base, **ours}, base):
+        got = recorder_env(env)
+        assert got["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT" and got["ROS_DOMAIN_ID"] == "9"
+        assert Path(got["FASTRTPS_DEFAULT_PROFILES_FILE"]).name == "fastdds_recorder.xml"
+        assert Path(got["FASTRTPS_DEFAULT_PROFILES_FILE"]).is_file()
+    for env in ({**base, "FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"},
+                {**base, "FASTDDS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"},
+                {**ours, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, {**ours}):
+        assert recorder_env(env) == env
 
 
 def test_bad_parameters_exit_with_a_message(tmp_path):

@@ -575,9 +575,11 @@ def test_d4_a_stopped_recorder_on_real_processes(tmp_path):
     bag complete up to where the loop got, no process left.
 
     The stop comes 0.5 s after the plant's start. A known defect (README, "What happens when", the recorder is
-    stopped): after a stop, some writers may never deliver to the recorder again (2 of 8 runs stopped at the
-    plant's start; under CI load also at 0.5 s). The run then reports the bag incomplete (exit 2, "incomplete: <nodes>
-    ..."): that reported outcome, and only that, makes this test xfail, after every other check of both runs."""
+    stopped): after a stop, some writers could never deliver to the recorder again over shared memory (5 of 38 runs
+    stopped at the plant's start; under CI load also at 0.5 s); the recorder now takes the loop over UDP (0 of 40
+    runs on UDP: a marginal verdict). Should it happen, the run reports the bag incomplete (exit 2,
+    "incomplete: <nodes> ..."): that reported outcome, and only that, makes this test xfail, after every other
+    check of both runs."""
     from vtolft_ros.orchestrate import RECORDER_STOPPED_LIMIT_S
     runs = {}
     for case, duration in (("continued", "15"), ("left_stopped", "120")):

@@ -223,3 +223,46 @@ def test_a_run_gets_the_packaged_fastdds_profile_unless_the_user_set_one(monkeyp
     assert fastdds_profile_env({"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}) == {}
     assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in run_env(7)
     assert run_env(7)["FASTDDS_DEFAULT_PROFILES_FILE"] == "/etc/mine.xml"
+
+
+def test_a_bag_is_incomplete_when_a_node_stopped_before_the_recorder_acknowledged_it():
+    """unacknowledged_state: exit 6 (a drain that ran out) or a kill after the stop's grace while a node still
+    waited make a complete bag incomplete, naming them, also when the plant had ended on its own with 6 (seen:
+    such a run left a bag called complete); a node that had died on its own before the stop leaves the state."""
+    from vtolft_ros.errors import NODE_EXIT_NOT_ACKNOWLEDGED as NA
+    from vtolft_ros.orchestrate import unacknowledged_state
+    ok = {"plant_simulator": 0, "position_controller": 0, "attitude_controller": 0, "recorder": 0}
+    assert unacknowledged_state("complete", ok, {"plant_simulator": 0}, 10.0) == ("complete", [])
+    codes = {**ok, "plant_simulator": NA, "position_controller": NA, "fault_estimator": -9}
+    state, lacking = unacknowledged_state("complete", codes, {"plant_simulator": NA}, 10.0)
+    assert lacking == ["plant_simulator", "position_controller", "fault_estimator"]
+    assert state.startswith("incomplete: plant_simulator, position_controller, fault_estimator (killed while it "
+                            "waited) stopped before the recorder acknowledged") and "--drain-timeout 10 s" in state
+    crashed = {"plant_simulator": 0, "attitude_controller": -11}
+    assert unacknowledged_state("complete", {**codes, "attitude_controller": -11}, crashed, 10.0) == ("complete", [])
+    assert unacknowledged_state("recovered, truncated: x", codes, {}, 10.0) == ("recovered, truncated: x", [])
+    assert unacknowledged_state("complete", {**ok, "recorder": NA}, {}, 10.0) == ("complete", [])
+    # a node killed while it waited whose loop topics the bag holds up to where the run got is not lacking
+    state, lacking = unacknowledged_state("complete", codes, {"plant_simulator": NA}, 10.0,
+                                          covered=lambda n: n == "fault_estimator")
+    assert lacking == ["plant_simulator", "position_controller"]
+
+
+def test_loop_topics_cover_tells_a_bag_that_lacks_a_nodes_tail(tmp_path):
+    """loop_topics_cover: a node's periodic topics up to the sim time reached (0.5 s tolerance), from the bag."""
+    from vtolft_ros.bag.writer import BagWriter
+    from vtolft_ros.orchestrate import loop_topics_cover
+    from vtolft_ros.wire import vector3_stamped
+    with BagWriter(tmp_path / "b") as w:
+        for name, until in (("/vtol/rotor_thrust", 10.0), ("/vtol/attitude_controller/estimate", 4.0)):
+            w.add_topic(name, "geometry_msgs/msg/Vector3Stamped", "[]")
+            for k in range(int(until * 10) + 1):
+                t_ns = k * 100_000_000
+                w.write(name, vector3_stamped(t_ns, (0.0, 0.0, 0.0), "world"), t_ns)
+    bag = tmp_path / "b"
+    assert loop_topics_cover(bag, "plant_simulator", 10.0) and loop_topics_cover(bag, "plant_simulator", 10.4)
+    assert not loop_topics_cover(bag, "plant_simulator", 10.6)
+    assert not loop_topics_cover(bag, "attitude_controller", 10.0) and loop_topics_cover(bag, "attitude_controller", 4)
+    assert not loop_topics_cover(bag, "loop", 10.0)                   # the three nodes': the estimate lacks its tail
+    assert not loop_topics_cover(bag, "position_controller", 1.0)     # none of its topics in the bag
+    assert not loop_topics_cover(bag, "plant_simulator", None)

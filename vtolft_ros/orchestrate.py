@@ -109,6 +109,27 @@ def fastdds_profile_env(env) -> dict:
     return {}
 
 
+#: the recorder's Fast DDS profile (config/fastdds_recorder.xml: UDP on the loopback interface, no shared memory)
+RECORDER_PROFILE = "fastdds_recorder.xml"
+
+
+def recorder_env(env) -> dict:
+    """The recorder's environment in a run whose environment is ``env``: the recorder takes the loop's messages
+    over UDP on 127.0.0.1 instead of shared memory (config/fastdds_recorder.xml says why), with
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`` (with LOCALHOST, rmw_fastrtps ignores a profile's
+    transports; the profile keeps it as local). ``env`` unchanged if it does not use LOCALHOST, names a
+    profile of its own (not :func:`fastdds_profile_env`'s) or the file is not installed."""
+    own = fastdds_profile_env({})
+    if env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST" or not own:
+        return dict(env)
+    if any(env.get(k) and env.get(k) != own[_PROFILE_VARS[0]] for k in _PROFILE_VARS):
+        return dict(env)
+    path = Path(own[_PROFILE_VARS[0]]).with_name(RECORDER_PROFILE)
+    if not path.is_file():
+        return dict(env)
+    return {**env, _PROFILE_VARS[0]: str(path), "ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT"}
+
+
 @contextlib.contextmanager
 def environ_restored(keys):
     """Give the caller its environment variables ``keys`` back (as they were, or unset) after the block."""
@@ -475,6 +496,7 @@ class Run:
         self.floods: dict = {}          # node -> {topic: diagnostics periods with a flood}
         self._plant_ended = False       # the plant reported its end: later WARNs are the shutdown's
         self._recorder_stopped_since = None     # wall time the recorder was first seen stopped (state T)
+        self._exited_before_stop: dict = {}
         self._warned: dict = {}
         #: (result, rundata) of the bag's analysis once a recorded run finished (the report reuses it)
         self.analysis = None
@@ -528,7 +550,8 @@ class Run:
         extra = ("-p", f"recorder_pid:={rec.p.pid}") if name != "recorder" and rec is not None else ()
         cmd = self.command(name) + ["--ros-args", "--params-file", str(self.out / "params" / f"{name}.yaml"),
                                     "-r", f"__ns:={self.ns}", *extra]
-        self.procs[name] = Proc(name, cmd, self.out / "logs" / f"{name}.log", env)
+        self.procs[name] = Proc(name, cmd, self.out / "logs" / f"{name}.log",
+                                recorder_env(env) if name == "recorder" else env)
 
     def _execute(self, bag: Path, domain: int) -> dict:
         from diagnostic_msgs.msg import DiagnosticArray
@@ -611,7 +634,9 @@ class Run:
                     if end_info.get("cannot_keep_up") or plant.p.returncode == EXIT_CANNOT_KEEP_UP:
                         raise RunError(f"{self.plant_proc}: {end_info.get('end_reason', 'cannot keep up')}",
                                        exit_code=EXIT_CANNOT_KEEP_UP)
-                    if plant.p.returncode != 0 or not end_info:
+                    # exit 6 after its end report: the run ended; the recorder had not acknowledged everything
+                    # it published (the bag's state says so below)
+                    if plant.p.returncode not in (0, NODE_EXIT_NOT_ACKNOWLEDGED) or not end_info:
                         reason = end_info.get("end_reason") or _exit_text(plant.p.returncode) + (
                             f" without reporting its end on {resolve(PLANT_STATUS, self.ns)}"
                             if plant.p.returncode == 0 else "")
@@ -635,14 +660,10 @@ class Run:
         if not self.record:
             return self._unrecorded_result(end_info, failure, loop_wall, domain)
         bag_state = finalise_bag(bag, t_reached=clock["t"] if clock["t"] >= 0 else None)
-        unacked = [n for n, c in codes.items() if c == NODE_EXIT_NOT_ACKNOWLEDGED]
-        # a node that died leaves readers the others' drains wait for in vain (until its lease ends): with one,
-        # a drain that ran out does not tell about the recorder (that run fails anyway, naming the dead node)
-        peers_died = any(c not in (0, NODE_EXIT_NOT_ACKNOWLEDGED) for n, c in codes.items() if n != "recorder")
-        if unacked and bag_state == "complete" and not peers_died:
-            bag_state = (f"incomplete: {', '.join(unacked)} stopped before the recorder acknowledged everything "
-                         f"they published (--drain-timeout {self.drain_timeout:g} s): the bag lacks their last "
-                         "messages")
+        t_reached = clock["t"] if clock["t"] >= 0 else end_info.get("t")
+        bag_state, lacking = unacknowledged_state(bag_state, codes, self._exited_before_stop, self.drain_timeout,
+                                                  lambda n: loop_topics_cover(bag, n, t_reached, self.ns))
+        if lacking:
             failure = failure or RunError("the recorder did not take in the whole run before the nodes stopped "
                                           "(a recorder that lagged or was stopped); a longer --drain-timeout "
                                           "gives it more time")
@@ -813,6 +834,8 @@ class Run:
         without a live recorder there is nothing to wait for and the nodes get 3 s.
         """
         rec = self.procs.get("recorder")
+        #: {node: exit status} of the processes that had ended on their own before the stop
+        self._exited_before_stop = {n: p.p.returncode for n, p in self.procs.items() if not p.alive()}
         if rec is not None and rec.alive() and rec.state() in ("T", "t"):
             # a stopped recorder acknowledges nothing: the nodes' drain would wait for it in vain
             with contextlib.suppress(OSError):
@@ -829,6 +852,46 @@ class Run:
         if rec is not None:
             codes["recorder"] = rec.stop(signal.SIGINT, 15.0)
         return codes
+
+
+def unacknowledged_state(bag_state: str, codes: dict, exited_before_stop: dict, drain_timeout: float,
+                         covered=lambda node: False):
+    """The bag's state once the nodes stopped: ``(state, nodes)``; a "complete" bag becomes "incomplete" naming
+    the ``nodes`` that stopped before the recorder acknowledged everything they published.
+
+    ``codes`` {process: exit status} after the stop; ``exited_before_stop`` {process: status} of those that had
+    ended on their own before it. Such a node exits :data:`NODE_EXIT_NOT_ACKNOWLEDGED` (its drain ran out), or
+    is killed (negative status) after the stop's grace while it still waited, unless ``covered(node)`` (the
+    bag holds its loop topics up to where the run got: :func:`loop_topics_cover`). A node that had died on its
+    own (any other status before the stop) leaves readers the others' drains wait for in vain until its lease
+    ends: then a drain that ran out says nothing about the recorder (that run fails anyway, naming the node).
+    """
+    died = any(c not in (0, NODE_EXIT_NOT_ACKNOWLEDGED) for n, c in exited_before_stop.items() if n != "recorder")
+    lacking = [n for n, c in codes.items() if n != "recorder" and c is not None
+               and (c == NODE_EXIT_NOT_ACKNOWLEDGED or (c < 0 and n not in exited_before_stop and not covered(n)))]
+    if not lacking or bag_state != "complete" or died:
+        return bag_state, []
+    names = ", ".join(n + (" (killed while it waited)" if codes[n] < 0 else "") for n in lacking)
+    return (f"incomplete: {names} stopped before the recorder acknowledged everything they published "
+            f"(--drain-timeout {drain_timeout:g} s): the bag lacks their last messages"), lacking
+
+
+def loop_topics_cover(bag: Path, node: str, t_reached, namespace=DEFAULT_NAMESPACE, tolerance_s: float = 0.5) -> bool:
+    """True if the bag holds messages of ``node``'s periodic topics (``loop``: the three nodes') and every one of
+    them that has any reaches ``t_reached - tolerance_s`` (log time, s); False if it cannot tell."""
+    who = set(NODES) if node == "loop" else {node}
+    names = {resolve(t, namespace) for t in ALL_TOPICS if t.publisher in who and "Hz" in t.rate and not t.latched}
+    if t_reached is None or not names:
+        return False
+    last: dict = {}
+    try:
+        from .bag.reader import BagReader
+        rd = BagReader(bag)
+        for topic, log_ns, _msg in rd.messages(sorted(names & set(rd.topics)), raw=True):
+            last[topic] = max(log_ns, last.get(topic, 0))
+    except VtolftError:
+        return False
+    return bool(last) and all(ns * 1e-9 >= t_reached - tolerance_s for ns in last.values())
 
 
 def _coverage(bag: Path, t_reached) -> str:

@@ -21,7 +21,7 @@ import yaml
 
 from ..errors import RunError
 from ..orchestrate import (MODULES, NODES, DomainLease, Listener, Proc, Run, environ_restored, node_command,
-                           run_env, write_recorder_params)
+                           recorder_env, run_env, write_recorder_params)
 from ..topics import DEFAULT_NAMESPACE, READY, RECORDER_STATUS
 
 NS = DEFAULT_NAMESPACE
@@ -172,7 +172,7 @@ def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: 
         if recorder:
             rfile = write_recorder_params(work / "recorder.yaml", work / "bag", NS)
             rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(rfile), "-r",
-                                                              f"__ns:={NS}"], logs / "recorder.log", env)
+                                                              f"__ns:={NS}"], logs / "recorder.log", recorder_env(env))
             stops.callback(rec.stop, signal.SIGINT, 15.0)
             _wait_recorder(domain, rec, NS)
         result = work / f"ping_{pattern}.json"
@@ -426,7 +426,7 @@ def bench_recorder(work: Path, quick: bool) -> dict:
     with _domain(work) as (domain, env, logs, stops):
         pfile = write_recorder_params(work / "recorder.yaml", bag, topics=tops, use_sim_time=False)
         rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(pfile)],
-                   logs / "recorder.log", env)
+                   logs / "recorder.log", recorder_env(env))
         stops.callback(rec.stop, signal.SIGINT, 30.0)
         _wait_recorder(domain, rec)
         cmd = _py("vtolft_ros.bench.flood") + ["--prefix", "/bench", "--result", str(work / "flood.json")]
