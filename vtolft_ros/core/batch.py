@@ -2,23 +2,20 @@
 """Batched (vectorised) closed loop: N vehicles with the same controller and parameters, numpy over N.
 
 The same control laws, plant, RK4, wind and multi-rate schedule (:mod:`vtolft_ros.core.loop_schedule`, the same
-tick plan object) as :func:`vtolft_ros.core.simulation.simulate`,
-written with every scalar of the scalar core replaced by an array over the vehicles ("rows") and every
-floating-point operation in the same order, so a row reproduces the scalar run to rounding (the tests
-require 1e-9, and test_batch_kernels compares each kernel with the scalar one over every controller and plant
-option; in practice the difference is a few ulp, from numpy's vs libm's sin/cos/exp). Rows may
-differ in trajectory, initial state, fault and wind schedules and turbulence seed, but share the
-controller, the parameter set and the tick pattern (each row's tick k advances together; rows may start at
-different ticks as long as their loop phases agree, which :meth:`Batch.take` snapshots rely on).
+tick plan object) as :func:`vtolft_ros.core.simulation.simulate`, with every scalar of the scalar core replaced by
+an array over the vehicles ("rows") and every floating-point operation in the same order, so a row reproduces the
+scalar run to rounding (a few ulp, from numpy's vs libm's sin/cos/exp; test_batch_kernels compares each kernel
+with the scalar one at 1e-9 over every controller and plant option). Rows may differ in trajectory, initial
+state, fault and wind schedules and turbulence seed, but share the controller, the parameter set and the tick
+pattern (rows may start at different ticks as long as their loop phases agree, which :meth:`Batch.take`
+snapshots rely on).
 
 Used by the fault-tolerance sweep (vtolft_ros.studies.sweep): bisection over many runs, with snapshots at the
-fault onset (the pre-fault flight is simulated once per wind/seed and copied) and early termination of rows
-that have lost tracking (:meth:`Batch.compact`).
-
-Not covered: the scalar loop's per-step timing (MT) and its full series recording (the batch records p, p0 at
-position ticks and the rotor thrusts at attitude ticks only on request). Intermittent and periodic faults are
-fault events like any other and are supported; a scenario with measured state (``sensors``), gusts or a
-controller ``model_error`` is refused (:func:`check_supported`): run those with ``simulate()``.
+fault onset and early termination of rows that have lost tracking (:meth:`Batch.compact`). Not covered: the
+scalar loop's per-step timing (MT) and its full series (the batch records p, p0 at position ticks on request).
+Intermittent and periodic faults are fault events like any other; a scenario with measured state
+(``sensors``), gusts or a controller ``model_error`` is refused (:func:`check_supported`): run it with
+``simulate()``.
 """
 
 from __future__ import annotations
@@ -33,7 +30,7 @@ from ..errors import ConfigError
 from .command_filter import discretise_second_order
 from .controllers import estimator_spec
 from .params import Params
-from .pid import PidAttitudeController, PidPositionController
+from .pid import ROTOR_SIGNS, PidAttitudeController, PidPositionController
 from .plant import initial_state
 from .envelope import envelope_code
 from .loop_schedule import EVENT_TOL_S, LoopSchedule
@@ -77,11 +74,25 @@ class _Rows:
     """Per-row arrays listed in ``_fields`` (rows on the last axis); take/concat them. Everything else an object
     holds (parameters, gains) is shared by a copy (:func:`copy.copy`)."""
     _fields: tuple[str, ...] = ()
+    _blk: tuple | None = None     # the constant blocks of _blocks
 
     def _take_into(self, new, idx):
         for name in self._fields:
             a = getattr(self, name)
             setattr(new, name, a[..., idx].copy() if a.ndim > 1 else a[idx].copy())
+
+    def _blocks(self, n, columns):
+        """The columns (k values each) that ``columns()`` returns as full (k, N) blocks, kept while N is unchanged
+        (a same-shape operation costs a third of a broadcast one)."""
+        have = self._blk
+        if have is None or have[0].shape[1] != n:
+            have = self._blk = tuple(np.repeat(_f(c)[:, None], n, axis=1) for c in columns())
+        return have
+
+    def rows(self):
+        """The parts with per-row state: this object and its estimator (if any)."""
+        est = getattr(self, "est", None)
+        return [self] if est is None else [self, est]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -103,12 +114,10 @@ class _TrajRows(_Rows):
     @classmethod
     def from_specs(cls, trajs):
         self = cls()
-        n = len(trajs)
         self.kind = np.array([_TRAJ_KINDS.index(t.kind) for t in trajs], dtype=np.int64)
         self.c = _f([t.c for t in trajs]).T.copy()           # (3, N)
         for name, attr in (("h", "h"), ("k", "k"), ("r", "r"), ("w", "w"), ("phi", "phi"), ("amp", "a")):
             setattr(self, name, _f([getattr(t, attr, 0.0) for t in trajs]))
-        assert self.c.shape == (3, n)
         return self
 
     def _uniform(self):
@@ -118,6 +127,21 @@ class _TrajRows(_Rows):
         if have is None or have[0] is not self.kind or have[1] is not self.k:
             have = self._uni = (self.kind, self.k, bool((self.k > 0.0).all()), bool((self.kind == 0).all()))
         return have[2], have[3]
+
+    def _circle(self, t):
+        """x, y of (p0, p0', p0'') of a circle (trajectory.Circle)."""
+        r, w = self.r, self.w
+        a = w * t + self.phi
+        ca, sa = np.cos(a), np.sin(a)
+        return self.c[0] + r * ca, self.c[1] + r * sa, -r * w * sa, r * w * ca, -r * w * w * ca, -r * w * w * sa
+
+    def _figure_eight(self, t):
+        """x, y of (p0, p0', p0'') of a figure eight (trajectory.FigureEight)."""
+        A, w = self.amp, self.w
+        s1, c1 = np.sin(w * t), np.cos(w * t)
+        s2, c2 = np.sin(2 * w * t), np.cos(2 * w * t)
+        return (self.c[0] + A * s1, self.c[1] + 0.5 * A * s2, A * w * c1, A * w * c2, -A * w * w * s1,
+                -2 * A * w * w * s2)
 
     def __call__(self, t):
         """(p0, p0', p0'') of the rows at their times ``t`` (N,), as three tuples of three rows. Floating-point
@@ -133,40 +157,14 @@ class _TrajRows(_Rows):
             zd = np.where(climb, h * k * e, 0.0)
             zdd = np.where(climb, -h * k * k * e, 0.0)
         if all_circle:
-            r, w = self.r, self.w
-            a = w * t + self.phi
-            ca, sa = np.cos(a), np.sin(a)
-            return ((self.c[0] + r * ca, self.c[1] + r * sa, z), (-r * w * sa, r * w * ca, zd),
-                    (-r * w * w * ca, -r * w * w * sa, zdd))
-        kinds = self.kind
-        px = self.c[0].copy()
-        py = self.c[1].copy()
-        vx = np.zeros_like(t)
-        vy = np.zeros_like(t)
-        ax = np.zeros_like(t)
-        ay = np.zeros_like(t)
-        if _any(kinds == 0):
-            r, w = self.r, self.w
-            a = w * t + self.phi
-            ca, sa = np.cos(a), np.sin(a)
-            m = kinds == 0
-            px = np.where(m, self.c[0] + r * ca, px)
-            py = np.where(m, self.c[1] + r * sa, py)
-            vx = np.where(m, -r * w * sa, vx)
-            vy = np.where(m, r * w * ca, vy)
-            ax = np.where(m, -r * w * w * ca, ax)
-            ay = np.where(m, -r * w * w * sa, ay)
-        if _any(kinds == 2):
-            A, w = self.amp, self.w
-            s1, c1 = np.sin(w * t), np.cos(w * t)
-            s2, c2 = np.sin(2 * w * t), np.cos(2 * w * t)
-            m = kinds == 2
-            px = np.where(m, self.c[0] + A * s1, px)
-            py = np.where(m, self.c[1] + 0.5 * A * s2, py)
-            vx = np.where(m, A * w * c1, vx)
-            vy = np.where(m, A * w * c2, vy)
-            ax = np.where(m, -A * w * w * s1, ax)
-            ay = np.where(m, -2 * A * w * w * s2, ay)
+            px, py, vx, vy, ax, ay = self._circle(t)
+        else:
+            zero = np.zeros_like(t)
+            px, py, vx, vy, ax, ay = self.c[0].copy(), self.c[1].copy(), zero, zero, zero, zero
+            for kind, xy in ((0, self._circle), (2, self._figure_eight)):
+                m = self.kind == kind
+                if _any(m):
+                    px, py, vx, vy, ax, ay = (np.where(m, a, b) for a, b in zip(xy(t), (px, py, vx, vy, ax, ay)))
         return (px, py, z), (vx, vy, zd), (ax, ay, zdd)
 
 
@@ -193,13 +191,8 @@ class _EstRows(_Rows):
         self.s1 = np.zeros((3, n))   # yx or xi
         self.s2 = np.zeros((3, n))   # yf (estimator only)
 
-    def clone_empty(self) -> "_EstRows":
-        """A copy sharing the gains; its state arrays are set by take/concat (:meth:`Batch.take`)."""
-        return copy.copy(self)
-
-    def estimate(self, x):
-        """The estimate (3, N) for the input ``x`` ((3, N) or three rows): (x - yx) c + yf, or xi + L x."""
-        X = x if isinstance(x, np.ndarray) else np.array(x)
+    def estimate(self, X):
+        """The estimate (3, N) for the input ``X`` (3, N): (X - yx) c + yf, or xi + L X."""
         if self.kind == "est":
             e = X - self.s1
             e *= self.gain
@@ -209,9 +202,7 @@ class _EstRows(_Rows):
         e += self.s1
         return e
 
-    def update(self, x, f):
-        X = x if isinstance(x, np.ndarray) else np.array(x)
-        F = f if isinstance(f, np.ndarray) else np.array(f)
+    def update(self, X, F):
         if self.kind == "est":
             b = self.beta
             yx, yf = self.s1, self.s2
@@ -277,15 +268,12 @@ class _ProposedPos(_Rows):
         self.u_bar, self.du_bar = g.u_bar, g.delta_u_bar
         self.est = est
 
-    def rows(self):
-        return [self.est] if self.est is not None else []
-
     def step(self, p, v, p0, p0d, p0dd):
         """(q_c rows, thrust) for positions ``p``, velocities ``v`` and the reference ``p0``, ``p0d``, ``p0dd``
         ((3, N) arrays or three rows each): the scalar law's operations per row, on (3, N) blocks."""
         g = self.g
         P, V, P0, P0D = _rows(p, 3), _rows(v, 3), _rows(p0, 3), _rows(p0d, 3)
-        k1, k2 = self._gains(P.shape[1])
+        k1, k2 = self._blocks(P.shape[1], lambda: (self.k1, self.k2))
         VE = V - P0D
         Z = P - P0
         Z *= k1
@@ -319,13 +307,6 @@ class _ProposedPos(_Rows):
         qc, _ = _extract(u0[0], u0[1], u0[2])
         return qc, thrust
 
-    def _gains(self, n):
-        """k1, k2 as full (3, N) blocks (a same-shape product costs a third of a broadcast one)."""
-        have = getattr(self, "_kk", None)
-        if have is None or have[0].shape[1] != n:
-            have = self._kk = (np.repeat(_f(self.k1)[:, None], n, axis=1), np.repeat(_f(self.k2)[:, None], n, axis=1))
-        return have
-
 
 class _ProposedAtt(_Rows):
     """ProposedAttitudeController (attitude_control.py, command filter, mixer) over rows."""
@@ -344,9 +325,6 @@ class _ProposedAtt(_Rows):
         self.fx = np.zeros((4, n))
         self.fxd = np.zeros((4, n))
         self.finit = np.zeros(n, dtype=bool)
-
-    def rows(self):
-        return [self, self.est] if self.est is not None else [self]
 
     def _filter(self, u):
         x, xd = self.fx, self.fxd
@@ -389,7 +367,7 @@ class _ProposedAtt(_Rows):
         raw attitude command and the thrust: the scalar law's operations per row, on blocks (see _rk4)."""
         k3, k4 = self.k3, self.k4
         Q, W = _rows(q, 4), _rows(w, 3)
-        Jf, HJQ = self._consts(W.shape[1])
+        Jf, HJQ = self._blocks(W.shape[1], lambda: (self.J, [0.5 * self.k3 * j for j in self.jq]))   # J, (k3 / 2) jq
         qc, wc = self._filter(np.array(qc_raw))
         # (20): e = (qc0, -qc1, -qc2, -qc3) (.) q, the four terms of each component as four (4, N) blocks
         L = np.concatenate((qc, -qc)).take(_QM_L, axis=0)
@@ -435,15 +413,6 @@ class _ProposedAtt(_Rows):
             est.update(JS, -QR - TAU)
         _, cmd = _mix(thrust, TAU[0], TAU[1], TAU[2], self.l, self.c, self.fm)
         return cmd
-
-    def _consts(self, n):
-        """J and h jq (h = k3 / 2) as full (3, N) blocks."""
-        have = getattr(self, "_jj", None)
-        if have is None or have[0].shape[1] != n:
-            h = 0.5 * self.k3
-            have = self._jj = (np.repeat(_f(self.J)[:, None], n, axis=1),
-                               np.repeat(_f([h * j for j in self.jq])[:, None], n, axis=1))
-        return have
 
 
 # index tables of _ProposedAtt.step's gathers (rows of the stacked arrays named there)
@@ -492,13 +461,10 @@ class _PidPos(_Rows):
         self.vdot = np.zeros((3, n))
         self.vinit = np.zeros(n, dtype=bool)
 
-    def rows(self):
-        return [self]
-
     def step(self, p, v, p0, p0d, p0dd):
         g = self.g
         P, V = _rows(p, 3), _rows(v, 3)
-        KP, KV, KI, KD = self._consts(V.shape[1])
+        KP, KV, KI, KD = self._blocks(V.shape[1], lambda: (self.kp, self.kv, self.ki, self.kd))
         vs = _rows(p0, 3) - P
         vs *= KP
         vs += _rows(p0d, 3)                      # kp (p0 - p) + p0d
@@ -567,16 +533,6 @@ class _PidPos(_Rows):
         qc, _ = _extract(tv[0], tv[1], tv[2])
         return qc, thrust
 
-    def _consts(self, n):
-        """kp, kv, ki, kd as full (3, N) blocks."""
-        have = getattr(self, "_cc", None)
-        if have is None or have[0].shape[1] != n:
-            have = self._cc = tuple(np.repeat(_f(v)[:, None], n, axis=1) for v in (self.kp, self.kv, self.ki, self.kd))
-        return have
-
-
-_SIGNS = np.array([(0, 1, 1), (-1, 0, -1), (0, -1, 1), (1, 0, -1)], dtype=float)   # rotor x axis
-
 
 class _PidAtt(_Rows):
     """PidAttitudeController (pid.py) over rows."""
@@ -593,13 +549,11 @@ class _PidAtt(_Rows):
         self.wdot = np.zeros((3, n))
         self.winit = np.zeros(n, dtype=bool)
 
-    def rows(self):
-        return [self]
-
     def step(self, q, w, q_c, thrust):
         """Rotor thrust commands (4, N): the scalar law's operations per row, on (3, N) blocks."""
         Q, W = _rows(q, 4), _rows(w, 3)
-        KA2, WLO, WHI, KP, KI, KD, TQ = self._consts(W.shape[1])
+        KA2, WLO, WHI, KP, KI, KD, TQ = self._blocks(W.shape[1], lambda: (
+            [2.0 * k for k in self.ka], [-m for m in self.w_max], self.w_max, self.kp, self.ki, self.kd, self.tq))
         # q_e = q^-1 (.) q_c, the four terms of each component as four (4, N) blocks (as _ProposedAtt.step)
         L = np.concatenate((Q, -Q)).take(_QM_L, axis=0)
         L *= _rows(q_c, 4).take(_QM_R, axis=0)
@@ -621,7 +575,7 @@ class _PidAtt(_Rows):
         u -= KD * wd                                       # (kp er + ri) - kd wd
         tau = TQ * u
         f, cmd = _mix(thrust, tau[0], tau[1], tau[2], self.l, self.c, self.fm)
-        # a rotor above f_max stops e growing in the direction of its sign, one below 0 the other way (_SIGNS)
+        # a rotor above f_max stops e growing in the direction of its sign, one below 0 the other way (ROTOR_SIGNS)
         ou = np.concatenate((f > self.fm, f < 0.0)).astype(float)
         PN = np.dot(_PID_PUSH, ou) > 0.0                  # (6, N): pos (3), neg (3)
         ei = np.where(PN[0:3] & (er > 0.0), 0.0, er)
@@ -636,21 +590,11 @@ class _PidAtt(_Rows):
         self.rint = _clip(fac, -self.i_lim, self.i_lim)
         return cmd
 
-    def _consts(self, n):
-        """2 ka, -w_max, w_max, kp, ki, kd, tq as full (3, N) blocks."""
-        have = getattr(self, "_cc", None)
-        if have is None or have[0].shape[1] != n:
-            have = self._cc = tuple(np.repeat(_f(v)[:, None], n, axis=1) for v in (
-                [2.0 * k for k in self.ka], [-m for m in self.w_max], self.w_max, self.kp, self.ki, self.kd, self.tq))
-        return have
 
-
-#: which rotors push each axis' rate error: rows pos_0..2, neg_0..2 over [over_0..3; under_0..3] (from _SIGNS:
+#: which rotors push each axis' rate error: rows pos_0..2, neg_0..2 over [over_0..3; under_0..3] (from ROTOR_SIGNS:
 #: pos_i = any(s_ri > 0 and over_r, or s_ri < 0 and under_r), neg_i the other way)
-_PID_PUSH = np.array([[1.0 if (s[r, i] > 0 if j < 4 else s[r, i] < 0) else 0.0 for j, r in enumerate((0, 1, 2, 3) * 2)]
-                      for s in [_SIGNS] for i in range(3)] +
-                     [[1.0 if (s[r, i] < 0 if j < 4 else s[r, i] > 0) else 0.0 for j, r in enumerate((0, 1, 2, 3) * 2)]
-                      for s in [_SIGNS] for i in range(3)])
+_PID_PUSH = np.array([[1.0 if sg * s[i] * (1 if j < 4 else -1) > 0 else 0.0 for j, s in enumerate(ROTOR_SIGNS * 2)]
+                      for sg in (1, -1) for i in range(3)])
 
 
 def _make_controllers(name, params, n):
@@ -687,7 +631,7 @@ def turbulence_sequence(tp, dt, n):
 # ------------------------------------------------------------------------------------------------
 
 class RowSpec:
-    """One vehicle of a batch: what a Scenario gives the scalar loop."""
+    """One vehicle of a batch: what a Scenario gives the scalar loop (``tag``: the caller's label for it)."""
     __slots__ = ("trajectory", "x0", "fault_events", "wind_events", "turbulence", "tag")
 
     def __init__(self, trajectory, x0, fault_events, wind_events, turbulence, tag=None):
@@ -711,7 +655,7 @@ def check_supported(sc):
                           f"model {', '.join(what)}; run it with `vtolft sim` / simulate(), or remove those sections")
 
 
-def _event_table(lists, width, default):
+def _event_table(lists, width):
     """Event times (M, N) and values (M, width, N), padded with t = inf (rows on the last axis)."""
     n = len(lists)
     m = max(1, max((len(x) for x in lists), default=0))
@@ -781,7 +725,7 @@ class Batch(_Rows):
     """N closed loops stepped together. Build with :meth:`from_scenarios` or :meth:`from_rows`."""
 
     _fields = ("X", "motor", "airborne", "ever_airborne", "crashed", "k", "qc", "thrust", "cmd", "ref0", "fault", "wmean",
-               "f_t", "f_v", "f_i", "w_t", "w_v", "w_i", "turb_id", "ids", "end_k", "ec_sum", "ec_n")
+               "f_t", "f_v", "f_i", "w_t", "w_v", "w_i", "turb_id", "end_k", "ec_sum", "ec_n")
 
     # shared by every row (set by from_rows; copied by take/concat)
     controller: str
@@ -801,12 +745,10 @@ class Batch(_Rows):
     crash_speed: float          # m/s
     motor_beta: float           # motor lag's discrete coefficient
     turb: Array                 # (U, T, 3) m/s: the turbulence sequences of the distinct parameter sets
-    tags: list
     traj: _TrajRows
     pos: Union[_ProposedPos, _PidPos]
     att: Union[_ProposedAtt, _PidAtt]
     row_gains: bool = False
-    _wc = None                  # (l, l, c) and dtau as (3, N) blocks (_wrench_consts)
     _bf = None                  # _RK4Buffers for this many rows
     _omf = None                 # (fault, 1 - fault): the effectiveness, while ``fault`` is that array unchanged
     _air_all = None             # (airborne, ever_airborne) arrays known to be all True
@@ -834,7 +776,6 @@ class Batch(_Rows):
     w_v: Array                  # (M, 3, N) m/s, wind event values
     w_i: Array                  # (N,) int, next wind event
     turb_id: Array              # (N,) int, row of ``turb``
-    ids: Array                  # (N,) int, the row's index in the batch it was built as
     end_k: Array                # (N,) int, tick at which the row ended (crash), -1 = running
     ec_sum: Array               # (N,) N, sum of the total actual thrust over attitude ticks
     ec_n: Array                 # (N,) attitude ticks counted in ec_sum
@@ -877,8 +818,8 @@ class Batch(_Rows):
         self.ref0 = np.zeros((3, n))
         self.fault = np.zeros((4, n))
         self.wmean = np.zeros((3, n))
-        self.f_t, self.f_v = _event_table([r.fault_events for r in rows], 4, 0.0)
-        self.w_t, self.w_v = _event_table([r.wind_events for r in rows], 3, 0.0)
+        self.f_t, self.f_v = _event_table([r.fault_events for r in rows], 4)
+        self.w_t, self.w_v = _event_table([r.wind_events for r in rows], 3)
         self.f_i = np.zeros(n, dtype=np.int64)
         self.w_i = np.zeros(n, dtype=np.int64)
         self._ev_wait = 0
@@ -887,8 +828,6 @@ class Batch(_Rows):
         uniq = list(dict.fromkeys(r.turbulence for r in rows))
         self.turb = np.stack([turbulence_sequence(tp, self.dt, n_ticks) for tp in uniq])   # (U, T, 3)
         self.turb_id = np.array([uniq.index(r.turbulence) for r in rows], dtype=np.int64)
-        self.ids = np.arange(n)
-        self.tags = [r.tag for r in rows]
         self.end_k = np.full(n, -1, dtype=np.int64)     # tick count at which a row ended (crash), -1 = running
         self.ec_sum = np.zeros(n)                       # sum of total actual thrust over attitude ticks
         self.ec_n = np.zeros(n)
@@ -940,7 +879,6 @@ class Batch(_Rows):
         new.att = _clone_ctrl(self.att)
         for old, nw in zip(self._parts(), new._parts()):
             old._take_into(nw, idx)
-        new.tags = [self.tags[i] for i in idx]
         return new
 
     @staticmethod
@@ -954,31 +892,22 @@ class Batch(_Rows):
         new.pos = _clone_ctrl(b0.pos)
         new.att = _clone_ctrl(b0.att)
         # turbulence tables: stack and re-index
-        offs, tabs = [], []
         T = max(b.turb.shape[1] for b in batches)
-        o = 0
-        for b in batches:
-            t = b.turb
-            if t.shape[1] < T:
-                t = np.concatenate([t, np.zeros((t.shape[0], T - t.shape[1], 3))], axis=1)
-            tabs.append(t)
-            offs.append(o)
-            o += t.shape[0]
-        # event tables may have different widths
-        for name, w in (("f", 4), ("w", 3)):
-            m = max(getattr(b, f"{name}_t").shape[0] for b in batches)
+        tabs = [np.pad(b.turb, ((0, 0), (0, T - b.turb.shape[1]), (0, 0))) for b in batches]
+        offs = np.cumsum([0] + [t.shape[0] for t in tabs[:-1]])
+        # event tables may have different widths: padded with t = inf
+        for tn, vn in (("f_t", "f_v"), ("w_t", "w_v")):
+            m = max(getattr(b, tn).shape[0] for b in batches)
             for b in batches:
-                tt, vv = getattr(b, f"{name}_t"), getattr(b, f"{name}_v")
-                if tt.shape[0] < m:
-                    pad = m - tt.shape[0]
-                    setattr(b, f"{name}_t", np.concatenate([tt, np.full((pad, tt.shape[1]), np.inf)], axis=0))
-                    setattr(b, f"{name}_v", np.concatenate([vv, np.zeros((pad, w, vv.shape[2]))], axis=0))
+                pad = m - getattr(b, tn).shape[0]
+                if pad:
+                    setattr(b, tn, np.pad(getattr(b, tn), ((0, pad), (0, 0)), constant_values=np.inf))
+                    setattr(b, vn, np.pad(getattr(b, vn), ((0, pad), (0, 0), (0, 0))))
         for parts in zip(*[b._parts() for b in batches], new._parts()):
             *olds, nw = parts
             _concat_rows(olds, nw)
         new.turb = np.concatenate(tabs, axis=0)
         new.turb_id = np.concatenate([b.turb_id + off for b, off in zip(batches, offs)])
-        new.tags = [t for b in batches for t in b.tags]
         new._ev_wait = 0
         if len({b0.schedule.phase(int(x)) for x in new.k}) > 1:
             raise ConfigError("batch.concat: rows' tick phases differ (loops would not be due together)")
@@ -986,7 +915,7 @@ class Batch(_Rows):
 
     def set_fault_events(self, events_per_row):
         """Replace every row's fault schedule: a list (per row) of (t, fault vector) events."""
-        self.f_t, self.f_v = _event_table(events_per_row, 4, 0.0)
+        self.f_t, self.f_v = _event_table(events_per_row, 4)
         self.f_i = np.zeros(self.n, dtype=np.int64)
         self._ev_wait = 0
         # events already in the past relative to the row's time apply at the next tick, as in the scalar loop
@@ -999,9 +928,8 @@ class Batch(_Rows):
         return self.k * self.dt
 
     def _apply_events(self, t):
-        if self._ev_wait > 0:          # no row's next event can be due yet (conservative count of ticks)
-            self._ev_wait -= 1
-            return
+        """The rows' fault and wind events due at their times ``t``; sets the countdown of ticks before the next
+        can be due (:meth:`tick`)."""
         rows = np.arange(self.n)
         for tt, vv, ii, target in ((self.f_t, self.f_v, "f_i", "fault"), (self.w_t, self.w_v, "w_i", "wmean")):
             i = getattr(self, ii)
@@ -1024,7 +952,7 @@ class Batch(_Rows):
         (``with np.errstate(all="ignore")`` around the loop, as :meth:`run`): a diverging row is flagged, not
         reported."""
         k0 = int(self.k[0])
-        if self._ev_wait > 0:          # no row's next event can be due yet (_apply_events)
+        if self._ev_wait > 0:          # no row's next event can be due yet (a conservative count of ticks)
             self._ev_wait -= 1
         else:
             self._apply_events(self.k * self.dt)
@@ -1105,7 +1033,7 @@ class Batch(_Rows):
         T = f0 + f1
         T += f2
         T += f3                                                   # ((f0 + f1) + f2) + f3, as Plant.step
-        LC, DT = self._wrench_consts()
+        LC, DT = self._blocks(self.X.shape[1], lambda: ((self.l, self.l, self.cy), self.dtau))   # (l, l, c), dtau
         tau = fa.take(_TAU_A, axis=0)
         tau -= fa.take(_TAU_B, axis=0)                            # f3 - f1, f0 - f2, f0 - f1
         t2 = tau[2]
@@ -1145,26 +1073,12 @@ class Batch(_Rows):
         self._T = T
         return fa
 
-    def _wrench_consts(self):
-        """(l, l, c) and the disturbance torque as full (3, N) blocks."""
-        n = self.X.shape[1]
-        have = self._wc
-        if have is None or have[0].shape[1] != n:
-            have = self._wc = (np.repeat(_f([self.l, self.l, self.cy])[:, None], n, axis=1),
-                               np.repeat(_f(self.dtau)[:, None], n, axis=1))
-        return have
-
     def _rk4(self, x, T, tau, wind):
         """Plant._rk4 over rows: the same four stages, each row with the same operations in the same order (bit
-        for bit).
-
-        ``x`` (13, N) state, ``T`` (N,) total thrust (N), ``tau`` (3, N) (or three (N,)) body torques (N m),
-        ``wind`` (3, N) air velocity (m/s, world frame). At sweep batch sizes (5-300 rows) the cost is numpy's
-        per-call overhead (~0.5 us a call, a broadcast (k, N) by (N,) ~3x that), so a stage is a few calls on
-        blocks of the same shape: every product of the stage (the quaternion's with itself and with w, w's with
-        J w) is one row of a single product of two gathers (``take``) from the stage state stacked with -q (a
-        signed product -(a b) = (-a) b exactly, and a - b = a + (-b)), and the sums are written into preallocated
-        buffers (``out``). Floating-point errors are expected to be ignored by the caller (``np.errstate``)."""
+        for bit). ``x`` (13, N) state, ``T`` (N,) total thrust (N), ``tau`` (3, N) (or three (N,)) body torques
+        (N m), ``wind`` (3, N) air velocity (m/s, world frame). A stage is a few calls on same-shape blocks (the
+        layout above; why: docs/performance.md, "Cheaper ticks"). Floating-point errors are expected to be
+        ignored by the caller (``np.errstate``)."""
         m, g, dt = self.m, self.g, self.dt
         add, sub, mul = np.add, np.subtract, np.multiply
         bf = self._bf
@@ -1259,7 +1173,7 @@ def _clone_ctrl(c):
     new = copy.copy(c)
     est = getattr(c, "est", None)
     if est is not None:
-        new.est = est.clone_empty()
+        new.est = copy.copy(est)
     return new
 
 

@@ -204,8 +204,8 @@ class PidPositionController:
 
 # rotor i's unsaturated thrust grows with tau_axis by the sign S[i][axis] (inverse of Remark 1's map); per axis,
 # the (rotor, sign) pairs with a nonzero sign
-_SIGNS = ((0, 1, 1), (-1, 0, -1), (0, -1, 1), (1, 0, -1))
-_AXIS_ROTORS = tuple(tuple((r, s[i]) for r, s in enumerate(_SIGNS) if s[i]) for i in range(3))
+ROTOR_SIGNS = ((0, 1, 1), (-1, 0, -1), (0, -1, 1), (1, 0, -1))
+_AXIS_ROTORS = tuple(tuple((r, s[i]) for r, s in enumerate(ROTOR_SIGNS) if s[i]) for i in range(3))
 
 
 class PidAttitudeController:
