@@ -108,17 +108,10 @@ class ObserverGains:
 class PidGains:
     """PX4-style cascaded PID baseline (Section 6.2.2); the cascade and the unit conversion are in vtolft_ros.core.pid.
 
-    The paper's gains are PX4's (pre-v1.11) defaults, which act on NORMALISED thrust (0..1 of the full collective
-    thrust) and NORMALISED torque (-1..1 of the largest torque the rotors can make about each axis). They are kept
-    here in those units and converted once, at construction:
-
-    - velocity loop: a [m/s^2] = acc_scale * u [normalised thrust], acc_scale = 4 f_max / m = g / hover_thrust
-      (20.67 m/s^2 for this vehicle: hover thrust 0.475). PX4 v1.11 did the same conversion (g / MPC_THR_HOVER)
-      when it moved to MPC_*_VEL_*_ACC gains.
-    - rate loop: tau_i [N m] = torque_scale_i * u_i [normalised torque], torque_scale = (l f_max, l f_max,
-      2 C f_max) = (1.215, 1.215, 0.896) N m.
-
-    0 (the default) means "derive from the vehicle" as above; a positive value overrides.
+    The paper's gains are PX4's (pre-v1.11) defaults, on NORMALISED thrust (0..1 of the full collective thrust
+    4 f_max) and NORMALISED torque (-1..1 of the rotors' largest torque about each axis); they are kept here in
+    those units and converted once, at construction, with ``acc_scale`` and ``torque_scale`` (0, the default:
+    derived from the vehicle, see core/pid.py; a positive value overrides).
     """
     pos_p: tuple = _p((0.95, 0.95, 1.0), "1/s", "K_P1 position P -> velocity setpoint (PX4 MPC_XY_P / MPC_Z_P)", 0.0, 1e3)
     vel_p: tuple = _p((0.09, 0.09, 0.2), "1/(m/s) normalised thrust", "K_P2 velocity P (PX4 MPC_XY_VEL_P / MPC_Z_VEL_P); "
@@ -161,19 +154,12 @@ class PidGains:
 class DiagnosisParams:
     """Fault diagnosis from the estimators (core/fault_estimator.py): a diagnostic, never fed back.
 
-    Thresholds follow stated rules, not the scenarios (measured with the in-process loop on the
-    fault-free part of every bundled scenario, turbulence seeds 1-5, after the detector arms; the
-    README's fault diagnosis section has the figures and the command that repeats them):
-    ``threshold`` = 10 x the largest no-fault standard deviation of the unbounded estimate
-    (0.00375, case2 in 4 m/s wind, preset alpha_p = 0.16 s; 0.00383 with the shipped 0.1 s) = 0.038; ``noise_floor`` = the largest
-    no-fault residual r,
-    0.035 N, rounded up to 0.05 N (no-fault confidence >= 0.67); ``hold_s`` = 0.2 s, the attitude
-    estimator's time constant alpha_a of the experiment (a blip shorter than the estimators' own
-    memory is not taken for a fault); ``sat_hold`` = 1 (no hold): saturation lowers the confidence
-    by its share S of the estimators' memory instead. Holding (0.002-0.05 tried) froze the estimate
-    at its start-up value for a whole run with the onboard sensor profile, whose noise puts rotors
-    at a limit on 3-4 % of the ticks (settled error 0.23 against 0.02 without the hold), and left
-    plateaus in loaded realtime runs; no bundled lockstep run without sensor noise saturates.
+    Thresholds follow stated rules, not the scenarios (the README's "Thresholds by rule, not by scenario" has the
+    measurements): ``threshold`` = 10 x the largest no-fault standard deviation of the unbounded estimate;
+    ``noise_floor`` >= the largest no-fault residual r (no-fault confidence >= 0.67); ``hold_s`` = the attitude
+    estimator's time constant alpha_a of the experiment (a blip shorter than the estimators' own memory is not
+    taken for a fault); ``sat_hold`` = 1 (no hold): saturation lowers the confidence by its share S of the
+    estimators' memory instead (a hold froze the estimate at its start-up value with the onboard sensor profile).
     """
     enabled: bool = _p(True, "", "compute the fault estimate (fault_estimator node, in-process loop)")
     threshold: float = _p(0.038, "", "detection threshold on the estimated loss of effectiveness v_i^", 0.0, 1.0,
@@ -397,8 +383,7 @@ def _coerce(cls, name: str, value: Any, default: Any, where: str):
 def make_group(cls, values: dict | None, where: str = ""):
     """Build one parameter group (or runtime options, e.g. :class:`PlantOptions`) from a dict, others at their
     defaults, rejecting unknown keys (typos) and bad values (type, range, choices, list items)."""
-    if values is None:
-        values = {}
+    values = {} if values is None else values
     if not isinstance(values, dict):
         raise ConfigError(f"{where}: expected a mapping of parameters, got {values!r}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -418,8 +403,7 @@ def make_group(cls, values: dict | None, where: str = ""):
 
 def params_from_dict(data: dict, where: str = "params") -> Params:
     """Params from a nested dict {group: {field: value}}; unknown groups or fields are errors."""
-    if data is None:
-        data = {}
+    data = {} if data is None else data
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping of parameter groups, got {type(data).__name__}")
     unknown = sorted(map(str, set(data) - set(GROUP_CLASSES)))
@@ -611,6 +595,25 @@ def hurwitz_position_roots(params: Params):
     return [_quadratic_roots(1.0, 2 * k2, k1 * k2) for k1, k2 in zip(p.k1, p.k2)]
 
 
+def _discretised(gains, alpha: float, estimator: bool | None):
+    """(dt, estimator on, beta, 1.0 / 0.0, the discrete 1/alpha) of a loop at ``gains.rate_hz`` whose estimator has
+    the time constant ``alpha`` (s); ``estimator`` None: ``gains.estimator``."""
+    dt = 1.0 / gains.rate_hz
+    use_est = gains.estimator if estimator is None else estimator
+    beta = 1.0 - math.exp(-dt / alpha)
+    return dt, use_est, beta, 1.0 if use_est else 0.0, beta / dt
+
+
+def _spectral_radius(A, use_est: bool) -> float:
+    """max |eig| of the loop matrix A (its [error, rate] block alone without estimator); inf if A overflowed."""
+    import numpy as np
+    if not use_est:
+        A = A[:2, :2]
+    if not np.isfinite(A).all():   # absurd (e.g. denormal) values overflow: not a stable loop
+        return math.inf
+    return float(max(abs(np.linalg.eigvals(A))))
+
+
 def discrete_spectral_radius_position(params: Params, axis: int = 0, estimator_time_constant: float | None = None,
                                       estimator: bool | None = None) -> float:
     """Spectral radius of the linearised position loop (one axis) discretised at the loop rate.
@@ -624,12 +627,8 @@ def discrete_spectral_radius_position(params: Params, axis: int = 0, estimator_t
     import numpy as np
     p = params.position
     k1, k2 = p.k1[axis], p.k2[axis]
-    dt = 1.0 / p.rate_hz
-    use_est = p.estimator if estimator is None else estimator
     alpha = p.alpha_p if estimator_time_constant is None else estimator_time_constant
-    beta = 1.0 - math.exp(-dt / alpha)
-    est = 1.0 if use_est else 0.0
-    ia = beta / dt          # the discrete 1/alpha_p of the estimator (vtolft_ros.core.estimator)
+    dt, use_est, beta, est, ia = _discretised(p, alpha, estimator)   # ia: as in vtolft_ros.core.estimator
     # a = c . x
     c = np.array([-k1 * k2, -2 * k2 - est * ia, est * ia, -est])
     A = np.zeros((4, 4))
@@ -637,11 +636,7 @@ def discrete_spectral_radius_position(params: Params, axis: int = 0, estimator_t
     A[1] = [0, 1, 0, 0] + dt * c
     A[2] = [0, beta, 1 - beta, 0]
     A[3] = [0, 0, 0, 1 - beta] - beta * c  # v_u filters g e3 + p0'' - u0 = -a
-    if not use_est:
-        A = A[:2, :2]
-    if not np.isfinite(A).all():   # absurd (e.g. denormal) values overflow: not a stable loop
-        return math.inf
-    return float(max(abs(np.linalg.eigvals(A))))
+    return _spectral_radius(A, use_est)
 
 
 def discrete_spectral_radius_attitude(params: Params, axis: int = 0, estimator_time_constant: float | None = None,
@@ -657,16 +652,12 @@ def discrete_spectral_radius_attitude(params: Params, axis: int = 0, estimator_t
     import numpy as np
     a = params.attitude
     J = params.vehicle.inertia[axis]
-    dt = 1.0 / a.rate_hz
-    use_est = a.estimator if estimator is None else estimator
     alpha = a.alpha_a if estimator_time_constant is None else estimator_time_constant
-    beta = 1.0 - math.exp(-dt / alpha)
-    est = 1.0 if use_est else 0.0
+    dt, use_est, beta, est, ia = _discretised(a, alpha, estimator)
     jq = J if a.qr_inertia else 1.0
     # s = [k3, 1, 0, 0] . x ; Q_r = [0, k3 jq / 2, 0, 0] . x
     s = np.array([a.k3, 1.0, 0, 0])
     qr = np.array([0, a.k3 * jq / 2, 0, 0])
-    ia = beta / dt          # the discrete 1/alpha_a of the estimator
     tau_hat = est * (np.array([0, 0, -ia, 1.0]) + J * s * ia)
     tau = -np.array([1.0, 0, 0, 0]) - a.k4 * s - qr - tau_hat
     A = np.zeros((4, 4))
@@ -674,11 +665,7 @@ def discrete_spectral_radius_attitude(params: Params, axis: int = 0, estimator_t
     A[1] = [0, 1, 0, 0] + dt / J * tau
     A[2] = beta * J * s + np.array([0, 0, 1 - beta, 0])
     A[3] = np.array([0, 0, 0, 1 - beta]) + beta * (-qr - tau)
-    if not use_est:
-        A = A[:2, :2]
-    if not np.isfinite(A).all():   # absurd (e.g. denormal) values overflow: not a stable loop
-        return math.inf
-    return float(max(abs(np.linalg.eigvals(A))))
+    return _spectral_radius(A, use_est)
 
 
 @dataclass
