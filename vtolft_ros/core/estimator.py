@@ -25,14 +25,13 @@ class DynamicsEstimator3:
 
     def __init__(self, alpha: float, dt: float):
         self.alpha = alpha
-        self.beta = 1.0 - exp(-dt / alpha)
-        self.gain = self.beta / dt          # the discrete 1/alpha of eq. (12)
+        self.set_dt(dt)
         self.reset()
 
     def set_dt(self, dt: float):
         """Re-discretise for a step of ``dt`` s (realtime: the measured period; exact for any dt > 0)."""
         self.beta = 1.0 - exp(-dt / self.alpha)
-        self.gain = self.beta / dt
+        self.gain = self.beta / dt          # the discrete 1/alpha of eq. (12)
 
     def reset(self):
         self.yx = (0.0, 0.0, 0.0)

@@ -22,14 +22,13 @@ class DisturbanceObserver3:
 
     def __init__(self, gain: float, dt: float):
         self.L = gain
-        self.decay = exp(-gain * dt)
-        self.gain = (1.0 - self.decay) / dt     # the discrete L on x
+        self.set_dt(dt)
         self.reset()
 
     def set_dt(self, dt: float):
         """Re-discretise for a step of ``dt`` s (realtime: the measured period; exact ZOH for any dt > 0)."""
         self.decay = exp(-self.L * dt)
-        self.gain = (1.0 - self.decay) / dt
+        self.gain = (1.0 - self.decay) / dt     # the discrete L on x
 
     def reset(self):
         self.xi = (0.0, 0.0, 0.0)

@@ -95,11 +95,28 @@ def lpf_coeff(cutoff_hz: float, dt: float) -> float:
     return 1.0 - exp(-2.0 * pi * cutoff_hz * dt)
 
 
-class PidPositionController:
+class _PidLoop:
+    """What both PID loops share: the period and the low-passed derivative of the measured input."""
+
+    def set_dt(self, dt: float):
+        """The next step's period (s; realtime: the measured one): integrator, derivative and its low-pass."""
+        self.dt = dt
+        self.d_beta = lpf_coeff(self.d_cutoff_hz, dt)
+
+    def _rate(self, d, x, prev):
+        """d (3 floats, in place) += beta ((x - prev) / dt - d), the low-passed derivative of x (D on the
+        measurement, as PX4's vel_dot / rate derivative); unchanged on the first step (``prev`` None)."""
+        if prev is not None:
+            b, idt = self.d_beta, 1.0 / self.dt
+            for i in range(3):
+                d[i] += b * ((x[i] - prev[i]) * idt - d[i])
+        return d
+
+
+class PidPositionController(_PidLoop):
     """P on position, PID on velocity, acceleration -> thrust vector -> attitude setpoint (PX4 PositionControl)."""
 
     def __init__(self, vehicle, gains, dt: float):
-        self.dt = dt
         self.m = vehicle.mass
         self.g = vehicle.gravity
         acc, _tq, _t_full = conversion(vehicle, gains)
@@ -115,14 +132,9 @@ class PidPositionController:
         self.a_max = gains.thr_max * acc
         self.acc_ff = gains.acc_feedforward
         self.d_cutoff_hz = gains.vel_d_cutoff_hz
-        self.d_beta = lpf_coeff(gains.vel_d_cutoff_hz, dt)
+        self.set_dt(dt)
         self.arw = tuple(2.0 / k if k > 0.0 else 0.0 for k in self.kv[:2])
         self.reset()
-
-    def set_dt(self, dt: float):
-        """The next step's period (s; realtime: the measured one): integrator, derivative and its low-pass."""
-        self.dt = dt
-        self.d_beta = lpf_coeff(self.d_cutoff_hz, dt)
 
     def reset(self):
         self.vint = [0.0, 0.0, 0.0]
@@ -140,12 +152,7 @@ class PidPositionController:
             vs[1] *= s
         vs[2] = min(max(vs[2], -self.vmax_z), self.vmax_z)
         ev = [vs[0] - v[0], vs[1] - v[1], vs[2] - v[2]]
-        # measured acceleration, low-passed (D on measurement, as PX4's vel_dot)
-        vd = self.vdot
-        if self.v_prev is not None:
-            b, idt, vp = self.d_beta, 1.0 / self.dt, self.v_prev
-            for i in range(3):
-                vd[i] += b * ((v[i] - vp[i]) * idt - vd[i])
+        vd = self._rate(self.vdot, v, self.v_prev)       # measured acceleration, low-passed
         self.v_prev = (v[0], v[1], v[2])
         vi = self.vint
         a = [kv[i] * ev[i] + vi[i] - kd[i] * vd[i] for i in range(3)]
@@ -208,11 +215,10 @@ ROTOR_SIGNS = ((0, 1, 1), (-1, 0, -1), (0, -1, 1), (1, 0, -1))
 _AXIS_ROTORS = tuple(tuple((r, s[i]) for r, s in enumerate(ROTOR_SIGNS) if s[i]) for i in range(3))
 
 
-class PidAttitudeController:
+class PidAttitudeController(_PidLoop):
     """P on attitude (quaternion error) -> rate setpoint, PID on rate -> torque, then the paper's Mixer."""
 
     def __init__(self, vehicle, gains, dt: float):
-        self.dt = dt
         _acc, tq, _tf = conversion(vehicle, gains)
         self.tq = tq
         self.kp_att = tuple(gains.att_p)
@@ -222,15 +228,10 @@ class PidAttitudeController:
         self.i_lim = gains.rate_i_limit
         self.w_max = tuple(radians(x) for x in gains.rate_max_deg)
         self.d_cutoff_hz = gains.rate_d_cutoff_hz
-        self.d_beta = lpf_coeff(gains.rate_d_cutoff_hz, dt)
+        self.set_dt(dt)
         self.l, self.c, self.f_max = vehicle.arm_length, vehicle.yaw_moment_coeff, vehicle.rotor_thrust_max
         self.i_factor_rate = radians(400.0)
         self.reset()
-
-    def set_dt(self, dt: float):
-        """The next step's period (s; realtime: the measured one): integrator, derivative and its low-pass."""
-        self.dt = dt
-        self.d_beta = lpf_coeff(self.d_cutoff_hz, dt)
 
     def reset(self):
         self.rint = [0.0, 0.0, 0.0]
@@ -246,11 +247,7 @@ class PidAttitudeController:
         ws = [2.0 * ka[0] * e1, 2.0 * ka[1] * e2, 2.0 * ka[2] * e3]
         ws = [m if x > m else (-m if x < -m else x) for x, m in zip(ws, wm)]
         er = [ws[0] - w[0], ws[1] - w[1], ws[2] - w[2]]
-        wd = self.wdot
-        if self.w_prev is not None:
-            b, idt, wp = self.d_beta, 1.0 / self.dt, self.w_prev
-            for i in range(3):
-                wd[i] += b * ((w[i] - wp[i]) * idt - wd[i])
+        wd = self._rate(self.wdot, w, self.w_prev)       # measured angular acceleration, low-passed
         self.w_prev = (w[0], w[1], w[2])
         kp, ki, kd, ri, tq = self.kp, self.ki, self.kd, self.rint, self.tq
         u = [kp[i] * er[i] + ri[i] - kd[i] * wd[i] for i in range(3)]
