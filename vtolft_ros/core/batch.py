@@ -369,12 +369,7 @@ class _ProposedAtt(_Rows):
         Q, W = _rows(q, 4), _rows(w, 3)
         Jf, HJQ = self._blocks(W.shape[1], lambda: (self.J, [0.5 * self.k3 * j for j in self.jq]))   # J, (k3 / 2) jq
         qc, wc = self._filter(np.array(qc_raw))
-        # (20): e = (qc0, -qc1, -qc2, -qc3) (.) q, the four terms of each component as four (4, N) blocks
-        L = np.concatenate((qc, -qc)).take(_QM_L, axis=0)
-        L *= Q.take(_QM_R, axis=0)
-        E = L[0:4] + L[4:8]
-        E += L[8:12]
-        E += L[12:16]
+        E = _conj_mul_rows(qc, Q)                     # (20): e = qc^-1 (.) q
         if self.shortest:
             fl = E[0] < 0.0
             if _any(fl):
@@ -415,9 +410,9 @@ class _ProposedAtt(_Rows):
         return cmd
 
 
-# index tables of _ProposedAtt.step's gathers (rows of the stacked arrays named there)
-_QM_L = np.array([0, 0, 0, 0, 1, 5, 1, 5, 2, 6, 6, 2, 3, 3, 7, 7], dtype=np.intp)    # [qc; -qc]
-_QM_R = np.array([0, 1, 2, 3, 1, 0, 3, 2, 2, 3, 0, 1, 3, 2, 1, 0], dtype=np.intp)    # q
+# index tables of the gathers of _conj_mul_rows and _ProposedAtt.step (rows of the stacked arrays named there)
+_QM_L = np.array([0, 0, 0, 0, 1, 5, 1, 5, 2, 6, 6, 2, 3, 3, 7, 7], dtype=np.intp)    # [a; -a]
+_QM_R = np.array([0, 1, 2, 3, 1, 0, 3, 2, 2, 3, 0, 1, 3, 2, 1, 0], dtype=np.intp)    # b
 _ROT_Q = np.array([6, 7, 5, 7, 5, 6], dtype=np.intp)        # [e; -e]: q2, q3, q1, q3, q1, q2 of (e0, -e1, -e2, -e3)
 _CYC = np.array([2, 0, 1, 1, 2, 0], dtype=np.intp)          # v2, v0, v1, v1, v2, v0
 # a x b for (a, b) = (w, Jw), (we, wcb), (er, we) in [w; Jw; we; wcb; er]: a_{i+1} b_{i+2} - a_{i+2} b_{i+1}
@@ -428,6 +423,17 @@ _CROSS_R = np.array([b + i for b in (3, 9, 6) for i in (2, 0, 1)] + [b + i for b
 #: omega = 4 P(q)^T q' (quaternion.body_rate_from_quat_rate): column j of the four terms, in [q; -q] and in q'
 _BR_L = np.array([5, 6, 7, 0, 7, 2, 3, 0, 5, 6, 1, 0], dtype=np.intp)
 _BR_R = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3], dtype=np.intp)
+
+
+def _conj_mul_rows(a, b):
+    """quat_mul((a0, -a1, -a2, -a3), b) over rows (4, N): (((t0 + t1) + t2) + t3) per component, as four (4, N)
+    blocks."""
+    L = np.concatenate((a, -a)).take(_QM_L, axis=0)
+    L *= b.take(_QM_R, axis=0)
+    E = L[0:4] + L[4:8]
+    E += L[8:12]
+    E += L[12:16]
+    return E
 
 
 def _body_rate_rows(q, qd):
@@ -554,12 +560,7 @@ class _PidAtt(_Rows):
         Q, W = _rows(q, 4), _rows(w, 3)
         KA2, WLO, WHI, KP, KI, KD, TQ = self._blocks(W.shape[1], lambda: (
             [2.0 * k for k in self.ka], [-m for m in self.w_max], self.w_max, self.kp, self.ki, self.kd, self.tq))
-        # q_e = q^-1 (.) q_c, the four terms of each component as four (4, N) blocks (as _ProposedAtt.step)
-        L = np.concatenate((Q, -Q)).take(_QM_L, axis=0)
-        L *= _rows(q_c, 4).take(_QM_R, axis=0)
-        E = L[0:4] + L[4:8]
-        E += L[8:12]
-        E += L[12:16]
+        E = _conj_mul_rows(Q, _rows(q_c, 4))              # q_e = q^-1 (.) q_c
         e = E[1:4]
         fl = E[0] < 0.0
         if _any(fl):
