@@ -51,9 +51,7 @@ class QuaternionCommandFilter:
 
     def set_dt(self, dt: float):
         """Re-discretise for a step of ``dt`` s (realtime: the measured period): exact ZOH for that dt, in
-        closed form (:func:`discretise_second_order`). Nothing is kept per dt: a cache keyed by the
-        measured period (to 0.1 us) grew by ~10 entries a second in a realtime run, the attitude
-        controller's RSS growth (issue 15)."""
+        closed form (:func:`discretise_second_order`); nothing is kept per dt (a cache of measured periods grows)."""
         if dt == self.dt:
             return
         self.phi, self.gam = discretise_second_order(self.wn, self.zeta, dt)

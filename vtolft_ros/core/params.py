@@ -506,14 +506,10 @@ def load_params(path: Path) -> Params:
         if not isinstance(k, str):
             raise ConfigError(f"{path}: parameter name {k!r} is not a string (expected a group such as 'position' or "
                               "a dotted name such as 'position.k1')")
-        if "." in k:
-            g, _, n = k.partition(".")
-            nested.setdefault(g, {})[n] = v
-        else:
-            nested.setdefault(k, {})
-            if not isinstance(v, dict):
-                raise ConfigError(f"{path}: '{k}' should be a parameter group (a mapping), got {v!r}")
-            nested[k].update(v)
+        g, dot, n = k.partition(".")
+        if not dot and not isinstance(v, dict):
+            raise ConfigError(f"{path}: '{k}' should be a parameter group (a mapping), got {v!r}")
+        nested.setdefault(g, {}).update({n: v} if dot else v)
     return params_from_dict(nested, where=str(path))
 
 

@@ -117,7 +117,14 @@ class Scenario:
 
     def describe_model_error(self) -> str:
         """'mass x1.2 (+20 %), ...' or 'none'."""
-        return describe_model_error(self.model_error)
+        parts = []
+        for key, f in self.model_error.items():
+            fs = f if isinstance(f, tuple) else (f,)
+            if all(x == 1.0 for x in fs):
+                continue
+            txt = ", ".join(f"x{x:g} ({(x - 1) * 100:+.0f} %)" for x in fs)
+            parts.append(f"{key} {txt}" if len(fs) == 1 else f"{key} [{txt}]")
+        return "; ".join(parts) or "none"
 
     def trajectory(self) -> Trajectory:
         return make_trajectory(self.trajectory_spec)
@@ -157,17 +164,6 @@ def apply_model_error(params: P.Params, factors: dict) -> P.Params:
         cur = getattr(v, name)
         over[name] = tuple(c * x for c, x in zip(cur, f)) if isinstance(cur, tuple) else cur * f
     return P.replace(params, vehicle=over)
-
-
-def describe_model_error(factors: dict) -> str:
-    parts = []
-    for key, f in factors.items():
-        fs = f if isinstance(f, tuple) else (f,)
-        if all(x == 1.0 for x in fs):
-            continue
-        txt = ", ".join(f"x{x:g} ({(x - 1) * 100:+.0f} %)" for x in fs)
-        parts.append(f"{key} {txt}" if len(fs) == 1 else f"{key} [{txt}]")
-    return "; ".join(parts) or "none"
 
 
 def parse_model_error(spec, where: str) -> dict:
@@ -339,15 +335,11 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
     seed = tb.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
         raise ConfigError(f"{where}.wind.turbulence.seed: expected an integer in [0, 2^32), got {seed!r}")
-    try:
-        turb = TurbulenceParams(
-            sigma=validate_wind(tb.get("sigma", [0, 0, 0]), f"{where}.wind.turbulence.sigma", limit=20.0),
-            length_scale=validate_wind(tb.get("length_scale", [200, 200, 50]), f"{where}.wind.turbulence.length_scale",
-                                       limit=1e5),
-            airspeed=_num(tb, "airspeed", f"{where}.wind.turbulence", default=4.0, lo=0.0, lo_open=True),
-            seed=int(tb.get("seed", 0)))
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ConfigError(f"{where}.wind.turbulence: {exc}") from None
+    turb = TurbulenceParams(
+        sigma=validate_wind(tb.get("sigma", [0, 0, 0]), f"{where}.wind.turbulence.sigma", limit=20.0),
+        length_scale=validate_wind(tb.get("length_scale", [200, 200, 50]), f"{where}.wind.turbulence.length_scale",
+                                   limit=1e5),
+        airspeed=_num(tb, "airspeed", f"{where}.wind.turbulence", default=4.0, lo=0.0, lo_open=True), seed=seed)
     if any(s < 0 for s in turb.sigma) or any(L <= 0 for L in turb.length_scale):
         raise ConfigError(f"{where}.wind.turbulence: sigma must be >= 0 and length_scale > 0")
     try:

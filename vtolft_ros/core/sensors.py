@@ -207,8 +207,7 @@ class SensorModel:
         out[:, 6] = np.cos(half)
         out[:, 7:10] = s[:, None] * th
         out[:, 10:13] = p.rate_std * e[:, 9:12] + bias
-        # each row becomes a tuple of floats when it is used (a list of them made 26,000 floats at once, half the
-        # cost of the noise)
+        # each row becomes a tuple of floats only when it is used (record)
         return _ROW.iter_unpack(out.data)
 
     def record(self, k: int, x):

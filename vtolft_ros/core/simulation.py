@@ -1,13 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The in-process closed loop, on the schedule of :mod:`vtolft_ros.core.loop_schedule` (shared with the ROS 2
-lockstep loop, so both runs agree to rounding).
-
-At plant tick k (t = k dt, dt = 1/plant rate): fault and wind events with time <= t take effect;
-if the position loop is due, the state at t is checked against the
-flight envelope with the reference of this tick (vtolft_ros.core.envelope: a violation ends the run
-at t) and the position loop computes on the state at t; then,
-if the attitude loop is due, it computes on the same state with the newest attitude setpoint;
-then the plant advances one RK4 step with the rotor commands held (zero-order hold).
+"""The in-process closed loop, on the schedule of :mod:`vtolft_ros.core.loop_schedule` (the order of a tick's
+events, envelope check, laws and plant step; shared with the ROS 2 lockstep loop, so both runs agree to rounding).
 
 "The state" the controllers compute on is the true state, or with a scenario's ``sensors`` the
 measurement of :mod:`vtolft_ros.core.sensors` (noisy, delayed, sampled), taken on the plant side
@@ -276,9 +269,8 @@ def simulate(scenario: Scenario, controller: str | None = None, params=None, dur
 
 def _float_array(v) -> np.ndarray:
     """``np.asarray(v, float)`` for a sequence of floats or of equal-length tuples of floats, the same values, 2-3x
-    faster (one flat pass of np.fromiter instead of numpy's nested-sequence discovery): at a 10 s run's
-    ~180,000 recorded floats the conversion was a sixth of simulate()'s time. Anything else (ragged rows,
-    nested arrays) takes np.asarray's path."""
+    faster (one flat pass of np.fromiter instead of numpy's nested-sequence discovery). Anything else (ragged
+    rows, nested arrays) takes np.asarray's path."""
     n = len(v)
     if n:
         v0 = v[0]
