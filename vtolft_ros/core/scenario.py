@@ -242,20 +242,6 @@ _KEYS = {"name", "description", "preset", "controller", "duration", "steady_stat
          "faults", "wind", "params", "metrics", "sensors", "model_error"}
 
 
-def _finite_numbers(value, where, depth=0):
-    """Every number in a (nested) trajectory spec must be finite (NaN/Inf would fly a NaN reference)."""
-    if depth > 3 and isinstance(value, (dict, list, tuple)):
-        raise ConfigError(f"{where}: nested too deeply (a trajectory takes numbers and [x, y, z] lists)")
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _finite_numbers(v, f"{where}.{k}", depth + 1)
-    elif isinstance(value, (list, tuple)):
-        for i, v in enumerate(value):
-            _finite_numbers(v, f"{where}[{i}]", depth + 1)
-    elif isinstance(value, float) and not math.isfinite(value):
-        raise ConfigError(f"{where}: must be a finite number, got {value!r}")
-
-
 def _num(d, key, where, default=None, lo=None, lo_open=False):
     v = d.get(key, default)
     if v is None:
@@ -268,6 +254,8 @@ def _num(d, key, where, default=None, lo=None, lo_open=False):
 
 
 def _check_trajectory_ranges(traj, where):
+    """Every number of a trajectory (the keys below and the centre) within its limits: finite, too (NaN/Inf would
+    fly a NaN reference); make_trajectory rejects any other key and any non-number."""
     if not isinstance(traj, dict):
         return
     for k, (lo, hi, unit) in _TRAJ_LIMITS.items():
@@ -299,7 +287,6 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
     if ss >= duration:
         raise ConfigError(f"{where}.steady_state_start = {ss} s must be before the end (duration = {duration} s)")
     traj = data.get("trajectory")
-    _finite_numbers(traj, f"{where}.trajectory")
     _check_trajectory_ranges(traj, f"{where}.trajectory")
     try:
         make_trajectory(traj, f"{where}.trajectory")  # validate now
@@ -383,9 +370,6 @@ def scenario_from_dict(data: dict, where: str = "scenario") -> Scenario:
 def _schedule(entries, initial, validate, where, horizon=math.inf):
     if entries is not None and not isinstance(entries, list):
         raise ConfigError(f"{where}: expected a list of {{t: seconds, value: [...], ramp: seconds}}, got {entries!r}")
-    for i, e in enumerate(entries or []):
-        if isinstance(e, dict) and any(not isinstance(k, str) for k in e):
-            raise ConfigError(f"{where}[{i}]: keys must be t, value, ramp; got {sorted(map(str, e))}")
     try:
         return Schedule(entries, initial, validate, where, horizon=horizon)
     except (TypeError, ValueError, OverflowError) as exc:

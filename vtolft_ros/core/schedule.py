@@ -79,7 +79,7 @@ class Schedule:
             if not isinstance(e, dict):
                 raise ConfigError(f"{w}: expected {{t: seconds, value: [...], ramp: seconds}}, {{windows: [[on, off], "
                                   f"...], value: [...]}} or {{t, value, period, duty, until}}, got {e!r}")
-            unknown = sorted(set(e) - keys)
+            unknown = sorted(map(str, set(e) - keys))
             if unknown:
                 raise ConfigError(f"{w}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(keys))}")
             if "value" not in e:
