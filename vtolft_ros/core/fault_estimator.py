@@ -214,26 +214,17 @@ class FaultEstimator:
         th, hold, clear, cmin = cfg.threshold, cfg.hold_s, cfg.threshold * cfg.clear_ratio, cfg.min_confidence
         events: tuple[tuple, ...] = ()
         for i in range(4):
-            if not self.active[i]:
-                if v[i] >= th and conf[i] >= cmin:
-                    if self.above[i] is None:
-                        self.above[i] = t
-                    if t - self.above[i] >= hold - 1e-9:
-                        self.active[i] = True
-                        self.below[i] = None
-                        events += (("onset", i, t, self.above[i], v[i]),)
-                else:
-                    self.above[i] = None
+            on = self.active[i]
+            run, other = (self.below, self.above) if on else (self.above, self.below)   # run: towards the change
+            if (v[i] < clear) if on else (v[i] >= th and conf[i] >= cmin):
+                if run[i] is None:
+                    run[i] = t
+                if t - run[i] >= hold - 1e-9:
+                    self.active[i] = not on
+                    other[i] = None
+                    events += (("cleared" if on else "onset", i, t, run[i], v[i]),)
             else:
-                if v[i] < clear:
-                    if self.below[i] is None:
-                        self.below[i] = t
-                    if t - self.below[i] >= hold - 1e-9:
-                        self.active[i] = False
-                        self.above[i] = None
-                        events += (("cleared", i, t, self.below[i], v[i]),)
-                else:
-                    self.below[i] = None
+                run[i] = None
         return events
 
     @property
