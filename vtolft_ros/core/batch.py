@@ -16,6 +16,9 @@ scalar loop's per-step timing (MT) and its full series (the batch records p, p0 
 Intermittent and periodic faults are fault events like any other; a scenario with measured state
 (``sensors``), gusts or a controller ``model_error`` is refused (:func:`check_supported`): run it with
 ``simulate()``.
+
+The kernels do not guard floating-point errors: their callers ignore them (``with np.errstate(all="ignore")``
+around the tick loop, as :meth:`Batch.run`); a diverging row is flagged (its crash code), not reported.
 """
 
 from __future__ import annotations
@@ -144,8 +147,7 @@ class _TrajRows(_Rows):
                 -2 * A * w * w * s2)
 
     def __call__(self, t):
-        """(p0, p0', p0'') of the rows at their times ``t`` (N,), as three tuples of three rows. Floating-point
-        errors are expected to be ignored by the caller (as Batch.tick's)."""
+        """(p0, p0', p0'') of the rows at their times ``t`` (N,), as three tuples of three rows."""
         h, k = self.h, self.k
         e = np.exp(-k * t)
         all_climb, all_circle = self._uniform()
@@ -232,8 +234,7 @@ def _smooth_sat(x, a, b):
 
 
 def _extract(u0x, u0y, u0z):
-    """extract_attitude (17), vectorised: (q_c components, singular). Floating-point errors are expected to be
-    ignored by the caller (as Batch.tick's)."""
+    """extract_attitude (17), vectorised: (q_c components, singular)."""
     n = np.sqrt(u0x * u0x + u0y * u0y + u0z * u0z)
     c = (1.0 + u0z / n) * 0.5
     q0 = np.sqrt(c)
@@ -949,9 +950,7 @@ class Batch(_Rows):
 
     def tick(self, record=None):
         """One plant tick for every row on the schedule (:mod:`vtolft_ros.core.loop_schedule`): events, due loops,
-        plant step. Returns True on a position tick. Floating-point errors are expected to be ignored by the caller
-        (``with np.errstate(all="ignore")`` around the loop, as :meth:`run`): a diverging row is flagged, not
-        reported."""
+        plant step. Returns True on a position tick."""
         k0 = int(self.k[0])
         if self._ev_wait > 0:          # no row's next event can be due yet (a conservative count of ticks)
             self._ev_wait -= 1
@@ -1018,8 +1017,7 @@ class Batch(_Rows):
 
         ``f_cmd`` (4, N) commanded rotor thrusts (N), ``fault`` (4, N) loss of effectiveness, ``wind`` (3, N) m/s.
         Returns the actual rotor thrusts (4, N) (their sum, the total thrust, is kept in ``_T``). The common case
-        (no row on the ground, every state finite) takes the short path: the same values with fewer numpy calls.
-        Floating-point errors are expected to be ignored by the caller (``np.errstate``, as :meth:`run`)."""
+        (no row on the ground, every state finite) takes the short path: the same values with fewer numpy calls."""
         sat = np.minimum(np.maximum(f_cmd, 0.0), self.fm)       # _clip
         if self.tau_m > 0:
             mot = self.motor + self.motor_beta * (sat - self.motor)
@@ -1078,8 +1076,7 @@ class Batch(_Rows):
         """Plant._rk4 over rows: the same four stages, each row with the same operations in the same order (bit
         for bit). ``x`` (13, N) state, ``T`` (N,) total thrust (N), ``tau`` (3, N) (or three (N,)) body torques
         (N m), ``wind`` (3, N) air velocity (m/s, world frame). A stage is a few calls on same-shape blocks (the
-        layout above; why: docs/performance.md, "Cheaper ticks"). Floating-point errors are expected to be
-        ignored by the caller (``np.errstate``)."""
+        layout above; why: docs/performance.md, "Cheaper ticks")."""
         m, g, dt = self.m, self.g, self.dt
         add, sub, mul = np.add, np.subtract, np.multiply
         bf = self._bf
