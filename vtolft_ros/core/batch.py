@@ -691,8 +691,7 @@ _TAU_B = np.array([1, 2, 1], dtype=np.intp)
 
 class _RK4Buffers:
     """Work arrays of Batch._rk4 for N rows and their views (reused from tick to tick: nothing in them outlives a
-    step), and the inertia constants as full (k, N) blocks (a same-shape operation costs a third of a broadcast
-    one)."""
+    step), and the inertia constants as full (k, N) blocks (as :meth:`_Rows._blocks`)."""
 
     def __init__(self, n, J):
         J0, J1, J2 = J
@@ -866,19 +865,26 @@ class Batch(_Rows):
         self.row_gains = True
         return self
 
-
     def _parts(self):
         return [self, self.traj] + self.pos.rows() + self.att.rows()
 
-    def take(self, idx) -> "Batch":
-        """A new batch with rows ``idx`` (copies: the snapshot of those rows' complete state)."""
-        if getattr(self, "row_gains", False):
-            raise ConfigError("batch.take: a batch with per-row gains (set_row_gains) cannot be taken")
-        idx = np.asarray(idx, dtype=np.int64)
+    def _copy(self) -> "Batch":
+        """A copy sharing the parameters and gains, with its own trajectory, controller and estimator objects
+        (take / concat set their rows)."""
         new = copy.copy(self)
         new.traj = copy.copy(self.traj)
-        new.pos = _clone_ctrl(self.pos)
-        new.att = _clone_ctrl(self.att)
+        new.pos, new.att = copy.copy(self.pos), copy.copy(self.att)
+        for c in (new.pos, new.att):
+            if getattr(c, "est", None) is not None:
+                c.est = copy.copy(c.est)
+        return new
+
+    def take(self, idx) -> "Batch":
+        """A new batch with rows ``idx`` (copies: the snapshot of those rows' complete state)."""
+        if self.row_gains:
+            raise ConfigError("batch.take: a batch with per-row gains (set_row_gains) cannot be taken")
+        idx = np.asarray(idx, dtype=np.int64)
+        new = self._copy()
         for old, nw in zip(self._parts(), new._parts()):
             old._take_into(nw, idx)
         return new
@@ -887,12 +893,9 @@ class Batch(_Rows):
     def concat(batches) -> "Batch":
         """Rows of several batches (same controller and parameters, tick phases aligned) in one batch."""
         b0 = batches[0]
-        if any(getattr(b, "row_gains", False) for b in batches):
+        if any(b.row_gains for b in batches):
             raise ConfigError("batch.concat: a batch with per-row gains (set_row_gains) cannot be concatenated")
-        new = copy.copy(b0)
-        new.traj = copy.copy(b0.traj)
-        new.pos = _clone_ctrl(b0.pos)
-        new.att = _clone_ctrl(b0.att)
+        new = b0._copy()
         # turbulence tables: stack and re-index
         T = max(b.turb.shape[1] for b in batches)
         tabs = [np.pad(b.turb, ((0, 0), (0, T - b.turb.shape[1]), (0, 0))) for b in batches]
@@ -1163,16 +1166,6 @@ class Batch(_Rows):
                     if _any(newly):
                         self.end_k = np.where(newly, self.k, self.end_k)
         return self
-
-
-def _clone_ctrl(c):
-    """A copy of a batched controller sharing its gains (its row state is set by take/concat), with its own
-    estimator object."""
-    new = copy.copy(c)
-    est = getattr(c, "est", None)
-    if est is not None:
-        new.est = copy.copy(est)
-    return new
 
 
 def _concat_rows(olds, new):

@@ -15,9 +15,6 @@ the position controller uses at that tick:
 
 A violation ends the run AT that tick (crash time = the tick's time; the tick's samples and every
 later one are not part of the run), so a crash is reported within one position period of the event.
-
-The check is written once over numpy arrays: a scalar loop passes one vehicle, the batch N vehicles
-(arrays with the vehicles on the last axis).
 """
 
 from __future__ import annotations
