@@ -456,6 +456,7 @@ def _rows(x, k):
 class _PidPos(_Rows):
     """PidPositionController (pid.py) over rows."""
     _fields = ("vint", "vprev", "vdot", "vinit")
+    est = None      # (no estimator)
 
     def __init__(self, params: Params, n):
         self.dt = 1.0 / params.position.rate_hz
@@ -544,6 +545,7 @@ class _PidPos(_Rows):
 class _PidAtt(_Rows):
     """PidAttitudeController (pid.py) over rows."""
     _fields = ("rint", "wprev", "wdot", "winit")
+    est = None
 
     def __init__(self, params: Params, n):
         self.dt = 1.0 / params.attitude.rate_hz
@@ -875,7 +877,7 @@ class Batch(_Rows):
         new.traj = copy.copy(self.traj)
         new.pos, new.att = copy.copy(self.pos), copy.copy(self.att)
         for c in (new.pos, new.att):
-            if getattr(c, "est", None) is not None:
+            if c.est is not None:
                 c.est = copy.copy(c.est)
         return new
 

@@ -97,6 +97,7 @@ def lpf_coeff(cutoff_hz: float, dt: float) -> float:
 
 class _PidLoop:
     """What both PID loops share: the period and the low-passed derivative of the measured input."""
+    d_cutoff_hz: float      # Hz, the derivative's low-pass cutoff
 
     def set_dt(self, dt: float):
         """The next step's period (s; realtime: the measured one): integrator, derivative and its low-pass."""
