@@ -7,11 +7,9 @@ data) and read their inputs with the parsers, the in-process run's bag (:mod:`vt
 is written with the same encoders, so a ``vtolft sim --out`` bag holds byte for byte what the ROS
 loop publishes, and the bag analysis reads the fields it needs with the parsers.
 
-Why: building a message object and having rclpy convert and serialize it costs 15-40 us per message
-(Odometry, with its two 36-element covariances, is the heaviest) and rclpy's buffers are up to 12
-bytes too long with uninitialised padding; a pack of precomputed pieces costs 1-3 us and is exact.
-The generic schema decoder (``mcap_ros2``) builds a Python object per message (~0.1 ms for an
-Odometry), which would dominate the analysis of long bags.
+Why: a pack of precomputed pieces costs 1-3 us and is exact, where an rclpy message object costs
+10-40 us (and rclpy's buffers end in uninitialised padding), and the schema decoder (``mcap_ros2``)
+~0.1 ms per Odometry (docs/performance.md).
 
 Layout: XCDR1 little-endian (encapsulation ``00 01 00 00``), every field aligned to its size
 relative to the byte after the encapsulation header, padding zero; strings are a uint32 length
@@ -44,6 +42,8 @@ ROTORS = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
 ENCAPSULATION = b"\x00\x01\x00\x00"
 #: a header stamp (int32 sec, uint32 nanosec); in a stamped message it starts at byte 4
 STAMP = struct.Struct("<iI")
+_HEAD = struct.Struct("<4siI")     # encapsulation, stamp: the first 12 bytes of every message here
+_NS = 1_000_000_000
 _U32 = struct.Struct("<I")
 _HDR = struct.Struct("<iII")       # stamp sec, nanosec, frame_id length
 _D3 = struct.Struct("<3d")
@@ -72,10 +72,6 @@ class EmptyReference(CdrError):
 def to_ns(t: float) -> int:
     """Sim time t (s) -> integer nanoseconds (rounded)."""
     return int(round(t * 1e9))
-
-
-def _split(t_ns: int) -> tuple[int, int]:
-    return t_ns // 1_000_000_000, t_ns % 1_000_000_000
 
 
 # ================================================================================================
@@ -117,7 +113,7 @@ class _Layout:
 # -- rosgraph_msgs/Clock --------------------------------------------------------------------------
 
 def clock(t_ns: int) -> bytes:
-    return ENCAPSULATION + STAMP.pack(*_split(t_ns))
+    return _HEAD.pack(ENCAPSULATION, t_ns // _NS, t_ns % _NS)
 
 
 # -- geometry_msgs/Vector3Stamped and QuaternionStamped -----------------------------------------
@@ -134,13 +130,13 @@ def _header_tail(frame: str) -> bytes:
 
 
 def vector3_stamped(t_ns: int, v: Sequence[float], frame: str) -> bytes:
-    return (ENCAPSULATION + STAMP.pack(*_split(t_ns)) + _header_tail(frame)
+    return (_HEAD.pack(ENCAPSULATION, t_ns // _NS, t_ns % _NS) + _header_tail(frame)
             + _D3.pack(float(v[0]), float(v[1]), float(v[2])))
 
 
 def quaternion_stamped(t_ns: int, q: Sequence[float], frame: str = WORLD) -> bytes:
     """``q`` = (w, x, y, z); the message's field order is x, y, z, w."""
-    return (ENCAPSULATION + STAMP.pack(*_split(t_ns)) + _header_tail(frame)
+    return (_HEAD.pack(ENCAPSULATION, t_ns // _NS, t_ns % _NS) + _header_tail(frame)
             + _D4.pack(float(q[1]), float(q[2]), float(q[3]), float(q[0])))
 
 
@@ -155,7 +151,7 @@ def odometry(t_ns: int, x: Sequence[float]) -> bytes:
     q = (x[6], x[7], x[8], x[9])
     vb = rotate_inv(q, (x[3], x[4], x[5]))
     return b"".join((
-        ENCAPSULATION, STAMP.pack(*_split(t_ns)), _ODOM_MID,
+        _HEAD.pack(ENCAPSULATION, t_ns // _NS, t_ns % _NS), _ODOM_MID,
         _D7.pack(float(x[0]), float(x[1]), float(x[2]), float(q[1]), float(q[2]), float(q[3]), float(q[0])),
         _ZERO_COV,
         _D6.pack(float(vb[0]), float(vb[1]), float(vb[2]), float(x[10]), float(x[11]), float(x[12])),
@@ -195,7 +191,7 @@ def joint_state(t_ns: int, frame: str = BODY, effort: Sequence[float] | None = N
     pieces = _JS.get(key)
     if pieces is None:
         pieces = _JS[key] = _joint_state_pieces(frame, (key[1], False, key[2]))
-    out = [ENCAPSULATION, STAMP.pack(*_split(t_ns))]
+    out = [_HEAD.pack(ENCAPSULATION, t_ns // _NS, t_ns % _NS)]
     for piece, values in zip(pieces, arrays):
         out += (piece, _D4.pack(float(values[0]), float(values[1]), float(values[2]), float(values[3])))
     out.append(pieces[-1])
@@ -232,7 +228,7 @@ def reference(t_ns: int, ref: Sequence[Sequence[float]]) -> bytes:
     a, b, c, d = _REF
     p, v, acc = ref[0], ref[1], ref[2]
     return b"".join((
-        ENCAPSULATION, STAMP.pack(*_split(t_ns)), a,
+        _HEAD.pack(ENCAPSULATION, t_ns // _NS, t_ns % _NS), a,
         _D7.pack(float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, 0.0, 1.0), b,
         _D3.pack(float(v[0]), float(v[1]), float(v[2])), _ZERO3, c,
         _D3.pack(float(acc[0]), float(acc[1]), float(acc[2])), _ZERO3, d))
@@ -248,16 +244,11 @@ def diagnostics(t_ns: int, name: str, level: int, message: str, values: Mapping[
     lay.string(name).string(message).string(hardware_id).u32(len(values))
     for k, v in values.items():
         lay.string(str(k)).string(str(v))
-    return ENCAPSULATION + STAMP.pack(*_split(t_ns)) + lay.take()
+    return _HEAD.pack(ENCAPSULATION, t_ns // _NS, t_ns % _NS) + lay.take()
 
 
 # ================================================================================================
 # parsers
-
-
-def _check(data) -> None:
-    if len(data) < 16 or data[0] != 0 or data[1] != 1:
-        raise CdrError("not little-endian plain CDR")
 
 
 def _a(pos: int, n: int) -> int:
@@ -308,7 +299,8 @@ def _doubles(data, pos: int) -> tuple[tuple[float, ...], int]:
 
 def _wrap(fn):
     def parse(data):
-        _check(data)
+        if len(data) < 16 or data[0] != 0 or data[1] != 1:
+            raise CdrError("not little-endian plain CDR")
         try:
             return fn(data)
         except struct.error as e:
