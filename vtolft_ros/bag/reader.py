@@ -25,6 +25,7 @@ import io
 import os
 import struct
 from dataclasses import dataclass
+from itertools import accumulate
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
@@ -191,16 +192,12 @@ class McapScan:
             op, body = rec
             try:
                 if op == Opcode.CHUNK:
-                    records = _chunk_records(body)
-                    times, chans = [], set()
-                    for r in records:
-                        self._register(r)
-                        if isinstance(r, Message):
-                            times.append(r.log_time)
-                            chans.add(r.channel_id)
-                            self._count(r)
-                    if times:
-                        self.units.append(_Unit(pos, Opcode.CHUNK, min(times), frozenset(chans)))
+                    msgs = self._chunk_messages(body)
+                    for m in msgs:
+                        self._count(m)
+                    if msgs:
+                        self.units.append(_Unit(pos, Opcode.CHUNK, min(m.log_time for m in msgs),
+                                                frozenset(m.channel_id for m in msgs)))
                 elif op == Opcode.MESSAGE:
                     m = Message.read(ReadDataStream(io.BytesIO(body)), len(body))
                     self._count(m)
@@ -225,6 +222,16 @@ class McapScan:
             self.channels.setdefault(r.id, r)
             self.channel_counts.setdefault(r.id, 0)
 
+    def _chunk_messages(self, body: bytes) -> list[Message]:
+        """The messages of a chunk record's ``body``; its schemas and channels are registered."""
+        out = []
+        for r in _chunk_records(body):
+            if isinstance(r, Message):
+                out.append(r)
+            else:
+                self._register(r)
+        return out
+
     def _count(self, m: Message) -> None:
         self.channel_counts[m.channel_id] = self.channel_counts.get(m.channel_id, 0) + 1
         self.start_ns = m.log_time if self.start_ns is None else min(self.start_ns, m.log_time)
@@ -239,11 +246,7 @@ class McapScan:
         units = [u for u in self.units if wanted is None or u.channels is None or u.channels & wanted]
         if not units:
             return
-        suffix_min = [0] * len(units)
-        running = None
-        for i in range(len(units) - 1, -1, -1):
-            running = units[i].min_time if running is None else min(running, units[i].min_time)
-            suffix_min[i] = running
+        suffix_min = list(accumulate((u.min_time for u in reversed(units)), min))[::-1]
         heap: list[tuple[int, int, int, Message]] = []
         serial = 0
         try:
@@ -274,13 +277,7 @@ class McapScan:
         try:
             if unit.kind == Opcode.MESSAGE:
                 return [Message.read(ReadDataStream(io.BytesIO(rec[1])), len(rec[1]))]
-            out = []
-            for r in _chunk_records(rec[1]):
-                if isinstance(r, Message):
-                    out.append(r)
-                else:
-                    self._register(r)
-            return out
+            return self._chunk_messages(rec[1])
         except BagError:
             raise
         except Exception as e:
@@ -426,7 +423,9 @@ class BagReader:
             if not ids:
                 continue
             decoders: dict[int, Callable[[bytes], Any]] = {}
-            factory = None if raw else _decoder_factory()
+            if not raw:
+                from mcap_ros2.decoder import DecoderFactory
+                factory = DecoderFactory()
             for channel, m in scan.iter_raw(ids):
                 if raw:
                     yield channel.topic, m.log_time, m.publish_time, m.data
@@ -479,15 +478,6 @@ class BagReader:
             out[t] = (tt, vv)
         return out
 
-    def close(self) -> None:  # files are opened per iteration; nothing held open
-        pass
-
-    def __enter__(self) -> "BagReader":
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
     def __repr__(self) -> str:
         return (f"BagReader({str(self.path)!r}, topics={len(self.topics)}, messages={self.message_count}, "
                 f"truncated={self.truncated})")
@@ -518,11 +508,6 @@ class BagReader:
                            f"{channel.message_encoding!r} with schema encoding {schema.encoding!r}; only cdr + "
                            "ros2msg can be decoded here (read it with raw=True)")
         return dec
-
-
-def _decoder_factory() -> Any:
-    from mcap_ros2.decoder import DecoderFactory
-    return DecoderFactory()
 
 
 def open_bag(path: str | os.PathLike) -> BagReader:
