@@ -59,21 +59,18 @@ with suppress(OSError):
 
 def heap_figures() -> dict:
     """glibc's allocator, all arenas (kB): in use, free but kept, mmapped; {} without mallinfo2 (glibc < 2.33)."""
-    fn = getattr(_LIBC, "mallinfo2", None) if _LIBC is not None else None
+    fn = getattr(_LIBC, "mallinfo2", None)
     if fn is None:
         return {}
     fn.restype = _Mallinfo2
     m = fn()
-    return {"heap_in_use_kb": (m.uordblks) // 1024, "heap_free_kb": m.fordblks // 1024,
+    return {"heap_in_use_kb": m.uordblks // 1024, "heap_free_kb": m.fordblks // 1024,
             "heap_mmap_kb": m.hblkhd // 1024, "heap_arena_kb": m.arena // 1024}
 
 
 def malloc_trim() -> bool:
-    fn = getattr(_LIBC, "malloc_trim", None) if _LIBC is not None else None
-    if fn is None:
-        return False
-    fn.argtypes = [ctypes.c_size_t]
-    return bool(fn(0))
+    fn = getattr(_LIBC, "malloc_trim", None)
+    return fn is not None and bool(fn(ctypes.c_size_t(0)))
 
 
 #: glibc ``mallopt`` parameter number of M_MMAP_THRESHOLD (malloc.h)
@@ -83,19 +80,12 @@ _M_MMAP_THRESHOLD = -3
 def fixed_mmap_threshold(nbytes: int = 128 * 1024) -> bool:
     """Serve every ``malloc`` of ``nbytes`` or more by a mapping of its own, unmapped on ``free`` (glibc).
 
-    glibc's threshold (128 kB at start) is dynamic: each freed mapped block raises it to that block's
-    size (up to 32 MB), so after the first one, blocks of that size come from the heap, and the heap
-    keeps the largest set of them ever live. The recorder's MCAP chunk (the messages of one
-    ``flush_interval``, 0.1-1 MB, copied a few times while it is written) varies in size with the
-    traffic: its RSS rose in steps of ~0.4 MB, each a new largest chunk (in-process, 300 chunks of
-    jittered size: +2.7 MB, +16 kB with the threshold fixed; test_bag.py). Setting it explicitly
-    turns the adjustment off. Returns False where there is no glibc ``mallopt``.
+    Setting the threshold turns off glibc's dynamic one, which rises to the largest block freed, after
+    which the heap keeps the largest set of such blocks ever live (the recorder's MCAP chunks: RSS steps
+    of ~0.4 MB; docs/performance.md). Returns False where there is no glibc ``mallopt``.
     """
-    fn = getattr(_LIBC, "mallopt", None) if _LIBC is not None else None
-    if fn is None:
-        return False
-    fn.argtypes = [ctypes.c_int, ctypes.c_int]
-    return bool(fn(_M_MMAP_THRESHOLD, int(nbytes)))
+    fn = getattr(_LIBC, "mallopt", None)
+    return fn is not None and bool(fn(ctypes.c_int(_M_MMAP_THRESHOLD), ctypes.c_int(int(nbytes))))
 
 
 def rss_figures(pid="self") -> dict:

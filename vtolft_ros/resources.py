@@ -15,17 +15,12 @@ PACKAGE_NAME = "vtolft_ros"
 _PACKAGE_DIR = Path(__file__).resolve().parent
 
 
-def _source_config_dir():
-    """``<checkout>/config`` when this module runs from a source tree (checkout, editable install,
-    colcon --symlink-install), recognised by the package.xml next to the package directory."""
-    root = _PACKAGE_DIR.parent
-    return root / "config" if (root / "package.xml").is_file() and (root / "config").is_dir() else None
-
-
 def _candidate_config_dirs():
-    source = _source_config_dir()
-    if source is not None:
-        yield source
+    # <checkout>/config when this module runs from a source tree (checkout, editable install, colcon
+    # --symlink-install), recognised by the package.xml next to the package directory
+    root = _PACKAGE_DIR.parent
+    if (root / "package.xml").is_file():
+        yield root / "config"
     # ament index: ROS installs and colcon workspaces (needs AMENT_PREFIX_PATH).
     with suppress(Exception):  # not installed, not on AMENT_PREFIX_PATH, or a broken index entry
         from ament_index_python.packages import get_package_share_directory
