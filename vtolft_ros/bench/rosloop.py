@@ -13,7 +13,7 @@ import os
 import signal
 import sys
 import time
-from contextlib import ExitStack, contextmanager, suppress
+from contextlib import ExitStack, closing, contextmanager, suppress
 from pathlib import Path
 
 import numpy as np
@@ -64,39 +64,45 @@ def _bag_counts(bag) -> dict:
 
 def _wait_subscribed(domain: int, node_name: str, topics: list, proc: Proc, timeout: float) -> bool:
     """Wait (through the ROS graph) until ``node_name`` subscribes to every topic; False if ``proc`` died."""
-    ls = Listener(domain, name="bench_listener")
-    try:
+    with closing(Listener(domain, name="bench_listener")) as ls:
         end = time.monotonic() + timeout
         while time.monotonic() < end and proc.alive():
             if all(any(i.node_name == node_name for i in ls.node.get_subscriptions_info_by_topic(t)) for t in topics):
                 return True
             ls.spin(0.05)
         return False
-    finally:
-        ls.close()
 
 
-def _wait_recorder(domain: int, rec: Proc, namespace: str = "/"):
-    """Wait for the recorder's latched ``ready`` status (every subscription exists)."""
-    ls = Listener(domain, namespace, name="bench_listener")
-    try:
+def _recorder(domain: int, start, params: Path, namespace: str = "/", stop_timeout: float = 15.0) -> Proc:
+    """The recorder executable with the params file ``params``, started by ``start`` (see :func:`_domain`),
+    once it reports ``ready`` (every subscription exists)."""
+    remap = ["-r", f"__ns:={namespace}"] if namespace != "/" else []
+    rec = start("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(params), *remap],
+                stop_timeout, recorder_env)
+    with closing(Listener(domain, namespace, name="bench_listener")) as ls:
         if not ls.wait_state(RECORDER_STATUS, READY, rec, 30.0):
             raise RunError(f"recorder did not report ready: {rec.tail()}")
-    finally:
-        ls.close()
+    return rec
 
 
 @contextmanager
 def _domain(work: Path):
-    """A ROS domain reserved for one measurement: yields ``(domain id, environment, logs directory, stops)``.
-    Leaving stops every process registered as ``stops.callback(proc.stop, signal.SIGINT, timeout)``, the
-    last started first, then releases the domain."""
+    """A ROS domain reserved for one measurement: yields ``(domain id, environment, start)``, where
+    ``start(name, cmd, stop_timeout=5.0, env_of=None)`` runs a process in it (log ``work/logs/<name>.log``;
+    ``env_of`` maps the domain's environment to the process's, e.g. ``recorder_env``). Leaving
+    stops them (SIGINT, waiting ``stop_timeout`` s), the last started first, then releases the domain."""
     lease = DomainLease()
     logs = work / "logs"
     logs.mkdir(parents=True, exist_ok=True)
+    env = run_env(lease.id)
     with ExitStack() as stops:
         stops.callback(lease.release)
-        yield lease.id, run_env(lease.id), logs, stops
+
+        def start(name: str, cmd: list, stop_timeout: float = 5.0, env_of=None) -> Proc:
+            p = Proc(name, cmd, logs / f"{name}.log", env_of(env) if env_of else env)
+            stops.callback(p.stop, signal.SIGINT, stop_timeout)
+            return p
+        yield lease.id, env, start
 
 
 def _wait_exit(proc: Proc, timeout: float):
@@ -106,14 +112,12 @@ def _wait_exit(proc: Proc, timeout: float):
     return not proc.alive()
 
 
-def _observer(name: str, topics: list, result: Path, env: dict, logdir: Path, stops: ExitStack) -> Proc:
-    """The observer process (stopped on leaving ``stops``, see :func:`_domain`), once it subscribes to ``topics``."""
+def _observer(name: str, topics: list, result: Path, domain: int, start) -> Proc:
+    """The observer process (started by ``start``, see :func:`_domain`), once it subscribes to ``topics``."""
     cmd = _py("vtolft_ros.bench.pingloop") + ["observe", "--ns", NS, "--result", str(result), "--timeout", "600"] + \
         [x for t in topics for x in ("--topic", t)]
-    p = Proc(name, cmd, logdir / f"{name}.log", env)
-    stops.callback(p.stop, signal.SIGINT, 10.0)
-    if not _wait_subscribed(int(env["ROS_DOMAIN_ID"]), "bench_observer", [t.partition(":")[0] for t in topics], p,
-                            30.0):
+    p = start(name, cmd, 10.0)
+    if not _wait_subscribed(domain, "bench_observer", [t.partition(":")[0] for t in topics], p, 30.0):
         raise RunError(f"bench observer did not start: {p.tail()}")
     return p
 
@@ -139,8 +143,8 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
     from ..core.scenario import load_scenario
     sc = load_scenario(scenario)
     obs_file = work / "lockstep_clock.json"
-    with _domain(work) as (domain, env, logs, stops):
-        _observer("clock_observer", ["/clock:rosgraph_msgs/msg/Clock"], obs_file, env, logs, stops)
+    with _domain(work) as (domain, _env, start):
+        _observer("clock_observer", ["/clock:rosgraph_msgs/msg/Clock"], obs_file, domain, start)
         t0 = time.perf_counter()
         summary = Run(sc, controller, "lockstep", work / "run", duration=duration, progress=False,
                       domain_id=domain, composed=composed, record=record,
@@ -167,22 +171,16 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
 def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: bool = False) -> dict:
     """The bare three-process ping loop; ``recorder``: with the recorder executable recording every
     loop topic beside it (as ``vtolft run`` starts it: sim time, keep-all), the bare recorder baseline."""
-    with _domain(work) as (domain, env, logs, stops):
-        rec = None
-        if recorder:
-            rfile = write_recorder_params(work / "recorder.yaml", work / "bag", NS)
-            rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(rfile), "-r",
-                                                              f"__ns:={NS}"], logs / "recorder.log", recorder_env(env))
-            stops.callback(rec.stop, signal.SIGINT, 15.0)
-            _wait_recorder(domain, rec, NS)
+    with _domain(work) as (domain, _env, start):
+        rec = _recorder(domain, start, write_recorder_params(work / "recorder.yaml", work / "bag", NS), NS) \
+            if recorder else None
         result = work / f"ping_{pattern}.json"
         for role in ("pos", "att", "plant"):
             cmd = _py("vtolft_ros.bench.pingloop") + [role, "--ns", NS, "--duration", str(duration),
                                                       "--pattern", pattern, "--timeout", str(60 + 10 * duration)]
             if role == "plant":
                 cmd += ["--result", str(result)] + (["--subscribers", "3"] if recorder else [])
-            p = Proc(f"ping_{role}", cmd, logs / f"ping_{pattern}_{role}.log", env)
-            stops.callback(p.stop, signal.SIGINT, 5.0)
+            p = start(f"ping_{pattern}_{role}", cmd)
         if not _wait_exit(p, 90.0 + 10.0 * duration):
             raise RunError(f"bare ping loop ({pattern}) did not finish: {p.tail()}")
         res = _result(result)
@@ -299,17 +297,12 @@ def _period_stats(arrivals, nominal_s: float) -> dict:
             "missed": int((p > 1.5 * nom).sum())}
 
 
-def _timer_procs(work: Path, duration: float, rates, env: dict, logs: Path, stops) -> dict:
+def _timer_procs(work: Path, duration: float, rates, start) -> list:
     """Bare steady timers on the nodes' executor, one process per rate (as the two controllers), for
-    ``duration`` s or until stopped (leaving ``stops``: they write their marks then too)."""
-    procs = {}
-    for r in rates:
-        cmd = _py("vtolft_ros.bench.pingloop") + ["timers", "--duration", str(duration), "--rate", str(r),
-                                                  "--result", str(work / f"timers_{r:g}.json"),
-                                                  "--timeout", str(duration + 60.0)]
-        procs[r] = Proc(f"timers_{r:g}", cmd, logs / f"timers_{r:g}.log", env)
-        stops.callback(procs[r].stop, signal.SIGINT, 5.0)
-    return procs
+    ``duration`` s or until stopped (they write their marks then too); ``start``: see :func:`_domain`."""
+    return [start(f"timers_{r:g}", _py("vtolft_ros.bench.pingloop") + [
+        "timers", "--duration", str(duration), "--rate", str(r), "--result", str(work / f"timers_{r:g}.json"),
+        "--timeout", str(duration + 60.0)]) for r in rates]
 
 
 def _timer_figures(work: Path, rates, window=None) -> dict:
@@ -327,8 +320,8 @@ def _timer_figures(work: Path, rates, window=None) -> dict:
 def bare_timers(work: Path, duration: float, rates) -> dict:
     """Periods of bare steady timers on the nodes' executor, one process per rate (as the two
     controllers), run together."""
-    with _domain(work) as (_domain_id, env, logs, stops):
-        for p in _timer_procs(work, duration, rates, env, logs, stops).values():
+    with _domain(work) as (_domain_id, _env, start):
+        for p in _timer_procs(work, duration, rates, start):
             if not _wait_exit(p, 60.0 + duration):
                 raise RunError(f"bare timers did not finish: {p.tail()}")
     return _timer_figures(work, rates)
@@ -347,13 +340,12 @@ def realtime_run(work: Path, duration: float, env_extra: dict | None = None, tim
     sc = load_scenario(REALTIME_SCENARIO)
     obs_file = work / "realtime_arrivals.json"
     rates = (sc.params.position.rate_hz, sc.params.attitude.rate_hz)
-    with _domain(work) as (domain, env, logs, stops), environ_restored(env_extra or {}):
+    with _domain(work) as (domain, _env, start), environ_restored(env_extra or {}), ExitStack() as stack:
         _observer("rt_observer", [f"{NS}/attitude_setpoint:geometry_msgs/msg/QuaternionStamped",
                                   f"{NS}/rotor_thrust_cmd:sensor_msgs/msg/JointState",
-                                  f"{NS}/odometry:nav_msgs/msg/Odometry"], obs_file, env, logs, stops)
+                                  f"{NS}/odometry:nav_msgs/msg/Odometry"], obs_file, domain, start)
         if beside:
-            _sid, senv, slogs, sstops = stops.enter_context(_domain(work / "beside"))
-            _timer_procs(work / "beside", duration + 60.0, rates, senv, slogs, sstops)
+            _timer_procs(work / "beside", duration + 60.0, rates, stack.enter_context(_domain(work / "beside"))[2])
         os.environ.update(env_extra or {})
         summary = Run(sc, sc.controller, "realtime", work / "run", duration=duration, progress=False,
                       domain_id=domain).execute()
@@ -423,16 +415,11 @@ def bench_recorder(work: Path, quick: bool) -> dict:
     steps = [(r, int(r * secs)) for r in rates]
     tops = flood.topics("/bench", len(steps))
     bag = work / "recorder_bag"
-    with _domain(work) as (domain, env, logs, stops):
-        pfile = write_recorder_params(work / "recorder.yaml", bag, topics=tops, use_sim_time=False)
-        rec = Proc("recorder", node_command("recorder") + ["--ros-args", "--params-file", str(pfile)],
-                   logs / "recorder.log", recorder_env(env))
-        stops.callback(rec.stop, signal.SIGINT, 30.0)
-        _wait_recorder(domain, rec)
+    with _domain(work) as (domain, _env, start):
+        rec = _recorder(domain, start, write_recorder_params(work / "recorder.yaml", bag, topics=tops,
+                                                             use_sim_time=False), stop_timeout=30.0)
         cmd = _py("vtolft_ros.bench.flood") + ["--prefix", "/bench", "--result", str(work / "flood.json")]
-        cmd += [x for r, c in steps for x in ("--step", f"{r}:{c}")]
-        fl = Proc("flood", cmd, logs / "flood.log", env)
-        stops.callback(fl.stop, signal.SIGINT, 5.0)
+        fl = start("flood", cmd + [x for r, c in steps for x in ("--step", f"{r}:{c}")])
         if not _wait_exit(fl, 60.0 + sum(c / r + 1.0 for r, c in steps)):
             raise RunError(f"flood publisher did not finish: {fl.tail()}")
         pub = _result(work / "flood.json")
@@ -510,12 +497,12 @@ def bench_profile(work: Path, quick: bool, top: int = 15) -> dict:
 # -------------------------------------------------------------------------------------------------
 # where a realtime loop's late ticks come from (not part of the default bench: --only rtcauses)
 
-def bench_rtcauses(work: Path, quick: bool, duration: float | None = None) -> dict:
+def bench_rtcauses(work: Path, quick: bool) -> dict:
     """A realtime hover with both controllers traced: every late tick (> 1 ms) given its cause."""
     from ..core.scenario import load_scenario
     from .rttrace import attribute
     sc = load_scenario(REALTIME_SCENARIO)
-    dur = duration or (10.0 if quick else 30.0)
+    dur = 10.0 if quick else 30.0
     tdir = work / "trace"
     tdir.mkdir(parents=True, exist_ok=True)
     summary = _WrappedRun(sc, sc.controller, "realtime", work / "run", duration=dur, wrap={
