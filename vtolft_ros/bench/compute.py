@@ -3,8 +3,12 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -24,18 +28,20 @@ def _stats_us(ns):
 
 
 def _inputs(sc, controller, duration):
-    """Realistic controller inputs: the states and references of a short closed-loop run."""
+    """Realistic step inputs from a short closed-loop run: position (states, references), attitude (the state
+    at each attitude tick, the setpoint of the latest position tick <= t), fault estimator (commands, estimates)."""
     from ..core.simulation import simulate
     res = simulate(sc, controller=controller, duration=duration)
     P, A = res.pos, res.att
-    tup = lambda row: tuple(float(v) for v in row)
+    tup = lambda row: tuple(float(v) for v in row)  # noqa: E731
     pos = [(tup(P["p"][i]), tup(P["v"][i]), tup(P["p0"][i]), tup(P["p0d"][i]), tup(P["p0dd"][i]))
            for i in range(len(P["t"]))]
-    # attitude inputs: the state at each attitude tick and the setpoint of the latest position tick <= t
     j = np.searchsorted(P["t"], A["t"] + 1e-9, side="right") - 1
     att = [(tup(A["q"][i]), tup(A["w"][i]), tup(P["q_c_raw"][j[i]]), float(P["thrust"][j[i]]))
            for i in range(len(A["t"]))]
-    return pos, att, res
+    diag = [(float(A["t"][i]), tup(A["rotor_cmd"][i]), tup(A["tau_hat"][i]), tup(P["u_hat"][j[i]]), tup(A["q"][i]))
+            for i in range(len(A["t"]))]
+    return pos, att, diag, res.step_time_us
 
 
 def _time_steps(step, inputs, into: list) -> None:
@@ -57,33 +63,22 @@ def bench_controllers(quick: bool) -> dict:
     _time_steps(lambda *a: None, [(1, 2, 3, 4, 5)] * 5000, over)
     out = {"scenario": SCENARIO, "replay_duration_s": duration, "passes": passes, "paper_mt_us": PAPER_MT_US,
            "timer_overhead_median_us": float(np.median(over)) * 1e-3, "controllers": {}, "notes": []}
+    from ..core.fault_estimator import make_fault_estimator
     for name in CONTROLLERS:
-        pos_in, att_in, res = _inputs(sc, name, duration)
-        tp, ta = [], []
+        pos_in, att_in, diag_in, in_loop_us = _inputs(sc, name, duration)
+        tp, ta, td = [], [], []
         for _ in range(passes):
             _time_steps(make_position_controller(name, sc.params).step, pos_in, tp)
             _time_steps(make_attitude_controller(name, sc.params).step, att_in, ta)
         sp, sa = _stats_us(tp), _stats_us(ta)
         out["controllers"][name] = {"position": sp, "attitude": sa,
                                     "sum_median_us": sp["median_us"] + sa["median_us"],
-                                    "in_loop_mean_us": res.step_time_us}
-        if name == "proposed":
-            out["diagnosis"] = _bench_diagnosis(sc, res, passes)
+                                    "in_loop_mean_us": in_loop_us}
+        if name == "proposed":     # the fault estimator's step per attitude tick, on the run's commands
+            for _ in range(passes):
+                _time_steps(make_fault_estimator("proposed", sc.params).step, diag_in, td)
+            out["diagnosis"] = _stats_us(td)
     return out
-
-
-def _bench_diagnosis(sc, res, passes: int) -> dict:
-    """The fault estimator's step per attitude tick, replaying the run's commands and estimates."""
-    from ..core.fault_estimator import make_fault_estimator
-    P, A = res.pos, res.att
-    tup = lambda row: tuple(float(v) for v in row)  # noqa: E731
-    j = np.searchsorted(P["t"], A["t"] + 1e-9, side="right") - 1
-    ins = [(float(A["t"][i]), tup(A["rotor_cmd"][i]), tup(A["tau_hat"][i]), tup(P["u_hat"][j[i]]), tup(A["q"][i]))
-           for i in range(len(A["t"]))]
-    ts = []
-    for _ in range(passes):
-        _time_steps(make_fault_estimator("proposed", sc.params).step, ins, ts)
-    return _stats_us(ts)
 
 
 # -------------------------------------------------------------------------------------------------
@@ -199,20 +194,16 @@ SWEEP_GRID_FULL = {"controller": ["proposed", "pid"], "faults": "1,1+2,2,3,4", "
 def _measure_vtolft_sweep(quick: bool, work) -> dict:
     """``vtolft sweep`` as a user runs it (a subprocess of the real command, figures included): vehicle-s
     per wall s of the whole command and of the sweep proper (its own info), with the grid and run count."""
-    import json as _json
-    import subprocess
-    import sys as _sys
-    import tempfile
     grid = SWEEP_GRID_QUICK if quick else SWEEP_GRID_FULL
     out_dir = (Path(work) if work else Path(tempfile.mkdtemp(prefix="vtolft_bench_sweep_"))) / "sweep"
-    cmd = [_sys.executable, "-m", "vtolft_ros.cli", "sweep", "--out", str(out_dir), "--controller", *grid["controller"],
+    cmd = [sys.executable, "-m", "vtolft_ros.cli", "sweep", "--out", str(out_dir), "--controller", *grid["controller"],
            "--faults", grid["faults"], "--wind", grid["wind"], "--onset", grid["onset"], "--quiet"]
     t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if r.returncode != 0:
         return {"status": f"vtolft sweep failed (status {r.returncode}): {r.stderr.strip()[-300:]}"}
-    doc = _json.loads((out_dir / "sweep.json").read_text())
+    doc = json.loads((out_dir / "sweep.json").read_text())
     info, rows = doc["info"], doc["rows"]
     vs = info["vehicle_seconds"]
     return {"status": "measured", "command": "vtolft " + " ".join(cmd[3:]), "grid": grid, "jobs": len(rows),

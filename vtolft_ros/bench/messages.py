@@ -12,9 +12,9 @@ the lockstep loop's message rates.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
+
+from .compute import _time_steps
 
 # messages per simulated second in the lockstep loop (120 Hz position, 200 Hz attitude, 600 Hz plant,
 # /clock at 40 Hz) and how many subscribers read each (the recorder takes raw bytes and parses
@@ -72,12 +72,8 @@ def _reader(name, cls):
 
 
 def _median_us(fn, n):
-    pc = time.perf_counter_ns
     ts = []
-    for i in range(n):
-        c0 = pc()
-        fn(i)
-        ts.append(pc() - c0)
+    _time_steps(fn, [(i,) for i in range(n)], ts)
     return float(np.median(ts)) * 1e-3
 
 
