@@ -108,6 +108,12 @@ def _fn(name: str) -> str:
     return inner
 
 
+def _errors(d: dict) -> str:
+    """The period error figures of ``d``, p50 / p99 / max (ms)."""
+    return (f"{_f(d.get('error_p50_ms'), '{:.3f}')} / {_f(d.get('error_p99_ms'), '{:.3f}')} / "
+            f"{_f(d.get('error_max_ms'), '{:.2f}')}")
+
+
 def rows(res: dict) -> list:
     """Table rows: {part, figure, value, baseline, ratio, target, met}."""
     out = []
@@ -130,11 +136,10 @@ def rows(res: dict) -> list:
     if r:
         mt = r["paper_mt_us"]
         for name, c in r["controllers"].items():
-            p, a = c["position"], c["attitude"]
-            row("controller", f"{name} position med/p99 us", f"{p['median_us']:.1f} / {p['p99_us']:.1f}",
-                f"paper MT {mt:g}", p["median_us"] / mt)
-            row("controller", f"{name} attitude med/p99 us", f"{a['median_us']:.1f} / {a['p99_us']:.1f}",
-                f"paper MT {mt:g}", a["median_us"] / mt)
+            for loop in ("position", "attitude"):
+                p = c[loop]
+                row("controller", f"{name} {loop} med/p99 us", f"{p['median_us']:.1f} / {p['p99_us']:.1f}",
+                    f"paper MT {mt:g}", p["median_us"] / mt)
             s = c["sum_median_us"]
             row("controller", f"{name} pos+att median us", f"{s:.1f}", f"paper MT {mt:g}", s / mt,
                 f"< {TARGETS['controller_step_us']:g}", s < TARGETS["controller_step_us"])
@@ -226,14 +231,10 @@ def rows(res: dict) -> list:
             if c.get("error_p99_ms") is not None and c.get("error_max_ms") is not None:
                 ok = (c["error_p99_ms"] <= TARGETS["realtime_p99_err_ms"]
                       and c["error_max_ms"] <= TARGETS["realtime_max_err_ms"] and not c.get("missed"))
-            b = L.get("bare_timer") or {}
-            base = (f"bare timer {_f(b.get('error_p50_ms'), '{:.3f}')} / {_f(b.get('error_p99_ms'), '{:.3f}')} / "
-                    f"{_f(b.get('error_max_ms'), '{:.2f}')}, {b.get('missed', 'n/a')} missed") if b else ""
-            bb = L.get("bare_timer_beside") or {}
+            b, bb = L.get("bare_timer") or {}, L.get("bare_timer_beside") or {}
+            base = f"bare timer {_errors(b)}, {b.get('missed', 'n/a')} missed" if b else ""
             if bb.get("error_p99_ms") is not None:
-                base += (f"; beside the run {_f(bb.get('error_p50_ms'), '{:.3f}')} / "
-                         f"{_f(bb.get('error_p99_ms'), '{:.3f}')} / {_f(bb.get('error_max_ms'), '{:.2f}')}, "
-                         f"{bb.get('missed', 'n/a')} missed")
+                base += f"; beside the run {_errors(bb)}, {bb.get('missed', 'n/a')} missed"
             gc_txt = ""
             if c.get("gc_auto_pauses") is not None:
                 gc_txt = (f"; gc: {_f(c.get('gc_slack_collections'), '{:.0f}')} in the slack (max "
@@ -242,17 +243,15 @@ def rows(res: dict) -> list:
             if c.get("sched_fifo"):
                 gc_txt += f"; SCHED_FIFO {c['sched_fifo']}"
             row("realtime", f"{tag} {key} period err p50/p99/max ms, missed",
-                f"{_f(c.get('error_p50_ms'), '{:.3f}')} / {_f(c.get('error_p99_ms'), '{:.3f}')} / "
-                f"{_f(c.get('error_max_ms'), '{:.2f}')}, {_f(c.get('missed'), '{:.0f}')} of "
-                f"{_f(c.get('periods'), '{:.0f}')}", (base + gc_txt).lstrip("; "),
+                f"{_errors(c)}, {_f(c.get('missed'), '{:.0f}')} of {_f(c.get('periods'), '{:.0f}')}",
+                (base + gc_txt).lstrip("; "),
                 (c["error_p99_ms"] / b["error_p99_ms"]) if c.get("error_p99_ms") is not None
                 and b.get("error_p99_ms") else None,
                 f"p99 <= {TARGETS['realtime_p99_err_ms']:g}, max <= {TARGETS['realtime_max_err_ms']:g}, "
                 "0 missed", ok)
             sok = None if s.get("error_p99_ms") is None else s["error_p99_ms"] <= TARGETS["realtime_subscriber_p99_ms"]
             row("realtime", f"{tag} {key} at subscriber p50/p99/max, missed",
-                f"{_f(s.get('error_p50_ms'), '{:.3f}')} / {_f(s.get('error_p99_ms'), '{:.3f}')} / "
-                f"{_f(s.get('error_max_ms'), '{:.2f}')}, {s.get('missed', 'n/a')} of {s.get('periods', 0)}",
+                f"{_errors(s)}, {s.get('missed', 'n/a')} of {s.get('periods', 0)}",
                 f"nominal {L['nominal_ms']:.3f} ms; incl. DDS delivery", None,
                 f"p99 <= {TARGETS['realtime_subscriber_p99_ms']:g}", sok)
     r = part("recorder", "lossless rate")
