@@ -1,41 +1,28 @@
 # SPDX-License-Identifier: Apache-2.0
 """The bare three-process lockstep loop: the real loop's message pattern with no physics and no control.
 
-Run as ``python -m vtolft_ros.bench.pingloop ROLE [options]`` (the bench starts three of them in
-one ROS domain):
+``python -m vtolft_ros.bench.pingloop ROLE [options]`` (the bench starts three of them in one domain):
 
-``plant``
-    Ticks at the plant rate (600 Hz sim). On every position (120 Hz) or attitude (200 Hz) tick it
-    publishes a stamped ``nav_msgs/Odometry`` on ``odometry`` (and ``/clock`` every ``--clock-div``
-    ticks, 15 = 40 Hz as the lockstep plant does); on attitude ticks it waits for the ``rotor_thrust_cmd`` JointState
-    stamped with that tick before going on. Writes its result (sim time, wall time of the loop proper,
-    real-time factor) to ``--result`` (JSON), logs it (``PING_END {json}``) and exits.
-``pos``
-    On odometry stamped on a 120 Hz tick, replies with ``attitude_setpoint`` (QuaternionStamped) and
-    ``thrust_setpoint`` (Vector3Stamped) of the same stamp.
-``att``
-    On odometry stamped on a 200 Hz tick, waits for the setpoint pair of the latest position tick
-    <= t, then replies with ``rotor_thrust_cmd`` (JointState, 4 efforts) stamped t.
-``timers``
-    Bare steady-clock timers at ``--rate`` Hz (default 120 and 200) for ``--duration`` wall s (or
-    until SIGINT), on the same executor: writes ``{rate: [wall marks]}`` to ``--result`` (the realtime
-    jitter floor).
-``observe``
-    Records the wall arrival time and the stamp of each message on the given topics (realtime
-    period jitter as seen by a subscriber; /clock progress); on SIGINT/SIGTERM writes them to
-    ``--result`` (JSON: topic -> [[wall_s, stamp_s], ...]) and exits.
+``plant``    ticks at 600 Hz sim; on every position (120 Hz) or attitude (200 Hz) tick publishes an
+             ``odometry`` (and ``/clock`` every 15 ticks, 40 Hz as the lockstep plant); on attitude ticks
+             waits for the ``rotor_thrust_cmd`` stamped with that tick. Writes its result (sim time, wall
+             time of the loop proper, real-time factor) to ``--result`` and logs it (``PING_END {json}``).
+``pos``      on odometry of a 120 Hz tick, replies ``attitude_setpoint`` and ``thrust_setpoint``, same stamp.
+``att``      on odometry of a 200 Hz tick, waits for the setpoint pair of the latest position tick <= t,
+             then replies ``rotor_thrust_cmd`` (4 efforts) stamped t.
+``timers``   bare steady-clock timers at ``--rate`` Hz (default 120 and 200) for ``--duration`` wall s (or
+             until SIGINT), same executor: ``{rate: [wall marks]}`` to ``--result`` (the realtime floor).
+``observe``  the wall arrival time and stamp of each message on the ``--topic`` s; on SIGINT/SIGTERM
+             writes them to ``--result`` (topic -> [[wall_s, stamp_s], ...]).
 
-``--pattern full`` adds every side output the real nodes publish (plant: rotor_thrust,
-disturbance/force, disturbance/torque at attitude ticks and wind_active at position ticks, sent
-after the next odometry; position: reference and estimate; attitude: estimate and q_c_filtered),
-so ``critical`` vs ``full`` separates the cost of the round trips from that of the extra messages.
-``--subscribers 3`` makes the plant wait for a third odometry reader too: the bench's bare recorder
-baseline runs the recorder executable beside the ``full`` pattern.
+``--pattern full`` adds every side output the real nodes publish (plant: rotor_thrust, disturbance/force and
+/torque at attitude ticks, wind_active at position ticks, sent after the next odometry; position: reference,
+estimate; attitude: estimate, q_c_filtered): ``critical`` vs ``full`` separates the round trips from the
+extra messages.
+``--subscribers 3``: the plant also waits for a third odometry reader (the recorder beside ``full``).
 
-Same QoS (:data:`vtolft_ros.nodes.common.LOOP_QOS`), same executor (:func:`make_executor`), same
-message serializers (:mod:`vtolft_ros.wire`), the same odometry reader
-(:func:`vtolft_ros.nodes.common.subscribe_odometry`) and the same start handshake (a process takes
-inputs only once its outputs are matched) as the nodes; the values are constants.
+Same QoS, executor, serializers (:mod:`vtolft_ros.wire`), odometry reader and start handshake (inputs
+taken once the outputs are matched) as the nodes (:mod:`vtolft_ros.nodes.common`); the values are constants.
 """
 
 from __future__ import annotations
@@ -44,6 +31,7 @@ import argparse
 import json
 import signal
 import sys
+import threading
 import time
 from contextlib import suppress
 
@@ -57,11 +45,16 @@ PLANT_HZ, POS_HZ, ATT_HZ = 600.0, 120.0, 200.0
 class _Base:
     def __init__(self, name, ns, full=False):
         from rclpy.node import Node
+        from rclpy.task import Future
         from ..nodes import convert as C
         from ..nodes.common import LOOP_QOS
         self.node = Node(name, namespace=ns, enable_rosout=False, start_parameter_services=False)
         self.C, self.qos, self.full = C, LOOP_QOS, full
-        self.future = None      # main's: done when the role has finished
+        self.future = Future()      # done when the role has finished (main spins until then)
+
+    def finish(self):
+        if not self.future.done():
+            self.future.set_result(True)
 
     def odometry_when_matched(self, pubs, rate):
         """Subscribe :meth:`on_odom` to the odometry ticks at ``rate`` (the nodes' lockstep reader) once every
@@ -75,7 +68,7 @@ class _Base:
 
 
 class PlantLike(_Base):
-    def __init__(self, ns, duration, full, clock_div=15, subscribers=2):
+    def __init__(self, ns, duration, full, subscribers=2):
         super().__init__("bench_plant", ns, full)
         self.subscribers = int(subscribers)
         from geometry_msgs.msg import Vector3Stamped
@@ -93,7 +86,7 @@ class PlantLike(_Base):
         n.create_subscription(JointState, "rotor_thrust_cmd", self.on_cmd, self.qos)
         self.dt = 1.0 / PLANT_HZ
         # the plant node's tick plan (default parameters: PLANT_HZ, POS_HZ, ATT_HZ)
-        self.schedule = LoopSchedule(Params(), clock_div=int(clock_div))
+        self.schedule = LoopSchedule(Params(), clock_div=15)
         self.n_ticks = int(round(duration / self.dt))
         self.k = 0
         self.waiting = None
@@ -161,8 +154,7 @@ class PlantLike(_Base):
         self.result = {"t": sim, "wall_s": wall, "real_time_factor": sim / wall if wall > 0 else None,
                        "ticks": self.n_ticks, "window": [self.t0, self.t1, sim]}
         print("PING_END " + json.dumps(self.result), flush=True)
-        if self.future is not None and not self.future.done():
-            self.future.set_result(True)
+        self.finish()
 
 
 class PosLike(_Base):
@@ -256,20 +248,17 @@ class Observer(_Base):
     def __init__(self, ns, topics):
         super().__init__("bench_observer", ns)
         import importlib
-        self.arrivals = {}
+        self.result = {}        # topic -> arrivals
         for spec in topics:
             name, _, ty = spec.partition(":")
             pkg, _, cls = ty.replace("/msg/", "/").partition("/")
             msg_cls = getattr(importlib.import_module(f"{pkg}.msg"), cls)
-            lst = self.arrivals.setdefault(name, [])
-            self.node.create_subscription(msg_cls, name, self._recorder(lst), self.qos)
+            self.node.create_subscription(msg_cls, name, self._recorder(self.result.setdefault(name, [])), self.qos)
         print("observer ready", flush=True)
 
     @staticmethod
-    def _recorder(lst):
+    def _recorder(lst, pc=time.perf_counter):
         """Callback appending [wall arrival (perf_counter s), message stamp (s)]."""
-        pc = time.perf_counter
-
         def cb(m):
             now = pc()
             s = m.clock if hasattr(m, "clock") else m.header.stamp
@@ -283,17 +272,11 @@ class Timers(_Base):
     def __init__(self, ns, rates, duration):
         super().__init__("bench_timers", ns)
         from ..nodes.common import steady_timer
-        self.marks = {}
-        self.result = self.marks     # (filled as they tick: what a SIGINT before the end writes)
+        self.result = {}     # filled as they tick: what a SIGINT before the end writes
         for r in rates:
-            lst = self.marks.setdefault(f"{r:g}", [])
+            lst = self.result.setdefault(f"{r:g}", [])
             steady_timer(self.node, 1.0 / r, (lambda lst: lambda: lst.append(time.perf_counter()))(lst))
-        steady_timer(self.node, duration, self._done)
-
-    def _done(self):
-        self.result = self.marks
-        if self.future is not None and not self.future.done():
-            self.future.set_result(True)
+        steady_timer(self.node, duration, self.finish)
 
 
 def main(argv=None) -> int:
@@ -302,7 +285,6 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, action="append", default=[], help="timers: rate in Hz (repeatable)")
     ap.add_argument("--ns", default="/vtol")
     ap.add_argument("--duration", type=float, default=5.0, help="plant: sim seconds to run")
-    ap.add_argument("--clock-div", type=int, default=15, help="plant: ticks per /clock (15 = 40 Hz, the plant's default)")
     ap.add_argument("--pattern", choices=("critical", "full"), default="critical")
     ap.add_argument("--subscribers", type=int, default=2, help="plant: odometry subscribers to wait for (3: a "
                     "recorder beside the two controller-likes)")
@@ -316,30 +298,25 @@ def main(argv=None) -> int:
     from rclpy.signals import SignalHandlerOptions
     from ..nodes.common import make_executor
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    stop = {"flag": False}
-
-    def on_signal(signum, frame):
-        stop["flag"] = True
+    stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, on_signal)
+        signal.signal(s, lambda signum, frame: stop.set())
     full = a.pattern == "full"
-    obj = {"plant": lambda: PlantLike(a.ns, a.duration, full, a.clock_div, a.subscribers), "pos": lambda: PosLike(a.ns, full),
+    obj = {"plant": lambda: PlantLike(a.ns, a.duration, full, a.subscribers), "pos": lambda: PosLike(a.ns, full),
            "att": lambda: AttLike(a.ns, full), "observe": lambda: Observer(a.ns, a.topic),
            "timers": lambda: Timers(a.ns, a.rate or [POS_HZ, ATT_HZ], a.duration)}[a.role]()
     ex = make_executor()
     ex.add_node(obj.node)
-    future = rclpy.task.Future()
-    obj.future = future
     deadline = time.monotonic() + a.timeout
     code = 0
     try:
-        while not stop["flag"] and not future.done():
-            ex.spin_until_future_complete(future, timeout_sec=0.05)
+        while not stop.is_set() and not obj.future.done():
+            ex.spin_until_future_complete(obj.future, timeout_sec=0.05)
             if time.monotonic() > deadline:
                 print(f"pingloop {a.role}: timed out after {a.timeout:g} s", file=sys.stderr, flush=True)
                 code = 3
                 break
-        result = obj.arrivals if a.role == "observe" else getattr(obj, "result", None)
+        result = getattr(obj, "result", None)
         if a.result and result is not None:
             from ..bag.writer import atomic_write_text
             atomic_write_text(a.result, json.dumps(result))
