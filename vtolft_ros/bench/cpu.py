@@ -20,22 +20,16 @@ from pathlib import Path
 _TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
-def _children(pid: int) -> list:
-    out = []
-    with suppress(OSError):
-        for task in Path(f"/proc/{pid}/task").iterdir():
-            with suppress(OSError):
-                out += [int(x) for x in (task / "children").read_text().split()]
-    return out
-
-
 def process_tree(pid: int) -> list:
     """``pid`` and all its descendants (children of any of its threads), parents first."""
     seen, todo = [], [pid]
     while todo:
         p = todo.pop()
         seen.append(p)
-        todo += _children(p)
+        with suppress(OSError):
+            for task in Path(f"/proc/{p}/task").iterdir():
+                with suppress(OSError):
+                    todo += [int(x) for x in (task / "children").read_text().split()]
     return seen
 
 

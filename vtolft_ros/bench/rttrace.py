@@ -12,6 +12,7 @@ process (the OS scheduler, DDS threads, other processes).
 
 from __future__ import annotations
 
+import bisect
 import gc
 import json
 import sys
@@ -22,10 +23,9 @@ from .cpuprofile import run_as_main
 
 def _install(rec: dict):
     import rclpy.node as rn
-    clock = time.perf_counter
+    import rclpy.publisher as rp
+    clock, cpu = time.perf_counter, time.thread_time
     calls = rec["calls"]
-
-    cpu = time.thread_time
 
     def wrap(tag, cb):
         def traced(*a, **kw):
@@ -48,7 +48,6 @@ def _install(rec: dict):
     rn.Node.create_timer, rn.Node.create_subscription = create_timer, create_subscription
 
     # every publish timed too (nested in the callback that made it: what a long tick spent its time on)
-    import rclpy.publisher as rp
     orig_pub = rp.Publisher.publish
 
     def publish(self, msg):
@@ -98,7 +97,6 @@ def attribute(rec: dict, nominal_s: float, late_ms: float = 1.0) -> dict:
                   [(a, b, f"gc (generation {g[0]})") for g in rec["gc"] for a, b in [g[1:3]]] +
                   [(a, b, "own tick overran") for a, b in ticks])
     starts = [x[0] for x in busy]
-    import bisect
     causes: dict = {}
     worst = []
     for i in range(1, len(ticks)):
@@ -130,12 +128,9 @@ def attribute(rec: dict, nominal_s: float, late_ms: float = 1.0) -> dict:
         c["delay_ms_max"] = max(c["delay_ms_max"], delay * 1e3)
         worst.append((delay * 1e3, cause, start - ticks[0][0]))
     worst.sort(reverse=True)
-    durs = {}
+    durs: dict = {}
     for tag, a, b in calls:
-        d = durs.setdefault(tag, [0, 0.0, 0.0])
-        d[0] += 1
-        d[1] += b - a
-        d[2] = max(d[2], b - a)
+        durs.setdefault(tag, []).append(b - a)
     # the longest ticks: their wall and CPU time and the publishes inside them
     full = [c for c in rec["calls"] if c[0] == "timer:on_timer"]
     pubs = sorted((c for c in rec["calls"] if c[0].startswith("pub:")), key=lambda c: c[1])
@@ -156,12 +151,12 @@ def attribute(rec: dict, nominal_s: float, late_ms: float = 1.0) -> dict:
         if len(g) > 4:
             d["cpu_ms_max"] = max(d["cpu_ms_max"], g[4] * 1e3)
             d["cpu_ms_total"] += g[4] * 1e3
-    return {"gc_by_generation": by_gen, "ticks": len(ticks), "late_ticks": sum(c["ticks"] for c in causes.values()), "late_ms": late_ms,
-            "by_cause": causes, "worst": [{"delay_ms": round(d, 3), "cause": c, "at_s": round(t, 3)}
-                                           for d, c, t in worst[:8]],
+    return {"gc_by_generation": by_gen, "ticks": len(ticks), "late_ticks": sum(c["ticks"] for c in causes.values()),
+            "late_ms": late_ms, "by_cause": causes,
+            "worst": [{"delay_ms": round(d, 3), "cause": c, "at_s": round(t, 3)} for d, c, t in worst[:8]],
             "gc_pauses": len(gcs), "gc_pause_max_ms": max(((g[2] - g[1]) * 1e3 for g in gcs), default=0.0),
-            "longest_ticks": longest, "callbacks": {tag: {"calls": n, "mean_us": tot / n * 1e6, "max_ms": mx * 1e3}
-                          for tag, (n, tot, mx) in durs.items()}}
+            "longest_ticks": longest, "callbacks": {tag: {"calls": len(d), "mean_us": sum(d) / len(d) * 1e6,
+                                                          "max_ms": max(d) * 1e3} for tag, d in durs.items()}}
 
 
 if __name__ == "__main__":
