@@ -23,6 +23,7 @@ from __future__ import annotations
 import heapq
 import io
 import os
+import re
 import struct
 from dataclasses import dataclass
 from itertools import accumulate
@@ -124,31 +125,24 @@ class McapScan:
         footer_offset = self._size - _FOOTER_LEN
         if not footer.summary_start or not self._data_start <= footer.summary_start <= footer_offset:
             return False
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
-        chunk_indexes: list[ChunkIndex] = []
-        stats: Statistics | None = None
+        kinds = {Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.CHUNK_INDEX: ChunkIndex,
+                 Opcode.STATISTICS: Statistics}
+        records = []
         pos = footer.summary_start
         try:
             while pos < footer_offset:
                 rec = self._read_record_at(f, pos)
                 if rec is None:
                     return False
-                op, body = rec
-                stream = ReadDataStream(io.BytesIO(body))
-                if op == Opcode.SCHEMA:
-                    s = Schema.read(stream)
-                    schemas[s.id] = s
-                elif op == Opcode.CHANNEL:
-                    c = Channel.read(stream)
-                    channels[c.id] = c
-                elif op == Opcode.CHUNK_INDEX:
-                    chunk_indexes.append(ChunkIndex.read(stream))
-                elif op == Opcode.STATISTICS:
-                    stats = Statistics.read(stream)
-                pos += 9 + len(body)
+                if rec[0] in kinds:
+                    records.append(kinds[rec[0]].read(ReadDataStream(io.BytesIO(rec[1]))))
+                pos += 9 + len(rec[1])
         except Exception:
             return False
+        schemas = {r.id: r for r in records if isinstance(r, Schema)}
+        channels = {r.id: r for r in records if isinstance(r, Channel)}
+        chunk_indexes = [r for r in records if isinstance(r, ChunkIndex)]
+        stats = next((r for r in reversed(records) if isinstance(r, Statistics)), None)
         if stats is None:
             return False
         # Only trust the summary if the chunk indexes account for every message (no loose messages), channel
@@ -168,9 +162,7 @@ class McapScan:
                 or not set(counted) <= set(channels)):
             return False
         self.schemas, self.channels = schemas, channels
-        self.channel_counts = {cid: n for cid, n in stats.channel_message_counts.items()}
-        for cid in channels:
-            self.channel_counts.setdefault(cid, 0)
+        self.channel_counts = {**dict.fromkeys(channels, 0), **stats.channel_message_counts}
         if stats.message_count:
             self.start_ns, self.end_ns = stats.message_start_time, stats.message_end_time
         self.units = [_Unit(ci.chunk_start_offset, Opcode.CHUNK, ci.message_start_time,
@@ -199,7 +191,7 @@ class McapScan:
                         self.units.append(_Unit(pos, Opcode.CHUNK, min(m.log_time for m in msgs),
                                                 frozenset(m.channel_id for m in msgs)))
                 elif op == Opcode.MESSAGE:
-                    m = Message.read(ReadDataStream(io.BytesIO(body)), len(body))
+                    m = _message(body)
                     self._count(m)
                     self.units.append(_Unit(pos, Opcode.MESSAGE, m.log_time, frozenset((m.channel_id,))))
                 elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
@@ -246,7 +238,8 @@ class McapScan:
         units = [u for u in self.units if wanted is None or u.channels is None or u.channels & wanted]
         if not units:
             return
-        suffix_min = list(accumulate((u.min_time for u in reversed(units)), min))[::-1]
+        # the earliest log time in units[i + 1:] (None after the last): what units[i] may release
+        later_min = list(accumulate((u.min_time for u in reversed(units[1:])), min))[::-1] + [None]
         heap: list[tuple[int, int, int, Message]] = []
         serial = 0
         try:
@@ -262,7 +255,7 @@ class McapScan:
                         serial += 1
                     if file_order:
                         continue
-                    limit = suffix_min[i + 1] if i + 1 < len(units) else None
+                    limit = later_min[i]
                     while heap and (limit is None or heap[0][0] <= limit):
                         _, _, cid, m = heapq.heappop(heap)
                         yield self.channels[cid], m
@@ -275,14 +268,16 @@ class McapScan:
             raise BagError(f"{self.path} changed or is corrupt: no complete record at byte {unit.offset}; "
                            "if a writer is still running, wait until it finishes")
         try:
-            if unit.kind == Opcode.MESSAGE:
-                return [Message.read(ReadDataStream(io.BytesIO(rec[1])), len(rec[1]))]
-            return self._chunk_messages(rec[1])
+            return [_message(rec[1])] if unit.kind == Opcode.MESSAGE else self._chunk_messages(rec[1])
         except BagError:
             raise
         except Exception as e:
             raise BagError(f"{self.path}: chunk at byte {unit.offset} is corrupt ({type(e).__name__}: {e}); "
                            "the file is damaged") from e
+
+
+def _message(body: bytes) -> Message:
+    return Message.read(ReadDataStream(io.BytesIO(body)), len(body))
 
 
 def _chunk_records(body: bytes) -> list[Any]:
@@ -313,8 +308,9 @@ def _resolve(path: Path) -> tuple[list[Path], dict | None, bool]:
     files: list[Path] = []
     if meta_path.is_file():
         try:
-            doc = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
-            meta = doc["rosbag2_bagfile_information"]
+            meta = yaml.safe_load(meta_path.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+            if not isinstance(meta, dict):
+                raise TypeError("rosbag2_bagfile_information is not a mapping")
             rel = [str(r) for r in list(meta.get("relative_file_paths") or [])]
         except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, ValueError, RecursionError) as e:
             # ValueError: not UTF-8 (UnicodeDecodeError); RecursionError: absurdly deep nesting
@@ -322,9 +318,6 @@ def _resolve(path: Path) -> tuple[list[Path], dict | None, bool]:
                 "RecursionError: nested too deeply"
             raise BagError(f"{meta_path} is not a valid rosbag2 metadata file ({why}); delete it and rebuild it "
                            "with vtolft_ros.bag.writer.write_metadata_from_mcap()") from None
-        if not isinstance(meta, dict):
-            raise BagError(f"{meta_path} is not a valid rosbag2 metadata file (rosbag2_bagfile_information is not "
-                           "a mapping); delete it and rebuild it with vtolft_ros.bag.writer.write_metadata_from_mcap()")
         storage = meta.get("storage_identifier")
         if storage not in (None, "mcap"):
             raise BagError(f"bag {path} uses storage {storage!r}; only MCAP bags are supported (convert with "
@@ -350,7 +343,6 @@ def _resolve(path: Path) -> tuple[list[Path], dict | None, bool]:
 
 def split_order(p: Path) -> tuple[int, str]:
     """Sort key of a bag's files: the split index N of ``<name>_N.mcap`` (or ``.mcap.part``), then the name."""
-    import re
     m = re.search(r"_(\d+)\.mcap(\.part)?$", p.name)
     return (int(m.group(1)) if m else 0, p.name)
 
@@ -376,11 +368,8 @@ class BagReader:
         if is_dir and self.metadata is None:
             self.problems.append("metadata.yaml is missing")
         self.truncated = bool(self.problems)
-        self.topics: dict[str, str] = {}
+        self.topics, self.qos_profiles, self.type_hashes, self.schema_text = {}, {}, {}, {}   # str -> str
         self.message_counts: dict[str, int] = {}
-        self.qos_profiles: dict[str, str] = {}
-        self.type_hashes: dict[str, str] = {}
-        self.schema_text: dict[str, str] = {}
         for s in self._scans:
             for cid, c in s.channels.items():
                 schema = s.schemas.get(c.schema_id)
@@ -394,10 +383,8 @@ class BagReader:
                 self.type_hashes.setdefault(c.topic, c.metadata.get("topic_type_hash", ""))
                 if schema is not None:
                     self.schema_text.setdefault(type_name, schema.data.decode("utf-8", "replace"))
-        starts = [s.start_ns for s in self._scans if s.start_ns is not None]
-        ends = [s.end_ns for s in self._scans if s.end_ns is not None]
-        self.start_time_ns = min(starts) if starts else None
-        self.end_time_ns = max(ends) if ends else None
+        self.start_time_ns = min((s.start_ns for s in self._scans if s.start_ns is not None), default=None)
+        self.end_time_ns = max((s.end_ns for s in self._scans if s.end_ns is not None), default=None)
         if self.truncated and not self.message_count:
             raise BagError(f"bag {self.path} is truncated beyond recovery: no complete message could be read "
                            f"({'; '.join(self.problems)}); the writer was stopped before its first chunk was "
