@@ -1,33 +1,20 @@
 # SPDX-License-Identifier: Apache-2.0
 """Where a long run's memory goes: a probe every vtolft process starts when ``VTOLFT_MEMTRACE`` is set.
 
-``VTOLFT_MEMTRACE=DIR vtolft run hover --mode realtime --duration 240`` makes every process of the run
-(the orchestrator, each node, the recorder; the variable is inherited) write, every
-``VTOLFT_MEMTRACE_INTERVAL`` s (default 30), one JSON line to ``DIR/<process>-<pid>.jsonl`` with
+``VTOLFT_MEMTRACE=DIR vtolft run ...``: every process of the run (the variable is inherited) writes, every
+``VTOLFT_MEMTRACE_INTERVAL`` s (30), one JSON line to ``DIR/<process>-<pid>.jsonl``: ``rss_kb`` and its parts
+``anon_kb`` (the heap) / ``file_kb`` (code and mapped files touched) / ``shmem_kb`` (the middleware's shared
+memory), glibc's ``heap_in_use_kb`` / ``heap_free_kb`` / ``heap_mmap_kb`` (``mallinfo2``, all arenas),
+``py_blocks``, and ``py_traced_kb`` with a ``tracemalloc`` snapshot (``DIR/<process>-<pid>-<n>.snap``, named
+in the line; tracing starts ``VTOLFT_MEMTRACE_START`` s (45) after the process, so it holds the growth
+itself). ``VTOLFT_MEMTRACE_TRIM=1`` adds ``rss_after_trim_kb``, after ``malloc_trim(0)`` (fragmentation is
+given back, a leak is not); ``VTOLFT_MEMTRACE_TRACE=recorder,vtolft`` traces only the processes named
+(``none``: none; the others write their lines without the traced figure and snapshots).
 
-- ``rss_kb`` / ``anon_kb`` / ``file_kb`` / ``shmem_kb``: VmRSS and its parts (``/proc/self/status``:
-  anonymous memory is the heap; file pages are code and mapped files touched so far; shmem is the
-  middleware's shared-memory transport segments as their pages get touched),
-- ``heap_in_use_kb`` / ``heap_free_kb`` / ``heap_mmap_kb``: glibc ``mallinfo2`` summed over the arenas
-  (bytes malloc'd and not freed by anyone: Python, rclpy, Fast DDS; bytes freed but kept by the
-  allocator; large blocks served by mmap),
-- ``py_traced_kb``: what Python allocated and still holds (``tracemalloc``, which starts
-  ``VTOLFT_MEMTRACE_START`` s after the process, default 45: only what was allocated after start-up
-  is traced, so the snapshots hold the growth itself and stay quick to take),
-- with ``VTOLFT_MEMTRACE_TRIM=1``: ``rss_after_trim_kb``, the RSS after ``malloc_trim(0)`` (free memory
-  the allocator kept, i.e. fragmentation, is given back; a leak is not),
-
-and dumps a ``tracemalloc`` snapshot (``DIR/<process>-<pid>-<n>.snap``, named in the line) at every sample.
-``VTOLFT_MEMTRACE_TRACE=recorder,vtolft`` traces only the processes named (``none``: none); the others
-write the same lines without ``py_traced_kb`` and snapshots (``py_blocks`` still counts their Python
-objects), so a realtime run on a loaded machine keeps up while one process is traced. Then
-
-``python -m vtolft_ros.memtrace DIR [--since 60]`` prints, per process, the growth of each figure
-from the first sample at or after ``--since`` s to the last one, and the Python allocations that grew
-most between those two snapshots, by traceback (``VTOLFT_MEMTRACE_FRAMES`` frames, default 6).
-
-The probe costs time (tracemalloc slows every Python allocation ~2x, a snapshot takes tens of ms):
-use it to find a growth, not to measure timing. Nothing happens without the variable.
+``python -m vtolft_ros.memtrace DIR [--since 60]`` prints, per process, the growth of each figure from the
+first sample at or after ``--since`` s to the last one, and the Python allocations that grew most between
+those snapshots, by traceback (``VTOLFT_MEMTRACE_FRAMES`` frames, 6). tracemalloc slows every allocation
+~2x: use the probe to find a growth, not to time (docs/performance.md). Nothing happens without the variable.
 """
 
 from __future__ import annotations

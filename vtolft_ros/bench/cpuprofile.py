@@ -1,12 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Run a module under cProfile with a CPU-time clock (the main thread's): ``python -m
-vtolft_ros.bench.cpuprofile OUT.prof MODULE [args...]``.
+"""Run a module under cProfile with the main thread's CPU clock: ``python -m vtolft_ros.bench.cpuprofile
+OUT.prof MODULE [args...]``; the profile is written when the module returns or calls ``sys.exit``.
 
-The default wall clock of ``python -m cProfile`` charges to ``publish`` and ``spin`` the time a
-process spends descheduled (on 2 cores a publish wakes the reader, which preempts the writer), so
-the loop's processes all look like they wait in the same two calls. ``time.thread_time`` counts
-only what the main thread (where the executor runs the callbacks) computes. The profile is written
-when the module returns or calls ``sys.exit``.
+``time.thread_time``, not the wall clock ``python -m cProfile`` uses, which charges the time a process
+spends descheduled (a publish wakes the reader, which preempts the writer) to ``publish`` and ``spin``.
 """
 
 from __future__ import annotations

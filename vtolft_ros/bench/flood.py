@@ -1,14 +1,11 @@
 # SPDX-License-Identifier: Apache-2.0
 """Test publisher for the recorder benchmark: N messages at increasing aggregate rates.
 
-``python -m vtolft_ros.bench.flood --prefix /bench --step RATE:COUNT [--step ...]``
-
-Step i publishes COUNT messages at RATE msg/s (aggregate) round-robin on the topics
-``PREFIX/s<i>/<kind>`` (kinds: Odometry, Vector3Stamped, QuaternionStamped, JointState, the loop's
-types), with the loop's QoS, so the bag's per-topic counts tell the loss of each step. It waits
-until every topic is matched (the recorder subscribed) before the first step and pauses 0.5 s
-between steps. Writes to ``--result`` (JSON; and logs ``FLOOD_END {json}``): per step the target
-rate, the achieved rate, messages published and publish errors.
+``python -m vtolft_ros.bench.flood --prefix /bench --step RATE:COUNT [--step ...]``: step i publishes COUNT
+messages at RATE msg/s round-robin on ``PREFIX/s<i>/<kind>`` (the loop's four message types and QoS), so
+the bag's per-topic counts give each step's loss. It starts once the recorder subscribed to every topic,
+pauses 0.5 s between steps, and writes to ``--result`` (and logs ``FLOOD_END {json}``) per step the target
+and achieved rates, the messages published and the publish errors.
 """
 
 from __future__ import annotations

@@ -1,13 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Per-message CPU cost of the loop's message types, without DDS, on the paths the nodes use, beside
-the generic rclpy path.
+"""Per-message CPU cost of the loop's message types, without DDS, on the nodes' paths beside rclpy's.
 
-The nodes publish bytes made by :mod:`vtolft_ros.wire` (``publish(bytes)``: no message
-object, no rclpy serialization) and read their critical-path inputs with the fast readers of
-:mod:`vtolft_ros.nodes.common` (``raw=True`` subscriptions); ``/clock`` is deserialized by every
-node's time source. The generic path is a :mod:`vtolft_ros.nodes.convert` message object,
-``serialize_message`` and ``deserialize_message``. ``loop_ms_per_sim_s`` adds the nodes' path up at
-the lockstep loop's message rates.
+The nodes publish :mod:`vtolft_ros.wire` bytes and read their critical-path inputs with the fast readers
+of :mod:`vtolft_ros.nodes.common` (``/clock``: rclpy deserialization, every node's time source); the rclpy
+path is a :mod:`vtolft_ros.nodes.convert` message, ``serialize_message`` and ``deserialize_message``.
+``loop_ms_per_sim_s`` adds the nodes' path up at the lockstep loop's message rates.
 """
 
 from __future__ import annotations

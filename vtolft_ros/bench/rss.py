@@ -3,12 +3,10 @@
 
 ``python -m vtolft_ros.bench.rss --out rss.json --interval 10 -- vtolft run hover --mode realtime --duration 600``
 
-Samples VmRSS (/proc/PID/status) of the command and every descendant every ``interval`` s and
-writes, per process (named by its command line), the samples and the growth from the first sample
-taken after ``settle`` s (start-up allocations excluded) to the last one, also split into its parts
-(``parts``: anonymous memory, i.e. the heaps; file pages, i.e. code and mapped files touched so far;
-shared memory, i.e. the middleware's shared-memory transport). Where the growth comes from inside a
-process: :mod:`vtolft_ros.memtrace` (``VTOLFT_MEMTRACE=DIR``).
+Samples VmRSS of the command and every descendant every ``interval`` s and writes, per process (named by
+its command line), the samples and the growth from the first sample after ``settle`` s to the last one,
+also split into anonymous memory (the heaps), file pages and shared memory (``parts``). Where the growth
+comes from inside a process: :mod:`vtolft_ros.memtrace`.
 """
 
 from __future__ import annotations

@@ -1,13 +1,11 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Run a node module with its callbacks and garbage collections timed: ``python -m
+"""Run a node module with its callbacks, publishes and garbage collections timed: ``python -m
 vtolft_ros.bench.rttrace OUT.json MODULE [args...]``.
 
-Every callback the node registers with ``create_timer`` / ``create_subscription`` is wrapped to record
-its start and end (``time.perf_counter``), and ``gc.callbacks`` records every collection pause. At
-exit the records go to OUT.json; :func:`attribute` then names the cause of each late loop tick. The
-measurement is made inside the process, so it survives a loaded machine: a tick delayed by a
-collection or by one of the process's own callbacks is told apart from one delayed outside the
-process (the OS scheduler, DDS threads, other processes).
+Every ``create_timer`` / ``create_subscription`` callback and every publish records its start, end
+(``time.perf_counter``) and CPU time, ``gc.callbacks`` every collection pause; the records go to OUT.json
+at exit, and :func:`attribute` names the cause of each late loop tick. Measured inside the process, so a
+delay from a collection or the process's own callbacks is told apart from one outside it.
 """
 
 from __future__ import annotations
