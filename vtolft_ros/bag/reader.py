@@ -62,7 +62,7 @@ class McapScan:
     Uses the summary when the file is complete and indexed; otherwise scans the records (decompressing
     chunks once) up to the first incomplete or corrupt one. Attributes: ``schemas``, ``channels``
     (by id), ``channel_counts``, ``start_ns``/``end_ns`` (None if no messages), ``complete`` (the
-    footer was reached), ``indexed`` (units from the summary), ``problem`` (why a scan stopped early).
+    footer was reached), ``problem`` (why a scan stopped early).
     """
 
     def __init__(self, path: str | os.PathLike):
@@ -70,7 +70,7 @@ class McapScan:
         self.profile = self.library = ""
         self.schemas, self.channels, self.channel_counts = {}, {}, {}
         self.start_ns = self.end_ns = None
-        self.complete = self.indexed = False
+        self.complete = False
         self.problem = ""
         self.units = []
         try:
@@ -168,7 +168,7 @@ class McapScan:
         self.units = [_Unit(ci.chunk_start_offset, Opcode.CHUNK, ci.message_start_time,
                             frozenset(ci.message_index_offsets))
                       for ci in sorted(chunk_indexes, key=lambda c: c.chunk_start_offset)]
-        self.complete = self.indexed = True
+        self.complete = True
         return True
 
     def _index_by_scan(self, f) -> None:

@@ -1,28 +1,21 @@
 # SPDX-License-Identifier: Apache-2.0
 """``vtolft bench``: how fast each layer runs, each figure beside a baseline measured in the same run.
 
-Parts (``--only``):
+Parts (``--only``; docs/performance.md has each figure, baseline and target):
 
-``controller``  step time of every controller's position and attitude law (median, p99) on the
-                inputs of a short closed-loop run, beside the paper's MT (216 us);
-``inprocess``   real-time factor of the in-process loop (``paper-sim``, ``case2``) beside the bare
-                600 Hz tick loop with the same event check and schedule look-up, no physics or control;
-``messages``    CPU cost of building, serializing and deserializing each loop message (no DDS), and
-                what it adds up to per simulated second at the loop's rates;
-``lockstep``    real-time factor of ``vtolft run`` as users run it (lockstep default: the ``loop``
-                executable, the recorder a process) and with ``--no-composed`` (one process per node),
-                of the three node processes and of the ``loop`` executable without the recorder, beside
-                a bare three-process ping loop with the same message pattern and executor, and that
-                ping loop with the recorder beside it; CPU per simulated second of every process;
-``realtime``    period error and missed periods of the 120 Hz and 200 Hz loops in ``--mode realtime``
-                over 5 s (and 60 s, plus A/B runs without collection in the slack and with SCHED_FIFO,
-                in the full bench);
+``controller``  step time of every controller's position and attitude law (and the fault estimator), median
+                and p99, on the inputs of a short closed-loop run, beside the paper's MT (216 us);
+``inprocess``   real-time factor of the in-process loop beside the bare 600 Hz tick loop (no physics, control);
+``messages``    CPU cost of building, serializing and deserializing each loop message (no DDS), per sim s;
+``lockstep``    real-time factor of ``vtolft run`` (as users run it, ``--no-composed``, without the recorder)
+                beside a bare three-process ping loop of the same message pattern (alone and with the
+                recorder); CPU per simulated second of every process;
+``realtime``    period error and missed periods of the 120 Hz and 200 Hz loops in ``--mode realtime`` (5 s;
+                full: also 60 s, and A/B runs with Python's own collections and with SCHED_FIFO);
 ``recorder``    highest aggregate message rate the recorder takes with zero loss;
-``sweep``       simulated vehicle-seconds per wall second: one simulate() run, N processes, and a
-                real ``vtolft sweep`` (the command as users run it) of >= 200 runs, its grid reported;
+``sweep``       simulated vehicle-seconds per wall second: simulate(), N processes, a real ``vtolft sweep``;
 ``profile``     (only when asked for) a lockstep run with every process under cProfile, top costs;
-``rtcauses``    (only when asked for) a realtime run with the controllers' callbacks and garbage
-                collections timed: every late tick named with its cause.
+``rtcauses``    (only when asked for) a realtime run with every late tick of the controllers named with its cause.
 
 Targets are printed beside the figures; nothing is asserted (timings depend on the machine).
 """

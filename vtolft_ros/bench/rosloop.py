@@ -23,6 +23,7 @@ from ..errors import RunError
 from ..orchestrate import (MODULES, NODES, DomainLease, Listener, Proc, Run, environ_restored, node_command,
                            recorder_env, run_env, write_recorder_params)
 from ..topics import DEFAULT_NAMESPACE, READY, RECORDER_STATUS
+from .messages import RATES
 
 NS = DEFAULT_NAMESPACE
 LOCKSTEP_SCENARIO = "case2"
@@ -198,12 +199,12 @@ def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: 
     return res
 
 
-#: per-topic messages per sim second of the lockstep loop's fixed-rate topics (what a lossless bag holds; not
-#: /clock, which lockstep also publishes at the input barriers)
-LOOP_RATES = {"odometry": 280, "attitude_setpoint": 120, "thrust_setpoint": 120, "reference": 120,
-              "position_controller/estimate": 120, "wind_active": 120, "rotor_thrust_cmd": 200, "rotor_thrust": 200,
-              "attitude_controller/estimate": 200, "attitude_controller/q_c_filtered": 200, "disturbance/force": 200,
-              "disturbance/torque": 200}
+_TOPIC = {"position_estimate": "position_controller/estimate", "attitude_estimate": "attitude_controller/estimate",
+          "q_c_filtered": "attitude_controller/q_c_filtered", "disturbance_force": "disturbance/force",
+          "disturbance_torque": "disturbance/torque"}
+#: messages per sim second of the lockstep loop's fixed-rate topics (what a lossless bag holds; not /clock,
+#: which lockstep also publishes at the input barriers), by topic name relative to the namespace
+LOOP_RATES = {_TOPIC.get(k, k): rate for k, (rate, _readers) in RATES.items() if k != "clock"}
 
 
 def _bag_loss(counts: dict, duration: float) -> dict:
@@ -224,8 +225,8 @@ def bench_lockstep(work: Path, quick: bool) -> dict:
         "/clock arrivals at an observer process over the loop proper, real_time_factor_summary is the run "
         "summary's; ros_no_recorder: the three node processes without the recorder, composed: the loop "
         "executable without the recorder (both started by vtolft run's orchestrator, orchestrate.Run, with "
-        "record=False: no recorder, no fault_estimator, no bag). cpu: CPU time of every process over the loop window, per simulated second, and the cores the "
-        "rest of the machine used meanwhile."]}
+        "record=False: no recorder, no fault_estimator, no bag). cpu: CPU time of every process over the loop "
+        "window, per simulated second, and the cores the rest of the machine used meanwhile."]}
 
     from .cpu import CpuSampler
 
@@ -350,7 +351,7 @@ def realtime_run(work: Path, duration: float, env_extra: dict | None = None, tim
         summary = Run(sc, sc.controller, "realtime", work / "run", duration=duration, progress=False,
                       domain_id=domain).execute()
     diags = load_run(Path(summary["bag"])).diagnostics
-    arr = json.loads(obs_file.read_text()) if obs_file.exists() else {}
+    arr = _result(obs_file)
     odo = arr.get(f"{NS}/odometry") or []
     lo, hi = (odo[0][0], odo[-1][0]) if odo else (-1e18, 1e18)
     near = _timer_figures(work / "beside", rates, window=(lo, hi)) if beside else {}
