@@ -123,14 +123,15 @@ def rows(res: dict) -> list:
                     "ratio": None if ratio is None else round(ratio, 4), "target": target,
                     "met": "" if not target else "n/a" if met is None else "yes" if met else "NO"})
 
-    def part(name, label, n=80):
-        """The results of part ``name``; None if absent or failed (a failed part gets its error row, the
-        first ``n`` characters of the error)."""
-        r = res.get(name)
+    def failed(part, label, r, n=80) -> bool:
+        """True if the result ``r`` is an error, which then gets its row (the first ``n`` characters)."""
         if r and "error" in r:
-            row(name, label, "error: " + r["error"][:n])
-            return None
-        return r
+            row(part, label, "error: " + r["error"][:n])
+        return bool(r and "error" in r)
+
+    def part(name, label, n=80):
+        """The results of part ``name``; None if absent or failed."""
+        return None if failed(name, label, res.get(name), n) else res.get(name)
 
     r = part("controller", "step time", None)
     if r:
@@ -177,8 +178,7 @@ def rows(res: dict) -> list:
             if key not in r:
                 continue
             s = r.get(key) or {}
-            if "error" in s:
-                row("lockstep", label, "error: " + s["error"][:80])
+            if failed("lockstep", label, s):
                 continue
             v = s.get("real_time_factor")
             value = f"{_f(v, '{:.2f}')}x"
@@ -221,8 +221,7 @@ def rows(res: dict) -> list:
     r = part("realtime", "period error")
     runs = (r.get("runs") or ({"5s": r} if "loops" in r else {})) if r else {}
     for name, run in runs.items():
-        if "error" in run:
-            row("realtime", f"{name} period error", "error: " + run["error"][:80])
+        if failed("realtime", f"{name} period error", run):
             continue
         tag = name + (f" ({', '.join(f'{k}={v}' for k, v in run['env'].items())})" if run.get("env") else "")
         for key, L in run["loops"].items():
@@ -290,8 +289,7 @@ def rows(res: dict) -> list:
             row("sweep", "vtolft sweep", s.get("status", "n/a"))
     r = part("profile", "lockstep")
     for name, p in (r["processes"].items() if r else ()):
-        if "error" in p:
-            row("profile", f"{name}", "error: " + p["error"])
+        if failed("profile", name, p, None):
             continue
         top = p.get("top_tottime") or []
         row("profile", f"{name} top 3 (CPU self time)", "; ".join(f"{_fn(t['function'])} {_f(t.get('share'), '{:.0%}')}"
