@@ -284,13 +284,11 @@ def main(argv=None) -> int:
     ap.add_argument("role", choices=("plant", "pos", "att", "observe", "timers"))
     ap.add_argument("--rate", type=float, action="append", default=[], help="timers: rate in Hz (repeatable)")
     ap.add_argument("--ns", default="/vtol")
-    ap.add_argument("--duration", type=float, default=5.0, help="plant: sim seconds to run")
+    ap.add_argument("--duration", type=float, default=5.0, help="plant: sim s to run; timers: wall s")
     ap.add_argument("--pattern", choices=("critical", "full"), default="critical")
-    ap.add_argument("--subscribers", type=int, default=2, help="plant: odometry subscribers to wait for (3: a "
-                    "recorder beside the two controller-likes)")
+    ap.add_argument("--subscribers", type=int, default=2, help="plant: odometry readers to wait for (3: a recorder too)")
     ap.add_argument("--topic", action="append", default=[], help="observe: TOPIC:pkg/msg/Type (repeatable)")
-    ap.add_argument("--result", help="JSON file to write the result to (plant: the loop's figures; observe: the "
-                    "arrival times; timers: the timer marks)")
+    ap.add_argument("--result", help="JSON file to write the role's result to (see the module docstring)")
     ap.add_argument("--timeout", type=float, default=120.0, help="wall seconds after which to give up")
     a = ap.parse_args(argv)
 

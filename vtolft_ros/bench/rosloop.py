@@ -135,14 +135,13 @@ def _clock_window(obs: dict):
 # -------------------------------------------------------------------------------------------------
 # lockstep: the real loop through vtolft run (with the recorder)
 
-def lockstep_run(work: Path, duration: float, controller: str = "proposed", scenario: str = LOCKSTEP_SCENARIO,
-                 composed: bool = True, record: bool = True) -> dict:
-    """``vtolft run`` in lockstep (:class:`vtolft_ros.orchestrate.Run`, the real executables: ``composed``,
-    the default, the ``loop`` executable, else ``--no-composed``, one process per node); ``record``: with
-    the recorder as users run it, else the loop alone (no recorder, no fault_estimator: no bag). RTF from
-    the plant's end report and from the /clock arrivals at an observer process."""
+def lockstep_run(work: Path, duration: float, composed: bool = True, record: bool = True) -> dict:
+    """``vtolft run case2`` (controller ``proposed``) in lockstep (:class:`vtolft_ros.orchestrate.Run`, the real
+    executables: ``composed``, the default, the ``loop`` executable, else ``--no-composed``, one process per
+    node); ``record``: with the recorder as users run it, else the loop alone (no recorder, no fault_estimator:
+    no bag). RTF from the plant's end report and from the /clock arrivals at an observer process."""
     from ..core.scenario import load_scenario
-    sc = load_scenario(scenario)
+    sc, controller = load_scenario(LOCKSTEP_SCENARIO), "proposed"
     obs_file = work / "lockstep_clock.json"
     with _domain(work) as (domain, _env, start):
         _observer("clock_observer", ["/clock:rosgraph_msgs/msg/Clock"], obs_file, domain, start)
@@ -151,13 +150,12 @@ def lockstep_run(work: Path, duration: float, controller: str = "proposed", scen
                       domain_id=domain, composed=composed, record=record,
                       diagnosis=None if record else False).execute()
     total = time.perf_counter() - t0
-    arrivals = _result(obs_file)
-    window = _clock_window(arrivals)
+    window = _clock_window(_result(obs_file))
     bag_loss = None
     if record:
         with suppress(OSError, KeyError, TypeError, ValueError):
             bag_loss = _bag_loss(_bag_counts(summary["bag"]), duration)
-    return {"scenario": scenario, "controller": controller, "duration_s": summary.get("duration_s"),
+    return {"scenario": LOCKSTEP_SCENARIO, "controller": controller, "duration_s": summary.get("duration_s"),
             "bag_loss": bag_loss, "composed": summary.get("composed"), "recorder": record,
             "real_time_factor_summary": summary.get("real_time_factor"),
             "real_time_factor": (window[2] / (window[1] - window[0]) if window else None)
@@ -468,7 +466,7 @@ class _WrappedRun(Run):
         return _py(module) + [str(out), MODULES[name]]
 
 
-def bench_profile(work: Path, quick: bool, top: int = 15) -> dict:
+def bench_profile(work: Path, quick: bool) -> dict:
     import pstats
     from ..core.scenario import load_scenario
     sc = load_scenario(LOCKSTEP_SCENARIO)
@@ -491,7 +489,7 @@ def bench_profile(work: Path, quick: bool, top: int = 15) -> dict:
         out["processes"][name] = {"total_s": total, "top_tottime": [
             {"function": r[3], "tottime_s": r[0], "cumtime_s": r[1], "calls": r[2],
              "share": r[0] / total if total else None}
-            for r in rows[:top]]}
+            for r in rows[:15]]}      # the 15 largest self times
     return out
 
 
