@@ -286,7 +286,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ns", default="/vtol")
     ap.add_argument("--duration", type=float, default=5.0, help="plant: sim s to run; timers: wall s")
     ap.add_argument("--pattern", choices=("critical", "full"), default="critical")
-    ap.add_argument("--subscribers", type=int, default=2, help="plant: odometry readers to wait for (3: a recorder too)")
+    ap.add_argument("--subscribers", type=int, default=2, help="plant: odometry readers to await (3: a recorder too)")
     ap.add_argument("--topic", action="append", default=[], help="observe: TOPIC:pkg/msg/Type (repeatable)")
     ap.add_argument("--result", help="JSON file to write the role's result to (see the module docstring)")
     ap.add_argument("--timeout", type=float, default=120.0, help="wall seconds after which to give up")
