@@ -44,7 +44,7 @@ def _inputs(sc, controller, duration):
     return pos, att, diag, res.step_time_us
 
 
-def _time_steps(step, inputs, into: list) -> None:
+def time_steps(step, inputs, into: list) -> None:
     """Call ``step(*args)`` for every ``args`` of ``inputs``, appending each call's time (ns) to ``into``."""
     pc = time.perf_counter_ns
     for args in inputs:
@@ -60,7 +60,7 @@ def bench_controllers(quick: bool) -> dict:
     sc = load_scenario(SCENARIO)
     duration, passes = (8.0, 2) if quick else (25.0, 5)
     over = []      # the cost of the timing itself (two clock reads around an empty call of the same arity)
-    _time_steps(lambda *a: None, [(1, 2, 3, 4, 5)] * 5000, over)
+    time_steps(lambda *a: None, [(1, 2, 3, 4, 5)] * 5000, over)
     out = {"scenario": SCENARIO, "replay_duration_s": duration, "passes": passes, "paper_mt_us": PAPER_MT_US,
            "timer_overhead_median_us": float(np.median(over)) * 1e-3, "controllers": {}, "notes": []}
     from ..core.fault_estimator import make_fault_estimator
@@ -68,15 +68,15 @@ def bench_controllers(quick: bool) -> dict:
         pos_in, att_in, diag_in, in_loop_us = _inputs(sc, name, duration)
         tp, ta, td = [], [], []
         for _ in range(passes):
-            _time_steps(make_position_controller(name, sc.params).step, pos_in, tp)
-            _time_steps(make_attitude_controller(name, sc.params).step, att_in, ta)
+            time_steps(make_position_controller(name, sc.params).step, pos_in, tp)
+            time_steps(make_attitude_controller(name, sc.params).step, att_in, ta)
         sp, sa = _stats_us(tp), _stats_us(ta)
         out["controllers"][name] = {"position": sp, "attitude": sa,
                                     "sum_median_us": sp["median_us"] + sa["median_us"],
                                     "in_loop_mean_us": in_loop_us}
         if name == "proposed":     # the fault estimator's step per attitude tick, on the run's commands
             for _ in range(passes):
-                _time_steps(make_fault_estimator("proposed", sc.params).step, diag_in, td)
+                time_steps(make_fault_estimator("proposed", sc.params).step, diag_in, td)
             out["diagnosis"] = _stats_us(td)
     return out
 

@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=30.0, help="s to wait for the recorder to subscribe")
     ap.add_argument("--result", help="JSON file to write the result to")
     a = ap.parse_args(argv)
-    steps = [(float(s.split(":")[0]), int(s.split(":")[1])) for s in a.step]
+    steps = [(float(r), int(c)) for r, c in (s.split(":") for s in a.step)]
 
     import rclpy
     from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
@@ -70,11 +70,9 @@ def main(argv=None) -> int:
             time.sleep(0.05)
         time.sleep(0.3)
         for i, (rate, count) in enumerate(steps):
-            msgs = _messages(C, 0)
-            ps = pubs[i]
-            errors = 0
+            msgs, ps = _messages(C, 0), pubs[i]
+            errors = sent = 0
             t0 = time.perf_counter()
-            sent = 0
             while sent < count:
                 due = min(count, int((time.perf_counter() - t0) * rate) + 1)
                 while sent < due:
@@ -86,11 +84,9 @@ def main(argv=None) -> int:
                     except Exception:
                         errors += 1
                     sent += 1
-                if sent < count:
-                    nxt = t0 + sent / rate
-                    d = nxt - time.perf_counter()
-                    if d > 0.0002:
-                        time.sleep(d)
+                d = t0 + sent / rate - time.perf_counter()      # until the next message is due
+                if sent < count and d > 0.0002:
+                    time.sleep(d)
             wall = time.perf_counter() - t0
             out["steps"].append({"rate_target": rate, "published": sent, "errors": errors, "wall_s": wall,
                                  "rate_achieved": sent / wall if wall > 0 else None})

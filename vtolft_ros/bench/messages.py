@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .compute import _time_steps
+from .compute import time_steps
 
 # messages per simulated second in the lockstep loop (120 Hz position, 200 Hz attitude, 600 Hz plant,
 # /clock at 40 Hz) and how many subscribers read each (the recorder takes raw bytes and parses
@@ -70,7 +70,7 @@ def _reader(name, cls):
 
 def _median_us(fn, n):
     ts = []
-    _time_steps(fn, [(i,) for i in range(n)], ts)
+    time_steps(fn, [(i,) for i in range(n)], ts)
     return float(np.median(ts)) * 1e-3
 
 

@@ -328,12 +328,9 @@ def bare_timers(work: Path, duration: float, rates) -> dict:
 
 def realtime_run(work: Path, duration: float, env_extra: dict | None = None, timers_s: float = 3.0,
                  beside: bool = False) -> dict:
-    """``vtolft run hover --mode realtime --duration D`` (``env_extra`` set in the nodes' environment): the
-    controllers' own whole-run period figures (the last ``/diagnostics`` of each: run_* fields) and the
-    arrival periods of their outputs at a subscriber; then bare timers for ``timers_s`` s (the machine's
-    floor without the run). ``beside``: bare timers also run during the run, in a domain of their own
-    (their periods while the plant's odometry flows: the same machine load as the loops, without the
-    loops' work and callbacks)."""
+    """``vtolft run hover --mode realtime --duration D`` (``env_extra`` set in the nodes' environment), then
+    bare timers for ``timers_s`` s; ``beside``: bare timers during the run too, in a domain of their own. The
+    figures: :func:`bench_realtime`'s notes."""
     from ..analysis.rundata import load_run
     from ..core.scenario import load_scenario
     sc = load_scenario(REALTIME_SCENARIO)
