@@ -439,7 +439,6 @@ class BagReader:
         missing = [t for t in topics if t not in extract]
         if missing:
             raise BagError(f"read_series: no extract function for {missing}; pass extract={{topic: fn}} for each")
-        self._check_topics(topics)
         times: dict[str, list[int]] = {t: [] for t in topics}
         values: dict[str, list[Any]] = {t: [] for t in topics}
         for topic, t_ns, msg in self.messages(topics):

@@ -14,7 +14,7 @@ from contextlib import suppress
 from pathlib import Path
 
 from ..summary import na as _f
-from . import PARTS, TARGETS
+from . import TARGETS
 from .messages import RATES as _LOOP_RATES
 
 LOOP_MSGS = sum(r for r, _ in _LOOP_RATES.values())   # messages per sim s the lockstep loop publishes
@@ -317,6 +317,3 @@ def render(doc: dict) -> str:
     lines.append(f"ratio = value / baseline (the baseline measured in the same run); wall time "
                  f"{doc['wall_s'].get('total', 0):.0f} s")
     return "\n".join(lines)
-
-
-__all__ = ["run", "rows", "render", "meta", "PARTS"]
