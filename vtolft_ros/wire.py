@@ -248,13 +248,8 @@ def diagnostics(t_ns: int, name: str, level: int, message: str, values: Mapping[
 
 
 # ================================================================================================
-# parsers
-
-
-def _a(pos: int, n: int) -> int:
-    """Align absolute offset ``pos`` to ``n`` (relative to the payload start at byte 4)."""
-    r = (pos - 4) % n
-    return pos + (n - r if r else 0)
+# parsers (``pos + (4 - pos) % n``: the absolute offset ``pos`` aligned to ``n`` relative to the payload
+# start at byte 4, written out: these run on every message the nodes read)
 
 
 def header(data) -> tuple[int, int]:
@@ -264,12 +259,12 @@ def header(data) -> tuple[int, int]:
 
 
 def _skip_string(data, pos: int) -> int:
-    pos = _a(pos, 4)
+    pos += (4 - pos) % 4
     return pos + 4 + _U32.unpack_from(data, pos)[0]
 
 
 def _string(data, pos: int) -> tuple[str, int]:
-    pos = _a(pos, 4)
+    pos += (4 - pos) % 4
     n = _U32.unpack_from(data, pos)[0]
     pos += 4
     if pos + n > len(data):
@@ -279,7 +274,7 @@ def _string(data, pos: int) -> tuple[str, int]:
 
 
 def _count(data, pos: int, limit: int = 1 << 20) -> tuple[int, int]:
-    pos = _a(pos, 4)
+    pos += (4 - pos) % 4
     n = _U32.unpack_from(data, pos)[0]
     if n > limit:
         raise CdrError(f"implausible sequence length {n}")
@@ -290,7 +285,7 @@ def _doubles(data, pos: int) -> tuple[tuple[float, ...], int]:
     n, pos = _count(data, pos)
     if not n:
         return (), pos
-    pos = _a(pos, 8)
+    pos += (4 - pos) % 8
     end = pos + 8 * n
     if end > len(data):
         raise CdrError("float64 sequence runs past the end")
@@ -314,7 +309,8 @@ def _wrap(fn):
 def parse_odometry(data):
     """nav_msgs/Odometry -> (stamp, ((px,py,pz), (qw,qx,qy,qz), (vx,vy,vz) body, (wx,wy,wz)))."""
     s, pos = header(data)
-    pos = _a(_skip_string(data, pos), 8)
+    pos = _skip_string(data, pos)
+    pos += (4 - pos) % 8
     px, py, pz, qx, qy, qz, qw = _D7.unpack_from(data, pos)
     tw = _D6.unpack_from(data, pos + 56 + 288)
     return s, ((px, py, pz), (qw, qx, qy, qz), tw[0:3], tw[3:6])
@@ -324,14 +320,14 @@ def parse_odometry(data):
 def parse_vector3_stamped(data):
     """geometry_msgs/Vector3Stamped -> (stamp, (x, y, z))."""
     s, pos = header(data)
-    return s, _D3.unpack_from(data, _a(pos, 8))
+    return s, _D3.unpack_from(data, pos + (4 - pos) % 8)
 
 
 @_wrap
 def parse_quaternion_stamped(data):
     """geometry_msgs/QuaternionStamped -> (stamp, (w, x, y, z))."""
     s, pos = header(data)
-    x, y, z, w = _D4.unpack_from(data, _a(pos, 8))
+    x, y, z, w = _D4.unpack_from(data, pos + (4 - pos) % 8)
     return s, (w, x, y, z)
 
 
@@ -382,14 +378,14 @@ def parse_reference(data):
     ntr, pos = _count(data, pos)
     if not ntr:
         raise EmptyReference()
-    pos = _a(pos, 8)
+    pos += (4 - pos) % 8
     p0 = _D3.unpack_from(data, pos)
     pos += 56 * ntr
     out = [p0]
     for _k in range(2):   # velocities, accelerations
         nv, pos = _count(data, pos)
         if nv:
-            pos = _a(pos, 8)
+            pos += (4 - pos) % 8
             out.append(_D3.unpack_from(data, pos))
             pos += 48 * nv
         else:
