@@ -88,22 +88,22 @@ def _recorder(domain: int, start, params: Path, namespace: str = "/", stop_timeo
 
 @contextmanager
 def _domain(work: Path):
-    """A ROS domain reserved for one measurement: yields ``(domain id, environment, start)``, where
-    ``start(name, cmd, stop_timeout=5.0, env_of=None)`` runs a process in it (log ``work/logs/<name>.log``;
-    ``env_of`` maps the domain's environment to the process's, e.g. ``recorder_env``). Leaving
-    stops them (SIGINT, waiting ``stop_timeout`` s), the last started first, then releases the domain."""
+    """A ROS domain reserved for one measurement: yields ``(domain id, start)``, where ``start(name, cmd,
+    stop_timeout=5.0, env_of=None)`` runs a process in it (log ``work/logs/<name>.log``; ``env_of`` maps the
+    domain's environment to the process's, e.g. ``recorder_env``). Leaving stops them (SIGINT, waiting
+    ``stop_timeout`` s), the last started first, then releases the domain."""
     lease = DomainLease()
     logs = work / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    env = run_env(lease.id)
     with ExitStack() as stops:
         stops.callback(lease.release)
+        env = run_env(lease.id)
 
         def start(name: str, cmd: list, stop_timeout: float = 5.0, env_of=None) -> Proc:
             p = Proc(name, cmd, logs / f"{name}.log", env_of(env) if env_of else env)
             stops.callback(p.stop, signal.SIGINT, stop_timeout)
             return p
-        yield lease.id, env, start
+        yield lease.id, start
 
 
 def _wait_exit(proc: Proc, timeout: float):
@@ -143,7 +143,7 @@ def lockstep_run(work: Path, duration: float, composed: bool = True, record: boo
     from ..core.scenario import load_scenario
     sc, controller = load_scenario(LOCKSTEP_SCENARIO), "proposed"
     obs_file = work / "lockstep_clock.json"
-    with _domain(work) as (domain, _env, start):
+    with _domain(work) as (domain, start):
         _observer("clock_observer", ["/clock:rosgraph_msgs/msg/Clock"], obs_file, domain, start)
         t0 = time.perf_counter()
         summary = Run(sc, controller, "lockstep", work / "run", duration=duration, progress=False,
@@ -170,7 +170,7 @@ def lockstep_run(work: Path, duration: float, composed: bool = True, record: boo
 def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: bool = False) -> dict:
     """The bare three-process ping loop; ``recorder``: with the recorder executable recording every
     loop topic beside it (as ``vtolft run`` starts it: sim time, keep-all), the bare recorder baseline."""
-    with _domain(work) as (domain, _env, start):
+    with _domain(work) as (domain, start):
         rec = _recorder(domain, start, write_recorder_params(work / "recorder.yaml", work / "bag", NS), NS) \
             if recorder else None
         result = work / f"ping_{pattern}.json"
@@ -319,7 +319,7 @@ def _timer_figures(work: Path, rates, window=None) -> dict:
 def bare_timers(work: Path, duration: float, rates) -> dict:
     """Periods of bare steady timers on the nodes' executor, one process per rate (as the two
     controllers), run together."""
-    with _domain(work) as (_domain_id, _env, start):
+    with _domain(work) as (_domain_id, start):
         for p in _timer_procs(work, duration, rates, start):
             if not _wait_exit(p, 60.0 + duration):
                 raise RunError(f"bare timers did not finish: {p.tail()}")
@@ -336,12 +336,12 @@ def realtime_run(work: Path, duration: float, env_extra: dict | None = None, tim
     sc = load_scenario(REALTIME_SCENARIO)
     obs_file = work / "realtime_arrivals.json"
     rates = (sc.params.position.rate_hz, sc.params.attitude.rate_hz)
-    with _domain(work) as (domain, _env, start), environ_restored(env_extra or {}), ExitStack() as stack:
+    with _domain(work) as (domain, start), environ_restored(env_extra or {}), ExitStack() as stack:
         _observer("rt_observer", [f"{NS}/attitude_setpoint:geometry_msgs/msg/QuaternionStamped",
                                   f"{NS}/rotor_thrust_cmd:sensor_msgs/msg/JointState",
                                   f"{NS}/odometry:nav_msgs/msg/Odometry"], obs_file, domain, start)
         if beside:
-            _timer_procs(work / "beside", duration + 60.0, rates, stack.enter_context(_domain(work / "beside"))[2])
+            _timer_procs(work / "beside", duration + 60.0, rates, stack.enter_context(_domain(work / "beside"))[1])
         os.environ.update(env_extra or {})
         summary = Run(sc, sc.controller, "realtime", work / "run", duration=duration, progress=False,
                       domain_id=domain).execute()
@@ -411,7 +411,7 @@ def bench_recorder(work: Path, quick: bool) -> dict:
     steps = [(r, int(r * secs)) for r in rates]
     tops = flood.topics("/bench", len(steps))
     bag = work / "recorder_bag"
-    with _domain(work) as (domain, _env, start):
+    with _domain(work) as (domain, start):
         rec = _recorder(domain, start, write_recorder_params(work / "recorder.yaml", bag, topics=tops,
                                                              use_sim_time=False), stop_timeout=30.0)
         cmd = _py("vtolft_ros.bench.flood") + ["--prefix", "/bench", "--result", str(work / "flood.json")]
