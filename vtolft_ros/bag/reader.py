@@ -324,13 +324,11 @@ def _resolve(path: Path) -> tuple[list[Path], dict | None, bool]:
                            "'ros2 bag convert' to mcap)")
         for r in rel:
             p = path / str(r)
-            if p.is_file():
-                files.append(p)
-            elif (p.with_name(p.name + PART_SUFFIX)).is_file():
-                files.append(p.with_name(p.name + PART_SUFFIX))
-            else:
+            p = p if p.is_file() else p.with_name(p.name + PART_SUFFIX)     # (a killed writer's .part)
+            if not p.is_file():
                 raise BagError(f"bag {path}: metadata.yaml lists {r!r} but that file is missing; restore it, or "
                                "delete metadata.yaml to read the .mcap files that are there")
+            files.append(p)
     if not files:
         files = sorted(path.glob("*.mcap"), key=split_order)
     if not files:

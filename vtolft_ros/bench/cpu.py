@@ -55,11 +55,9 @@ def _machine():
 def label(pid: int) -> str | None:
     """A short role name from the command line (node, pingloop role, recorder, ...); None if unknown
     (the process is gone or a zombie)."""
-    try:
-        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-        argv = [a.decode(errors="replace") for a in argv if a]
-    except OSError:
-        return None
+    argv = []
+    with suppress(OSError):
+        argv = [a.decode(errors="replace") for a in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0") if a]
     if not argv:
         return None
     if pid == os.getpid():
