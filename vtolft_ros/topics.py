@@ -130,7 +130,7 @@ def parse_status(pairs) -> dict:
                 out.setdefault(prefix[:-1], {})[k[len(prefix):]] = int(v)
             continue
         ty = STATUS_FIELDS.get(k, str)
-        if v == "" and ty is not str or (v == "" and k == "crashed"):
+        if v == "" and (ty is not str or k == "crashed"):
             out[k] = None
         elif ty is bool:
             out[k] = v == "true"

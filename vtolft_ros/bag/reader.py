@@ -176,10 +176,8 @@ class McapScan:
         while True:
             rec = self._read_record_at(f, pos)
             if rec is None:
-                if pos < self._size:
-                    self.problem = f"the last {self._size - pos} bytes are an incomplete record"
-                else:
-                    self.problem = "the file ends without an MCAP footer"
+                self.problem = (f"the last {self._size - pos} bytes are an incomplete record" if pos < self._size
+                                else "the file ends without an MCAP footer")
                 return
             op, body = rec
             try:
