@@ -1,11 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """The loop's message codecs: CDR bytes written and read without message objects (no rclpy).
 
-One module for the wire format of the closed loop's messages, used by everything that writes or
-reads them: the nodes publish these bytes (``Publisher.publish(bytes)`` sends already-serialized
-data) and read their inputs with the parsers, the in-process run's bag (:mod:`vtolft_ros.bag.sim_bag`)
-is written with the same encoders, so a ``vtolft sim --out`` bag holds byte for byte what the ROS
-loop publishes, and the bag analysis reads the fields it needs with the parsers.
+The nodes publish these bytes (``Publisher.publish(bytes)``) and read their inputs with the parsers; the
+in-process run's bag (:mod:`vtolft_ros.bag.sim_bag`) is written with the same encoders, so a ``vtolft sim
+--out`` bag holds byte for byte what the ROS loop publishes; the bag analysis reads with the parsers.
 
 Why: a pack of precomputed pieces costs 1-3 us and is exact, where an rclpy message object costs
 10-40 us (and rclpy's buffers end in uninitialised padding), and the schema decoder (``mcap_ros2``)
