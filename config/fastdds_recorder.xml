@@ -24,6 +24,9 @@
       <transport_id>vtolft_udp_loopback</transport_id>
       <type>UDPv4</type>
       <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+      <!-- announce to the first 32 participants' ports on 127.0.0.1 (Fast DDS's default is 4): the loop's
+           nodes announce only to theirs, so the recorder finds them whatever the order they started in -->
+      <maxInitialPeersRange>32</maxInitialPeersRange>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="vtolft_recorder_participant" is_default_profile="true">

@@ -19,7 +19,10 @@
 /torque at attitude ticks, wind_active at position ticks, sent after the next odometry; position: reference,
 estimate; attitude: estimate, q_c_filtered): ``critical`` vs ``full`` separates the round trips from the
 extra messages.
-``--subscribers 3``: the plant also waits for a third odometry reader (the recorder beside ``full``).
+``--subscribers 3``: the plant also waits for a third odometry reader (the recorder beside ``full``);
+``--recorder``: the position and attitude roles wait until the recorder has matched every output too (as the
+nodes do with ``recorder_present``; a role that started first could otherwise publish its whole run before the
+recorder found it: seen with the recorder on UDP, half of the loop's messages missing from the bag).
 
 Same QoS, executor, serializers (:mod:`vtolft_ros.wire`), odometry reader and start handshake (inputs
 taken once the outputs are matched) as the nodes (:mod:`vtolft_ros.nodes.common`); the values are constants.
@@ -56,15 +59,19 @@ class _Base:
         if not self.future.done():
             self.future.set_result(True)
 
-    def odometry_when_matched(self, pubs, rate):
+    #: a recorder is beside the loop (``--recorder``): every output waits for its reader too
+    recorder = False
+
+    def odometry_when_matched(self, pubs, rate, side=()):
         """Subscribe :meth:`on_odom` to the odometry ticks at ``rate`` (the nodes' lockstep reader) once every
-        publisher of ``pubs`` is matched (the nodes' start handshake)."""
+        publisher of ``pubs`` is matched (the nodes' start handshake), and the recorder (if any) matched those
+        and the ``side`` outputs (read by the recorder only)."""
         from ..nodes.common import subscribe_odometry, when_matched
 
         def start():
             self.node.mode = "lockstep"
             subscribe_odometry(self.node, self.on_odom, rate, self.qos)
-        when_matched(self.node, [(p, 1) for p in pubs], start)
+        when_matched(self.node, [(p, 1) for p in pubs] + [(p, 0) for p in side], start, int(self.recorder))
 
 
 class PlantLike(_Base):
@@ -168,7 +175,7 @@ class PosLike(_Base):
         if full:
             self.pub_ref = n.create_publisher(MultiDOFJointTrajectory, "reference", self.qos)
             self.pub_est = n.create_publisher(Vector3Stamped, "position_controller/estimate", self.qos)
-        self.odometry_when_matched([self.pub_att, self.pub_thr], POS_HZ)
+        self.odometry_when_matched([self.pub_att, self.pub_thr], POS_HZ, (self.pub_ref, self.pub_est) if full else ())
         self.ref = ((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
     def on_odom(self, msg):
@@ -199,7 +206,7 @@ class AttLike(_Base):
         self.sp_q, self.sp_t = {}, {}
         self.setpoint = None
         self.pending = None
-        self.odometry_when_matched([self.pub_cmd], ATT_HZ)
+        self.odometry_when_matched([self.pub_cmd], ATT_HZ, (self.pub_est, self.pub_qcf) if full else ())
 
     def on_q(self, msg):
         s = self.C.stamp_ns(msg.header.stamp)
@@ -287,6 +294,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=5.0, help="plant: sim s to run; timers: wall s")
     ap.add_argument("--pattern", choices=("critical", "full"), default="critical")
     ap.add_argument("--subscribers", type=int, default=2, help="plant: odometry readers to await (3: a recorder too)")
+    ap.add_argument("--recorder", action="store_true", help="pos, att: wait until the recorder matched every output")
     ap.add_argument("--topic", action="append", default=[], help="observe: TOPIC:pkg/msg/Type (repeatable)")
     ap.add_argument("--result", help="JSON file to write the role's result to (see the module docstring)")
     ap.add_argument("--timeout", type=float, default=120.0, help="wall seconds after which to give up")
@@ -300,6 +308,7 @@ def main(argv=None) -> int:
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda signum, frame: stop.set())
     full = a.pattern == "full"
+    _Base.recorder = a.recorder
     obj = {"plant": lambda: PlantLike(a.ns, a.duration, full, a.subscribers), "pos": lambda: PosLike(a.ns, full),
            "att": lambda: AttLike(a.ns, full), "observe": lambda: Observer(a.ns, a.topic),
            "timers": lambda: Timers(a.ns, a.rate or [POS_HZ, ATT_HZ], a.duration)}[a.role]()
@@ -318,6 +327,10 @@ def main(argv=None) -> int:
         if a.result and result is not None:
             from ..bag.writer import atomic_write_text
             atomic_write_text(a.result, json.dumps(result))
+        # as the nodes do: wait (after the measured window) until every reader acknowledged what this role
+        # published, so a recorder beside the loop gets all of it before the writers are gone
+        from ..nodes.common import drain_publishers
+        drain_publishers(obj.node, 10.0)
     finally:
         obj.node.destroy_node()
         with suppress(Exception):

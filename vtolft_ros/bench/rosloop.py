@@ -179,6 +179,8 @@ def ping_loop(work: Path, duration: float, pattern: str = "critical", recorder: 
                                                       "--pattern", pattern, "--timeout", str(60 + 10 * duration)]
             if role == "plant":
                 cmd += ["--result", str(result)] + (["--subscribers", "3"] if recorder else [])
+            elif recorder:
+                cmd.append("--recorder")
             p = start(f"ping_{pattern}_{role}", cmd)
         if not _wait_exit(p, 90.0 + 10.0 * duration):
             raise RunError(f"bare ping loop ({pattern}) did not finish: {p.tail()}")
