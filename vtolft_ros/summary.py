@@ -17,6 +17,11 @@ def na(x, fmt="{:.4f}", unit="") -> str:
     return "n/a" if x is None else fmt.format(x) + unit
 
 
+def vec(v) -> str:
+    """A fault (or any) vector as ``[0, 0.3, 0, 0]``."""
+    return "[" + ", ".join(f"{x:g}" for x in v) + "]"
+
+
 def json_safe(obj):
     """JSON-safe: non-finite floats become null."""
     if isinstance(obj, float):

@@ -10,10 +10,9 @@ exit status 2; a truncated bag is analysed as far as it goes (``partial``, a "tr
 
 from __future__ import annotations
 
-import json
 import sys
 
-from ..summary import json_safe, print_summary
+from ..summary import print_summary, vec
 
 
 def _metric_options(p):
@@ -44,10 +43,6 @@ def _options(args):
                    recovery_cap_m=args.recovery_cap, f_max=args.f_max, max_lag_s=args.max_lag)
 
 
-def _print_json(obj):
-    sys.stdout.write(json.dumps(json_safe(obj)) + "\n")
-
-
 def _text(result) -> str:
     import io
 
@@ -55,11 +50,10 @@ def _text(result) -> str:
     print_summary(result, False, buf)
     L = [buf.getvalue().rstrip("\n")]
     for ph in result.get("fault_phases", []):
-        v = "[" + ", ".join(f"{x:g}" for x in ph["fault"]) + "]"
         rec = "no samples" if ph["recovered"] is None else \
             f"recovered {ph['recovery_time_s']:.2f} s after onset" if ph["recovered"] else "not recovered"
         peak = "n/a" if ph["peak_error_m"] is None else f"{ph['peak_error_m']:.4f} m at {ph['peak_time_s']:.2f} s"
-        L.append(f"phase {ph['index']}     t = {ph['onset_s']:.3f} s  v = {v}  peak |e| {peak}  "
+        L.append(f"phase {ph['index']}     t = {ph['onset_s']:.3f} s  v = {vec(ph['fault'])}  peak |e| {peak}  "
                  f"(threshold {ph['recovery_threshold_m']:.3f} m): {rec}")
     for key, sec in result.get("estimator", {}).items():
         if "axes" in sec:
@@ -92,7 +86,7 @@ def cmd_analyze(args) -> int:
         md = write_report(args.bag, args.out, result=result, rundata=rd)
         result["report"] = str(md)
     if args.json:
-        _print_json(result)
+        print_summary(result, True)
     else:
         sys.stdout.write(_text(result))
         if result.get("report"):
@@ -104,7 +98,7 @@ def cmd_compare(args) -> int:
     from .compare import compare_bags
     res = compare_bags(args.bags, args.out, _options(args))
     if args.json:
-        _print_json(res)
+        print_summary(res, True)
     else:
         sys.stdout.write(res["markdown"])
         if res["out"]:

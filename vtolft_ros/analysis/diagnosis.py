@@ -34,7 +34,7 @@ import numpy as np
 
 from ..core.fault_estimator import estimator_time_constants
 from ..core.params import DiagnosisParams
-from ..summary import na
+from ..summary import na, vec
 
 DEFAULT_SETTLE_S = 3.0   #: without the run's own figure: >= 5 (alpha_a + alpha_p) of the shipped presets (2.25 s / 2.5 s)
 TARGET_ERROR = 0.05      #: the issue's target for the settled estimate
@@ -197,7 +197,7 @@ def markdown(sc: dict | None, heading: str = "## Fault diagnosis") -> list[str]:
     for p in sc["phases"]:
         if "estimate_mean" not in p:
             continue
-        L.append(f"| {p['onset_s']:.3f} | [{', '.join(f'{x:g}' for x in p['fault'])}] | "
+        L.append(f"| {p['onset_s']:.3f} | {vec(p['fault'])} | "
                  f"[{', '.join(f'{x:.3f}' for x in p['estimate_mean'])}] | {p['max_abs_error']:.3f} | "
                  f"{_yn(p.get('largest_ok'))} | {_yn(p.get('set_ok'))} |")
     L.append("")

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..summary import vec
+
 MAX_POINTS = 20000
 DPI = 110
 FIGURES = ("trajectory.png", "position.png", "error.png", "attitude.png", "estimates.png", "rotors.png")
@@ -33,10 +35,6 @@ def _title(result, what):
     return f"{sc} / {ctl}: {what}{extra}"
 
 
-def _fmt_fault(v):
-    return "[" + ", ".join(f"{x:g}" for x in v) + "]"
-
-
 def _onsets(result):
     """(t, fault vector) of the fault changes worth a line (not the fault-free start)."""
     return [(ph["onset_s"], ph["fault"]) for ph in result.get("fault_phases", [])
@@ -51,7 +49,7 @@ def _marks(ax, result, label_faults=False, legend_entries=True, text=None, stead
         ax.axvline(t, color="tab:red", ls="--", lw=1.0, alpha=0.8,
                    label="fault onset" if first and legend_entries else None)
         if label_faults:
-            ax.annotate(text(v) if text else f"v={_fmt_fault(v)}", xy=(t, 1.0), xycoords=("data", "axes fraction"),
+            ax.annotate(text(v) if text else f"v={vec(v)}", xy=(t, 1.0), xycoords=("data", "axes fraction"),
                         xytext=(2, -2), textcoords="offset points", ha="left", va="top", fontsize=7, color="tab:red")
         first = False
     tss = result.get("settings", {}).get("steady_state_start_s")
@@ -88,7 +86,7 @@ def trajectory(rd, result, path: Path):
     for k, (to, v) in enumerate(_onsets(result)):
         i = min(int(np.searchsorted(t, to)), len(t) - 1)
         ax.scatter(*p[i], color="tab:red", marker="x", s=50,
-                   label=f"fault onset {to:g} s v={_fmt_fault(v)}")
+                   label=f"fault onset {to:g} s v={vec(v)}")
     ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title(_title(result, "3-D trajectory"))

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 from ..errors import BagError
-from ..summary import json_safe, na as _v
+from ..summary import json_safe, na as _v, vec as _vec
 from .analyze import analyze_bag, default_report_dir
 from .diagnosis import markdown as diag_md
 
@@ -50,10 +50,6 @@ DEFINITIONS = """\
   refinement) maximising the cross-correlation of the mean-removed signals, positive = the
   estimate lags the truth; **corr**: that correlation, normalised (1 = same shape).
 """
-
-
-def _vec(v):
-    return "[" + ", ".join(f"{x:g}" for x in v) + "]"
 
 
 def _pct(x):
