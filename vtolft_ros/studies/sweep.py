@@ -15,26 +15,17 @@ window [onset, onset + window), window = 10 s): the run is LOST if
       ``recover_error`` (0.3 m);
 
 otherwise it is TRACKING. A run that is lost without any fault (v = 0) gets v_max = 0 and
-``nominal_lost`` (the controller does not track in that wind at all; no envelope). 0.3 m rather than
-0.2 m for (c) because the working paper-experiment preset's own fault-free error in 4-6 m/s wind reaches
-0.25 m (2-s means) on parts of the circle: a 0.2 m threshold would call its nominal flight lost.
+``nominal_lost`` (the controller does not track in that wind at all; no envelope). Why 0.3 m and not 0.2 m
+for (c): docs/studies.md.
 
 Bisection assumes the outcome is monotone in v (tolerated below a threshold, lost above); each job
 evaluates v = 0, then halves [ok, lost] starting from [0, 0.99] until it is narrower than ``tol``. The
 reported ``v_max`` is the largest tolerated value found (a lower bound within ``tol`` of the threshold),
 ``v_lost`` the smallest lost one.
 
-Speed: the pre-fault flight (identical for every v and fault set) is simulated once per (wind, seed)
-and snapshot at each onset; each bisection step then runs only the 10 s windows of all jobs as one
-numpy batch, and rows that are lost by (a) or (b) are dropped early. Jobs are split into chunks run in
-parallel processes, or on a Dask cluster (``--dask``).
-
-Static hover limit: the wrench map of Remark 1 is invertible, so holding the hover wrench (T = m g,
-tau = 0, zero yaw moment included) needs f_i = m g / 4 from every rotor, whichever rotors are faulty:
-(1 - v) f_max >= m g / 4, i.e. v <= 1 - m g / (4 f_max) = 0.525 for one rotor AND for rotors 1+2
-together. In a steady wind w the drag c_d w^2 adds a horizontal force: T = sqrt((m g)^2 + (c_d w^2)^2),
-v <= 1 - T / (4 f_max) (0.503 at 8 m/s). (Giving up yaw, one rotor could stop completely since
-m g / 2 < f_max; two adjacent ones still need 0.525; the controllers here all hold zero yaw.)
+Speed: :class:`ChunkRunner` (chunks of jobs in parallel processes, or on a Dask cluster, ``--dask``).
+Static hover limit (Remark 1's wrench map; 0.525 for one rotor and for rotors 1+2): :func:`static_limit`,
+derived in docs/studies.md.
 """
 
 from __future__ import annotations
@@ -249,11 +240,7 @@ def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: 
     gets those points as (job, v).
     Returns (v_ok, v_lost, lost_at_lo, n_evaluations) arrays.
     """
-    if probes < 1:
-        raise ConfigError("probes must be >= 1")
-    if lookahead < 1 or (lookahead > 1 and probes != 1):
-        raise ConfigError(f"lookahead {lookahead} with probes {probes}: lookahead must be >= 1, and above 1 only "
-                          "with probes = 1 (bisection); use --lookahead 1 with --probes k > 1")
+    check_search(probes, lookahead)
     if lookahead > 1:
         return _bisect_lookahead(evaluate, n, lo, hi, tol, lookahead, [] if path is None else path)
     ok = np.full(n, float(lo))
@@ -281,6 +268,12 @@ def bisect_thresholds(evaluate, n: int, lo: float = 0.0, hi: float = 0.99, tol: 
             if f > 0:
                 ok[j] = pts[a, f - 1]
     return ok, bad, lost_lo, evals
+
+
+def check_search(probes: int, lookahead: int):
+    if probes < 1 or lookahead < 1 or (lookahead > 1 and probes != 1):
+        raise ConfigError(f"--lookahead {lookahead} with --probes {probes}: both must be >= 1, and --lookahead above 1 "
+                          "needs --probes 1 (bisection); use --lookahead 1 with --probes k > 1")
 
 
 def _bisect_lookahead(evaluate, n, lo, hi, tol, depth, path: list):
@@ -377,10 +370,10 @@ class ChunkRunner:
     the window after the onset of each requested (job, v) as one batch.
     """
 
-    def __init__(self, controller: str, jobs, crit: LossCriterion, scenario: str = "case2", params=None):
+    def __init__(self, controller: str, jobs, crit: LossCriterion, scenario: str = "case2"):
         self.crit = crit
         self.base = load_scenario(scenario)
-        self.params = params or self.base.params
+        self.params = self.base.params
         self.controller = controller
         self.jobs = [tuple(j) for j in jobs]
         ws = sorted({(float(j[1]), int(j[3])) for j in self.jobs})
@@ -543,11 +536,10 @@ def derived_scenario(base, fault_label: str, v: float, wind: float, onset: float
 # the whole sweep
 
 def make_specs(controllers, fault_sets, winds, onsets, seeds, n_workers, crit: LossCriterion, scenario="case2",
-               tol=0.01, hi=0.99, base_seed=None, probes=1, lookahead=1):
+               tol=0.01, hi=0.99, probes=1, lookahead=1):
     base = load_scenario(scenario)
     check_supported(base)
-    s0 = base.turbulence.seed if base_seed is None else base_seed
-    seed_list = [s0 + i for i in range(seeds)]
+    seed_list = [base.turbulence.seed + i for i in range(seeds)]
     specs = []
     per = max(1, math.ceil(n_workers / max(1, len(controllers))))
     for c in controllers:
@@ -595,9 +587,7 @@ def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, win
         fault_mask(f)
     if seeds < 1:
         raise ConfigError("--seeds must be >= 1")
-    if probes < 1 or lookahead < 1 or (lookahead > 1 and probes != 1):
-        raise ConfigError(f"--lookahead {lookahead} with --probes {probes}: both must be >= 1, and --lookahead above 1 "
-                          "needs --probes 1 (bisection); use --lookahead 1 with --probes k > 1")
+    check_search(probes, lookahead)
     if any(not (0.0 <= w <= 20.0) for w in winds):
         raise ConfigError("--wind values must be in [0, 20] m/s")
     base = load_scenario(scenario)
@@ -698,6 +688,7 @@ def heatmap(rows, controller, fault_sets, winds, onsets, path):
 def summary_markdown(rows, info, params) -> str:
     winds, fsets, ctrls = info["winds_mps"], info["fault_sets"], info["controllers"]
     lim0 = info["static_limit_hover"]
+    lims = [static_limit(params.vehicle, w, params.plant.drag_coefficient) for w in winds]
     L = ["# Fault-tolerance envelope", "",
          f"Base scenario `{info['scenario']}` (preset `{info['preset']}`): the experiment's circle p0 = [0.5 cos 0.5t, "
          "0.5 sin 0.5t, 1 - e^-0.5t] m from the ground, mean wind along +x at the listed speed from t = 0 with the "
@@ -708,9 +699,8 @@ def summary_markdown(rows, info, params) -> str:
          f"{', '.join(f'{o:g}' for o in info['onsets_s'])} s and the seeds. `lost@0` = tracking already lost without "
          "any fault at that wind and onset (no envelope; left out of the range).", "",
          f"**Static hover limit** (any one or two faulty rotors, zero torque incl. yaw): 1 - m g / (4 f_max) = "
-         f"{lim0:.3f}; with steady wind drag: " +
-         ", ".join(f"{static_limit(params.vehicle, w, params.plant.drag_coefficient):.3f} at {w:g} m/s" for w in winds)
-         + ".", ""]
+         f"{lim0:.3f}; with steady wind drag: " + ", ".join(f"{x:.3f} at {w:g} m/s" for x, w in zip(lims, winds)) + ".",
+         ""]
     for f in fsets:
         L += [f"## Rotor{'s' if '+' in f else ''} {f}", "", "| controller | " + " | ".join(f"{w:g} m/s" for w in winds)
               + " |", "|---|" + "---|" * len(winds)]
@@ -727,8 +717,7 @@ def summary_markdown(rows, info, params) -> str:
                     txt = (txt + f" (lost@0 in {nl}/{len(rr)})") if nl < len(rr) else f"lost@0 ({nl}/{len(rr)})"
                 cells.append(txt)
             L.append(f"| {c} | " + " | ".join(cells) + " |")
-        L += ["| static limit | " + " | ".join(
-            f"{static_limit(params.vehicle, w, params.plant.drag_coefficient):.3f}" for w in winds) + " |", ""]
+        L += ["| static limit | " + " | ".join(f"{x:.3f}" for x in lims) + " |", ""]
     if "proposed" in ctrls:
         L += ["## The proposed controller against the static limit", ""]
         for f in fsets:
