@@ -22,6 +22,7 @@ from pathlib import Path
 
 from ..core.scenario import load_scenario
 from ..core.simulation import simulate
+from . import run_all
 from .sweep import derived_scenario, fault_mask
 
 FIELDS = ("faults", "wind_mps", "seed", "v_min", "v_fail", "delay_at_v_min_s", "evaluations")
@@ -39,6 +40,7 @@ def isolated(res, faulty: set, onset: float, window: float) -> tuple[bool, float
 
 
 def one(base, label: str, wind: float, seed: int, onset: float, window: float, tol: float, v_hi: float) -> dict:
+    """The bisection of one cell: a row of :data:`FIELDS` (v_min None: not isolated even at ``v_hi``)."""
     faulty = {i for i, m in enumerate(fault_mask(label)) if m}
     n = 0
 
@@ -49,38 +51,34 @@ def one(base, label: str, wind: float, seed: int, onset: float, window: float, t
         return isolated(simulate(sc), faulty, onset, window)
 
     good, d_good = ok(v_hi)
-    if not good:
-        return {"faults": label, "wind_mps": wind, "seed": seed, "v_min": None, "v_fail": v_hi,
-                "delay_at_v_min_s": None, "evaluations": n}
     lo, hi = 0.0, v_hi
-    while hi - lo > tol:
+    while good and hi - lo > tol:
         mid = 0.5 * (lo + hi)
         g, d = ok(mid)
         if g:
             hi, d_good = mid, d
         else:
             lo = mid
-    return {"faults": label, "wind_mps": wind, "seed": seed, "v_min": round(hi, 4), "v_fail": round(lo, 4),
-            "delay_at_v_min_s": d_good, "evaluations": n}
+    row = {"faults": label, "wind_mps": wind, "seed": seed, "v_min": round(hi, 4), "v_fail": round(lo, 4),
+           "delay_at_v_min_s": d_good, "evaluations": n}
+    return row if good else row | {"v_min": None, "v_fail": v_hi}
+
+
+def _one(args) -> dict:
+    return one(*args)
 
 
 def diagnosis_envelope(out: Path, winds, fault_sets=("1", "1+2"), seeds=1, scenario="case2", onset=10.0,
                        window=3.0, tol=0.005, v_hi=0.3, jobs=None) -> dict:
     """Run the study, write ``out``/diagnosis.csv and return {"rows", "markdown", "wall_s"}."""
     import os
-    from concurrent.futures import ProcessPoolExecutor
 
     base = load_scenario(scenario)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     args = [(base, f, float(w), s + 1, onset, window, tol, v_hi) for f in fault_sets for w in winds for s in range(seeds)]
     w0 = time.perf_counter()
-    n = min(jobs or os.cpu_count() or 1, len(args))
-    if n <= 1:
-        rows = [one(*a) for a in args]
-    else:
-        with ProcessPoolExecutor(max_workers=n) as ex:
-            rows = list(ex.map(one, *zip(*args)))
+    rows = run_all(_one, args, jobs or os.cpu_count() or 1)
     wall = time.perf_counter() - w0
     with open(out / "diagnosis.csv", "w", newline="") as fh:
         wr = csv.DictWriter(fh, fieldnames=FIELDS)
