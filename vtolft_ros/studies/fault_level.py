@@ -6,9 +6,8 @@ failing at 45 %, and PID losing tracking at 35 % (while completing Case II with 
 turbulence setting (off and seeds 1-16 by default), the Case III flight (4 m/s wind, Table 3's v3 = 10 %, v4 = 15 %
 from 10 s) is simulated once to 20 s and snapshot; then at 20 s the fault vector becomes (v1, 0, 0, 0), as
 in the bundled Case II / III scenarios (their 20 s entry replaces the 10 s one), and the tolerated v1 found
-by bisection with the sweep's loss criterion
-(:class:`vtolft_ros.studies.sweep.LossCriterion`, the 10 s after the onset), all seeds in one batch
-(vtolft_ros.core.batch). A grid of v1 values gives, per v1, the peak error in the window and the recovery
+by bisection with the sweep's loss criterion (:class:`vtolft_ros.studies.sweep.LossCriterion`, the 10 s
+after the onset), all seeds in one batch (vtolft_ros.core.batch). A grid of v1 values gives, per v1, the peak error in the window and the recovery
 time (the time after the onset until |e| is back below the scenario's CT threshold, 0.1 m, for 1 s).
 """
 
@@ -34,12 +33,9 @@ HI = 0.6       # bisection's upper end: above the static hover limit 1 - m g / (
 class FaultLevel:
     """Batched windows after the 20 s v1 step for every turbulence setting of Case III (one controller)."""
 
-    def __init__(self, controller: str, seeds, params=None):
+    def __init__(self, controller: str, seeds):
         self.crit = LossCriterion()
         base = load_scenario(BASE)
-        self.base = base
-        self.params = params or base.params
-        self.controller = controller
         self.variants = seed_variants(base, seeds)
         pre_faults = [(t, v) for t, v in base.fault_events() if t < ONSET - 1e-9]
         rows = []
@@ -47,11 +43,9 @@ class FaultLevel:
             r = RowSpec.from_scenario(sc, tag=lab)
             r.fault_events = list(pre_faults)
             rows.append(r)
-        pre = Batch.from_rows(rows, controller, self.params, horizon_s=ONSET + self.crit.window + 1.0)
-        k_on = int(round(ONSET / pre.dt))
-        pre.run(k_on)
+        pre = Batch.from_rows(rows, controller, base.params, horizon_s=ONSET + self.crit.window + 1.0)
+        pre.run(int(round(ONSET / pre.dt)))
         self.snap = pre
-        self.dt = pre.dt
         self.n_window = int(round(self.crit.window / pre.dt))
         self.ct_threshold, self.ct_hold = base.ct_threshold, base.ct_hold
 
@@ -65,7 +59,6 @@ class FaultLevel:
         tt = [[] for _ in idx]
         ee = [[] for _ in idx]
         holder = {}
-
         rec = error_recorder(holder)
         for _step in range(self.n_window + 1):
             holder.clear()
@@ -129,16 +122,11 @@ def figure(path, results: dict) -> None:
         g = res["grid"]
         vs = sorted({x["v"] for x in g})
         for ax, key in ((ax1, "peak_m"), (ax2, "recovery_s")):
-            med, lo, hi = [], [], []
-            for v in vs:
-                vals = np.array([x[key] for x in g if x["v"] == v], float)
-                # not recovered in the window (NaN) is drawn at the window length
-                vals = np.where(np.isnan(vals), 10.0, vals) if key == "recovery_s" else vals
-                med.append(np.median(vals))
-                lo.append(vals.min())
-                hi.append(vals.max())
-            line = ax.plot(vs, med, marker="o", ms=3, label=c)[0]
-            ax.fill_between(vs, lo, hi, color=line.get_color(), alpha=0.2)
+            vals = np.array([[x[key] for x in g if x["v"] == v] for v in vs], float)     # v x seed
+            if key == "recovery_s":      # not recovered in the window (NaN) is drawn at the window length
+                vals = np.where(np.isnan(vals), 10.0, vals)
+            line = ax.plot(vs, np.median(vals, axis=1), marker="o", ms=3, label=c)[0]
+            ax.fill_between(vs, vals.min(axis=1), vals.max(axis=1), color=line.get_color(), alpha=0.2)
         th = [t["v_max"] for t in res["thresholds"]]
         for ax in (ax1, ax2):
             ax.axvspan(min(th), max(th), color=line.get_color(), alpha=0.08)

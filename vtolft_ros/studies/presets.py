@@ -49,9 +49,7 @@ RULE_CASES = ("case2", "case3-ex1", "case3-ex2")
 PAPER_SD = {"case2": 0.1004, "case3-ex1": 0.1202, "case3-ex2": 0.2361}      # m, Tables 4 and 6
 PAPER_CT = 3.0                           # s, Tables 4 and 6 (proposed)
 CT_FACTOR = 2.0                          # "within 2x of the paper's CT"
-#: turbulence seeds (plus turbulence off). 16, not 8: decided over seeds 1-8 the rule picked alpha_p = 0.16 s with
-#: a worst CT margin of 0.25 s, and on the held-out seeds 9-16 seed 13 converged only at 16.4 s (a preset at the
-#: edge of the rule). The rule is otherwise unchanged; its choice is validated on the disjoint seeds 17-32.
+#: turbulence seeds (plus turbulence off); why 16, not 8, and the check on seeds 17-32: docs/studies.md
 SEEDS = tuple(range(1, 17))
 
 RULE = ("(1) admissible: `vtolft check` passes for the proposed controller (Assumptions 1-2, Proposition 1, "
@@ -70,20 +68,6 @@ def seed_variants(sc, seeds=SEEDS):
     off = dataclasses.replace(sc, turbulence=dataclasses.replace(sc.turbulence, sigma=(0.0, 0.0, 0.0)))
     return [("off", off)] + [(int(s), dataclasses.replace(sc, turbulence=dataclasses.replace(sc.turbulence, seed=int(s))))
                              for s in seeds]
-
-
-def batch_summaries(scenarios, controller, params, duration=None, row_gains=None):
-    """Summary metrics (md_m, sd_m, rmse_m, max_error_m, ct_s, ec_n, crashed, end_s) of each scenario, run as one
-    batch (same controller and parameters), with the scalar core's metric definitions."""
-    res = simulate_batch(list(scenarios), controller, params, duration, row_gains=row_gains)
-    out = []
-    for sc, r in zip(scenarios, res):
-        m = tracking_metrics(r["t"], r["p"], r["p0"], sc.steady_state_start)
-        en = np.linalg.norm(r["p"] - r["p0"], axis=1) if len(r["t"]) else np.zeros(0)
-        out.append({"md_m": m["md_m"], "sd_m": m["sd_m"], "rmse_m": m["rmse_m"], "max_error_m": m["max_error_m"],
-                    "ct_s": convergence_time(r["t"], en, sc.ct_threshold, sc.ct_hold), "ec_n": r["ec_n"],
-                    "crashed": r["crashed"], "end_s": r["end_time"], "t": r["t"], "e": en})
-    return out
 
 
 def candidates():
@@ -120,11 +104,14 @@ def evaluate(cands, seeds=SEEDS) -> list:
                 owner.append(len(out) - 1)
                 gains["alpha_p"].append(cand["alpha_p"])
                 gains["k4"].append(cand["k4"])
-    if rows:
-        res = batch_summaries([r[2] for r in rows], "proposed", base, row_gains=gains)
-        for (c, lab, _v), o, s in zip(rows, owner, res):
-            out[o]["runs"].append({"case": c, "seed": lab, **{k: s[k] for k in
-                                   ("md_m", "sd_m", "rmse_m", "max_error_m", "ct_s", "crashed")}})
+    if rows:     # the scalar core's metric definitions on the batch's series
+        res = simulate_batch([r[2] for r in rows], "proposed", base, row_gains=gains)
+        for (c, lab, sc), o, r in zip(rows, owner, res):
+            m = tracking_metrics(r["t"], r["p"], r["p0"], sc.steady_state_start)
+            en = np.linalg.norm(r["p"] - r["p0"], axis=1) if len(r["t"]) else np.zeros(0)
+            out[o]["runs"].append({"case": c, "seed": lab, **{k: m[k] for k in ("md_m", "sd_m", "rmse_m", "max_error_m")},
+                                   "ct_s": convergence_time(r["t"], en, sc.ct_threshold, sc.ct_hold),
+                                   "crashed": r["crashed"]})
     for o in out:
         o["wall_s"] = time.perf_counter() - t0
     return out
