@@ -178,67 +178,64 @@ def measure_rtf_ratio(duration: float = 10.0, repeats: int = 5) -> dict:
 
 
 def figures(agg, grid, out: Path) -> list:
-    axes_main = [a for a in ("noise", "latency", "mass", "inertia") if a in grid]
-    return ([_main_figure(agg, grid, axes_main, out)] if axes_main else []) + _bandwidth_figure(agg, grid, out)
-
-
-def _main_figure(agg, grid, axes_main, out):
+    """robustness.png (a panel per axis: RMSE vs level, every controller) and bandwidth.png (proposed: RMSE vs
+    alpha), each if the grid has its axes."""
     from matplotlib.figure import Figure
-    fig = Figure(figsize=(4.2 * len(axes_main), 3.6))
-    axs = fig.subplots(1, len(axes_main), squeeze=False)
-    for ax, axis in zip(axs[0], axes_main):
-        levels = grid[axis]
-        xs = list(range(len(levels)))
-        for c in CONTROLLERS:
-            ys, crash_x = [], []
-            for i, lv in enumerate(levels):
-                a = agg.get((axis, json.dumps(lv), c))
-                ys.append(a["mean"] if a and a["mean"] is not None else float("nan"))
-                if a and a["crashed"]:
-                    crash_x.append(i)
-            line, = ax.plot(xs, ys, "o-", label=c)
-            if crash_x:
-                top = max([y for y in ys if y == y] or [1.0])
-                ax.plot(crash_x, [top * 1.15] * len(crash_x), "x", color=line.get_color(), ms=9)
-        ax.set_xticks(xs, [f"{lv:g}" for lv in levels])
-        ax.set(xlabel=AXIS_LABEL[axis], yscale="log")
-        ax.grid(True, alpha=0.3)
-    axs[0][0].set_ylabel("steady-state RMSE of |p - p0| (m)")
-    axs[0][-1].legend(fontsize=8)
-    fig.suptitle("Case II: tracking error vs measurement noise, latency and model error (x = a crashed seed)")
-    fig.tight_layout()
-    p = out / "robustness.png"
-    fig.savefig(p, dpi=110)
-    return p
+    paths = []
+    kinds = (("robustness.png", ("noise", "latency", "mass", "inertia"), (4.2, 3.6), _main_panel),
+             ("bandwidth.png", ("bandwidth", "bandwidth_latency"), (5.5, 3.8), _alpha_panel))
+    for name, names, (w, h), panel in kinds:
+        axes = [a for a in names if a in grid]
+        if not axes:
+            continue
+        fig = Figure(figsize=(w * len(axes), h))
+        axs = fig.subplots(1, len(axes), squeeze=False)[0]
+        for ax, axis in zip(axs, axes):
+            panel(ax, axis, grid[axis], agg)
+        if panel is _main_panel:      # one y label, one legend and a title for the row of panels
+            axs[0].set_ylabel("steady-state RMSE of |p - p0| (m)")
+            axs[-1].legend(fontsize=8)
+            fig.suptitle("Case II: tracking error vs measurement noise, latency and model error (x = a crashed seed)")
+        fig.tight_layout()
+        paths.append(out / name)
+        fig.savefig(paths[-1], dpi=110)
+    return paths
 
 
-def _bandwidth_figure(agg, grid, out):
-    from matplotlib.figure import Figure
-    panels = [a for a in ("bandwidth", "bandwidth_latency") if a in grid]
-    if not panels:
-        return []
-    fig = Figure(figsize=(5.5 * len(panels), 3.8))
-    axs = fig.subplots(1, len(panels), squeeze=False)
-    for ax, axis in zip(axs[0], panels):
-        xs_ = sorted({lv[0] for lv in grid[axis]})
-        alphas = sorted({lv[1] for lv in grid[axis]})
-        for n in xs_:
-            ys = []
-            for a in alphas:
-                g = agg.get((axis, json.dumps([n, a]), "proposed"))
-                ys.append(g["mean"] if g and g["mean"] is not None else float("nan"))
-            ax.plot(alphas, ys, "o-", label=f"noise x{n:g}" if axis == "bandwidth" else f"latency {n} steps")
-        ax.set(xscale="log", yscale="log", xlabel="estimator time constant alpha_p = alpha_a (s)",
-               ylabel="steady-state RMSE (m)")
-        ax.axvline(0.25, color="grey", ls=":", label="paper-experiment alpha_p (0.25 s)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
-        ax.set_title("proposed: estimator bandwidth vs " + ("noise" if axis == "bandwidth" else "latency")
-                     + " (missing = crashed)")
-    fig.tight_layout()
-    p = out / "bandwidth.png"
-    fig.savefig(p, dpi=110)
-    return [p]
+def _main_panel(ax, axis, levels, agg):
+    xs = list(range(len(levels)))
+    for c in CONTROLLERS:
+        ys, crash_x = [], []
+        for i, lv in enumerate(levels):
+            a = agg.get((axis, json.dumps(lv), c))
+            ys.append(a["mean"] if a and a["mean"] is not None else float("nan"))
+            if a and a["crashed"]:
+                crash_x.append(i)
+        line, = ax.plot(xs, ys, "o-", label=c)
+        if crash_x:
+            top = max([y for y in ys if y == y] or [1.0])
+            ax.plot(crash_x, [top * 1.15] * len(crash_x), "x", color=line.get_color(), ms=9)
+    ax.set_xticks(xs, [f"{lv:g}" for lv in levels])
+    ax.set(xlabel=AXIS_LABEL[axis], yscale="log")
+    ax.grid(True, alpha=0.3)
+
+
+def _alpha_panel(ax, axis, levels, agg):
+    xs_ = sorted({lv[0] for lv in levels})
+    alphas = sorted({lv[1] for lv in levels})
+    for n in xs_:
+        ys = []
+        for a in alphas:
+            g = agg.get((axis, json.dumps([n, a]), "proposed"))
+            ys.append(g["mean"] if g and g["mean"] is not None else float("nan"))
+        ax.plot(alphas, ys, "o-", label=f"noise x{n:g}" if axis == "bandwidth" else f"latency {n} steps")
+    ax.set(xscale="log", yscale="log", xlabel="estimator time constant alpha_p = alpha_a (s)",
+           ylabel="steady-state RMSE (m)")
+    ax.axvline(0.25, color="grey", ls=":", label="paper-experiment alpha_p (0.25 s)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("proposed: estimator bandwidth vs " + ("noise" if axis == "bandwidth" else "latency")
+                 + " (missing = crashed)")
 
 
 def render(agg, grid, meta) -> str:
