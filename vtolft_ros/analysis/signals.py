@@ -1,15 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Signal-level metrics of the bag analysis beyond the paper's (pure numpy, tested on synthetic signals).
-
-The paper's metrics (MD, SD, RMSE, max, per-axis, CT, EC) are :mod:`vtolft_ros.core.metrics`; these
-add what a fault study needs:
-
-- :func:`recovery` — peak |e| after a fault onset and the time until |e| is back below a threshold
-  (held ``hold`` s, the CT rule of :func:`vtolft_ros.core.metrics.convergence_time`).
-- :func:`recovery_threshold` — min(max(factor x pre-fault steady RMSE, floor), cap).
-- :func:`saturation_fractions` — share of samples a rotor command sits at 0 or at f_max.
-- :func:`estimate_quality` / :func:`xcorr_lag` — estimate vs truth: RMSE, bias, and the lag that
-  maximises their cross-correlation.
+"""Signal-level metrics of the bag analysis beyond the paper's (pure numpy, tested on synthetic signals):
+fault recovery, rotor saturation, estimate vs truth. The paper's metrics (MD, SD, RMSE, max, per-axis, CT,
+EC) are :mod:`vtolft_ros.core.metrics`.
 """
 
 from __future__ import annotations

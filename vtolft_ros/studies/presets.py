@@ -5,16 +5,8 @@ The paper's Section 6 prints alpha_p = 4 and kappa4 = 5. kappa4 = 5 is unstable 
 J = 0.0064 kg m^2 (kappa4 Ts / J = 3.9 > 2). alpha_p = 4 reads three ways: a 4 s filter (as printed),
 a bandwidth of 4 1/s (alpha_p = 0.25 s), or a misprint of a small time constant (0.4 s, 0.04 s). This
 study evaluates those readings and a log grid around them, with kappa4 on a grid below its stability
-limit, and applies :data:`RULE`, which is fixed here BEFORE any number is looked at:
-
-1. admissible: :func:`vtolft_ros.core.params.check_conditions` passes for the proposed controller
-   (Assumptions 1-2, Proposition 1, Hurwitz (43)/(45), discrete stability at 120/200 Hz), with the
-   textbook gain margin of 2 (6 dB) on the rate loop: kappa4 Ts / J <= 1, half the discrete limit of 2;
-2. reproduces the paper's own numbers on Cases II and III (case2, case3-ex1, case3-ex2), in EVERY
-   run (turbulence off and seeds 1-16): no crash, CT <= 2 x 3 s, SD <= the paper's SD of that case
-   (Tables 4 and 6: 0.1004, 0.1202, 0.2361 m);
-3. among the candidates that pass 1 and 2, the smallest change from the printed values: the smallest
-   sum over the two parameters of |log10(value / printed value)|.
+limit, and applies :data:`RULE` (in full there and in the report: admissible, reproduces the paper's
+Tables 4 and 6 in every run, the smallest change from the printed values), fixed BEFORE any number is seen.
 
 Everything else (K1, K2, kappa3, alpha_a, u_bar, delta_u_bar, the metrics' definitions, CT threshold
 0.1 m held 1 s) stays as printed / as defined in vtolft_ros.core.metrics. Runs use the batched

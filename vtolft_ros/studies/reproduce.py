@@ -3,21 +3,9 @@
 one bag per run, and DIR/REPRODUCTION.md with our numbers beside the paper's Tables 2, 4 and 6, figures,
 and a verdict per claim.
 
-Runs (in parallel processes, in-process simulation ~100x real time):
-
-=============  ===========================  ==================================================
-comparison     scenario                     controllers
-=============  ===========================  ==================================================
-Table 2        paper-sim (150 s)            proposed, observer
-Case I         case1                        proposed, nonsingular
-Case II        case2 (Table 4)              proposed, pid
-Case III       case3-ex1, case3-ex2         proposed, pid (Table 6: proposed)
-v1 = 45 %      case3-v45 (case3-ex1 with    proposed, pid
-               v1 = 0.45 from 20 s)
-=============  ===========================  ==================================================
-
-The report is built from sections, each a function that runs its part and returns its markdown (add a
-section by adding a function and a line in :func:`reproduce`):
+The runs: :data:`RUNS` (comparison, scenario, controllers; the table in docs/studies.md), in parallel
+processes. The report is built from sections, each a function that runs its part and returns its markdown
+(add a section by adding a function and a line in :func:`reproduce`):
 
 1. the preset study (vtolft_ros.studies.presets): the rule that picks the working alpha_p / kappa4, and
    every candidate's CT, SD, RMSE, max over seeds;

@@ -1,22 +1,14 @@
 # SPDX-License-Identifier: Apache-2.0
 """Robustness study: tracking error vs measurement noise, latency and model error on Case II.
 
-For the proposed controller and the three baselines (nonsingular, observer, pid), in-process runs of
-the ``case2`` scenario (Section 6.2.2: circle, Table 3 faults, 4 m/s wind with turbulence) with:
+For the proposed controller and the three baselines, in-process runs of ``case2`` (Section 6.2.2) with one
+thing made worse at a time (:data:`GRID`, built by :func:`scenario_for`; the table of axes: docs/robustness.md):
+the ``mocap`` profile's noise times a factor; latency of D plant steps (1/600 s each); the controllers' model
+mass or inertia times a factor; and (proposed only) the estimators' alpha_p = alpha_a (s) against noise or latency.
 
-- **noise**: the ``mocap`` profile's noise (core/sensors.py: 0.5 mm, 0.01 m/s, 0.1 deg, 0.005 rad/s at
-  200 Hz) scaled by a factor, no latency;
-- **latency**: noise-free measurement at the plant rate delayed by D plant steps (1/600 s each);
-- **mass** and **inertia** model error: the controllers' nominal mass (or all three inertias) is the
-  vehicle's times a factor (``model_error``);
-- **bandwidth** (proposed only): the estimator time constants alpha_p = alpha_a = alpha against the
-  noise factor, and (**bandwidth_latency**) against the latency, the question behind the preset's
-  choice of alpha (``paper-experiment``: alpha_p = 0.25 s, alpha_a = 0.2 s; the study moves both together).
-
-Every point is run for ``seeds`` seeds (the turbulence seed and the sensor-noise seed move
-together); the table gives the mean steady-state RMSE of the true tracking error (t >= 10 s) over the
-seeds that did not crash, its spread (max - min) and the number of crashed runs. A point whose
-verdict would change with the seed shows it in the spread and the crash count.
+Every point is run for ``seeds`` seeds (the turbulence seed and the sensor-noise seed move together); a cell is
+the mean steady-state RMSE of the true tracking error (t >= 10 s, m) over the seeds that did not crash, its
+spread (max - min) and the number of crashed runs.
 
 ``vtolft robustness --out DIR`` writes DIR/ROBUSTNESS.md, robustness.csv/.json and the figures.
 """
