@@ -30,14 +30,8 @@ from .summary import crash_exit, print_summary, realism_summary
 
 
 def cmd_sim(args) -> int:
-    from .core.scenario import load_scenario
     from .core.simulation import simulate
-    sc = load_scenario(args.scenario)
-    check_duration(args.duration)
-    if args.sensors is not None:
-        from .core.sensors import sensors_from_spec
-        sc = sc.with_sensors(sensors_from_spec(args.sensors, "--sensors"))
-    controller = args.controller or sc.controller
+    sc, controller = load_loop_scenario(args)
     _check_conditions(sc, controller, args.allow_violations,
                       f"scenario {sc.name} (preset {sc.preset}, controller {controller})")
     res = simulate(sc, controller=controller, duration=args.duration)
@@ -191,21 +185,26 @@ def check_duration(value):
     return float(value)
 
 
-def validate_run_args(args):
-    """Everything `vtolft run` needs, validated before any process starts: (scenario, controller, out)."""
+def load_loop_scenario(args):
+    """(scenario, controller) of `vtolft sim` / `vtolft run`: with --param (run), --sensors and --duration checked."""
     from .core.scenario import load_scenario
-    from .orchestrate import check_namespace
+    from .core.sensors import sample_divisor, sensors_from_spec
     sc = load_scenario(args.scenario)
-    controller = args.controller or sc.controller
-    if args.param:
+    if getattr(args, "param", None):
         sc = sc.with_params(apply_param_overrides(sc.params, args.param))
     if args.sensors is not None:
-        from .core.sensors import sample_divisor, sensors_from_spec
         sens = sensors_from_spec(args.sensors, "--sensors")
         if sens is not None:
             sample_divisor(sens, sc.params.plant.rate_hz)
         sc = sc.with_sensors(sens)
     check_duration(args.duration)
+    return sc, args.controller or sc.controller
+
+
+def validate_run_args(args):
+    """Everything `vtolft run` needs, validated before any process starts: (scenario, controller, out)."""
+    from .orchestrate import check_namespace
+    sc, controller = load_loop_scenario(args)
     lo, hi = TIME_SCALE_RANGE
     if not (math.isfinite(args.time_scale) and lo <= args.time_scale <= hi):
         raise ConfigError(f"--time-scale {args.time_scale:g}: must be a number in [{lo:g}, {hi:g}] (sim seconds per "
