@@ -33,16 +33,11 @@ def _label_runs(results, bags):
         labels = [f"{r.get('scenario')}/{r.get('controller')}" for r in results]
     else:
         labels = [str(r.get("controller")) for r in results]
-    base = list(labels)
-    for i, lab in enumerate(base):
-        if base.count(lab) > 1:
-            b = Path(bags[i])
-            name = f"{b.parent.name}/{b.name}" if b.suffix in (".mcap", ".part") or b.name == "bag" else b.name
-            labels[i] = f"{lab} ({name})"
-    base = list(labels)
-    for i, lab in enumerate(base):   # still equal (same names): number them
-        if base.count(lab) > 1:
-            labels[i] = f"{lab} #{i + 1}"
+    def bag_name(b):
+        return f"{b.parent.name}/{b.name}" if b.suffix in (".mcap", ".part") or b.name == "bag" else b.name
+    # labels that repeat get the bag's name; any still equal (same names), a number
+    for suffix in (lambda i: f" ({bag_name(Path(bags[i]))})", lambda i: f" #{i + 1}"):
+        labels = [lab + suffix(i) if labels.count(lab) > 1 else lab for i, lab in enumerate(labels)]
     return labels, warnings
 
 

@@ -65,10 +65,7 @@ def score(faults, t, v, conf, events, threshold: float, clear_ratio: float, t_en
     cleared_ev = [e for e in events if e[0] == "cleared"]
 
     def next_change(i, k):   # time of rotor i's next change after change k
-        for tc, fv in changes[k + 1:]:
-            if fv[i] != changes[k][1][i]:
-                return tc
-        return math.inf
+        return next((tc for tc, fv in changes[k + 1:] if fv[i] != changes[k][1][i]), math.inf)
 
     onsets, clearances, below = [], [], []
     for k in range(1, len(changes)):
@@ -89,12 +86,8 @@ def score(faults, t, v, conf, events, threshold: float, clear_ratio: float, t_en
                 clearances.append({"t_s": tc, "rotor": i + 1, "cleared": hit is not None,
                                    "delay_s": None if hit is None else hit[2] - tc})
 
-    def true_at(tt):
-        cur = changes[0][1]
-        for tc, fv in changes:
-            if tc <= tt + 1e-9:
-                cur = fv
-        return cur
+    def true_at(tt):         # the last change at or before tt
+        return next((fv for tc, fv in reversed(changes) if tc <= tt + 1e-9), changes[0][1])
 
     def last_above(i, tt):   # last time before tt that rotor i's true fault was >= clear
         last = -math.inf
@@ -146,29 +139,24 @@ def score(faults, t, v, conf, events, threshold: float, clear_ratio: float, t_en
     return out
 
 
-def score_run(rd, t_end: float, settle_s: float | None = None) -> dict | None:
+def score_run(rd, t_end: float) -> dict | None:
     """Scores of a bag's RunData (None if it has no fault_estimate)."""
     if not rd.diag:
         return None
     th, cr, st = _threshold(rd.diagnostics)
-    return score(rd.faults, rd.diag["t"], rd.diag["v"], rd.diag["conf"], rd.diag_events, th, cr, t_end,
-                 st if settle_s is None else settle_s)
+    return score(rd.faults, rd.diag["t"], rd.diag["v"], rd.diag["conf"], rd.diag_events, th, cr, t_end, st)
 
 
-def settle_time(controller: str, params) -> float:
-    """The run's settled-window offset: arm_factor x (alpha_a + alpha_p) of its estimators."""
-    tc = estimator_time_constants(controller, params)
-    return DEFAULT_SETTLE_S if tc is None else params.diagnosis.arm_factor * (tc[0] + tc[1])
-
-
-def score_sim(res, params, settle_s: float | None = None) -> dict | None:
-    """Scores of an in-process SimResult (None if the run had no fault estimate)."""
+def score_sim(res, params) -> dict | None:
+    """Scores of an in-process SimResult (None if the run had no fault estimate); the settled window from
+    onset + arm_factor x (alpha_a + alpha_p) of its estimators."""
     est = res.att.get("fault_est")
     if est is None or not len(est) or np.isnan(est[0][0]):
         return None
     d = params.diagnosis
+    tc = estimator_time_constants(res.controller, params)
     return score(res.faults, res.att["t"], est, res.att["fault_conf"], res.diagnosis_events, d.threshold,
-                 d.clear_ratio, res.duration_s, settle_time(res.controller, params) if settle_s is None else settle_s)
+                 d.clear_ratio, res.duration_s, DEFAULT_SETTLE_S if tc is None else d.arm_factor * (tc[0] + tc[1]))
 
 
 def markdown(sc: dict | None, heading: str = "## Fault diagnosis") -> list[str]:

@@ -23,6 +23,7 @@ sees, even where the recorder received a copy first.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from array import array
@@ -334,9 +335,10 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
     def opt(key, width, stamps):
         return _lookup(tab[key], stamps, width) if key in tab else np.full((len(stamps), width), np.nan)  # noqa: F821 (tab is deleted only after the last call)
 
-    pos_ns = np.intersect1d(ref[0], odom[0])
-    if meas is not None:
-        pos_ns = np.intersect1d(pos_ns, meas[0])
+    def common(*tables):        # the stamps all the tables have (meas: None with sensors off)
+        return functools.reduce(np.intersect1d, [tb[0] for tb in tables if tb is not None])
+
+    pos_ns = common(ref, odom, meas)
     pos = {"t": pos_ns * 1e-9,
            "p": _lookup(odom, pos_ns, 3, slice(0, 3)),
            "v": _rotate(_lookup(odom, pos_ns, 4, slice(3, 7)), _lookup(odom, pos_ns, 3, slice(7, 10))),
@@ -346,9 +348,7 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
     if meas is not None:
         _add_meas(pos, meas, pos_ns)
     th = tab["rotor_thrust"]
-    att_ns = np.intersect1d(th[0], odom[0])
-    if meas is not None:
-        att_ns = np.intersect1d(att_ns, meas[0])
+    att_ns = common(th, odom, meas)
     att = {"t": att_ns * 1e-9,
            "p": _lookup(odom, att_ns, 3, slice(0, 3)),
            "q": _lookup(odom, att_ns, 4, slice(3, 7)),

@@ -78,12 +78,9 @@ def saturation_fractions(cmd, f_max: float, tol: float = DEFAULT_SAT_TOL_N) -> l
     c = c[~np.isnan(c).any(axis=1)]
     if not len(c):
         return None
-    out = []
-    for i in range(c.shape[1]):
-        lo = float(np.mean(c[:, i] <= tol))
-        hi = float(np.mean(c[:, i] >= f_max - tol))
-        out.append({"low": lo, "high": hi, "total": lo + hi})
-    return out
+    lo = np.mean(c <= tol, axis=0)
+    hi = np.mean(c >= f_max - tol, axis=0)
+    return [{"low": float(a), "high": float(b), "total": float(a) + float(b)} for a, b in zip(lo, hi)]
 
 
 def xcorr_lag(est, truth, dt: float, max_lag_s: float = DEFAULT_MAX_LAG_S) -> tuple[float | None, float | None]:
