@@ -77,15 +77,10 @@ ENERGY_TOL = 0.05                           # "similar energy": EC within 5 %
 def v45_scenario():
     """case3-ex1 with rotor 1's 35 % loss from 20 s raised to 45 % (derived programmatically)."""
     base = load_scenario("case3-ex1")
-    entries = []
-    changed = 0
-    for t, val, ramp in base.fault_schedule.entries:
-        val = list(val)
-        if abs(val[0] - 0.35) < 1e-12:
-            val[0] = 0.45
-            changed += 1
-        entries.append({"t": t, "value": val, "ramp": ramp})
-    if changed != 1:
+    hit = [abs(val[0] - 0.35) < 1e-12 for _t, val, _r in base.fault_schedule.entries]
+    entries = [{"t": t, "value": [0.45, *val[1:]] if h else list(val), "ramp": ramp}
+               for (t, val, ramp), h in zip(base.fault_schedule.entries, hit)]
+    if sum(hit) != 1:
         raise RuntimeError("case3-ex1 no longer has exactly one v1 = 0.35 entry; update v45_scenario()")
     return dataclasses.replace(base, name="case3-v45",
                                description="case3-ex1 with v1 = 45 % from 20 s (derived by vtolft reproduce)",
@@ -358,7 +353,7 @@ def _m(run, k):
 def _mt_verdict(R) -> list:
     """The Section 5 claim (control computation negligible against the loop periods) from the single runs ``R``."""
     mts = [(_m(r, "mt_position_us") or 0.0) + (_m(r, "mt_attitude_us") or 0.0)
-           for (k, c), r in R.items() if c in ("proposed",) and r and "summary" in r]
+           for (k, c), r in R.items() if c == "proposed" and r and "summary" in r]
     if not mts:
         return []
     worst = max(mts)
