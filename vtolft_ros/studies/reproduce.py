@@ -159,8 +159,7 @@ def run_seeds(runs, jobs: int, seeds, quick: bool = False, progress=None) -> dic
     for key, scn, ctrls in runs:
         labels = [lab for lab, _v in seed_variants(load(scn), seeds)]
         items += [{"key": key, "scenario": scn, "controller": c, "seed": lab, "seeds": tuple(seeds), "quick": quick}
-                  for c in ctrls for lab in labels]
-    items.sort(key=lambda it: it["scenario"] != "paper-sim")       # longest first
+                  for c in ctrls for lab in labels]        # the longest (paper-sim) first, as in RUNS
     out: dict = {}
     for r in run_all(_seed_run, items, jobs, progress):
         out.setdefault((r["key"], r["controller"]), []).append(r)
@@ -175,10 +174,7 @@ def verdict_of(margins) -> tuple:
     if n == 0:
         return "cannot be checked", 0, 0, None
     k = sum(1 for m in ms if m > 0)
-    worst = min(ms)
-    if k == n:
-        return "holds", k, n, worst
-    return ("does not hold", k, n, worst) if n - k > n / 2 else ("marginal", k, n, worst)
+    return ("holds" if k == n else "does not hold" if n - k > n / 2 else "marginal"), k, n, min(ms)
 
 
 def _by_seed(runs):
@@ -618,10 +614,8 @@ def reproduce(out: Path, jobs: int | None = None, quick: bool = False, bags: boo
     # 2. the nominal runs (bags, figures, the paper's tables)
     t0 = time.perf_counter()
     items = [{"key": key, "scenario": sc, "controller": c, "quick": quick, "bags": bags, "out": str(out)}
-             for key, sc, ctrls in runs for c in ctrls]
-    order = sorted(range(len(items)), key=lambda i: items[i]["scenario"] != "paper-sim")   # longest first
-    results = dict(zip(order, run_all(_run_one, [items[i] for i in order], n, prog("nominal runs"))))
-    R = {(items[i]["key"], items[i]["controller"]): results[i] for i in range(len(items))}
+             for key, sc, ctrls in runs for c in ctrls]      # the longest (paper-sim) first, as in RUNS
+    R = {(it["key"], it["controller"]): r for it, r in zip(items, run_all(_run_one, items, n, prog("nominal runs")))}
     figures = {}
     for key, _sc, ctrls in runs:
         rr = [R[(key, c)] for c in ctrls if "summary" in R[(key, c)]]
