@@ -412,14 +412,9 @@ class ChunkRunner:
 
         Returns {"lost", "reason" (str), "max_error_m"} arrays aligned with ``idx`` (and "traces": a list of
         (t, e) per entry if ``traces``; then rows are not dropped early)."""
-        keys, uniq = {}, []
-        inv = np.empty(len(idx), dtype=np.int64)
-        for a, (j, vv) in enumerate(zip(idx, v)):
-            key = self.key(j, vv)             # identical runs (every v = 0) run once
-            if key not in keys:
-                keys[key] = len(uniq)
-                uniq.append(key)
-            inv[a] = keys[key]
+        keys: dict = {}                       # identical runs (every v = 0) run once
+        inv = np.array([keys.setdefault(self.key(j, vv), len(keys)) for j, vv in zip(idx, v)], dtype=np.int64)
+        uniq = list(keys)
         parts, order = [], []
         for on in self.onsets:
             sel = [u for u, key in enumerate(uniq) if key[1] == on]
@@ -472,9 +467,7 @@ class ChunkRunner:
             self.run_ticks[key] = self.run_ticks.get(key, 0) + int(n)
         self.batches += 1
         self.batch_rows += len(ks)
-        pos_of = np.empty(len(order), dtype=np.int64)
-        pos_of[np.asarray(order)] = np.arange(len(order))
-        sel = pos_of[inv]
+        sel = np.argsort(order)[inv]          # the batch row of each entry (order: batch row -> distinct run)
         out = {"lost": lost_u[sel], "reason": [REASONS[int(x)] for x in reason_u[sel]],
                "max_error_m": tracker.max_e[sel]}
         if traces:
