@@ -248,12 +248,11 @@ def analyze_run(rd, options: Options | None = None) -> dict:
 
     # estimators
     est = {}
-    for key, etopic, ttopic, e_arr, t_e, tr_arr, unit, frame in (
-            ("position", "position_controller/estimate", "disturbance/force", "u_hat", pos["t"], "dist_force",
-             "m/s^2", "world"),
-            ("attitude", "attitude_controller/estimate", "disturbance/torque", "tau_hat", att["t"], "dist_torque",
-             "N m", "base_link")):
-        src = pos if key == "position" else att
+    for key, src, etopic, ttopic, e_arr, tr_arr, unit, frame in (
+            ("position", pos, "position_controller/estimate", "disturbance/force", "u_hat", "dist_force", "m/s^2",
+             "world"),
+            ("attitude", att, "attitude_controller/estimate", "disturbance/torque", "tau_hat", "dist_torque", "N m",
+             "base_link")):
         lacking = [f"{ns}/{t}" for t in (etopic, ttopic) if f"{ns}/{t}" in missing]
         sec = {"estimate": f"{ns}/{etopic}", "truth": f"{ns}/{ttopic}", "unit": unit, "frame": frame}
         if lacking:
@@ -261,7 +260,7 @@ def analyze_run(rd, options: Options | None = None) -> dict:
             sec["note"] = f"not computed: the bag has no {' and no '.join(lacking)}"
             warnings.append(f"estimator ({key}): {sec['note']}")
         else:
-            q = S.estimate_quality(t_e, src[e_arr], att["t"], att[tr_arr], t_ss, opts.max_lag_s)
+            q = S.estimate_quality(src["t"], src[e_arr], att["t"], att[tr_arr], t_ss, opts.max_lag_s)
             if q is None:
                 sec["note"] = "not computed: no samples with both estimate and truth after the steady-state start"
                 warnings.append(f"estimator ({key}): {sec['note']}")

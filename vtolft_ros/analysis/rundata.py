@@ -57,7 +57,6 @@ class RunData:
     warnings: list = field(default_factory=list)   # messages skipped or decoded the slow way, and why
     namespace: str = DEFAULT_NAMESPACE
     bag_path: str = ""
-    message_counts: dict = field(default_factory=dict)  # topic -> messages read
     diag: dict = field(default_factory=dict)       # fault_estimate: t (s), v (n x 4), conf (n x 4); empty if absent
     diag_events: list = field(default_factory=list)  # fault detector events (kind, rotor 0..3, t, t_start, v)
 
@@ -368,7 +367,6 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
     if "fault_estimate" in tab and len(tab["fault_estimate"][0]):
         dst, dv = tab["fault_estimate"]
         diag = {"t": dst * 1e-9, "v": dv[:, 0:4].copy(), "conf": dv[:, 4:8].copy()}
-    counts = {name[k]: len(b.stamps) for k, b in bufs.items()}
     del tab, odom, ref, th, bufs
     info = bag_info(Path(bag_path))
     # by stamp: the bag's log-time order is the recorder's receive order where it lagged the loop by > 1 s
@@ -378,7 +376,7 @@ def load_run(bag_path, namespace: str = DEFAULT_NAMESPACE) -> RunData:
                         and k != "ground_truth/odometry"]
     return RunData(pos=pos, att=att, faults=faults, info=info, diagnostics=diags, topics_missing=optional_missing,
                    truncated=bool(getattr(rd, "truncated", False)), problems=list(getattr(rd, "problems", [])),
-                   warnings=warnings, namespace=namespace, bag_path=str(bag_path), message_counts=counts,
+                   warnings=warnings, namespace=namespace, bag_path=str(bag_path),
                    diag=diag, diag_events=sorted(diag_events, key=lambda e: e[2]))
 
 

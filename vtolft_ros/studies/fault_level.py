@@ -7,8 +7,9 @@ turbulence setting (off and seeds 1-16 by default), the Case III flight (4 m/s w
 from 10 s) is simulated once to 20 s and snapshot; then at 20 s the fault vector becomes (v1, 0, 0, 0), as
 in the bundled Case II / III scenarios (their 20 s entry replaces the 10 s one), and the tolerated v1 found
 by bisection with the sweep's loss criterion (:class:`vtolft_ros.studies.sweep.LossCriterion`, the 10 s
-after the onset), all seeds in one batch (vtolft_ros.core.batch). A grid of v1 values gives, per v1, the peak error in the window and the recovery
-time (the time after the onset until |e| is back below the scenario's CT threshold, 0.1 m, for 1 s).
+after the onset), all seeds in one batch (vtolft_ros.core.batch). A grid of v1 values gives, per v1, the peak
+error in the window and the recovery time (the time after the onset until |e| is back below the scenario's CT
+threshold, 0.1 m, for 1 s).
 """
 
 from __future__ import annotations

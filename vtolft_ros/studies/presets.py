@@ -101,9 +101,9 @@ def evaluate(cands, seeds=SEEDS) -> list:
         for (c, lab, sc), o, r in zip(rows, owner, res):
             m = tracking_metrics(r["t"], r["p"], r["p0"], sc.steady_state_start)
             en = np.linalg.norm(r["p"] - r["p0"], axis=1) if len(r["t"]) else np.zeros(0)
-            out[o]["runs"].append({"case": c, "seed": lab, **{k: m[k] for k in ("md_m", "sd_m", "rmse_m", "max_error_m")},
-                                   "ct_s": convergence_time(r["t"], en, sc.ct_threshold, sc.ct_hold),
-                                   "crashed": r["crashed"]})
+            keep = {k: m[k] for k in ("md_m", "sd_m", "rmse_m", "max_error_m")}
+            ct = convergence_time(r["t"], en, sc.ct_threshold, sc.ct_hold)
+            out[o]["runs"].append({"case": c, "seed": lab, **keep, "ct_s": ct, "crashed": r["crashed"]})
     for o in out:
         o["wall_s"] = time.perf_counter() - t0
     return out
