@@ -19,11 +19,15 @@ def _floats(text: str, what: str) -> tuple:
     return vals
 
 
+def _progress(args, command: str, unit: str = "done"):
+    """Progress lines ``vtolft COMMAND: [part ]done/total UNIT`` on stderr; None with --quiet."""
+    def show(done, total, part=""):
+        print(f"vtolft {command}: {part + ' ' if part else ''}{done}/{total} {unit}", file=sys.stderr, flush=True)
+    return None if args.quiet else show
+
+
 def cmd_reproduce(args) -> int:
     from .reproduce import reproduce
-
-    def progress(done, total, part=""):
-        print(f"vtolft reproduce: {part + ' ' if part else ''}{done}/{total} done", file=sys.stderr, flush=True)
     seeds = None
     if args.seeds:
         try:
@@ -33,7 +37,7 @@ def cmd_reproduce(args) -> int:
         if not seeds or any(not 0 <= x < 2 ** 32 for x in seeds):
             raise ConfigError(f"--seeds: give at least one seed in [0, 2^32), got {args.seeds!r}")
     res = reproduce(Path(args.out), jobs=args.jobs, quick=args.quick, bags=not args.no_bags,
-                    progress=None if args.quiet else progress, seeds=seeds, preset_study=not args.no_preset_study)
+                    progress=_progress(args, "reproduce"), seeds=seeds, preset_study=not args.no_preset_study)
     print(f"wrote {res['report']}  ({len(res['runs'])} runs, {res['wall_s']:.1f} s wall)")
     for v in res["verdicts"]:
         print(f"  [{v['verdict']}] {v['claim']}")
@@ -50,8 +54,7 @@ def cmd_sweep(args) -> int:
                 onsets=_floats(args.onset, "--onset"), seeds=args.seeds, jobs=args.jobs, dask_address=args.dask,
                 crit=crit, tol=args.tol, scenario=args.scenario, probes=args.probes,
                 lookahead=args.lookahead if args.lookahead is not None else (2 if args.probes == 1 else 1),
-                progress=None if args.quiet else lambda d, t: print(f"vtolft sweep: {d}/{t} done", file=sys.stderr,
-                                                                    flush=True))
+                progress=_progress(args, "sweep"))
     info = res["info"]
     if args.diagnosis:   # the fault estimator's envelope (studies/diagnosis_sweep.py), appended to SUMMARY.md
         from .diagnosis_sweep import diagnosis_envelope
@@ -63,6 +66,18 @@ def cmd_sweep(args) -> int:
     print(f"wrote {Path(args.out) / 'SUMMARY.md'}, envelope.csv, {len(info['figures'])} heat map(s): "
           f"{len(res['rows'])} jobs, {info['vehicle_seconds']:.0f} vehicle-s in {info['wall_s']:.1f} s "
           f"({info['vehicle_seconds_per_wall_s']:.0f} vehicle-s per wall-s)")
+    return 0
+
+
+def cmd_robustness(args) -> int:
+    from .robustness import robustness
+    res = robustness(Path(args.out), seeds=args.seeds, duration=args.duration, jobs=args.jobs, quick=args.quick,
+                     bench=not args.no_bench, axes=[a.strip() for a in args.axes.split(",")] if args.axes else None,
+                     progress=_progress(args, "robustness", "runs"))
+    m = res["meta"]
+    print(f"wrote {res['report']} ({m['runs']} runs, {m['wall_s']:.1f} s wall)")
+    if "rtf" in m:
+        print(f"  sensors on/off in-process real-time factor: {m['rtf']['ratio']:.2f}")
     return 0
 
 
@@ -109,5 +124,15 @@ def add_parsers(sub):
     s.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     s.set_defaults(func=cmd_sweep)
 
-    from .robustness import add_parser as add_robustness
-    add_robustness(sub)
+    from .robustness import GRID
+    r = sub.add_parser("robustness", help="tracking error vs measurement noise, latency and model error (Case II), "
+                       "all four controllers; writes ROBUSTNESS.md")
+    r.add_argument("--out", default="robustness", help="output directory (default ./robustness)")
+    r.add_argument("--seeds", type=int, default=2, help="seeds per point (turbulence + noise; default 2)")
+    r.add_argument("--duration", type=float, help="s per run (default 40, the full Case II; --quick 15)")
+    r.add_argument("--jobs", type=int, help="parallel processes (default: the CPUs, at most 4)")
+    r.add_argument("--quick", action="store_true", help="two levels per axis, 15 s runs (a smoke test)")
+    r.add_argument("--axes", help=f"comma-separated subset of the axes: {', '.join(GRID)} (default: all)")
+    r.add_argument("--no-bench", action="store_true", help="skip the sensors on/off real-time factor measurement")
+    r.add_argument("--quiet", action="store_true", help="no progress lines")
+    r.set_defaults(func=cmd_robustness)

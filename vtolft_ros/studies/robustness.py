@@ -27,7 +27,7 @@ from ..errors import ConfigError
 from . import run_all
 
 # The core (and with it numpy) is imported inside the functions: `vtolft` imports this module at start-up
-# for its add_parser, and `vtolft --help` should not pay for it.
+# for GRID (studies/cli.py), and `vtolft --help` should not pay for it.
 
 CONTROLLERS = ("proposed", "nonsingular", "observer", "pid")
 
@@ -318,31 +318,3 @@ def robustness(out: Path, *, seeds: int = 2, duration: float | None = None, jobs
     report.write_text(render(agg, grid, meta))
     return {"rows": rows, "agg": agg, "report": report, "meta": meta}
 
-
-def cmd_robustness(args) -> int:
-    import sys
-
-    def prog(done, total):
-        print(f"vtolft robustness: {done}/{total} runs", file=sys.stderr, flush=True)
-    res = robustness(Path(args.out), seeds=args.seeds, duration=args.duration, jobs=args.jobs, quick=args.quick,
-                     bench=not args.no_bench, axes=[a.strip() for a in args.axes.split(",")] if args.axes else None,
-                     progress=None if args.quiet else prog)
-    m = res["meta"]
-    print(f"wrote {res['report']} ({m['runs']} runs, {m['wall_s']:.1f} s wall)")
-    if "rtf" in m:
-        print(f"  sensors on/off in-process real-time factor: {m['rtf']['ratio']:.2f}")
-    return 0
-
-
-def add_parser(sub):
-    r = sub.add_parser("robustness", help="tracking error vs measurement noise, latency and model error (Case II), "
-                       "all four controllers; writes ROBUSTNESS.md")
-    r.add_argument("--out", default="robustness", help="output directory (default ./robustness)")
-    r.add_argument("--seeds", type=int, default=2, help="seeds per point (turbulence + noise; default 2)")
-    r.add_argument("--duration", type=float, help="s per run (default 40, the full Case II; --quick 15)")
-    r.add_argument("--jobs", type=int, help="parallel processes (default: the CPUs, at most 4)")
-    r.add_argument("--quick", action="store_true", help="two levels per axis, 15 s runs (a smoke test)")
-    r.add_argument("--axes", help=f"comma-separated subset of the axes: {', '.join(GRID)} (default: all)")
-    r.add_argument("--no-bench", action="store_true", help="skip the sensors on/off real-time factor measurement")
-    r.add_argument("--quiet", action="store_true", help="no progress lines")
-    r.set_defaults(func=cmd_robustness)
