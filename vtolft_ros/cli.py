@@ -266,8 +266,7 @@ def cmd_run(args) -> int:
         if not args.no_progress and sys.stderr.isatty() else None
     run = Run(sc, controller, args.mode, out, namespace=args.namespace, domain_id=args.domain_id,
               duration=args.duration, time_scale=args.time_scale, progress=progress, stall_timeout=args.stall_timeout,
-              drain_timeout=args.drain_timeout,
-              allow_violations=args.allow_violations,
+              drain_timeout=args.drain_timeout, allow_violations=args.allow_violations,
               composed=args.composed if args.composed is not None else args.mode == "lockstep",
               foxglove_port=args.foxglove, diagnosis=False if args.no_diagnosis else None)
     try:

@@ -54,13 +54,14 @@ def better_lines(rows):
             out[key] = {"ranking": [], "line": f"**{name}**: not comparable (known for fewer than two runs)"}
             continue
 
-        def sort_key(r, key=key, fn=fn):
+        shown = fn or (lambda v: v)    # what is ranked: |MD|, else the value
+
+        def sort_key(r, key=key, shown=shown):
             v = r[key]
-            return (bool(r["crashed"]), v is None, (fn(v) if fn else v) if v is not None else 0.0)
+            return (bool(r["crashed"]), v is None, shown(v) if v is not None else 0.0)
         ranked = sorted(have, key=sort_key)
         best = ranked[0]
         bv = best[key]
-        shown = (lambda v: abs(v)) if fn is abs else (lambda v: v)   # noqa: E731
 
         vals = [r[key] for r in ranked if r[key] is not None]
         fmt = spec if len({spec.format(v) for v in vals}) == len(set(vals)) else "{:.6g}"

@@ -62,9 +62,6 @@ class RunData:
 
 
 REQUIRED = ("odometry", "reference", "rotor_thrust")
-OPTIONAL = ("ground_truth/odometry", "rotor_thrust_cmd", "position_controller/estimate", "attitude_controller/estimate",
-            "attitude_controller/q_c_filtered", "attitude_setpoint", "thrust_setpoint", "disturbance/force",
-            "disturbance/torque", "fault_active", "wind_active", "fault_estimate")
 
 # key -> (fast parser, generic extractor from a decoded message, values per row (None = variable))
 _V3 = (wire.parse_vector3_stamped, lambda m: (_ns(m.header), (m.vector.x, m.vector.y, m.vector.z)), 3)
@@ -109,11 +106,12 @@ _KINDS = {
     "thrust_setpoint": _V3,
     "disturbance/force": _V3,
     "disturbance/torque": _V3,
+    "fault_active": (wire.parse_joint_state_position, lambda m: (_ns(m.header), tuple(m.position)), None),
     "wind_active": _V3,
     "fault_estimate": (wire.parse_joint_state_position_effort, lambda m: (_ns(m.header), (*m.position, *m.effort)), 8),
-    "fault_active": (wire.parse_joint_state_position, lambda m: (_ns(m.header), tuple(m.position)), None),
     "diagnostics": (wire.parse_diagnostics, _g_diag, None),
 }
+OPTIONAL = tuple(k for k in _KINDS if k not in (*REQUIRED, "diagnostics"))     # the loop's other topics
 
 
 def _flat(key, vals):
@@ -126,8 +124,6 @@ def _flat(key, vals):
 def _same(a, b) -> bool:
     if isinstance(a, (tuple, list)) and isinstance(b, (tuple, list)):
         return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a == b
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return True
     return a == b
@@ -148,8 +144,6 @@ class _Topic:
         """(unique sorted stamps, values rows) keeping the first published message of a repeated stamp."""
         st = np.frombuffer(self.stamps, dtype=np.int64) if len(self.stamps) else np.zeros(0, np.int64)
         v = (np.frombuffer(self.values, dtype=np.float64) if len(self.values) else np.zeros(0)).reshape(-1, self.width)
-        if len(st) == 0:
-            return st, v
         if len(st) < 2 or bool(np.all(st[1:] > st[:-1])):   # the usual case: no copy
             return st, v
         sent = np.frombuffer(self.sent, dtype=np.int64)
