@@ -44,14 +44,12 @@ def _onsets(result):
 def _marks(ax, result, label_faults=False, legend_entries=True, text=None, steady=True):
     """The fault onsets (each written ``text(v)``, default the fault vector, if ``label_faults``) and, if ``steady``,
     the steady-state start; in the legend if ``legend_entries``."""
-    first = True
-    for t, v in _onsets(result):
+    for k, (t, v) in enumerate(_onsets(result)):
         ax.axvline(t, color="tab:red", ls="--", lw=1.0, alpha=0.8,
-                   label="fault onset" if first and legend_entries else None)
+                   label="fault onset" if k == 0 and legend_entries else None)
         if label_faults:
             ax.annotate(text(v) if text else f"v={vec(v)}", xy=(t, 1.0), xycoords=("data", "axes fraction"),
                         xytext=(2, -2), textcoords="offset points", ha="left", va="top", fontsize=7, color="tab:red")
-        first = False
     tss = result.get("settings", {}).get("steady_state_start_s")
     if steady and tss is not None:
         ax.axvline(tss, color="0.5", ls=":", lw=1.0, label="steady-state start" if legend_entries else None)
@@ -83,7 +81,7 @@ def trajectory(rd, result, path: Path):
     ax.plot(p[s, 0], p[s, 1], p[s, 2], color="tab:blue", lw=1.2, label="vehicle $p$")
     ax.scatter(*p[0], color="tab:green", marker="o", s=30, label="start")
     ax.scatter(*p[-1], color="tab:purple", marker="*", s=60, label="end")
-    for k, (to, v) in enumerate(_onsets(result)):
+    for to, v in _onsets(result):
         i = min(int(np.searchsorted(t, to)), len(t) - 1)
         ax.scatter(*p[i], color="tab:red", marker="x", s=50,
                    label=f"fault onset {to:g} s v={vec(v)}")

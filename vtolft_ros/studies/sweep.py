@@ -661,7 +661,7 @@ def heatmap(rows, controller, fault_sets, winds, onsets, path):
             if r["faults"] != f:
                 continue
             i, j = list(winds).index(r["wind_mps"]), list(onsets).index(r["onset_s"])
-            grid[i, j] = r["v_max"] if np.isnan(grid[i, j]) else min(grid[i, j], r["v_max"])
+            grid[i, j] = np.fmin(grid[i, j], r["v_max"])       # the smallest over the seeds
             nom[i, j] |= r["nominal_lost"]
         im = ax.imshow(grid, origin="lower", aspect="auto", vmin=0.0, vmax=0.6, cmap="viridis")
         for i in range(len(winds)):
