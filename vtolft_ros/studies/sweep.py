@@ -38,6 +38,7 @@ import os
 import time
 from contextlib import suppress
 from dataclasses import dataclass
+from itertools import groupby
 from pathlib import Path
 
 import numpy as np
@@ -415,12 +416,8 @@ class ChunkRunner:
         keys: dict = {}                       # identical runs (every v = 0) run once
         inv = np.array([keys.setdefault(self.key(j, vv), len(keys)) for j, vv in zip(idx, v)], dtype=np.int64)
         uniq = list(keys)
-        parts, order = [], []
-        for on in self.onsets:
-            sel = [u for u, key in enumerate(uniq) if key[1] == on]
-            if sel:
-                parts.append(self.snaps[on].take([uniq[u][0] for u in sel]))
-                order.extend(sel)
+        order = sorted(range(len(uniq)), key=lambda u: self.onsets.index(uniq[u][1]))     # grouped by onset
+        parts = [self.snaps[on].take([uniq[u][0] for u in grp]) for on, grp in groupby(order, lambda u: uniq[u][1])]
         b = parts[0] if len(parts) == 1 else Batch.concat(parts)
         ks = [uniq[u] for u in order]
         b.set_fault_events([[(key[1], key[2])] for key in ks])
