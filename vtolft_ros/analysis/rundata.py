@@ -14,11 +14,8 @@ decoded with the bag's own schema and compared; a topic whose bytes do not match
 layout is decoded with the schema decoder throughout (slower, same result).
 
 Joins: a stamp that occurs twice on a topic keeps its **first published** message (the earliest publish
-time, which the recorder takes from the middleware's send timestamp; ties, e.g. bags whose publish time
-is the receive time, in recording order), as the nodes keep the first they receive (odometry stamps
-must increase strictly, rotor commands and setpoints must not go back). A publisher echoing a loop
-topic with the same stamps publishes after the loop did, so its copies cannot change what the analysis
-sees, even where the recorder received a copy first.
+time; ties in recording order), as the nodes keep the first they receive, so an echo of a loop topic cannot
+change what the analysis sees (README, "Bad messages").
 """
 
 from __future__ import annotations
