@@ -110,8 +110,7 @@ def error(rd, result, path: Path):
     e = rd.pos["p"] - rd.pos["p0"]
     en = np.linalg.norm(e, axis=1)
     s = _dec(len(t))
-    for i in range(3):
-        ax = axs[i]
+    for i, ax in enumerate(axs[:3]):
         ax.plot(t[s], e[s, i], color=("tab:blue", "tab:orange", "tab:green")[i], lw=1.0,
                 label=f"$e_{'xyz'[i]} = {'xyz'[i]} - {'xyz'[i]}_0$")
         ax.axhline(0.0, color="0.7", lw=0.8)

@@ -507,9 +507,7 @@ def write_report(out: Path, R: dict, verdicts, quick: bool, wall: float, jobs: i
           f"{_fmt(Lo['tail_mean_m'], '.3f')} |" for (k, c), r in R.items() for Lo in (r or {}).get("loss", [])]
     L += ["", *reproduction_section(R)]
     L += ["", "## Runs", "", "| run | controller | duration (s) | end | bag | wall (s) |", "|---|---|---|---|---|---|"]
-    for (k, c), r in R.items():
-        if r is None:
-            continue
+    for (k, c), r in R.items():      # every run has a result (an error is one)
         if "error" in r:
             L.append(f"| {k} | {c} | - | ERROR: {r['error']} | - | {r['wall_s']:.1f} |")
             continue
