@@ -140,7 +140,7 @@ def _seed_run(item: dict) -> dict:
     """Worker: one (scenario variant, controller) in the scalar core; summary and loss assessments only."""
     out = {"key": item["key"], "controller": item["controller"], "seed": item["seed"]}
     try:
-        sc = dict((lab, v) for lab, v in seed_variants(load(item["scenario"]), item["seeds"]))[item["seed"]]
+        sc = dict(seed_variants(load(item["scenario"]), item["seeds"]))[item["seed"]]
         dur = min(sc.duration, QUICK_DURATION.get(sc.name, QUICK_DEFAULT)) if item.get("quick") else sc.duration
         res = simulate(sc, controller=item["controller"], duration=dur)
         sm = res.summary()
