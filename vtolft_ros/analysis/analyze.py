@@ -98,11 +98,7 @@ def default_report_dir(path) -> Path:
     if r is not None:
         return r / "report"
     b = bag_dir_of(path) or Path(path)
-    name = b.name
-    for suf in (".part", ".mcap"):
-        if name.endswith(suf):
-            name = name[: -len(suf)]
-    return b.with_name(name + "_report")
+    return b.with_name(b.name.removesuffix(".part").removesuffix(".mcap") + "_report")
 
 
 def _f_max(bag, info: dict, override) -> tuple[float, str]:

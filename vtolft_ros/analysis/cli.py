@@ -1,8 +1,5 @@
 # SPDX-License-Identifier: Apache-2.0
-"""``vtolft analyze`` and ``vtolft compare`` (picked up by vtolft_ros.cli through ``add_parsers``).
-
-    vtolft analyze BAG [--json] [--out DIR] [--no-report] [metric options]
-    vtolft compare BAG BAG... [--out DIR] [--json] [metric options]
+"""``vtolft analyze BAG`` and ``vtolft compare BAG BAG...`` (picked up by vtolft_ros.cli through ``add_parsers``).
 
 BAG: a bag directory, or a bare .mcap / .mcap.part file. Errors: one line ``vtolft: error: ...``,
 exit status 2; a truncated bag is analysed as far as it goes (``partial``, a "truncated" warning).
