@@ -174,19 +174,9 @@ def apply_param_overrides(params, items, where: str = "--param"):
 TIME_SCALE_RANGE = (0.01, 100.0)
 
 
-def check_duration(value):
-    """--duration: None, or a number in (0, MAX_DURATION_S] as the scenario's own field."""
-    from .core.params import MAX_DURATION_S
-    if value is None:
-        return None
-    if not (math.isfinite(value) and 0 < value <= MAX_DURATION_S):
-        raise ConfigError(f"--duration {value:g}: must be a number > 0 and <= {MAX_DURATION_S:g} s (the scenario's "
-                          "duration limit)")
-    return float(value)
-
-
 def load_loop_scenario(args):
     """(scenario, controller) of `vtolft sim` / `vtolft run`: with --param (run), --sensors and --duration checked."""
+    from .core.params import MAX_DURATION_S
     from .core.scenario import load_scenario
     from .core.sensors import sample_divisor, sensors_from_spec
     sc = load_scenario(args.scenario)
@@ -197,7 +187,10 @@ def load_loop_scenario(args):
         if sens is not None:
             sample_divisor(sens, sc.params.plant.rate_hz)
         sc = sc.with_sensors(sens)
-    check_duration(args.duration)
+    d = args.duration         # None, or in (0, MAX_DURATION_S] as the scenario's own field
+    if d is not None and not (math.isfinite(d) and 0 < d <= MAX_DURATION_S):
+        raise ConfigError(f"--duration {d:g}: must be a number > 0 and <= {MAX_DURATION_S:g} s (the scenario's "
+                          "duration limit)")
     return sc, args.controller or sc.controller
 
 

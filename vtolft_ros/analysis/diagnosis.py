@@ -41,16 +41,6 @@ TARGET_ERROR = 0.05      #: the issue's target for the settled estimate
 TARGET_DELAY_S = 1.0     #: the issue's aim for the detection delay
 
 
-def _threshold(diagnostics: dict):
-    """(threshold, clear_ratio, settle_s) the run's fault_estimator reported (defaults if it did not)."""
-    st = diagnostics.get("vtolft/fault_estimator", {}) if diagnostics else {}
-    d = DiagnosisParams()
-    with suppress(ValueError):
-        return (float(st.get("threshold", d.threshold)), float(st.get("clear_ratio", d.clear_ratio)),
-                float(st.get("settle_s", DEFAULT_SETTLE_S)))
-    return d.threshold, d.clear_ratio, DEFAULT_SETTLE_S
-
-
 def score(faults, t, v, conf, events, threshold: float, clear_ratio: float, t_end: float,
           settle_s: float = DEFAULT_SETTLE_S) -> dict:
     """Scores from plain data: ``faults`` [(t, v4)] changes (first at t = 0), ``t``/``v``/``conf`` the
@@ -143,8 +133,13 @@ def score_run(rd, t_end: float) -> dict | None:
     """Scores of a bag's RunData (None if it has no fault_estimate)."""
     if not rd.diag:
         return None
-    th, cr, st = _threshold(rd.diagnostics)
-    return score(rd.faults, rd.diag["t"], rd.diag["v"], rd.diag["conf"], rd.diag_events, th, cr, t_end, st)
+    st = rd.diagnostics.get("vtolft/fault_estimator", {}) if rd.diagnostics else {}
+    d = DiagnosisParams()        # the settings the run's fault_estimator reported, else the defaults
+    th, cr, settle = d.threshold, d.clear_ratio, DEFAULT_SETTLE_S
+    with suppress(ValueError):
+        th, cr, settle = (float(st.get("threshold", d.threshold)), float(st.get("clear_ratio", d.clear_ratio)),
+                          float(st.get("settle_s", DEFAULT_SETTLE_S)))
+    return score(rd.faults, rd.diag["t"], rd.diag["v"], rd.diag["conf"], rd.diag_events, th, cr, t_end, settle)
 
 
 def score_sim(res, params) -> dict | None:

@@ -565,6 +565,10 @@ def run_specs(specs, jobs: int | None = None, dask_address: str | None = None, p
     return run_all(run_chunk, specs, jobs or os.cpu_count() or 1, progress, while_waiting=while_waiting)
 
 
+CSV_FIELDS = ("controller", "faults", "wind_mps", "onset_s", "seed", "v_max", "v_lost", "nominal_lost", "censored",
+              "reason_at_v_lost", "max_error_at_v_lost_m", "evaluations", "static_limit")
+
+
 def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, winds=DEFAULT_WIND,
           onsets=DEFAULT_ONSETS, seeds=1, jobs=None, dask_address=None, crit: LossCriterion | None = None,
           tol=0.01, scenario="case2", progress=None, figures=True, probes=1, lookahead=2) -> dict:
@@ -611,7 +615,10 @@ def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, win
             "chunk_wall_s": [r["wall_s"] for r in results], "cpu_s": sum(r.get("cpu_s", 0.0) for r in results),
             "static_limit_hover": static_limit(base.params.vehicle),
             "turbulence": dataclasses.asdict(base.turbulence)}
-    _write_csv(out / "envelope.csv", rows)
+    with open(out / "envelope.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
+        w.writeheader()
+        w.writerows({k: (f"{r[k]:.4f}" if isinstance(r[k], float) else r[k]) for k in CSV_FIELDS} for r in rows)
     pngs = []
     if figures:
         maps = [([r for r in rows if r["controller"] == c], c, fault_sets, winds, onsets, out / f"envelope_{c}.png")
@@ -622,18 +629,6 @@ def sweep(out: Path, controllers=("proposed", "pid"), fault_sets=FAULT_SETS, win
     (out / "SUMMARY.md").write_text(summary_markdown(rows, info, base.params))
     (out / "sweep.json").write_text(json.dumps({"info": info, "rows": rows}, indent=1, default=float))
     return {"info": info, "rows": rows}
-
-
-CSV_FIELDS = ("controller", "faults", "wind_mps", "onset_s", "seed", "v_max", "v_lost", "nominal_lost", "censored",
-              "reason_at_v_lost", "max_error_at_v_lost_m", "evaluations", "static_limit")
-
-
-def _write_csv(path, rows):
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (f"{r[k]:.4f}" if isinstance(r[k], float) else r[k]) for k in CSV_FIELDS})
 
 
 def _import_matplotlib():
