@@ -128,12 +128,6 @@ def _cell(a) -> str:
     return txt
 
 
-def _level_text(axis, level):
-    if axis == "latency":
-        return f"{level} ({level / 0.6:.0f} ms)"
-    return f"noise x{level[0]:g}, alpha {level[1]:g} s" if axis == "bandwidth" else f"{level:g}"
-
-
 def measure_rtf_ratio(duration: float = 10.0, repeats: int = 5) -> dict:
     """In-process real-time factor of case2 (series recorded, as ``vtolft sim``) with the mocap sensors on vs
     off: best of ``repeats`` alternating runs in this process, on the process's CPU time (on a shared machine
@@ -245,8 +239,10 @@ def render(agg, grid, meta) -> str:
             continue
         L += [f"## {axis}: {AXIS_LABEL[axis]}", "", "| level | " + " | ".join(CONTROLLERS) + " |",
               "|---|" + "---|" * len(CONTROLLERS)]
-        L += [f"| {_level_text(axis, lv)} | " + " | ".join(_cell(agg.get((axis, json.dumps(lv), c)))
-                                                       for c in CONTROLLERS) + " |" for lv in grid[axis]]
+        for lv in grid[axis]:
+            level = f"{lv} ({lv / 0.6:.0f} ms)" if axis == "latency" else f"{lv:g}"   # latency: plant steps of 1/600 s
+            cells = " | ".join(_cell(agg.get((axis, json.dumps(lv), c))) for c in CONTROLLERS)
+            L.append(f"| {level} | {cells} |")
         L.append("")
     for axis in ("bandwidth", "bandwidth_latency"):     # noise (with the paper's conditions) or latency vs alpha
         if axis not in grid:
