@@ -241,7 +241,7 @@ def error_overlay(runs, path: Path, title: str):
     fig.savefig(path)
 
 
-def write_all(rd, result, out_dir: Path, warnings: list | None = None) -> list[Path]:
+def write_all(rd, result, out_dir: Path, warnings: list) -> list[Path]:
     """Write the figures; one that fails (odd data) is reported in ``warnings`` and left out."""
     out_dir = Path(out_dir)
     draw = {name: (lambda p, fn=fn: fn(rd, result, p))
@@ -259,8 +259,6 @@ def write_all(rd, result, out_dir: Path, warnings: list | None = None) -> list[P
         except OSError:
             raise
         except Exception as e:  # noqa: BLE001 - a plotting problem must not lose the report
-            if warnings is None:
-                raise
             warnings.append(f"figure {name} could not be drawn ({type(e).__name__}: {e})")
             continue
         paths.append(p)
