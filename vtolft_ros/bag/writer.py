@@ -173,7 +173,7 @@ DEFAULT_QOS_PROFILES_YAML = qos_profiles_yaml()
 # ------------------------------------------------------------------------------------ metadata YAML
 
 def build_metadata(*, relative_file_paths: list[str], files: list[dict[str, Any]],
-                   topics: list[dict[str, Any]], custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
+                   topics: list[dict[str, Any]]) -> dict[str, Any]:
     """The ``rosbag2_bagfile_information`` mapping (version 9), keys in rosbag2's order.
 
     ``files``: ``{"path", "start_ns", "end_ns", "message_count"}`` (start/end ``None`` if no
@@ -215,7 +215,7 @@ def build_metadata(*, relative_file_paths: list[str], files: list[dict[str, Any]
             }
             for f in files
         ],
-        "custom_data": dict(custom_data) if custom_data else None,
+        "custom_data": None,
         "ros_distro": ROS_DISTRO,
     }
 
@@ -344,8 +344,7 @@ class BagWriter:
     """
 
     def __init__(self, path: str | os.PathLike, *, storage_tmp: bool = True, chunk_size: int = DEFAULT_CHUNK_SIZE,
-                 flush_interval_s: float | None = DEFAULT_FLUSH_INTERVAL_S,
-                 custom_data: Mapping[str, str] | None = None):
+                 flush_interval_s: float | None = DEFAULT_FLUSH_INTERVAL_S):
         self.path = Path(path)
         if self.path.exists():
             if not self.path.is_dir():
@@ -359,7 +358,6 @@ class BagWriter:
         self.mcap_path = self.path / self.mcap_name
         self.part_path = self.path / (self.mcap_name + PART_SUFFIX) if storage_tmp else self.mcap_path
         self.metadata_path = self.path / METADATA_FILE
-        self.custom_data = dict(custom_data) if custom_data else None
         self._flush_interval = flush_interval_s
         self._lock = threading.RLock()
         self._topics: dict[str, _Topic] = {}
@@ -387,10 +385,6 @@ class BagWriter:
     # -- API ------------------------------------------------------------------------------------------
 
     @property
-    def topics(self) -> dict[str, str]:
-        return {t.name: t.type for t in self._topics.values()}
-
-    @property
     def message_counts(self) -> dict[str, int]:
         return {t.name: t.count for t in self._topics.values()}
 
@@ -401,13 +395,12 @@ class BagWriter:
     def has_topic(self, name: str) -> bool:
         return name in self._topics
 
-    def add_topic(self, name: str, type_name: str, qos_profiles_yaml: str | None = None, *,
-                  message_definition: str | None = None, type_description_hash: str | None = None) -> None:
+    def add_topic(self, name: str, type_name: str, qos_profiles_yaml: str | None = None) -> None:
         """Register ``name`` (absolute, e.g. ``/vtol/odometry``) with ROS type ``type_name``.
 
         ``qos_profiles_yaml``: the offered QoS list as a YAML string (see :func:`qos_profiles_yaml`);
         ``None`` = :data:`DEFAULT_QOS_PROFILES_YAML` (reliable, volatile, keep_last 10). The schema
-        text and hash are looked up from the installed ``.msg``/``.json`` unless given.
+        text and hash are looked up from the installed ``.msg``/``.json``.
         """
         with self._lock:
             self._check_open()
@@ -422,11 +415,11 @@ class BagWriter:
                 return
             qos_yaml = DEFAULT_QOS_PROFILES_YAML if qos_profiles_yaml is None else qos_profiles_yaml
             qos_list = parse_qos_profiles_yaml(qos_yaml)
-            thash = type_description_hash if type_description_hash is not None else msgdefs.type_hash(type_name)
+            thash = msgdefs.type_hash(type_name)
             schema_id = self._schemas.get(type_name)
             if schema_id is None:
-                text = message_definition if message_definition is not None else msgdefs.message_definition(type_name)
-                schema_id = self._mcap.register_schema(name=type_name, encoding="ros2msg", data=text.encode("utf-8"))
+                schema_id = self._mcap.register_schema(name=type_name, encoding="ros2msg",
+                                                       data=msgdefs.message_definition(type_name).encode("utf-8"))
                 self._schemas[type_name] = schema_id
             channel_id = self._mcap.register_channel(
                 topic=name, message_encoding=SERIALIZATION_FORMAT, schema_id=schema_id,
@@ -541,8 +534,7 @@ class BagWriter:
                   "message_count": self.message_count}]
         topics = [{"name": t.name, "type": t.type, "offered_qos_profiles": t.qos_list,
                    "type_description_hash": t.type_hash, "message_count": t.count} for t in self._topics.values()]
-        return build_metadata(relative_file_paths=[self.mcap_name], files=files, topics=topics,
-                              custom_data=self.custom_data)
+        return build_metadata(relative_file_paths=[self.mcap_name], files=files, topics=topics)
 
 
 # ----------------------------------------------------------------------------------------- recovery
