@@ -7,17 +7,14 @@ Nothing here imports rclpy (the statistics are tested in-process).
   ``window`` periods (p50 / p99 / max / missed over that window, what ``/diagnostics`` reports) and a
   fixed histogram of the period error |period - nominal| for the whole run (streaming quantiles to
   :data:`ERR_BIN_MS` resolution, exact max and missed counts). Memory and the cost of a summary are
-  independent of the run's length (before: every period was kept and ``np.percentile`` ran over the
-  whole history every second in the control callback, +12 kB/s and a cost growing without bound).
+  independent of the run's length.
 - :class:`StepTimer` adds the compute time of the control step (us).
-- :func:`quiet_gc` / :class:`SlackCollector`: after start-up the heap is frozen (``gc.freeze()``) and
-  automatic collection is off; a young-generation collection runs in a tick's slack (after the
-  outputs are published, when the next deadline is far enough away), so a collection pause never
-  falls inside a period.
-- :class:`DeadlineSleeper`: absolute-deadline sleeps on CLOCK_MONOTONIC (``clock_nanosleep`` with
-  ``TIMER_ABSTIME`` through libc when this Python has no ``time.clock_nanosleep``), so a late wake-up
-  never shifts the later ticks; :func:`try_realtime_scheduling`: optional CPU affinity / SCHED_FIFO
-  where the OS allows (reported, never required).
+- :class:`SlackCollector`: after start-up the heap is frozen (``gc.freeze()``) and automatic collection
+  is off; a young-generation collection runs in a tick's slack (after the outputs are published, when
+  the next deadline is far enough away), so a collection pause never falls inside a period.
+- :class:`DeadlineSleeper`: absolute-deadline sleeps on CLOCK_MONOTONIC (libc's ``clock_nanosleep`` with
+  ``TIMER_ABSTIME``), so a late wake-up never shifts the later ticks; :func:`try_realtime_scheduling`:
+  optional CPU affinity / SCHED_FIFO where the OS allows (reported, never required).
 """
 
 from __future__ import annotations
@@ -264,21 +261,13 @@ def _libc_clock_nanosleep():
 
 
 class DeadlineSleeper:
-    """Sleep until an absolute CLOCK_MONOTONIC deadline (``time.monotonic()`` seconds).
-
-    ``time.clock_nanosleep`` if this Python has it, else libc's ``clock_nanosleep(TIMER_ABSTIME)``
-    through ctypes (which releases the GIL during the call), else ``time.sleep`` of the remaining
-    time. ``method`` says which is used.
-    """
+    """Sleep until an absolute CLOCK_MONOTONIC deadline (``time.monotonic()`` seconds): libc's
+    ``clock_nanosleep(TIMER_ABSTIME)`` through ctypes (which releases the GIL during the call), else
+    ``time.sleep`` of the remaining time."""
 
     def __init__(self):
         self._ts = _Timespec()
-        self._fn = None
-        if hasattr(time, "clock_nanosleep"):
-            self.method = "time.clock_nanosleep"
-        else:
-            self._fn = _libc_clock_nanosleep()
-            self.method = "libc clock_nanosleep(TIMER_ABSTIME)" if self._fn is not None else "time.sleep"
+        self._fn = _libc_clock_nanosleep()
         self._ref = ctypes.byref(self._ts) if self._fn is not None else None
 
     def until(self, deadline: float):
