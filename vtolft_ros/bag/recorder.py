@@ -9,43 +9,35 @@ Parameters: :class:`vtolft_ros.core.params.RecorderOptions` (``output`` required
 Subscriptions are always reliable; volatile except the latched contract topics such as ``fault_active``,
 which are transient local. Keep-all (``qos_depth`` 0) means a recorder that falls behind (CPU contention)
 makes DDS hold and resend samples instead of overwriting them, so nothing is lost as long as the
-publishers' own history holds them; with keep_last N (e.g. 1000) a backlog of more than N samples per
-topic is silently dropped. ``foxglove_port`` serves every topic live over the Foxglove WebSocket protocol
-on 127.0.0.1 (the raw CDR it records, with the bag's ros2msg schemas; ``vtolft run --foxglove``).
+publishers' own history holds them; with keep_last N a backlog of more than N samples per topic is
+silently dropped. ``foxglove_port`` serves every topic live over the Foxglove WebSocket protocol on
+127.0.0.1 (the raw CDR it records, with the bag's ros2msg schemas; ``vtolft run --foxglove``).
 
 Messages are taken as serialized bytes (``raw=True``, never deserialized). Log (receive) time is the
-node clock: with ``use_sim_time:=true`` that is ``/clock`` time, which is 0 until the first
-``/clock`` message arrives (messages received before that are logged at 0). When ``/clock`` is one of
-the recorded topics, the recorder's time is the later of that clock and the last ``/clock`` the
-recorder itself took (its reliable, keep-all subscription, handled in receive order with the data):
-rclpy's time source subscribes with depth 1, best effort, so a recorder taking a backlog judged the
-messages before the newest ``/clock`` against the previous one, and a reliable stream waits for the
-repair of a sample the transport dropped (measured under load: each stalled 1-3 s behind the data
-in turn). With sim time, a message that starts with a ``std_msgs/Header`` whose stamp is within
-10 s of that time is logged at its stamp instead: the lockstep plant sends ``/clock`` at 40 Hz (as
-``ros2 bag play`` does) and the sim runs on between two of them (stamps ahead), and a recorder that
-lags the loop (behind the composed lockstep loop, or under load) receives messages after its clock
-passed their stamps (stamps behind); this keeps 200 Hz messages apart on the bag's timeline and makes it the same
-whatever the lag. Stamps further away, and unstamped messages, keep the receive time. Publish time is
-the middleware's send (source) timestamp from the message info, wall clock, as rosbag2 writes it since
-Jazzy (ros2/rosbag2#1531); the receive time where the middleware gives none. It orders the
-publications of one stamp even where a second publisher's copy was received first (a peer echoing a
-loop topic: the analysis keeps the first *published* message of a stamp).
+node clock: with ``use_sim_time:=true`` that is ``/clock`` time (0 until the first ``/clock``). When
+``/clock`` is recorded, the recorder's time is the later of that clock and the last ``/clock`` it took
+itself (its reliable keep-all subscription, handled in receive order with the data; rclpy's time source
+is best effort with depth 1 and, taking a backlog, lagged the data by 1-3 s under load). With sim time,
+a message starting with a ``std_msgs/Header`` stamped within 10 s of that time is logged at its stamp:
+the lockstep plant sends ``/clock`` at 40 Hz (as ``ros2 bag play`` does) and a recorder that lags the
+loop receives messages after its clock passed their stamps, so this keeps 200 Hz messages apart on the
+bag's timeline, whatever the lag. Stamps further away, and unstamped messages, keep the receive time.
+Publish time is the middleware's send (source) timestamp, wall clock, as rosbag2 writes it since Jazzy
+(ros2/rosbag2#1531); the receive time where the middleware gives none. It orders the publications of
+one stamp even where a second publisher's copy was received first (the analysis keeps the first
+*published* message of a stamp).
 
-The recorder spins with :class:`TakeAllSpinner` (rclpy's wait set and ``take_message``, everything
-queued per wake-up, with the message info); on SIGINT/SIGTERM it first takes what the middleware
-already received, then closes the bag.
-
-A topic's channel is created when its first message arrives, with the QoS
-profiles its publishers offer at that moment (as rosbag2 does); topics that never received a
+The recorder spins with :class:`TakeAllSpinner`. A topic's channel is created when its first message
+arrives, with the QoS profiles its publishers offer then (as rosbag2 does); topics that never received a
 message are added at the end with no offered profiles (``[]``).
 
 Once every subscription exists it publishes state ``ready`` on the latched ``recorder/status``
 (``diagnostic_msgs/msg/DiagnosticStatus``, :data:`vtolft_ros.topics.RECORDER_STATUS`, under the node's
-namespace; what an orchestrator waits for) and logs ``recorder ready ...`` on stdout (for people). SIGINT/SIGTERM finish the
-bag (``.part`` renamed, ``metadata.yaml`` written), print per-topic counts and exit 0. SIGKILL
-leaves ``<name>_0.mcap.part`` readable by :mod:`vtolft_ros.bag.reader` (all but the last
-``flush_interval``); :func:`vtolft_ros.bag.writer.write_metadata_from_mcap` turns it into a normal bag.
+namespace; what an orchestrator waits for) and logs ``recorder ready ...`` on stdout. SIGINT/SIGTERM take
+what the middleware already received, finish the bag (``.part`` renamed, ``metadata.yaml`` written), print
+per-topic counts and exit 0 (2 for a bad parameter, 1 for an unexpected failure). SIGKILL leaves
+``<name>_0.mcap.part`` readable by :mod:`vtolft_ros.bag.reader` (all but the last ``flush_interval``);
+:func:`vtolft_ros.bag.writer.write_metadata_from_mcap` turns it into a normal bag.
 """
 
 from __future__ import annotations
@@ -125,10 +117,6 @@ def qos_profiles_yaml_from_endpoints(infos: list[Any]) -> str:
     return qos_profiles_yaml(*profiles) if profiles else "[]"
 
 
-def _default_types() -> dict[str, str]:
-    return {t.name: t.type for t in contract.ALL_TOPICS}
-
-
 class RecorderNode:
     """Wraps an rclpy node subscribing (raw) to each topic and writing to a :class:`BagWriter`."""
 
@@ -169,7 +157,7 @@ class RecorderNode:
         if types is not None and len(types) != len(topics):
             raise BagError(f"parameter 'types' has {len(types)} entries but 'topics' has {len(topics)}; give one "
                            "type per topic (or omit 'types')")
-        rel_types = _default_types()
+        rel_types = {t.name: t.type for t in contract.ALL_TOPICS}
         self.topic_types: dict[str, str] = {}
         for i, topic in enumerate(topics):
             if not topic.startswith("/"):
@@ -216,17 +204,17 @@ class RecorderNode:
 
     def publish_ready(self) -> None:
         """State ``ready`` on the latched ``recorder/status`` (reliable, transient local, keep last 1)."""
-        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+        from diagnostic_msgs.msg import DiagnosticStatus
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        from vtolft_ros.nodes.convert import status
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          history=HistoryPolicy.KEEP_LAST, depth=1)
         self._status_pub = self.node.create_publisher(DiagnosticStatus, contract.RECORDER_STATUS.name, qos)
         values = contract.status_values({"state": contract.READY, "topics": len(self.topic_types),
                                          "output": str(self.writer.path)})
-        self._status_pub.publish(DiagnosticStatus(
-            level=b"\x00", name="vtolft/recorder", hardware_id="vtolft_ros",
-            message=f"recording {len(self.topic_types)} topics to {self.writer.path}",
-            values=[KeyValue(key=k, value=v) for k, v in values]))
+        self._status_pub.publish(status("vtolft/recorder", 0, f"recording {len(self.topic_types)} topics to "
+                                        f"{self.writer.path}", values))
 
     def _start_foxglove(self, port: int) -> None:
         """Serve every recorded topic live over the Foxglove WebSocket protocol on 127.0.0.1:``port``.
@@ -257,11 +245,11 @@ class RecorderNode:
             return None
         return None if value is None else [str(v) for v in value]
 
-    def _callback_for(self, topic: str, cls: Any = None):
+    def _callback_for(self, topic: str, cls: Any):
         """The subscription's callback(data, info): writes the CDR bytes with their log and send times."""
         writer, type_name = self.writer, self.topic_types[topic]
         handle = self._clock.handle           # Clock.now() without building a Time object per message
-        refine = self._sim_time and cls is not None and _has_header(cls)
+        refine = self._sim_time and _has_header(cls)
         unpack_stamp = STAMP.unpack_from
         fox = self._fox.get(topic)
 

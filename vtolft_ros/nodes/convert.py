@@ -112,10 +112,14 @@ def from_reference(m: MultiDOFJointTrajectory):
     return p0, ((v.x, v.y, v.z) if v else (0.0, 0.0, 0.0)), ((a.x, a.y, a.z) if a else (0.0, 0.0, 0.0))
 
 
+def status(name: str, level: int, message: str, values) -> DiagnosticStatus:
+    """One DiagnosticStatus; ``values`` (key, value) pairs. Also the latched run status (topics.status_values)."""
+    return DiagnosticStatus(level=bytes([level]) if isinstance(level, int) else level, name=name, message=message,
+                            hardware_id="vtolft_ros", values=[KeyValue(key=str(k), value=str(v)) for k, v in values])
+
+
 def diagnostics(t_ns: int, name: str, level: int, message: str, values: dict) -> DiagnosticArray:
     arr = DiagnosticArray()
     arr.header.stamp = stamp(t_ns)
-    arr.status = [DiagnosticStatus(level=bytes([level]) if isinstance(level, int) else level, name=name,
-                                   message=message, hardware_id="vtolft_ros",
-                                   values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])]
+    arr.status = [status(name, level, message, values.items())]
     return arr

@@ -48,7 +48,7 @@ import threading
 import time
 from contextlib import suppress
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -534,10 +534,8 @@ class PlantSimulatorNode(VtolftNode):
     # -- end ------------------------------------------------------------------------------------
     def publish_status(self, state: str, message: str, report: dict | None = None, level: int = 0):
         """The latched run status (:data:`vtolft_ros.topics.PLANT_STATUS`)."""
-        values = T.status_values({"state": state, **(report or {})})
-        self.pub_status.publish(DiagnosticStatus(
-            level=bytes([level]) if isinstance(level, int) else level, name="vtolft/plant_simulator",
-            message=message, hardware_id="vtolft_ros", values=[KeyValue(key=k, value=v) for k, v in values]))
+        self.pub_status.publish(C.status("vtolft/plant_simulator", level, message,
+                                         T.status_values({"state": state, **(report or {})})))
 
     def on_shutdown(self):
         """Called by run_node on SIGINT/SIGTERM before the drain and destroy_node: stop the realtime
