@@ -29,7 +29,6 @@ from __future__ import annotations
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from sensor_msgs.msg import JointState
 
@@ -74,7 +73,6 @@ class AttitudeControllerNode(ControllerNode):
         self.pub_cmd = safe_publisher(self, JointState, "rotor_thrust_cmd", LOOP_QOS)
         self.pub_est = safe_publisher(self, Vector3Stamped, "attitude_controller/estimate", LOOP_QOS)
         self.pub_qcf = safe_publisher(self, QuaternionStamped, "attitude_controller/q_c_filtered", LOOP_QOS)
-        self.pub_diag = safe_publisher(self, DiagnosticArray, "/diagnostics", LOOP_QOS)
         subscribe_fast(self, QuaternionStamped, "attitude_setpoint", self.on_att_sp)
         subscribe_fast(self, Vector3Stamped, "thrust_setpoint", self.on_thr_sp)
         self.when_outputs_matched([(self.pub_cmd, 1), (self.pub_est, 0), (self.pub_qcf, 0), (self.pub_diag, 0)],

@@ -37,6 +37,7 @@ from collections import deque
 from contextlib import suppress
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -360,6 +361,7 @@ class ControllerNode(VtolftNode):
         self.next_diag_ns = 0
         self.next_stale_diag = 0.0
         self.final_diag_sent = False   # realtime: the diagnostics of the whole run, once the plant ended it
+        self.pub_diag = safe_publisher(self, DiagnosticArray, "/diagnostics", LOOP_QOS)
 
     def start_message(self) -> str:
         raise NotImplementedError
@@ -625,17 +627,13 @@ def safe_publisher(node, msg_type, topic, qos, timeout_s: float = PUBLISH_BLOCK_
 
 class LatchedPublisher(SafePublisher):
     """A latched publisher (:data:`LATCHED_QOS`: a late subscriber gets the value in force at once)
-    that loses no change to a reader that lags.
+    that loses no change to a reader that lags (keep-last-1 would overwrite an unacknowledged change).
 
-    Keep-last-1 holds one sample in the writer's history: a change published before every matched
-    reader acknowledged the previous one overwrites it, and a lagging reader (the recorder on a loaded
-    machine) never gets it; a composed lockstep run's bag lacked a scheduled fault change this way
-    (the plant had applied it). Here a change goes out only once the previous one is acknowledged;
-    later ones wait in order, with their own stamps, and :meth:`pump` (every plant tick) sends them
-    when the readers catch up. More than ``max_pending`` waiting (a reader that stopped) blocks up to
-    ``timeout_s``, then raises :class:`PublishBlocked` naming the subscribers, as the loop topics do.
-    :meth:`flush` at the end of a run sends what waits. With every reader caught up (the normal case)
-    a change costs one acknowledgement check (~5 us) and publishes at once.
+    A change goes out only once the previous one is acknowledged; later ones wait in order, with their
+    own stamps, and :meth:`pump` (every plant tick) sends them when the readers catch up. More than
+    ``max_pending`` waiting (a reader that stopped) blocks up to ``timeout_s``, then raises
+    :class:`PublishBlocked` naming the subscribers, as the loop topics do. :meth:`flush` at the end of a
+    run sends what waits. With every reader caught up a change costs one acknowledgement check (~5 us).
     """
 
     def __init__(self, node, pub, timeout_s: float, max_pending: int = 64):
@@ -712,12 +710,10 @@ SPIN_WAIT_S = 1.0
 def spin_until_done(ex, node, future, should_stop, poll: float = 0.05) -> None:
     """Spin ``ex`` until ``future`` is done or ``should_stop()`` (a signal arrived) turns true.
 
-    rclpy's EventsExecutor keeps ~1 Python object per ``spin_until_future_complete`` call (measured here:
-    ~20-50 blocks/s with a 20-50 Hz poll loop, for the whole run: the nodes' and the orchestrator's
-    RSS growth in long realtime runs; SingleThreadedExecutor and ``spin_once`` do not). So the
+    rclpy's EventsExecutor keeps ~1 Python object per ``spin_until_future_complete`` call, so the
     executor waits for up to :data:`SPIN_WAIT_S` per call, and a steady ``poll`` timer on ``node``
     lets Python run the signal handler and completes ``future`` once ``should_stop()`` is true (a
-    SIGINT / SIGTERM while the executor waits is seen within ``poll`` s, as before).
+    SIGINT / SIGTERM is seen within ``poll`` s).
     """
     def check():
         if should_stop() and not future.done():
@@ -832,11 +828,23 @@ def fast_odometry(data):
         return None
     if t_ns < 0:
         return None
-    stamp = _NS(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
-    return _NS(header=_NS(stamp=stamp),
+    return _NS(header=_stamp_ns_obj(t_ns),
                pose=_NS(pose=_NS(position=_NS(x=p[0], y=p[1], z=p[2]),
                                  orientation=_NS(w=q[0], x=q[1], y=q[2], z=q[3]))),
                twist=_NS(twist=_NS(linear=_NS(x=vb[0], y=vb[1], z=vb[2]), angular=_NS(x=w[0], y=w[1], z=w[2]))))
+
+
+def _decode_slow(node, data, msg_type, topic):
+    """rclpy's deserialisation of bytes the fast readers do not take (big-endian, corrupt); None if
+    undecodable (counted as a rejected input of ``topic``)."""
+    from rclpy.serialization import deserialize_message
+    try:
+        return deserialize_message(data, msg_type)
+    except Exception as exc:
+        guard = getattr(node, "guard", None)
+        if guard is not None:
+            guard.reject(topic, f"undecodable message ({exc})", "")
+        return None
 
 
 def subscribe_odometry(node, callback, rate_hz: float, qos=None):
@@ -844,7 +852,6 @@ def subscribe_odometry(node, callback, rate_hz: float, qos=None):
     of this node's ticks (the plant publishes odometry at 280 Hz for a 120 Hz and a 200 Hz loop),
     and decode the rest with the fast CDR reader. ``callback`` gets an Odometry-like object."""
     from nav_msgs.msg import Odometry
-    from rclpy.serialization import deserialize_message
     stamp_struct = STAMP
     lockstep = node.mode == "lockstep"
 
@@ -855,12 +862,8 @@ def subscribe_odometry(node, callback, rate_hz: float, qos=None):
                 return
         msg = fast_odometry(data)
         if msg is None:
-            try:
-                msg = deserialize_message(data, Odometry)
-            except Exception as exc:  # undecodable bytes: count and keep the last good state
-                guard = getattr(node, "guard", None)
-                if guard is not None:
-                    guard.reject("odometry", f"undecodable message ({exc})", "")
+            msg = _decode_slow(node, data, Odometry, "odometry")
+            if msg is None:   # undecodable bytes: counted, the last good state stays
                 return
         callback(msg)
 
@@ -900,7 +903,6 @@ def subscribe_fast(node, msg_type, topic: str, callback, qos=None):
     the fields the loop's handlers read (stamp, quaternion / vector / effort), parsed straight from
     the CDR bytes (1-2 us instead of 10-15 us for rclpy's conversion). Bytes of another layout
     (big-endian, corrupt) are deserialized normally; undecodable ones are counted as rejected input."""
-    from rclpy.serialization import deserialize_message
     name = f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
     fast = FAST_READERS[name]
 
@@ -908,12 +910,8 @@ def subscribe_fast(node, msg_type, topic: str, callback, qos=None):
         try:
             msg = fast(data)
         except (CdrError, ValueError, TypeError):
-            try:
-                msg = deserialize_message(data, msg_type)
-            except Exception as exc:
-                guard = getattr(node, "guard", None)
-                if guard is not None:
-                    guard.reject(topic, f"undecodable message ({exc})", "")
+            msg = _decode_slow(node, data, msg_type, topic)
+            if msg is None:
                 return
         callback(msg)
 

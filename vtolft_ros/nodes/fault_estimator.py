@@ -43,6 +43,15 @@ MAX_PENDING = 4000          # 20 s of attitude ticks; the same bound for the odo
 MAX_POSITION_ESTIMATES = 2400   # 20 s of position ticks
 
 
+def _finite_vector(msg):
+    """A Vector3Stamped's vector as floats, or Rejected if not finite."""
+    v = msg.vector
+    vec = (float(v.x), float(v.y), float(v.z))
+    if not G.all_finite(vec):
+        raise G.Rejected(f"vector {vec}: not finite")
+    return vec
+
+
 class FaultEstimatorNode(VtolftNode):
     def __init__(self, **kw):
         super().__init__("fault_estimator", **kw)
@@ -120,10 +129,7 @@ class FaultEstimatorNode(VtolftNode):
     def on_att_est(self, msg):
         try:
             s = self._stamp(msg)
-            v = msg.vector
-            tau = (float(v.x), float(v.y), float(v.z))
-            if not G.all_finite(tau):
-                raise G.Rejected(f"vector {tau}: not finite")
+            tau = _finite_vector(msg)
         except G.Rejected as exc:
             self.guard.reject("attitude_controller/estimate", str(exc))
             return
@@ -134,10 +140,7 @@ class FaultEstimatorNode(VtolftNode):
         try:
             s = G.check_stamp(msg.header.stamp)
             self.check_stamp_not_ahead(s)
-            v = msg.vector
-            u = (float(v.x), float(v.y), float(v.z))
-            if not G.all_finite(u):
-                raise G.Rejected(f"vector {u}: not finite")
+            u = _finite_vector(msg)
             if self.u_hats and (s < self.u_hats[-1][0] or (s == self.u_hats[-1][0] and self.mode == "lockstep")):
                 raise G.Rejected(f"stamp {s * 1e-9:.6f} s is not newer than the last position estimate")
         except G.Rejected as exc:

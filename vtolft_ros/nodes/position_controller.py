@@ -26,7 +26,6 @@ import sys
 import time
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
-from diagnostic_msgs.msg import DiagnosticArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ..core import params as P
@@ -59,7 +58,6 @@ class PositionControllerNode(ControllerNode):
         self.pub_thr = safe_publisher(self, Vector3Stamped, "thrust_setpoint", LOOP_QOS)
         self.pub_ref = safe_publisher(self, MultiDOFJointTrajectory, "reference", LOOP_QOS)
         self.pub_est = safe_publisher(self, Vector3Stamped, "position_controller/estimate", LOOP_QOS)
-        self.pub_diag = safe_publisher(self, DiagnosticArray, "/diagnostics", LOOP_QOS)
         self.create_subscription(MultiDOFJointTrajectory, "reference_in", self.on_reference, LOOP_QOS)
         self.when_outputs_matched([(self.pub_att, 1), (self.pub_thr, 1), (self.pub_ref, 0), (self.pub_est, 0),
                                    (self.pub_diag, 0)], self._start)
