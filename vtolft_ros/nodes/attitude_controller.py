@@ -82,7 +82,7 @@ class AttitudeControllerNode(ControllerNode):
         return f"attitude controller '{self.controller_name}' at {self.rate:g} Hz, mode {self.mode}"
 
     # -- setpoint pairing -----------------------------------------------------------------------
-    def _sp_stamp(self, msg, topic):
+    def _sp_stamp(self, msg):
         s = G.check_stamp(msg.header.stamp)
         self.check_stamp_not_ahead(s)
         sp = self.setpoint
@@ -96,7 +96,7 @@ class AttitudeControllerNode(ControllerNode):
 
     def on_att_sp(self, msg):
         try:
-            s = self._sp_stamp(msg, "attitude_setpoint")
+            s = self._sp_stamp(msg)
             o = msg.quaternion
             q, renorm = G.check_quaternion(o.w, o.x, o.y, o.z, "quaternion")
         except G.Rejected as exc:
@@ -108,7 +108,7 @@ class AttitudeControllerNode(ControllerNode):
 
     def on_thr_sp(self, msg):
         try:
-            s = self._sp_stamp(msg, "thrust_setpoint")
+            s = self._sp_stamp(msg)
             t = G.check_thrust_setpoint(msg, self.sp_t_limit)
         except G.Rejected as exc:
             self.guard.reject("thrust_setpoint", str(exc), self._lockstep_note())

@@ -75,13 +75,19 @@ def _fmt(v) -> str:
         return repr(v)
 
 
+def _reject_first(names, values, ok, rule: str):
+    """Rejected for the first of ``values`` (named ``names``) for which ``ok`` is false: "name = value"
+    followed by ``rule`` if the value is finite, else "not a finite number"."""
+    for n, x in zip(names, values):
+        if not ok(x):
+            if math.isfinite(x):
+                raise Rejected(f"{n} = {_fmt(x)}{rule}")
+            raise Rejected(f"{n} = {_fmt(x)}: not a finite number")
+
+
 def _check_limits(names, values, lim, unit):
     """Rejected for the first of ``values`` (named ``names``) outside [-lim, lim] or not finite."""
-    for n, x in zip(names, values):
-        if not -lim <= x <= lim:
-            if math.isfinite(x):
-                raise Rejected(f"{n} = {_fmt(x)} {unit}: beyond the plausible limit {lim:g} {unit}")
-            raise Rejected(f"{n} = {_fmt(x)}: not a finite number")
+    _reject_first(names, values, lambda x: -lim <= x <= lim, f" {unit}: beyond the plausible limit {lim:g} {unit}")
 
 
 def check_stamp(s, name="header.stamp") -> int:
@@ -139,9 +145,8 @@ def check_thrust_setpoint(m, t_max: float) -> float:
     if not (-t_max <= x <= t_max and -t_max <= y <= t_max):
         _check_limits(("vector.x", "vector.y"), (x, y), t_max, "N")
     if not 0.0 <= z <= t_max:
-        if math.isfinite(z):
-            raise Rejected(f"vector.z (collective thrust T0) = {_fmt(z)} N: must be in [0, {t_max:g}] N")
-        raise Rejected(f"vector.z (collective thrust T0) = {_fmt(z)}: not a finite number")
+        _reject_first(("vector.z (collective thrust T0)",), (z,), lambda x: 0.0 <= x <= t_max,
+                      f" N: must be in [0, {t_max:g}] N")
     return z
 
 
@@ -152,12 +157,8 @@ def check_rotor_cmd(effort, f_max: float):
     a, b, c, d = effort
     hi = 2.0 * f_max
     if not (0.0 <= a <= hi and 0.0 <= b <= hi and 0.0 <= c <= hi and 0.0 <= d <= hi):
-        for i, f in enumerate((a, b, c, d)):
-            if not 0.0 <= f <= hi:
-                if math.isfinite(f):
-                    raise Rejected(f"effort[{i}] = {_fmt(f)} N: rotor thrust must be in [0, {hi:g}] N "
-                                   f"(2 x rotor_thrust_max)")
-                raise Rejected(f"effort[{i}] = {_fmt(f)}: not a finite number")
+        _reject_first(("effort[0]", "effort[1]", "effort[2]", "effort[3]"), (a, b, c, d), lambda f: 0.0 <= f <= hi,
+                      f" N: rotor thrust must be in [0, {hi:g}] N (2 x rotor_thrust_max)")
     return (float(a), float(b), float(c), float(d))
 
 
@@ -200,12 +201,8 @@ def check_reference(m, g: float):
     if pt.accelerations:
         a = pt.accelerations[0].linear
         a0 = (a.x, a.y, a.z)
-        for n, x in zip(("x", "y", "z"), a0):
-            if not -g < x < g:
-                if math.isfinite(x):
-                    raise Rejected(f"accelerations[0].linear.{n} = {_fmt(x)} m/s^2: |p0''| must be < g = {g:g} "
-                                   "(Assumption 1)")
-                raise Rejected(f"accelerations[0].linear.{n} = {_fmt(x)}: not a finite number")
+        _reject_first(("accelerations[0].linear.x", "accelerations[0].linear.y", "accelerations[0].linear.z"), a0,
+                      lambda x: -g < x < g, f" m/s^2: |p0''| must be < g = {g:g} (Assumption 1)")
     return p0, v0, a0
 
 
