@@ -44,12 +44,14 @@ def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPAC
     state_at = {}
     meas_at = {}      # with sensors on: what the controllers got (odometry); state_at is then ground truth
     sensors = "p_meas" in pos
+
+    def record_state(series, i, ns):     # the 13-element state (p, v, q, w) of tick i, and what was measured
+        state_at[ns] = tuple(c for k in ("p", "v", "q", "w") for c in series[k][i])
+        if sensors:
+            meas_at[ns] = tuple(c for k in ("p_meas", "v_meas", "q_meas", "w_meas") for c in series[k][i])
     for i, t in enumerate(pos["t"]):
         ns = W.to_ns(t)
-        x = (*pos["p"][i], *pos["v"][i], *pos["q"][i], *pos["w"][i])
-        state_at[ns] = x
-        if sensors:
-            meas_at[ns] = (*pos["p_meas"][i], *pos["v_meas"][i], *pos["q_meas"][i], *pos["w_meas"][i])
+        record_state(pos, i, ns)
         items.append((ns, 2, ATTITUDE_SETPOINT, W.quaternion_stamped(ns, pos["q_c_raw"][i])))
         items.append((ns, 2, THRUST_SETPOINT, W.vector3_stamped(ns, (0.0, 0.0, pos["thrust"][i]), W.BODY)))
         items.append((ns, 2, REFERENCE_USED, W.reference(ns, (tuple(pos["p0"][i]), tuple(pos["p0d"][i]),
@@ -58,9 +60,7 @@ def write_sim_bag(result, scenario, out: Path, namespace: str = DEFAULT_NAMESPAC
         items.append((ns, 4, WIND_ACTIVE, W.vector3_stamped(ns, pos["wind"][i], W.WORLD)))
     for i, t in enumerate(att["t"]):
         ns = W.to_ns(t)
-        state_at[ns] = (*att["p"][i], *att["v"][i], *att["q"][i], *att["w"][i])
-        if sensors:
-            meas_at[ns] = (*att["p_meas"][i], *att["v_meas"][i], *att["q_meas"][i], *att["w_meas"][i])
+        record_state(att, i, ns)
         items.append((ns, 3, ROTOR_COMMAND, W.joint_state(ns, effort=att["rotor_cmd"][i])))
         items.append((ns, 3, ATTITUDE_ESTIMATE, W.vector3_stamped(ns, att["tau_hat"][i], W.BODY)))
         items.append((ns, 3, Q_C_FILTERED, W.quaternion_stamped(ns, att["q_c"][i])))
