@@ -132,18 +132,10 @@ def qos_profile(*, depth: int = 10, history: str = "keep_last", reliability: str
 
 
 def qos_profiles_yaml(*profiles: Mapping[str, Any], **single: Any) -> str:
-    """The ``offered_qos_profiles`` string of an MCAP channel: yaml-cpp's ``YAML::Dump`` of the list.
-
-    ``qos_profiles_yaml(depth=100)`` gives the one-profile list of :func:`qos_profile` (keyword
-    arguments as there); ``qos_profiles_yaml(p1, p2)`` serialises given profile dicts; no arguments
-    and no keywords gives one default profile. Format (no trailing newline)::
-
-        - history: keep_last
-          depth: 10
-          reliability: reliable
-          ...
-          avoid_ros_namespace_conventions: false
-    """
+    """The ``offered_qos_profiles`` string of an MCAP channel: yaml-cpp's ``YAML::Dump`` of the list
+    (block style, no trailing newline). ``qos_profiles_yaml(depth=100)`` gives the one-profile list of
+    :func:`qos_profile` (keyword arguments as there); ``qos_profiles_yaml(p1, p2)`` serialises given
+    profile dicts; no arguments and no keywords gives one default profile."""
     if profiles and single:
         raise BagError("give either profile dicts or qos_profile() keywords, not both")
     items = list(profiles) if profiles else [qos_profile(**single)]
@@ -269,14 +261,10 @@ class _ChunkIndexStore:
     """The summary's chunk index records, serialized as each chunk is written and kept out of memory.
 
     mcap's writer keeps one ``ChunkIndex`` per chunk until :meth:`BagWriter.close` writes the summary,
-    which only calls each one's ``write``. A recorder closes a chunk every ``flush_interval`` (0.5 s),
-    so kept in memory they are what a long recording grows by (~0.3 kB per chunk as bytes, ~1.5 kB as
-    mcap's objects with 14 channels: 0.6-3 kB/s, 2-11 MB an hour). Here the records' bytes go to an
-    anonymous temporary file next to the bag (``O_TMPFILE`` where the OS has it: nothing to see in the
-    directory, nothing left behind by a kill; the ``.part`` file never needed them) in blocks of
-    :attr:`BLOCK` bytes; :meth:`write` gives the summary the same bytes, in order. Without the file (it
-    cannot be created, or a write to it fails, e.g. the disk is full) the records stay in memory:
-    nothing is lost, it only grows.
+    which only calls each one's ``write`` (a long recording's memory growth; docs/performance.md). Here
+    the records' bytes go to an anonymous temporary file next to the bag (nothing left behind by a kill)
+    in blocks of :attr:`BLOCK` bytes; :meth:`write` gives the summary the same bytes, in order. Without
+    the file (it cannot be created, or a write fails, e.g. disk full) the records stay in memory.
     """
 
     BLOCK = 16 * 1024

@@ -8,21 +8,10 @@ accepted message is returned unchanged (the values the in-process loop would use
 stays bit-identical); a rejected one raises :class:`Rejected` with a reason naming the field, the
 value and the rule, and the caller keeps the last good value in force.
 
-Rules (also in docs/what_happens_when.md):
-
-* every float finite; positions |x| <= 1e4 m, velocities <= 1e3 m/s, body rates <= 1e3 rad/s;
-* quaternions: | |q| - 1 | <= 1e-9 used as is; <= 1e-3 renormalised (and counted); beyond rejected;
-* thrust setpoint 0 <= T0 <= 40 f_max N; rotor thrust commands: exactly 4, 0 <= f_i <= 2 f_max N
-  (the plant's saturation clips to f_max);
-* fault: exactly 4 values 0 <= v_i < 1; wind: |w_i| <= 50 m/s (the scenario loader's limit);
-* external reference: |p0| <= 1e4 m, |p0'| <= 100 m/s, |p0''_i| < g (Assumption 1);
-* stamps: ``nanosec`` < 1e9; odometry stamps must increase strictly; rotor commands, setpoints, wind
-  and reference must not go backwards (older than the value in force);
-* time sanity: a stamp more than a bounded tolerance ahead of the receiver's own sim clock is
-  rejected (:func:`check_not_ahead`): a publisher on another clock (``use_sim_time:=false``, wall-clock
-  stamps) or a spoofed far-future stamp can then never become "the value in force" and lock out the
-  real messages; the "not older than the value in force" rule only applies within that window, so a
-  bad stamp locks out later messages for at most the tolerance.
+The rules, per topic, are the table of docs/what_happens_when.md (limits below, with their units).
+Time sanity: a stamp more than a bounded tolerance ahead of the receiver's own sim clock is rejected
+(:func:`check_not_ahead`), so a publisher on another clock (``use_sim_time:=false``) or a spoofed
+far-future stamp can never become "the value in force" and lock out the real messages.
 
 :class:`InputGuard` counts rejections per topic (total and since the last diagnostics period),
 logs a warning naming the topic and the value, throttled per topic (2 s), and renders the counters
