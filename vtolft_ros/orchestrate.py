@@ -51,21 +51,14 @@ from .topics import (ALL_TOPICS, DEFAULT_NAMESPACE, ENDED, PLANT_STATUS, READY, 
 log = logging.getLogger(__name__)
 
 NODES = ("position_controller", "attitude_controller", "plant_simulator")
-MODULES = {"position_controller": "vtolft_ros.nodes.position_controller",
-           "attitude_controller": "vtolft_ros.nodes.attitude_controller",
-           "plant_simulator": "vtolft_ros.nodes.plant_simulator",
-           "recorder": "vtolft_ros.bag.recorder",
-           "loop": "vtolft_ros.nodes.loop",
-           "scenario_player": "vtolft_ros.nodes.scenario_player",
-           "fault_estimator": "vtolft_ros.nodes.fault_estimator"}
+#: executable -> its module (``python -m``)
+MODULES = {**{n: f"vtolft_ros.nodes.{n}" for n in (*NODES, "loop", "scenario_player", "fault_estimator")},
+           "recorder": "vtolft_ros.bag.recorder"}
 #: the diagnostic node `vtolft run` adds when the controller has estimates (never part of the loop's barriers)
 DIAG_NODE = "fault_estimator"
 
-#: longest wall time the recorder may stay stopped (SIGSTOP, Ctrl-Z) before the run is ended. A stopped
-#: process also stops answering the middleware; Fast DDS drops a participant it has not heard from for its
-#: lease (20 s) and the messages published from then on never reach the bag (measured: a recorder stopped
-#: 30 s in a lockstep run left a bag of 5 s of a 60 s run, exit 0). Up to this limit the writers keep
-#: everything and the recorder catches up once continued.
+#: longest wall time the recorder may stay stopped (SIGSTOP, Ctrl-Z) before the run is ended: Fast DDS drops
+#: a participant silent for its lease (20 s), and what is published then never reaches the bag (README)
 RECORDER_STOPPED_LIMIT_S = 10.0
 
 
@@ -757,19 +750,16 @@ class Run:
                 if key in rep:
                     into.setdefault(node, {}).update(rep[key])
             level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
-            if node == "plant_simulator" and "end_reason" in rep:
-                # the plant ended: the controllers' "odometry stale" that follows is the shutdown, not news
-                self._plant_ended = True
-                if level >= 1:
-                    log.warning(f"vtolft: warning: {node}: {st.message}")
+            # once the plant ended, the controllers' "odometry stale" that follows is the shutdown, not news
+            ended = node == "plant_simulator" and "end_reason" in rep
+            quiet = self._plant_ended and not ended
+            self._plant_ended = self._plant_ended or ended
+            if level < 1 or quiet:
                 continue
-            if self._plant_ended:
-                continue
-            if level >= 1:
-                now = time.monotonic()
-                if now - self._warned.get(node, -math.inf) >= 5.0:
-                    self._warned[node] = now
-                    log.warning(f"vtolft: warning: {node}: {st.message}")
+            now = time.monotonic()
+            if ended or now - self._warned.get(node, -math.inf) >= 5.0:
+                self._warned[node] = now
+                log.warning(f"vtolft: warning: {node}: {st.message}")
 
     def rejection_summary(self) -> dict:
         return {n: dict(c) for n, c in sorted(self.rejections.items())}
