@@ -79,8 +79,14 @@ class VtolftNode(Node):
         #: the name the vehicle group is declared under: "vehicle" (the plant: the truth) or "model"
         #: (a controller, the fault_estimator: its nominal model of the vehicle; core.params.vehicle_name)
         self.VEHICLE_AS = P.vehicle_name(name)
-        self._declare_common()
-        self.scenario = self._load_scenario()
+        #: the options every loop node has (scenario, controller, mode, ...; core.params.NodeOptions)
+        self.options = self.declare_options(P.NodeOptions)
+        self.mode = self.options.mode
+        self.time_scale = self.options.time_scale
+        try:
+            self.scenario = load_scenario(self.get_parameter("scenario").value)
+        except VtolftError as exc:
+            raise StartupError(f"parameter scenario: {exc}") from None
         self.controller_name = self.options.controller or self.scenario.controller
         self.params = self._declare_core(self.scenario.params)
         self._check(self.params)
@@ -189,18 +195,6 @@ class VtolftNode(Node):
     def wall_sim_s(self) -> float:
         """Monotonic wall time in sim seconds (x time_scale): the clock of the realtime staleness checks."""
         return time.monotonic() * self.time_scale
-
-    def _declare_common(self):
-        #: the options every loop node has (scenario, controller, mode, ...; core.params.NodeOptions)
-        self.options = self.declare_options(P.NodeOptions)
-        self.mode = self.options.mode
-        self.time_scale = self.options.time_scale
-
-    def _load_scenario(self):
-        try:
-            return load_scenario(self.get_parameter("scenario").value)
-        except VtolftError as exc:
-            raise StartupError(f"parameter scenario: {exc}") from None
 
     def _ros_name(self, key: str) -> str:
         """Core name (vehicle.mass) -> this node's parameter name (model.mass on a controller)."""
