@@ -47,13 +47,8 @@ _MAX_DEPTH = 50
 
 def share_dirs() -> list[Path]:
     """The ``share`` directories searched, in order: ``sys.prefix/share`` then ``AMENT_PREFIX_PATH``."""
-    dirs: list[Path] = []
     candidates = [sys.prefix] + [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    for prefix in candidates:
-        d = Path(prefix) / "share"
-        if d not in dirs:
-            dirs.append(d)
-    return dirs
+    return list(dict.fromkeys(Path(prefix) / "share" for prefix in candidates))
 
 
 def _split(type_name: str) -> tuple[str, str, str]:
@@ -61,8 +56,7 @@ def _split(type_name: str) -> tuple[str, str, str]:
     if not m:
         raise BagError(f"message type name {type_name!r} is not understood; use the form 'pkg/msg/Type' "
                        "(e.g. 'nav_msgs/msg/Odometry') or 'pkg/Type'")
-    pkg, ns, name = m.group(1), m.group(2) or "msg", m.group(3)
-    return pkg, ns, name
+    return m.group(1), m.group(2) or "msg", m.group(3)
 
 
 def normalize_type_name(type_name: str) -> str:

@@ -42,7 +42,6 @@ class SchedulePlayer:
         self._fault_msg = lambda data: Float64MultiArray(  # noqa: E731
             layout=MultiArrayLayout(dim=[MultiArrayDimension(label=SCHEDULE_MARK, size=len(data), stride=len(data))]),
             data=data)
-        self._wind_frame = SCHEDULE_WIND_FRAME
         self.pub_fault = node.create_publisher(Float64MultiArray, "fault", qos or LOOP_QOS)
         self.pub_wind = node.create_publisher(Vector3Stamped, "wind", qos or LOOP_QOS)
         self.events = list(events)
@@ -62,7 +61,7 @@ class SchedulePlayer:
             if kind == "fault":
                 self.pub_fault.publish(self._fault_msg([float(v) for v in val]))
             else:
-                self.pub_wind.publish(wire.vector3_stamped(int(round(max(t, 0.0) * 1e9)), val, self._wind_frame))
+                self.pub_wind.publish(wire.vector3_stamped(int(round(max(t, 0.0) * 1e9)), val, SCHEDULE_WIND_FRAME))
             self.next += 1
             n += 1
         return n
