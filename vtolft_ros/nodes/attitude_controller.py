@@ -10,18 +10,11 @@ lockstep mode: on each odometry message at an attitude tick t, waits for the set
 latest position tick <= t (position before attitude, as in the in-process loop), then computes
 and publishes the rotor commands stamped t. realtime mode: a 200 Hz timer using the latest data.
 
-Inputs are validated (:mod:`vtolft_ros.nodes.guard`); rejected messages are counted on
-``/diagnostics``, warned about (throttled) and ignored. A setpoint pair older than the one in
-force is rejected. In lockstep the controller waits for the setpoint of each tick (a rejected
-one stalls the loop until the plant's stall timeout ends the run, naming it).
-
-Failsafe (realtime; PX4's offboard loss -> *Descend* as the anchor, :mod:`.failsafe`): without a
-fresh setpoint pair for ``setpoint_timeout`` s it commands level attitude at hover thrust for
-``failsafe_hold`` s, then a controlled descent at ``failsafe_descent_rate`` m/s, then cuts thrust
-on the ground; reported on ``/diagnostics`` (level WARN) and left when setpoints return. Without
-odometry for ``odometry_timeout`` s it stops commanding (the plant then holds and cuts). A
-non-finite output is never published: the controller is rebuilt and the failsafe output (or equal
-hover thrusts) is published instead, and counted.
+Inputs are validated (:mod:`vtolft_ros.nodes.guard`; a setpoint pair older than the one in force is
+rejected). Realtime failsafe (PX4's offboard loss -> *Descend*, :mod:`vtolft_ros.core.failsafe`): without
+a fresh setpoint pair for ``setpoint_timeout`` s, level attitude at hover thrust for ``failsafe_hold`` s,
+then a descent at ``failsafe_descent_rate`` m/s, thrust cut on the ground; without odometry for
+``odometry_timeout`` s no command. What each case does and logs: docs/what_happens_when.md.
 """
 
 from __future__ import annotations

@@ -16,12 +16,9 @@ reason if they would break a rule (the old value stays). Parameters given to a n
 not declare (a typo such as ``position.k11`` in a params file) make it exit with status 2 naming
 them (checked by :func:`run_node` once the node has declared everything).
 
-Vehicle parameters: the plant declares ``vehicle.*``, the vehicle's truth; the controllers declare
-``model.*``, their nominal model of it (default: the scenario's vehicle times its ``model_error``
-factors). So ``ros2 param set /vtol/attitude_controller model.mass 1.2`` changes that controller's
-model only (and logs so), while ``vehicle.mass`` on a controller is refused with the reason:
-the nodes never disagree by accident. A params file with a ``vehicle`` group (the presets) still
-starts a controller: its values are the vehicle its model is built from.
+Vehicle parameters: the plant declares ``vehicle.*``, the truth; the controllers ``model.*``, their
+nominal model of it (``vehicle.*`` on a controller is refused with the reason; README, "Controller model
+vs vehicle"). A params file's ``vehicle`` group is the vehicle a controller's model is built from.
 
 Every node validates each input message (:mod:`vtolft_ros.nodes.guard`), counts rejections per
 topic and reports them in its ``/diagnostics`` status.
@@ -96,14 +93,6 @@ class VtolftNode(Node):
         self.plant_ended = False
 
     # -- parameters ---------------------------------------------------------------------------
-    def declare_checked(self, name, default, descriptor=None):
-        """declare_parameter, with a bad override (wrong type) turned into a StartupError naming it."""
-        try:
-            return self.declare_parameter(name, default, descriptor or ParameterDescriptor())
-        except Exception as exc:  # rclpy raises several types for bad overrides
-            raise StartupError(f"parameter {name}: {exc} (expected {type(default).__name__}"
-                               f"{'; ' + descriptor.description if descriptor is not None else ''})") from None
-
     def declare_options(self, cls, defaults: dict | None = None):
         """Declare the runtime options ``cls`` (a :mod:`vtolft_ros.core.params` options dataclass) as read-only
         parameters under their own names, with unit, description and range in the descriptor (``defaults``
@@ -125,14 +114,15 @@ class VtolftNode(Node):
                 elif isinstance(default, int):
                     pd.integer_range = [IntegerRange(from_value=int(m["min"]), to_value=int(m["max"]), step=1)]
             try:
-                param = self.declare_checked(name, default, pd)
-            except StartupError:
+                param = self.declare_parameter(name, default, pd)
+            except Exception as exc:  # rclpy raises several types for bad overrides (a wrong type, out of range)
                 given = (getattr(self, "_parameter_overrides", {}) or {}).get(name)
                 try:     # the schema's own reason (rclpy's range message does not say what was wrong)
                     P.make_group(cls, {name: _plain(given.value)} if given is not None else {})
-                except ConfigError as exc:
-                    raise StartupError(f"parameter {exc}") from None
-                raise
+                except ConfigError as why:
+                    raise StartupError(f"parameter {why}") from None
+                raise StartupError(f"parameter {name}: {exc} (expected {type(default).__name__}; "
+                                   f"{pd.description})") from None
             values[name] = _plain(param.value)
         try:
             return P.make_group(cls, values)

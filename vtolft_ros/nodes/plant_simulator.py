@@ -30,13 +30,11 @@ ends (duration reached, crash, divergence, stall), ``ended`` with the end report
 crashed, exit_code, loop_wall_s, ...): what an orchestrator waits for. The same report is logged for
 people (one line ``VTOLFT_END {json}`` on stdout); then the node exits (status 0; 4 for a stall).
 
-Inputs are validated (:mod:`vtolft_ros.nodes.guard`): a rejected rotor command, fault or wind is
-counted (``/diagnostics``, level WARN for the period), warned about (throttled) and ignored; the
-last good value stays in force, and a rejected fault/wind does not count towards the input
-barriers. lockstep: a missing (or rejected) rotor command for the current tick stalls the loop
-until ``stall_timeout``; the run then ends naming the missing input. realtime: without a valid
-rotor command for ``cmd_timeout`` s the plant holds the last one, then cuts thrust (all rotors 0;
-reported with level ERROR) until commands return.
+Inputs are validated (:mod:`vtolft_ros.nodes.guard`; a rejected fault/wind does not count towards the
+input barriers). lockstep: a missing rotor command for the current tick stalls the loop until
+``stall_timeout``, then the run ends naming it. realtime: without a valid rotor command for
+``cmd_timeout`` s the plant holds the last one, then cuts thrust until commands return
+(docs/what_happens_when.md).
 """
 
 from __future__ import annotations
@@ -74,11 +72,6 @@ from rclpy.serialization import deserialize_message
 
 #: node exit status when the realtime loop falls more than ``max_lag`` behind the wall clock
 CANNOT_KEEP_UP = 5
-
-
-def _fault_marked(msg) -> bool:
-    dim = msg.layout.dim
-    return bool(dim) and dim[0].label == G.SCHEDULE_MARK
 
 
 _FAULT_MARK = G.SCHEDULE_MARK.encode()
@@ -266,7 +259,8 @@ class PlantSimulatorNode(VtolftNode):
         return cur[1] if cur is not None and cur[0] <= t_ns + 1000 else self.traj(k * self.dt)[0]
 
     def on_fault(self, msg):
-        marked = _fault_marked(msg)
+        dim = msg.layout.dim
+        marked = bool(dim) and dim[0].label == G.SCHEDULE_MARK
         try:
             self.pending_fault = G.check_fault(msg.data)
         except G.Rejected as exc:

@@ -11,13 +11,9 @@ lockstep mode: computes on each odometry message whose stamp is a multiple of th
 (the plant publishes one per tick). realtime mode: a 120 Hz timer on the (sim-time) clock, using
 the latest odometry.
 
-Inputs are validated (:mod:`vtolft_ros.nodes.guard`): a rejected message is counted, warned about
-(throttled) and ignored, the last good value stays in force. In lockstep a rejected odometry at a
-tick leaves that tick without setpoints: the plant's stall timeout then ends the run, naming it.
-realtime: without odometry for ``odometry_timeout`` s the controller stops commanding (the
-attitude controller's failsafe takes over) and reports it on ``/diagnostics`` until odometry
-returns. Non-finite outputs are never published: level attitude at hover thrust is published
-instead, counted, and the controller is rebuilt (estimator reset).
+Inputs are validated (:mod:`vtolft_ros.nodes.guard`). realtime: without odometry for
+``odometry_timeout`` s the controller stops commanding (the attitude controller's failsafe takes
+over). What each case does and logs (rejections, stalls, non-finite outputs): docs/what_happens_when.md.
 """
 
 from __future__ import annotations
