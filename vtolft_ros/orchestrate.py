@@ -384,14 +384,11 @@ def write_node_params(params_dir: Path, sc, controller: str, mode: str, *, names
     """Write each node's params file (``<node>.yaml``, and ``loop.yaml`` if ``composed``) for a run of
     ``sc``; returns {node: path}. Used by `vtolft run`, the bench and ``launch/sim.launch.py``.
 
-    Each file holds exactly what its node declares (:func:`vtolft_ros.core.params.node_parameters`: the
-    core groups it uses, its runtime options, checked against the schema), written by the one params-file
-    writer (:func:`vtolft_ros.core.params.write_params_file`). The plant gets the lockstep input barriers of
-    the scenario's fault/wind schedule (the times at which it holds until the scheduled inputs have
-    arrived) and waits for the recorder's subscriptions if ``recorder_present``, and for the
-    fault_estimator's if ``diagnosis`` (it gets its own file then; the composed loop always holds it, with
-    ``diagnosis.enabled`` false without). The controllers get their nominal model (the vehicle x the
-    scenario's model_error) as ``model.*``.
+    Each file holds exactly what its node declares (:func:`vtolft_ros.core.params.node_parameters`). The
+    plant gets the lockstep input barriers of the scenario's fault/wind schedule and waits for the
+    recorder's subscriptions if ``recorder_present``, and the fault_estimator's if ``diagnosis`` (it gets
+    its own file then; the composed loop always holds it, with ``diagnosis.enabled`` false without). The
+    controllers get their nominal model (the vehicle x the scenario's model_error) as ``model.*``.
     """
     params_dir = Path(params_dir)
     params_dir.mkdir(parents=True, exist_ok=True)

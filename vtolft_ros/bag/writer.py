@@ -17,11 +17,10 @@ Crash safety: the MCAP is written as ``<name>_0.mcap.part`` and renamed to ``<na
 :meth:`BagWriter.close`; ``metadata.yaml`` is written last (temporary file + rename), so a bag with a
 ``metadata.yaml`` is always complete. The open chunk is written out (and the file flushed to the OS)
 when it exceeds ``chunk_size`` (1 MiB) *or* when its first message is older than
-``flush_interval_s`` (0.5 s wall time, checked on every write and by :meth:`BagWriter.maybe_flush`).
-A process killed with SIGKILL therefore loses at most the last ~0.5 s of messages (about 1000
-messages at 2000 msg/s, a 1 MiB chunk would be ~1.5 s of the simulator's traffic); everything
-before that is in complete chunks of the ``.part`` file, which :mod:`vtolft_ros.bag.reader` reads
-(``truncated=True``) and :func:`write_metadata_from_mcap` turns back into a normal bag.
+``flush_interval_s`` (0.5 s wall time, checked on every write and by :meth:`BagWriter.maybe_flush`), so
+a process killed with SIGKILL loses at most the last ~0.5 s of messages; everything before is in
+complete chunks of the ``.part`` file, which :mod:`vtolft_ros.bag.reader` reads (``truncated=True``)
+and :func:`write_metadata_from_mcap` turns back into a normal bag.
 
 Memory stays flat over a long recording: the summary's chunk index records (one per chunk, i.e. per
 ``flush_interval``) wait for :meth:`BagWriter.close` in an anonymous temporary file beside the bag

@@ -350,44 +350,41 @@ class PlantSimulatorNode(VtolftNode):
 
     # -- the tick machine -----------------------------------------------------------------------
     def run_ticks(self):
-        """Advance ticks until the plant must wait (lockstep) or the run ends."""
+        """Advance ticks until the plant must wait (lockstep) or the run ends (a stalled subscriber ends it)."""
+        plant = self.plant
         try:
-            self._run_ticks()
+            while not self.finished:
+                k = self.k
+                t_ns = int(round(k * 1e9 * self.dt))
+                if self.phase in ("start", "barrier"):
+                    if self.n_ticks is not None and k >= self.n_ticks:
+                        self.end("completed")
+                        return
+                    if self.barriers and k * self.dt >= self.barriers[0][0] - 1e-9:
+                        if self.inputs_received < self.barriers[0][1]:
+                            if self.phase != "barrier":
+                                self.phase = "barrier"
+                                self.pub_clock.publish(O.clock(t_ns))
+                            return
+                        self.barriers.pop(0)
+                        continue
+                    self.phase = "start"
+                    due = self.begin_tick(k, t_ns)
+                    self.phase = "await_cmd" if due.attitude else "step"   # lockstep: the attitude tick waits here
+                if self.phase == "await_cmd":
+                    cmd = self.cmd
+                    if cmd is None or abs(cmd[0] - t_ns) > 1000:
+                        return
+                    self.rotor_cmd = cmd[1]
+                    self.phase = "step"
+                if self.phase == "step":
+                    self.step_tick(k, t_ns)
+                    self.phase = "start"
+                    if plant.crashed is not None:
+                        self.end("crashed: " + plant.crashed)
+                        return
         except PublishBlocked as exc:
             self.end(f"stalled: {exc}", code=4)
-
-    def _run_ticks(self):
-        plant = self.plant
-        while not self.finished:
-            k = self.k
-            t_ns = int(round(k * 1e9 * self.dt))
-            if self.phase in ("start", "barrier"):
-                if self.n_ticks is not None and k >= self.n_ticks:
-                    self.end("completed")
-                    return
-                if self.barriers and k * self.dt >= self.barriers[0][0] - 1e-9:
-                    if self.inputs_received < self.barriers[0][1]:
-                        if self.phase != "barrier":
-                            self.phase = "barrier"
-                            self.pub_clock.publish(O.clock(t_ns))
-                        return
-                    self.barriers.pop(0)
-                    continue
-                self.phase = "start"
-                due = self.begin_tick(k, t_ns)
-                self.phase = "await_cmd" if due.attitude else "step"   # lockstep: the attitude tick waits here
-            if self.phase == "await_cmd":
-                cmd = self.cmd
-                if cmd is None or abs(cmd[0] - t_ns) > 1000:
-                    return
-                self.rotor_cmd = cmd[1]
-                self.phase = "step"
-            if self.phase == "step":
-                self.step_tick(k, t_ns)
-                self.phase = "start"
-                if plant.crashed is not None:
-                    self.end("crashed: " + plant.crashed)
-                    return
 
     def begin_tick(self, k, t_ns):
         """Phases ``events``, ``sense`` and ``control`` of tick k (vtolft_ros.core.loop_schedule): inputs take
@@ -474,7 +471,7 @@ class PlantSimulatorNode(VtolftNode):
         from .realtime import DeadlineSleeper, SlackCollector, gc_in_slack_enabled, scheduling_from_env
         sleeper = DeadlineSleeper()
         collector = SlackCollector(min_slack_s=0.0005)
-        self.rt_scheduling = scheduling_from_env()
+        scheduling_from_env()
         if gc_in_slack_enabled():
             collector.start()
         clock = time.monotonic

@@ -318,11 +318,10 @@ def try_realtime_scheduling(cpu: int | None = None, fifo_priority: int | None = 
 DT_CLAMP = (0.25, 4.0)
 
 
-def scheduling_from_env(env=None) -> dict:
+def scheduling_from_env() -> dict:
     """Optional scheduling from ``VTOLFT_RT_PRIORITY`` (SCHED_FIFO priority 1-99) and ``VTOLFT_RT_CPU``
     (a CPU to pin the process to); {} when neither is set. Reported, never required."""
-    env = os.environ if env is None else env
-    prio, cpu = env.get("VTOLFT_RT_PRIORITY"), env.get("VTOLFT_RT_CPU")
+    prio, cpu = os.environ.get("VTOLFT_RT_PRIORITY"), os.environ.get("VTOLFT_RT_CPU")
     try:
         return try_realtime_scheduling(int(cpu) if cpu else None, int(prio) if prio else None) \
             if (prio or cpu) else {}
@@ -330,10 +329,9 @@ def scheduling_from_env(env=None) -> dict:
         return {"error": f"VTOLFT_RT_PRIORITY / VTOLFT_RT_CPU: {exc}"}
 
 
-def gc_in_slack_enabled(env=None) -> bool:
+def gc_in_slack_enabled() -> bool:
     """False if ``VTOLFT_RT_GC=auto`` (Python's own collection thresholds: the A/B baseline of the bench)."""
-    env = os.environ if env is None else env
-    return env.get("VTOLFT_RT_GC", "slack") != "auto"
+    return os.environ.get("VTOLFT_RT_GC", "slack") != "auto"
 
 
 class RealtimeLoop:
