@@ -326,9 +326,6 @@ class Listener:
         """The state (``ready``, ``running``, ``ended``, ...) last reported on ``topic`` (a Topic), or None."""
         return (self.latest.get(topic.name) or {}).get("state")
 
-    def report(self, topic) -> dict:
-        return dict(self.latest.get(topic.name) or {})
-
     def spin(self, seconds: float):
         end = time.monotonic() + seconds
         while time.monotonic() < end:
@@ -620,7 +617,7 @@ class Run:
                     t_wait = time.monotonic() + 2.0
                     while ls.state(PLANT_STATUS) != ENDED and time.monotonic() < t_wait:
                         spin(0.02)
-                    end_info = ls.report(PLANT_STATUS) if ls.state(PLANT_STATUS) == ENDED else {}
+                    end_info = dict(ls.latest[PLANT_STATUS.name]) if ls.state(PLANT_STATUS) == ENDED else {}
                     if end_info.get("cannot_keep_up") or plant.p.returncode == EXIT_CANNOT_KEEP_UP:
                         raise RunError(f"{self.plant_proc}: {end_info.get('end_reason', 'cannot keep up')}",
                                        exit_code=EXIT_CANNOT_KEEP_UP)
@@ -669,7 +666,10 @@ class Run:
             if isinstance(failure, RunInterrupted):
                 raise RunInterrupted(msg, failure.signum)
             raise RunError(msg, exit_code=getattr(failure, "exit_code", 2))
-        summary, self.analysis = summarize_bag(bag, info)
+        # the `vtolft sim` summary: the numbers `vtolft analyze` computes from the same bag (the report reuses them)
+        from .analysis.analyze import SUMMARY_KEYS, Options, analyze_bag
+        self.analysis = analyze_bag(bag, Options(namespace=self.ns))
+        summary = {k: self.analysis[0].get(k) for k in SUMMARY_KEYS}
         summary.update(real_time_factor=end_info.get("t", 0.0) / loop_wall if loop_wall else None, mode=self.mode,
                        composed=self.composed, domain_id=domain, inputs_rejected=info["inputs_rejected"],
                        inputs_superseded=info["inputs_superseded"], bag=str(bag))
@@ -939,12 +939,3 @@ def write_json(path: Path, data) -> bool:
         atomic_write_text(path, json.dumps(data, indent=2))
         return True
     return False
-
-
-def summarize_bag(bag: Path, info: dict):
-    """The `vtolft sim` summary of a recorded run: the numbers `vtolft analyze` computes from the same
-    bag (one implementation; ``info`` is the run description already written beside the bag), and the
-    analysis it came from, ``(result, rundata)``, for the report (each run is analysed once)."""
-    from .analysis.analyze import SUMMARY_KEYS, Options, analyze_bag
-    result, rd = analyze_bag(bag, Options(namespace=info.get("namespace", DEFAULT_NAMESPACE)))
-    return {k: result.get(k) for k in SUMMARY_KEYS}, (result, rd)

@@ -375,10 +375,6 @@ class BagWriter:
     def message_counts(self) -> dict[str, int]:
         return {t.name: t.count for t in self._topics.values()}
 
-    @property
-    def message_count(self) -> int:
-        return sum(t.count for t in self._topics.values())
-
     def has_topic(self, name: str) -> bool:
         return name in self._topics
 
@@ -518,7 +514,7 @@ class BagWriter:
 
     def _metadata(self) -> dict[str, Any]:
         files = [{"path": self.mcap_name, "start_ns": self._start, "end_ns": self._end,
-                  "message_count": self.message_count}]
+                  "message_count": sum(t.count for t in self._topics.values())}]
         topics = [{"name": t.name, "type": t.type, "offered_qos_profiles": t.qos_list,
                    "type_description_hash": t.type_hash, "message_count": t.count} for t in self._topics.values()]
         return build_metadata(relative_file_paths=[self.mcap_name], files=files, topics=topics)
