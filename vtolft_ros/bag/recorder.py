@@ -121,16 +121,14 @@ class RecorderNode:
     """Wraps an rclpy node subscribing (raw) to each topic and writing to a :class:`BagWriter`."""
 
     def __init__(self) -> None:
+        from rcl_interfaces.msg import ParameterDescriptor
         from rclpy.node import Node
         from rclpy.parameter import Parameter
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-        # publishes only its latched status: no /rosout, no parameter services (parameters come from --ros-args)
-        self.node = Node("vtolft_recorder", enable_rosout=False, start_parameter_services=False)
-        n = self.node
-        from rcl_interfaces.msg import ParameterDescriptor
-
         from vtolft_ros.core import params as P
+        # publishes only its latched status: no /rosout, no parameter services (parameters come from --ros-args)
+        self.node = n = Node("vtolft_recorder", enable_rosout=False, start_parameter_services=False)
         # its options from the parameter schema (core.params.RecorderOptions: units, descriptions, ranges)
         for name, m in P.describe_options(P.RecorderOptions).items():
             pd = ParameterDescriptor(description=m["description"] + (f" [{m['unit']}]" if m["unit"] else ""),
@@ -303,14 +301,12 @@ class RecorderNode:
 class TakeAllSpinner:
     """The recorder's executor: wait on the node's subscriptions, take *everything* queued on all of them
     (up to ``_DRAIN_MAX`` per subscription and wake-up) with the message info, and hand it to the
-    callbacks in the order the middleware received it.
+    callbacks in the order the middleware received it. Non-raw subscriptions (the node's ``/clock``
+    time source) get the deserialized message.
 
-    rclpy's EventsExecutor cannot pass the message info (the send timestamps) to raw subscriptions
-    (``SystemError``), and its SingleThreadedExecutor runs one callback per wake-up through its task
-    machinery (~0.1-0.4 ms each: the recorder took 1.7x the CPU and, in a loaded realtime run, fell
-    behind by tens of MB of queued samples). This does what those executors do with rclpy's wait set
-    and ``take_message``, without tasks: a few us per message. Non-raw subscriptions (the node's
-    ``/clock`` time source) get the deserialized message.
+    rclpy's EventsExecutor cannot pass the message info (the send timestamps) to raw subscriptions, and
+    its SingleThreadedExecutor runs one callback per wake-up through its task machinery (~0.1-0.4 ms
+    each: the recorder fell behind under load); rclpy's wait set and ``take_message`` cost a few us.
     """
 
     def __init__(self, node: Any, context: Any) -> None:

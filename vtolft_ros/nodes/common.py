@@ -1,20 +1,14 @@
 # SPDX-License-Identifier: Apache-2.0
 """What every vtolft node shares: parameters from the core's dataclasses, validation, spinning.
 
-Parameters: the fields of :class:`vtolft_ros.core.params.Params` the node uses
-(:func:`vtolft_ros.core.params.node_groups`: the plant ``vehicle``, ``plant`` and the loop rates, a
-controller its own loop's group, ...) are declared as ``group.field`` with their unit, description and
-range in the descriptor; the defaults come from the node's scenario (its preset plus overrides), and a
-params file or ``-p`` overrides win. Parameters of the other groups in a params file (a whole preset
-given to every node) are taken into the node's parameter set (the paper's conditions are checked on the
-whole set) but not declared. Its runtime options (timeouts, rates, handshakes: the dataclasses
-:class:`~vtolft_ros.core.params.NodeOptions`, :class:`~vtolft_ros.core.params.PlantOptions`, ...) are
-declared from the same kind of schema under their own names, read-only. At start the full
-set is validated with the core's rules and the paper's conditions (exit status 2 with the reason
-if they fail); later ``set_parameters`` calls are validated the same way and refused with the
-reason if they would break a rule (the old value stays). Parameters given to a node that it does
-not declare (a typo such as ``position.k11`` in a params file) make it exit with status 2 naming
-them (checked by :func:`run_node` once the node has declared everything).
+Parameters (README, "One source of truth for parameters"): the groups of
+:class:`vtolft_ros.core.params.Params` the node uses (:func:`vtolft_ros.core.params.node_groups`) are
+declared as ``group.field`` with unit, description and range in the descriptor, defaults from the
+node's scenario, params file or ``-p`` overrides winning; the other groups of a params file are taken
+into the node's parameter set (the paper's conditions are checked on the whole set) but not declared.
+Runtime options (:class:`~vtolft_ros.core.params.NodeOptions`, ...) are declared read-only under their
+own names. An invalid set, or a parameter the node does not declare (a typo such as ``position.k11``),
+exits with status 2 and the reason; a ``set_parameters`` that breaks a rule is refused with the reason.
 
 Vehicle parameters: the plant declares ``vehicle.*``, the truth; the controllers ``model.*``, their
 nominal model of it (``vehicle.*`` on a controller is refused with the reason; README, "Controller model

@@ -3,11 +3,10 @@
 
 ``ros2 run vtolft_ros loop --ros-args --params-file FILE -r __ns:=/vtol`` runs position_controller,
 attitude_controller and plant_simulator, unchanged, in one process (with the diagnostic
-fault_estimator beside them, which the loop never waits for): the messages still go through
-the RMW with the same QoS, but never cross a process boundary, which roughly doubles the lockstep
-speed on a 2-core machine (see the README's Performance section). Give node-specific parameters in
-per-node sections of the params file (``/vtol/plant_simulator: ros__parameters: ...``); the
-``/**`` section applies to all three. The process ends when the plant's run ends.
+fault_estimator beside them): the messages still go through the RMW with the same QoS, but never
+cross a process boundary (README, Performance). Node-specific parameters go in per-node sections of
+the params file (``/vtol/plant_simulator: ros__parameters: ...``); the ``/**`` section applies to
+all. The process ends when the plant's run ends.
 """
 
 from __future__ import annotations
