@@ -106,25 +106,18 @@ class PlantSimulatorNode(VtolftNode):
         if len(o.input_barriers) != len(o.input_barrier_counts):
             raise StartupError("input_barriers and input_barrier_counts must have the same length")
         self.barriers = [(t, int(c)) for t, c in zip(o.input_barriers, o.input_barrier_counts) if t >= 0.0]
-        self.wait_subscribers = o.wait_subscribers
-        self.start_delay = o.start_delay
-        prm = self.params
+        prm, sc = self.params, self.scenario
         try:
             # (the /clock rate is checked in both modes; realtime publishes /clock with every odometry)
             clock_div = clock_divisor(o.clock_rate, prm.plant.rate_hz, loop_divisors(prm)[0])
-        except ConfigError as exc:
-            raise StartupError(str(exc)) from None
-        self.dt = 1.0 / prm.plant.rate_hz
-        sc = self.scenario
-        x0 = initial_state(sc.initial_position, tuple(math.radians(a) for a in sc.initial_euler_deg))
-        self.plant = Plant(prm.vehicle, prm.plant, x0)
-        self.wind = WindField(sc.turbulence, self.dt, gusts=sc.gusts)
-        spec = o.sensors
-        try:
-            sens = sc.sensors if spec == "" else sensors_from_spec(spec, "parameter sensors")
+            sens = sc.sensors if o.sensors == "" else sensors_from_spec(o.sensors, "parameter sensors")
             self.sensors = SensorModel(sens, prm.plant.rate_hz) if sens is not None else None
         except ConfigError as exc:
             raise StartupError(str(exc)) from None
+        self.dt = 1.0 / prm.plant.rate_hz
+        x0 = initial_state(sc.initial_position, tuple(math.radians(a) for a in sc.initial_euler_deg))
+        self.plant = Plant(prm.vehicle, prm.plant, x0)
+        self.wind = WindField(sc.turbulence, self.dt, gusts=sc.gusts)
         #: the tick plan, shared with the in-process loop (vtolft_ros.core.loop_schedule)
         self.schedule = LoopSchedule(prm, sense_div=self.sensors.div if self.sensors is not None else None,
                                      clock_div=clock_div if self.mode == "lockstep" else None)
@@ -296,7 +289,7 @@ class PlantSimulatorNode(VtolftNode):
             return
         # both modes: start once the controllers (and the recorder) hear every output
         extra = 1 if self.options.recorder_present else 0
-        ready = (self.pub_odom.get_subscription_count() >= self.wait_subscribers
+        ready = (self.pub_odom.get_subscription_count() >= self.plant_options.wait_subscribers
                  and self.count_publishers(self.resolve_topic_name("rotor_thrust_cmd")) >= 1
                  and all(p.get_subscription_count() >= extra for p in (
                      self.pub_clock, self.pub_thrust, self.pub_df, self.pub_dt, self.pub_fault, self.pub_wind,
@@ -305,7 +298,7 @@ class PlantSimulatorNode(VtolftNode):
             return
         if self._discovered_at is None:
             self._discovered_at = time.monotonic()
-        if time.monotonic() - self._discovered_at < self.start_delay:
+        if time.monotonic() - self._discovered_at < self.plant_options.start_delay:
             return
         self.started = True
         self.loop_wall0 = time.perf_counter()
