@@ -388,10 +388,8 @@ def main(args: list[str] | None = None) -> int:
     argv = sys.argv if args is None else args
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = Future()
-    received: list[int] = []
 
     def on_signal(signum: int, _frame: Any) -> None:
-        received.append(signum)
         if not stop.done():
             stop.set_result(signum)
 

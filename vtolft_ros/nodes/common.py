@@ -380,11 +380,8 @@ class ControllerNode(VtolftNode):
     def odometry_fresh(self, now: float, t_ns: int) -> bool:
         """realtime: whether to command at ``now`` (wall_sim_s). Without valid odometry for
         ``odometry_timeout`` s (not before the plant starts, nor after it ended the run): warn once and
-        report it on /diagnostics once a second until it returns.
-
-        The first tick after the plant reported the run's end publishes the diagnostics once more, so
-        that their whole-run figures (run_*) count every period of the run, not those up to the last
-        1 Hz report."""
+        report it on /diagnostics once a second until it returns. The first tick after the plant reported
+        the run's end publishes the diagnostics once more (their run_* figures then cover the whole run)."""
         if self.plant_ended and not self.final_diag_sent:
             self.final_diag_sent = True
             self.publish_diagnostics(t_ns, G.OK, "the plant ended the run: the figures of the whole run")
@@ -543,11 +540,10 @@ PUBLISH_BLOCK_TIMEOUT_S = 10.0
 class SafePublisher:
     """A publisher whose ``publish`` survives a reliable subscriber that stops acknowledging.
 
-    With keep-all reliable QoS, a subscriber that stops taking messages (a stopped or overloaded
-    recorder) fills the writer's history; rclpy then raises ``RCLError: Failed to publish`` after
-    the middleware's blocking time. This retries (the loop just waits, as it does for a slow
-    subscriber) and, after ``timeout_s`` of failures, raises :class:`PublishBlocked` naming the
-    topic and its subscribers. On the normal path it costs one Python call.
+    With keep-all reliable QoS, a subscriber that stops taking messages fills the writer's history and
+    rclpy raises ``RCLError: Failed to publish``. This retries (the loop just waits) and, after
+    ``timeout_s`` of failures, raises :class:`PublishBlocked` naming the topic and its subscribers. On
+    the normal path it costs one Python call.
     """
 
     def __init__(self, node, pub, timeout_s: float):

@@ -348,8 +348,7 @@ class RealtimeLoop:
         self.nominal_dt = 1.0 / rate_hz
         self.time_scale = time_scale
         self.stats = stats
-        if gc_in_slack is None:
-            gc_in_slack = gc_in_slack_enabled()
+        gc_in_slack = gc_in_slack_enabled() if gc_in_slack is None else gc_in_slack
         self.collector = SlackCollector() if gc_in_slack else None
         self.scheduling = {}
 
