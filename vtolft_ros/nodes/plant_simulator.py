@@ -453,12 +453,6 @@ class PlantSimulatorNode(VtolftNode):
 
     # -- realtime -------------------------------------------------------------------------------
     def realtime_loop(self):
-        try:
-            self._realtime_loop()
-        except PublishBlocked as exc:
-            self.end(f"stalled: {exc}", code=4)
-
-    def _realtime_loop(self):
         # absolute deadlines (a late wake-up never shifts the later ticks); the start-up heap frozen and
         # the cyclic collector run only in a tick's slack (:mod:`.realtime`)
         from .realtime import DeadlineSleeper, SlackCollector, gc_in_slack_enabled, scheduling_from_env
@@ -470,34 +464,38 @@ class PlantSimulatorNode(VtolftNode):
         clock = time.monotonic
         t0 = clock()
         period = self.dt / self.time_scale
-        while not self.finished and not self.stopping:
-            k = self.k
-            if self.n_ticks is not None and k >= self.n_ticks:
-                self.end("completed")
-                return
-            target = t0 + k * period
-            now = clock()
-            delay = target - now
-            if delay > 0:
-                self.lag = 0.0
-                sleeper.until(target)
-            else:
-                self.lag = -delay
-                if self.lag > self.max_lag and self.lag > 0.5 * (now - t0):
-                    # far behind, and at less than half the requested rate: not a hiccup of a loaded
-                    # machine (those are caught up), the loop cannot be real time at this time scale
-                    self.end(f"cannot keep up: {self.lag:.2f} s behind the wall clock at t = {k * self.dt:.3f} s with "
-                             f"time_scale {self.time_scale:g} (the loop manages ~{k * self.dt / (now - t0):.2f}x real "
-                             "time); lower --time-scale", code=CANNOT_KEEP_UP)
+        try:
+            while not self.finished and not self.stopping:
+                k = self.k
+                if self.n_ticks is not None and k >= self.n_ticks:
+                    self.end("completed")
                     return
-            t_ns = int(round(k * 1e9 * self.dt))
-            self.begin_tick(k, t_ns)
-            self.realtime_command(k)
-            self.step_tick(k, t_ns)
-            if self.plant.crashed is not None:
-                self.end("crashed: " + self.plant.crashed)
-                return
-            collector.in_slack(t0 + (k + 1) * period - clock())
+                target = t0 + k * period
+                now = clock()
+                delay = target - now
+                if delay > 0:
+                    self.lag = 0.0
+                    sleeper.until(target)
+                else:
+                    self.lag = -delay
+                    if self.lag > self.max_lag and self.lag > 0.5 * (now - t0):
+                        # far behind, and at less than half the requested rate: not a hiccup of a loaded
+                        # machine (those are caught up), the loop cannot be real time at this time scale
+                        self.end(f"cannot keep up: {self.lag:.2f} s behind the wall clock at t = {k * self.dt:.3f} s "
+                                 f"with time_scale {self.time_scale:g} (the loop manages "
+                                 f"~{k * self.dt / (now - t0):.2f}x real time); lower --time-scale",
+                                 code=CANNOT_KEEP_UP)
+                        return
+                t_ns = int(round(k * 1e9 * self.dt))
+                self.begin_tick(k, t_ns)
+                self.realtime_command(k)
+                self.step_tick(k, t_ns)
+                if self.plant.crashed is not None:
+                    self.end("crashed: " + self.plant.crashed)
+                    return
+                collector.in_slack(t0 + (k + 1) * period - clock())
+        except PublishBlocked as exc:
+            self.end(f"stalled: {exc}", code=4)
 
     def realtime_command(self, k):
         """Hold the latest valid command for cmd_timeout, then cut thrust until commands return."""
