@@ -152,3 +152,28 @@ def test_rss_parts_are_the_kernels_split_of_the_resident_set():
     p = subprocess.Popen([sys.executable, "-c", "pass"])
     p.wait()
     assert rss_parts(p.pid) is None
+
+
+def test_cpu_labels_name_the_program_not_words_in_its_arguments(monkeypatch):
+    """bench.cpu.label names a process by its executable or -m module: a node's ``-p recorder_pid:=N`` or a ping
+    role's ``--recorder`` does not make it "recorder" (the fault_estimator's and the ping roles' CPU once counted
+    as the recorder's in the lockstep rows)."""
+    import sys
+    from vtolft_ros.bench import cpu
+    cmds = {101: [sys.executable, "-m", "vtolft_ros.bench.pingloop", "pos", "--recorder"],
+            102: [sys.executable, "-m", "vtolft_ros.nodes.fault_estimator", "--ros-args", "-p", "recorder_pid:=7"],
+            103: [sys.executable, "/v/lib/vtolft_ros/recorder", "--ros-args", "--params-file", "/r/recorder.yaml"],
+            104: [sys.executable, "/v/lib/vtolft_ros/plant_simulator", "--ros-args", "-p", "recorder_pid:=7"],
+            105: ["/v/lib/vtolft_ros/loop", "--ros-args", "-p", "recorder_pid:=7"],
+            106: [sys.executable, "-m", "vtolft_ros.bag.recorder", "--ros-args"]}
+
+    class FakePath:
+        def __init__(self, path):
+            self.pid = int(str(path).split("/")[2])
+
+        def read_bytes(self):
+            return b"\0".join(a.encode() for a in cmds[self.pid]) + b"\0"
+
+    monkeypatch.setattr(cpu, "Path", FakePath)
+    assert [cpu.label(p) for p in cmds] == ["ping_pos", "fault_estimator", "recorder", "plant_simulator", "loop",
+                                           "recorder"]

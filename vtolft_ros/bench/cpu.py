@@ -62,17 +62,17 @@ def label(pid: int) -> str | None:
         return None
     if pid == os.getpid():
         return "bench (orchestrator)"
-    text = " ".join(argv)
-    if any(os.path.basename(a) == "loop" or a == "vtolft_ros.nodes.loop" for a in argv[:3]):
-        return "loop"
-    for name in ("plant_simulator", "position_controller", "attitude_controller", "recorder"):
-        if name in text:
-            return name
-    if "vtolft_ros.bench.pingloop" in text:
+    # by the program (the executable or ``-m`` module), not by words in the arguments: a node's
+    # ``recorder_pid:=`` or a ping role's ``--recorder`` once made them count as the recorder
+    if "vtolft_ros.bench.pingloop" in argv[:3]:
         i = argv.index("vtolft_ros.bench.pingloop")
         return f"ping_{argv[i + 1]}" if i + 1 < len(argv) else "pingloop"
-    if "vtolft_ros.bench.flood" in text:
+    if "vtolft_ros.bench.flood" in argv[:3]:
         return "flood"
+    from ..orchestrate import MODULES
+    for name, module in MODULES.items():
+        if module in argv[:3] or any(os.path.basename(a) == name for a in argv[:2]):
+            return name
     return os.path.basename(argv[0])
 
 
