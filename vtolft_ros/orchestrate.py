@@ -483,7 +483,6 @@ class Run:
         self.floods: dict = {}          # node -> {topic: diagnostics periods with a flood}
         self._plant_ended = False       # the plant reported its end: later WARNs are the shutdown's
         self._recorder_stopped_since = None     # wall time the recorder was first seen stopped (state T)
-        self._exited_before_stop: dict = {}
         self._warned: dict = {}
         #: (result, rundata) of the bag's analysis once a recorded run finished (the report reuses it)
         self.analysis = None
@@ -641,6 +640,8 @@ class Run:
         except RunError as exc:
             failure = exc
         finally:
+            # {process: exit status} of those that had ended on their own before the stop
+            exited = {n: p.p.returncode for n, p in self.procs.items() if not p.alive()}
             codes = self._stop_all()
             ls.close()
         loop_wall = end_info.get("loop_wall_s")     # the plant's own measure of its loop (start to end)
@@ -648,7 +649,7 @@ class Run:
             return self._unrecorded_result(end_info, failure, loop_wall, domain)
         bag_state = finalise_bag(bag, t_reached=clock["t"] if clock["t"] >= 0 else None)
         t_reached = clock["t"] if clock["t"] >= 0 else end_info.get("t")
-        bag_state, lacking = unacknowledged_state(bag_state, codes, self._exited_before_stop, self.drain_timeout,
+        bag_state, lacking = unacknowledged_state(bag_state, codes, exited, self.drain_timeout,
                                                   lambda n: loop_topics_cover(bag, n, t_reached, self.ns))
         if lacking:
             failure = failure or RunError("the recorder did not take in the whole run before the nodes stopped "
@@ -821,8 +822,6 @@ class Run:
         without a live recorder there is nothing to wait for and the nodes get 3 s.
         """
         rec = self.procs.get("recorder")
-        #: {node: exit status} of the processes that had ended on their own before the stop
-        self._exited_before_stop = {n: p.p.returncode for n, p in self.procs.items() if not p.alive()}
         if rec is not None and rec.alive() and rec.state() in ("T", "t"):
             # a stopped recorder acknowledges nothing: the nodes' drain would wait for it in vain
             with contextlib.suppress(OSError):
